@@ -1,0 +1,28 @@
+# The two commands: `make report` (the main job) and `make test`. Both set everything up.
+SHELL := /bin/bash
+PYTHON ?= python3
+VENV ?= .venv
+REPORT ?= build/report
+SHARED_DATA := $(abspath ../shared/datasets)
+export VOLUMELIGHT_DATA ?= $(if $(wildcard $(SHARED_DATA)/README.md),$(SHARED_DATA))
+
+.PHONY: setup report test clean
+
+setup: $(VENV)/.installed
+
+$(VENV)/.installed: pyproject.toml tools/bootstrap.sh
+	tools/bootstrap.sh
+	$(PYTHON) -m venv $(VENV)
+	$(VENV)/bin/python -m pip install -q --upgrade pip
+	$(VENV)/bin/python -m pip install -q -e '.[test]'
+	touch $@
+
+report: setup
+	$(VENV)/bin/volumelight render cube-side-lit --renderer approx -o $(REPORT)/cube-side-lit.exr
+
+test: setup
+	tools/bootstrap.sh --browser
+	$(VENV)/bin/python -m pytest
+
+clean:
+	rm -rf build $(VENV)

@@ -1,0 +1,58 @@
+"""The headless OpenGL context (EGL) and the shader sources.
+
+One standalone moderngl context per process, created on first use with ``backend='egl'``:
+Mesa llvmpipe on a machine without a GPU, the NVIDIA driver's EGL on one with.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+SHADER_DIR = Path(__file__).with_name("shaders")
+GL_REQUIRED = 430  # compute shaders classify the volume on the GPU
+
+_ctx = None
+
+
+class GLUnavailable(RuntimeError):
+    """No usable OpenGL: no EGL, a GL version below what the shaders need, or a GL limit."""
+
+
+def context():
+    """The process's moderngl context (GL ≥ 4.3 core, headless EGL)."""
+    global _ctx
+    if _ctx is not None:
+        return _ctx
+    import moderngl
+
+    try:
+        ctx = moderngl.create_standalone_context(backend="egl", require=GL_REQUIRED)
+    except Exception as exc:
+        message = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise GLUnavailable(f"no headless OpenGL {GL_REQUIRED // 100}.{GL_REQUIRED % 100 // 10} "
+                            f"context through EGL ({message}); install Mesa's EGL (Debian: "
+                            "libegl1 libegl-mesa0 libgl1-mesa-dri)") from None
+    _ctx = ctx
+    return ctx
+
+
+def info() -> dict:
+    """GL renderer, version and the limits that matter here."""
+    ctx = context()
+    return {
+        "renderer": ctx.info["GL_RENDERER"],
+        "version": ctx.info["GL_VERSION"],
+        "vendor": ctx.info["GL_VENDOR"],
+        "max_3d_texture_size": ctx.info["GL_MAX_3D_TEXTURE_SIZE"],
+        "max_texture_size": ctx.info["GL_MAX_TEXTURE_SIZE"],
+    }
+
+
+def shader_source(name: str, defines: dict | None = None) -> str:
+    """``#version``, the ``#define``s, ``common.glsl``, then ``shaders/<name>``."""
+    header = ["#version 430 core"]
+    for key, value in (defines or {}).items():
+        header.append(f"#define {key} {value}")
+    common = (SHADER_DIR / "common.glsl").read_text()
+    body = (SHADER_DIR / name).read_text()
+    return "\n".join(header) + "\n" + common + "\n#line 1\n" + body

@@ -1,0 +1,256 @@
+"""Half-angle slicing geometry (Kniss et al. 2003, §4), in numpy: no GL here.
+
+Conventions: ``v`` is the view direction of propagation (from the eye into the volume), ``l``
+the light's. Front-lit (v·l ≥ 0): slice axis h = normalize(v + l), slices swept along +h are
+front to back for both the eye ("under") and the light. Back-lit: h = normalize(l − v), the
+sweep is front to back for the light and back to front for the eye ("over"). Slice k lies on
+the plane h·x = s_k = s_min + (k + ½) d over the box's extent along h.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+# The 12 edges of a box, as pairs of corner indices (corner i has bit 0 = x, 1 = y, 2 = z).
+_EDGES = [(a, b) for a in range(8) for b in range(8) if a < b and bin(a ^ b).count("1") == 1]
+GOLDEN_ANGLE = math.pi * (3.0 - math.sqrt(5.0))
+
+
+class UnsupportedGeometry(ValueError):
+    """A camera/light configuration that half-angle slicing cannot render correctly."""
+
+
+def box_corners(extent) -> np.ndarray:
+    h = 0.5 * np.asarray(extent, dtype=np.float64)
+    return np.array([[(-1) ** (1 - (i & 1)) * h[0], (-1) ** (1 - ((i >> 1) & 1)) * h[1],
+                      (-1) ** (1 - ((i >> 2) & 1)) * h[2]] for i in range(8)])
+
+
+def orthonormal_basis(axis) -> tuple[np.ndarray, np.ndarray]:
+    a = np.asarray(axis, dtype=np.float64)
+    helper = np.array([0.0, 1.0, 0.0]) if abs(a[1]) < 0.9 else np.array([1.0, 0.0, 0.0])
+    e1 = np.cross(helper, a)
+    e1 /= np.linalg.norm(e1)
+    return e1, np.cross(a, e1)
+
+
+def normalize(v) -> np.ndarray:
+    v = np.asarray(v, dtype=np.float64)
+    return v / np.linalg.norm(v)
+
+
+# --------------------------------------------------------------------------------------------
+# Camera
+
+def camera_matrices(camera, extent) -> tuple[np.ndarray, np.ndarray]:
+    """(view_proj 4×4, eye position or None) mapping world → clip for the eye pass."""
+    r, u, f = camera.basis()
+    eye = np.asarray(camera.origin, dtype=np.float64)
+    view = np.eye(4)
+    view[0, :3], view[1, :3], view[2, :3] = r, u, -f
+    view[:3, 3] = -view[:3, :3] @ eye
+    corners = box_corners(extent)
+    depth = (corners - eye) @ f
+    width, height = camera.resolution
+    aspect = width / height
+    far = max(float(depth.max()) * 1.5, 1e-3)
+    proj = np.zeros((4, 4))
+    if camera.type == "perspective":
+        near = max(float(depth.min()) * 0.5, far * 1e-4)
+        t = 1.0 / math.tan(math.radians(camera.fov) / 2.0)
+        proj[0, 0], proj[1, 1] = t / aspect, t
+        proj[2, 2], proj[2, 3] = -(far + near) / (far - near), -2.0 * far * near / (far - near)
+        proj[3, 2] = -1.0
+        return proj @ view, eye
+    near = min(float(depth.min()) - 1.0, -far)
+    half_h = 0.5 * camera.height
+    proj[0, 0], proj[1, 1] = 1.0 / (half_h * aspect), 1.0 / half_h
+    proj[2, 2], proj[2, 3] = -2.0 / (far - near), -(far + near) / (far - near)
+    proj[3, 3] = 1.0
+    return proj @ view, None
+
+
+def view_direction(camera, center=np.zeros(3)) -> np.ndarray:
+    """The view direction at the volume's centre (toward it from the eye)."""
+    if camera.type == "orthographic":
+        return camera.forward
+    return normalize(center - np.asarray(camera.origin, dtype=np.float64))
+
+
+def light_direction(light, center=np.zeros(3)) -> np.ndarray:
+    if light.type == "directional":
+        return normalize(light.direction)
+    return normalize(center - np.asarray(light.position, dtype=np.float64))
+
+
+# --------------------------------------------------------------------------------------------
+# Slices
+
+@dataclass
+class Slicing:
+    h: np.ndarray          # slice axis (unit)
+    back_lit: bool         # True: eye composites back to front ("over")
+    s_min: float
+    spacing: float         # d, distance between slice planes along h
+    count: int
+
+    def plane(self, k: int) -> float:
+        return self.s_min + (k + 0.5) * self.spacing
+
+
+def choose_slicing(v, l, extent, slices: int, half_angle: str = "auto", lit: bool = True) -> Slicing:
+    """Slice axis and spacing. ``half_angle``: 'auto', or force 'front' / 'back'."""
+    v, l = normalize(v), normalize(l)
+    if not lit:
+        h, back = v, False
+    else:
+        back = {"auto": float(v @ l) < 0.0, "front": False, "back": True}[half_angle]
+        hv = l - v if back else l + v
+        if np.linalg.norm(hv) < 1e-6:
+            raise UnsupportedGeometry("view and light directions are exactly opposed to the "
+                                      f"forced '{half_angle}' half-angle path")
+        h = normalize(hv)
+    s = box_corners(extent) @ h
+    return Slicing(h, back, float(s.min()), float(s.max() - s.min()) / slices, slices)
+
+
+def check_eye_order(camera, extent, slicing: Slicing) -> None:
+    """Every eye ray must cross the slices in one order (front to back, or back to front)."""
+    sign = -1.0 if slicing.back_lit else 1.0
+    if camera.type == "orthographic":
+        cos = np.array([camera.forward @ slicing.h])
+    else:
+        rel = box_corners(extent) - np.asarray(camera.origin, dtype=np.float64)
+        cos = (rel / np.linalg.norm(rel, axis=1, keepdims=True)) @ slicing.h
+    if (sign * cos <= 1e-6).any():
+        raise UnsupportedGeometry(
+            "the camera is inside the volume or sees it at too wide an angle to the slice axis "
+            f"(min cos = {float((sign * cos).min()):.3f}): half-angle slicing cannot order every "
+            "eye ray")
+
+
+def slice_polygon(extent, h, s) -> np.ndarray:
+    """Vertices (n, 3), n ∈ {0, 3..6}, of the box ∩ plane h·x = s, in convex order."""
+    c = box_corners(extent)
+    d = c @ h - s
+    pts = []
+    for a, b in _EDGES:
+        if (d[a] < 0.0) != (d[b] < 0.0):
+            t = d[a] / (d[a] - d[b])
+            pts.append(c[a] + t * (c[b] - c[a]))
+    if len(pts) < 3:
+        return np.zeros((0, 3))
+    pts = np.array(pts)
+    centre = pts.mean(axis=0)
+    e1, e2 = orthonormal_basis(h)
+    angle = np.arctan2((pts - centre) @ e2, (pts - centre) @ e1)
+    return pts[np.argsort(angle)]
+
+
+def fan_triangles(poly: np.ndarray) -> np.ndarray:
+    """A convex polygon as a triangle list (n − 2 triangles, 3 vertices each)."""
+    if len(poly) < 3:
+        return np.zeros((0, 3))
+    return np.concatenate([[poly[0], poly[i], poly[i + 1]] for i in range(1, len(poly) - 1)])
+
+
+def convex_hull_2d(points: np.ndarray) -> np.ndarray:
+    """Andrew's monotone chain; counter-clockwise hull of (n, 2) points."""
+    pts = sorted(map(tuple, np.asarray(points, dtype=np.float64)))
+    if len(pts) <= 2:
+        return np.array(pts)
+
+    def half(seq):
+        out = []
+        for p in seq:
+            while len(out) >= 2 and ((out[-1][0] - out[-2][0]) * (p[1] - out[-2][1])
+                                     - (out[-1][1] - out[-2][1]) * (p[0] - out[-2][0])) <= 0:
+                out.pop()
+            out.append(p)
+        return out
+
+    lower, upper = half(pts), half(reversed(pts))
+    return np.array(lower[:-1] + upper[:-1])
+
+
+# --------------------------------------------------------------------------------------------
+# The light buffer's projection
+
+@dataclass
+class LightProjection:
+    """World → light-buffer clip coordinates; NDC [−1, 1]² covers the box's silhouette.
+
+    Directional: NDC = ((x·e1, x·e2) − centre) / half. Point light at P: the same in the
+    tangent plane at unit depth along ``axis`` (clip.w = (x − P)·axis).
+    """
+
+    matrix: np.ndarray         # 4×4 world → clip
+    silhouette: np.ndarray     # (n, 2) NDC hull of the box as seen from the light
+    axis: np.ndarray
+    e1: np.ndarray
+    e2: np.ndarray
+    centre: tuple[float, float]
+    half: float                # world length of one NDC unit at clip.w = 1
+    point: np.ndarray | None   # light position for a point light
+
+    def lift_to_plane(self, ndc: np.ndarray, h, s: float) -> np.ndarray:
+        """World points on the plane h·x = s that project to NDC points ``ndc`` (n, 2)."""
+        u = ndc[:, :1] * self.half + self.centre[0]
+        w = ndc[:, 1:2] * self.half + self.centre[1]
+        if self.point is None:
+            q = u * self.e1 + w * self.e2
+            t = (s - q @ h) / (self.axis @ h)
+            return q + t[:, None] * self.axis
+        dirs = self.axis + u * self.e1 + w * self.e2
+        t = (s - self.point @ h) / (dirs @ h)
+        return self.point + t[:, None] * dirs
+
+
+def light_projection(light, extent, slicing: Slicing, margin_world: float, resolution: int
+                     ) -> LightProjection:
+    """Fit the light buffer to the box, with ``margin_world`` (blur reach) and a few texels spare."""
+    corners = box_corners(extent)
+    if light.type == "directional":
+        axis, point = normalize(light.direction), None
+        e1, e2 = orthonormal_basis(axis)
+        a, b = corners @ e1, corners @ e2
+    else:
+        point = np.asarray(light.position, dtype=np.float64)
+        axis = light_direction(light)
+        e1, e2 = orthonormal_basis(axis)
+        rel = corners - point
+        w = rel @ axis
+        if (rel @ slicing.h <= 1e-6 * np.linalg.norm(rel, axis=1)).any() or (w <= 1e-6).any():
+            raise UnsupportedGeometry(
+                "the point light is inside or too close to the volume: half-angle slicing cannot "
+                "sweep every light ray front to back (render this scene with the reference only)")
+        a, b = (rel @ e1) / w, (rel @ e2) / w
+        margin_world = margin_world / float(w.min())
+    ca, cb = 0.5 * (a.max() + a.min()), 0.5 * (b.max() + b.min())
+    half = 0.5 * max(a.max() - a.min(), b.max() - b.min()) * (1.0 + 8.0 / resolution) + margin_world
+    m = np.zeros((4, 4))
+    if point is None:
+        m[0] = [*(e1 / half), -ca / half]
+        m[1] = [*(e2 / half), -cb / half]
+        m[3, 3] = 1.0
+    else:
+        for row, e, c in ((0, e1, ca), (1, e2, cb)):
+            m[row, :3] = (e - c * axis) / half
+            m[row, 3] = -m[row, :3] @ point
+        m[3] = [*axis, -axis @ point]
+    clip = np.c_[corners, np.ones(8)] @ m.T
+    hull = convex_hull_2d(clip[:, :2] / clip[:, 3:4])
+    return LightProjection(m, hull, axis, e1, e2, (float(ca), float(cb)), float(half), point)
+
+
+def blur_taps(count: int, radius_world: float, k: int, half: float) -> np.ndarray:
+    """Light-buffer uv offsets (count, 2) at clip.w = 1 of a Vogel disk of ``radius_world``,
+    rotated by the golden angle per slice ``k`` (the paper's 'perturbed' taps)."""
+    i = np.arange(count)
+    r = radius_world * np.sqrt((i + 0.5) / count)
+    phi = i * GOLDEN_ANGLE + k * GOLDEN_ANGLE * 0.5
+    ndc = np.stack([r * np.cos(phi), r * np.sin(phi)], axis=1) / half
+    return 0.5 * ndc

@@ -1,0 +1,409 @@
+"""The Kniss et al. 2003 renderer: half-angle slicing with a ping-ponged light buffer.
+
+Per slice k (planes swept along the slice axis h, front to back from the light):
+  1. observer update: draw slice k's proxy polygon into the eye buffer, reading the light
+     buffer (light arriving at slice k) — shaders ``slice.vert`` + ``eye.frag``;
+  2. light update: draw slice k from the light into the other light buffer, attenuating the
+     direct light and blurring + attenuating the indirect light — ``slice.vert`` + ``light.frag``.
+The volume is uploaded once per :class:`Renderer`; new cameras, lights, transfer functions
+and settings re-use it (a transfer-function change re-runs ``classify.comp`` on the GPU).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+
+import numpy as np
+
+import scenes
+from scenes import Image, SettingsError
+from scenes.perturb import NOISE_SIZE, noise_texture
+
+from . import geometry as geo
+from . import settings as settings_mod
+from .context import GLUnavailable, context, info, shader_source
+
+MAX_TAPS = 64
+TABLE_SIZE = 4096
+PHASE_TABLE_SIZE = 512
+PHASE_IDS = {"isotropic": 0, "hg": 1, "rayleigh": 2, "tabulated": 3}
+MODE_IDS = {"full": 0, "direct": 1, "indirect": 2, "transmittance": 3, "unlit": 4}
+
+
+def _set(prog, name, value):
+    """Set a uniform if the compiler kept it (unused uniforms are optimised away)."""
+    if name in prog:
+        if isinstance(value, np.ndarray) and value.shape == (4, 4):
+            prog[name].write(np.ascontiguousarray(value.T, dtype="f4").tobytes())
+        elif isinstance(value, np.ndarray):
+            prog[name].write(np.ascontiguousarray(value, dtype="f4").tobytes())
+        else:
+            prog[name].value = value
+
+
+class Renderer:
+    """Holds the GL resources for one volume; :meth:`render` draws frames of it.
+
+    ``Renderer(scene, **settings)``; ``render(scene=None, **settings) -> Image``. A new scene
+    with the same volume re-uses the uploaded grid.
+    """
+
+    def __init__(self, scene, **settings):
+        self.ctx = context()
+        self.scene = scenes.load(scene)
+        self.defaults = settings
+        self._programs: dict = {}
+        self._textures: dict = {}
+        self._volume_key = None
+        self._classified_key = None
+        self._buffers_key = None
+
+    # -- public ------------------------------------------------------------------------------
+    def settings_for(self, scene, overrides: dict) -> settings_mod.Settings:
+        table = settings_mod.make(scene.approx, scene.source, "approx.")
+        return table.replace(**{**self.defaults, **overrides})
+
+    def render(self, scene=None, **settings) -> Image:
+        if scene is not None:
+            self.scene = scenes.load(scene)
+        scene = self.scene
+        opts = self.settings_for(scene, settings)
+        if opts.blur_taps > MAX_TAPS:
+            raise SettingsError(f"must be <= {MAX_TAPS}, got {opts.blur_taps}", "blur_taps")
+        if scene.light.type == "environment" and opts.mode not in ("transmittance",):
+            raise geo.UnsupportedGeometry("the Kniss model has no environment lighting; use a "
+                                          "directional or point light")
+        t0 = time.perf_counter()
+        self._prepare(scene, opts)
+        t_upload = time.perf_counter() - t0
+        frame = self._draw(scene, opts)
+        pixels = frame.pop("pixels")
+        meta = {
+            "renderer": "approx",
+            "settings": opts.as_dict(),
+            "classification": opts.classification or scene.transfer.classification,
+            "gl": info(),
+            "llvmpipe_threads": os.environ.get("LP_NUM_THREADS"),
+            "upload_s": t_upload,
+            **frame,
+            "scene": scene.describe(),
+            "scene_hash": scene.hash(),
+        }
+        return Image(pixels, json.loads(json.dumps(meta, default=float)))
+
+    def release(self):
+        for obj in list(self._programs.values()) + list(self._textures.values()):
+            obj.release()
+        self._programs.clear()
+        self._textures.clear()
+        self._volume_key = self._classified_key = self._buffers_key = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.release()
+
+    # -- resources ----------------------------------------------------------------------------
+    def _dtype(self, opts):
+        return "f4" if opts.precision == "f32" else "f2"
+
+    def _program(self, kind: str, defines: dict):
+        key = (kind, tuple(sorted(defines.items())))
+        if key not in self._programs:
+            if kind == "classify":
+                self._programs[key] = self.ctx.compute_shader(shader_source("classify.comp", defines))
+            else:
+                self._programs[key] = self.ctx.program(
+                    vertex_shader=shader_source("slice.vert", defines),
+                    fragment_shader=shader_source(f"{kind}.frag", defines))
+        return self._programs[key]
+
+    def _texture3d(self, name, shape_zyx, components, dtype, data=None):
+        import moderngl
+
+        old = self._textures.pop(name, None)
+        if old is not None:
+            old.release()
+        nz, ny, nx = shape_zyx
+        tex = self.ctx.texture3d((nx, ny, nz), components, data, dtype=dtype)
+        tex.filter = (moderngl.LINEAR, moderngl.LINEAR)
+        tex.repeat_x = tex.repeat_y = tex.repeat_z = False
+        self._textures[name] = tex
+        return tex
+
+    def _check_limits(self, shape, opts, surface):
+        limit = self.ctx.info["GL_MAX_3D_TEXTURE_SIZE"]
+        if max(shape) > limit:
+            raise GLUnavailable(f"the volume's {max(shape)} voxels along one axis exceed "
+                                f"GL_MAX_3D_TEXTURE_SIZE = {limit}")
+        bytes_per = 4 if opts.precision == "f32" else 2
+        per_voxel = bytes_per * (1 + 4 * (2 + surface))
+        need = int(np.prod(shape)) * per_voxel
+        avail = _available_memory()
+        if avail is not None and need > 0.8 * avail:
+            raise GLUnavailable(f"the volume's textures need {need / 2**30:.1f} GiB, more than 80% "
+                                f"of the {avail / 2**30:.1f} GiB of memory available")
+
+    def _prepare(self, scene, opts):
+        import moderngl
+
+        classification = opts.classification or scene.transfer.classification
+        surface = opts.surface and any(p.surface > 0 for p in scene.transfer.points) \
+            and opts.mode not in ("transmittance",)
+        values = scene.values
+        dtype = self._dtype(opts)
+        self._check_limits(values.shape, opts, surface)
+        vkey = (scene.volume.key, dtype)
+        if vkey != self._volume_key:
+            data = np.ascontiguousarray(values, dtype=np.float32 if dtype == "f4" else np.float16)
+            self._texture3d("values", values.shape, 1, dtype, data.tobytes())
+            self._volume_key, self._classified_key = vkey, None
+
+        table = scene.table(TABLE_SIZE)
+        ckey = (vkey, table.tobytes(), classification, surface)
+        if ckey != self._classified_key:
+            rows = np.stack([table[:, :4], table[:, 4:]])          # (2, N, 4)
+            tex = self.ctx.texture((TABLE_SIZE, 2), 4, rows.astype("f4").tobytes(), dtype="f4")
+            tex.filter = (moderngl.LINEAR, moderngl.LINEAR)
+            tex.repeat_x = tex.repeat_y = False
+            if "table" in self._textures:
+                self._textures["table"].release()
+            self._textures["table"] = tex
+            self._classify(scene, opts, classification, surface, dtype)
+            self._classified_key = ckey
+
+        phase = scene.medium.phase
+        if phase.type == "tabulated":
+            mu = np.linspace(-1.0, 1.0, PHASE_TABLE_SIZE)
+            ptex = self.ctx.texture((PHASE_TABLE_SIZE, 1), 1, phase(mu).astype("f4").tobytes(),
+                                    dtype="f4")
+            ptex.filter = (moderngl.LINEAR, moderngl.LINEAR)
+            ptex.repeat_x = ptex.repeat_y = False
+            self._replace("phase_table", ptex)
+        if opts.perturb > 0:
+            noise = noise_texture(opts.perturb_seed)
+            ntex = self.ctx.texture3d((NOISE_SIZE,) * 3, 3, noise.tobytes(), dtype="f4")
+            ntex.filter = (moderngl.LINEAR, moderngl.LINEAR)
+            ntex.repeat_x = ntex.repeat_y = ntex.repeat_z = True
+            self._replace("noise", ntex)
+
+        width, height = scene.camera.resolution
+        bkey = (width, height, opts.light_resolution, dtype)
+        if bkey != self._buffers_key:
+            for name in ("eye", "light0", "light1"):
+                old = self._textures.pop(name, None)
+                if old is not None:
+                    old.release()
+            self._textures["eye"] = self.ctx.texture((width, height), 4, dtype=dtype)
+            for name in ("light0", "light1"):
+                lt = self.ctx.texture((opts.light_resolution,) * 2, 4, dtype=dtype)
+                lt.filter = (moderngl.LINEAR, moderngl.LINEAR)
+                lt.repeat_x = lt.repeat_y = False
+                self._textures[name] = lt
+            self._fbos = {name: self.ctx.framebuffer([self._textures[name]])
+                          for name in ("eye", "light0", "light1")}
+            self._buffers_key = bkey
+        self._surface = surface
+        self._classification = classification
+
+    def _replace(self, name, tex):
+        old = self._textures.pop(name, None)
+        if old is not None:
+            old.release()
+        self._textures[name] = tex
+
+    def _classify(self, scene, opts, classification, surface, dtype):
+        values = scene.values
+        defines = {"IMAGE_FORMAT": "rgba32f" if dtype == "f4" else "rgba16f"}
+        if classification == "post":
+            defines["CLASSIFY_POST"] = 1
+        if surface:
+            defines["SURFACE"] = 1
+        for name in ("eye_properties", "light_properties", "surface"):
+            old = self._textures.pop(name, None)
+            if old is not None:
+                old.release()
+        if classification == "post" and not surface:
+            return
+        cs = self._program("classify", defines)
+        self._textures["values"].use(0)
+        self._textures["table"].use(1)
+        _set(cs, "u_values", 0)
+        _set(cs, "u_table", 1)
+        _set(cs, "u_table_size", float(TABLE_SIZE))
+        nz, ny, nx = values.shape
+        _set(cs, "u_voxel_size", tuple(float(e) / n for e, n in zip(scene.volume.extent, (nx, ny, nz))))
+        if classification == "pre":
+            self._texture3d("eye_properties", values.shape, 4, dtype).bind_to_image(0, read=False, write=True)
+            self._texture3d("light_properties", values.shape, 4, dtype).bind_to_image(1, read=False, write=True)
+        if surface:
+            self._texture3d("surface", values.shape, 4, dtype).bind_to_image(2, read=False, write=True)
+        cs.run((nx + 3) // 4, (ny + 3) // 4, (nz + 3) // 4)
+        self.ctx.memory_barrier()
+
+    # -- a frame ----------------------------------------------------------------------------
+    def _draw(self, scene, opts, passes=("eye", "light")) -> dict:
+        import moderngl
+
+        ctx = self.ctx
+        cam, light = scene.camera, scene.light
+        extent = scene.volume.extent
+        lit = opts.mode not in ("transmittance", "unlit")
+        v = geo.view_direction(cam)
+        l = geo.light_direction(light) if light.type != "environment" else v
+        slicing = geo.choose_slicing(v, l, extent, opts.slices, opts.half_angle, lit)
+        geo.check_eye_order(cam, extent, slicing)
+        view_proj, eye = geo.camera_matrices(cam, extent)
+        blur_per_slice = opts.blur_radius / np.sqrt(opts.slices)
+        proj = geo.light_projection(light, extent, slicing, blur_per_slice, opts.light_resolution) \
+            if lit else None
+
+        # Proxy geometry for every slice: eye polygons and light silhouettes lifted onto the plane.
+        eye_tris, light_tris = [], []
+        for k in range(opts.slices):
+            s = slicing.plane(k)
+            eye_tris.append(geo.fan_triangles(geo.slice_polygon(extent, slicing.h, s)))
+            if lit:
+                light_tris.append(geo.fan_triangles(proj.lift_to_plane(proj.silhouette, slicing.h, s)))
+        eye_vbo, eye_ranges = self._vertex_buffer(eye_tris)
+        light_vbo, light_ranges = self._vertex_buffer(light_tris) if lit else (None, None)
+
+        defines = {"MODE": MODE_IDS[opts.mode], "MAX_TAPS": MAX_TAPS,
+                   **{f"MODE_{m.upper()}": i for m, i in MODE_IDS.items()}}
+        if self._classification == "post":
+            defines["CLASSIFY_POST"] = 1
+        if opts.perturb > 0:
+            defines["PERTURB"] = 1
+        eye_defines = dict(defines, **({"SURFACE": 1} if self._surface else {}))
+        eye_prog = self._program("eye", eye_defines)
+        light_prog = self._program("light", defines) if lit else None
+        progs = [p for p in (eye_prog, light_prog) if p is not None]
+
+        # Texture units: 0 light buffer, 1/2 properties (or 1 scalar), 3 table, 4 surface,
+        # 5 noise, 6 phase table.
+        units = {"u_table": ("table", 3), "u_surface": ("surface", 4), "u_noise": ("noise", 5),
+                 "u_phase_table": ("phase_table", 6)}
+        if self._classification == "post":
+            units["u_scalar"] = ("values", 1)
+        else:
+            units.update(u_eye_properties=("eye_properties", 1), u_light_properties=("light_properties", 2))
+        for uniform, (tex, unit) in units.items():
+            if tex in self._textures:
+                self._textures[tex].use(unit)
+            for p in progs:
+                _set(p, uniform, unit)
+        phase = scene.medium.phase
+        common = {
+            "u_extent": tuple(map(float, extent)),
+            "u_density_scale": float(scene.medium.density_scale),
+            "u_perturb": float(opts.perturb),
+            "u_perturb_frequency": float(opts.perturb_frequency),
+            "u_table_size": float(TABLE_SIZE),
+            "u_phase_type": PHASE_IDS[phase.type],
+            "u_phase_g": float(getattr(phase, "g", 0.0)),
+            "u_phase_table_size": float(PHASE_TABLE_SIZE),
+            "u_point_light": light.type == "point",
+            "u_light_direction": tuple(map(float, geo.light_direction(light))) if light.type != "environment" else (0.0, 0.0, 1.0),
+            "u_light_position": tuple(map(float, light.position or (0.0, 0.0, 0.0))),
+            "u_light_power": tuple(map(float, light.irradiance or light.intensity or light.radiance)),
+            "u_slice_axis": tuple(map(float, slicing.h)),
+            "u_slice_spacing": float(slicing.spacing),
+            "u_physical_opacity": opts.opacity == "physical",
+            "u_light_matrix": proj.matrix if lit else np.eye(4),
+            "u_light_buffer": 0,
+        }
+        for p in progs:
+            for name, value in common.items():
+                _set(p, name, value)
+        _set(eye_prog, "u_mvp", view_proj)
+        _set(eye_prog, "u_orthographic", cam.type == "orthographic")
+        _set(eye_prog, "u_eye", tuple(map(float, eye if eye is not None else (0.0, 0.0, 0.0))))
+        _set(eye_prog, "u_forward", tuple(map(float, cam.forward)))
+        _set(eye_prog, "u_use_phase", opts.phase)
+        _set(eye_prog, "u_blinn_phong", tuple(opts.blinn_phong))
+        eye_vao = ctx.vertex_array(eye_prog, [(eye_vbo, "3f", "in_position")])
+        if lit:
+            _set(light_prog, "u_mvp", proj.matrix)
+            _set(light_prog, "u_tap_count", opts.blur_taps)
+            _set(light_prog, "u_indirect_scale", float(opts.indirect_scale))
+            light_vao = ctx.vertex_array(light_prog, [(light_vbo, "3f", "in_position")])
+
+        ctx.disable(moderngl.DEPTH_TEST | moderngl.CULL_FACE)
+        eye_fbo = self._fbos["eye"]
+        eye_fbo.use()
+        eye_fbo.clear(0.0, 0.0, 0.0, 0.0)
+        buffers = [self._fbos["light0"], self._fbos["light1"]]
+        for fbo in buffers:
+            fbo.clear(1.0, 1.0, 1.0, 1.0)
+        eye_blend = (moderngl.ONE, moderngl.ONE_MINUS_SRC_ALPHA) if slicing.back_lit \
+            else (moderngl.ONE_MINUS_DST_ALPHA, moderngl.ONE)
+        ctx.finish()
+
+        start = time.perf_counter()
+        current = 0
+        for k in range(opts.slices):
+            if "eye" in passes and eye_ranges[k][1]:
+                eye_fbo.use()
+                ctx.enable(moderngl.BLEND)
+                ctx.blend_func = eye_blend
+                self._textures[f"light{current}"].use(0)
+                eye_vao.render(moderngl.TRIANGLES, vertices=eye_ranges[k][1], first=eye_ranges[k][0])
+            if lit and "light" in passes:
+                buffers[1 - current].use()
+                ctx.disable(moderngl.BLEND)
+                self._textures[f"light{current}"].use(0)
+                taps = geo.blur_taps(opts.blur_taps, blur_per_slice, k, proj.half)
+                padded = np.zeros((MAX_TAPS, 2), dtype="f4")
+                padded[: len(taps)] = taps
+                _set(light_prog, "u_taps", padded)
+                light_vao.render(moderngl.TRIANGLES, vertices=light_ranges[k][1], first=light_ranges[k][0])
+                current = 1 - current
+        ctx.finish()
+        frame_s = time.perf_counter() - start
+
+        raw = np.frombuffer(eye_fbo.read(components=4, dtype="f4"), dtype="f4")
+        rgba = raw.reshape(cam.resolution[1], cam.resolution[0], 4)[::-1]
+        if opts.mode == "transmittance":
+            pixels = np.repeat(1.0 - rgba[..., 3:4], 3, axis=2)
+        else:
+            pixels = rgba[..., :3].copy()
+        eye_vao.release()
+        eye_vbo.release()
+        if lit:
+            light_vao.release()
+            light_vbo.release()
+        return {
+            "pixels": pixels,
+            "frame_s": frame_s,
+            "slice_axis": slicing.h.tolist(),
+            "slice_spacing": slicing.spacing,
+            "compositing": "over (back to front)" if slicing.back_lit else "under (front to back)",
+        }
+
+    def _vertex_buffer(self, triangle_lists):
+        ranges, first = [], 0
+        for tris in triangle_lists:
+            ranges.append((first, len(tris)))
+            first += len(tris)
+        data = np.concatenate([t for t in triangle_lists if len(t)] or [np.zeros((3, 3))])
+        return self.ctx.buffer(data.astype("f4").tobytes()), ranges
+
+
+def _available_memory() -> int | None:
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        return None
+    return None
+
+
+def render(scene, **settings) -> Image:
+    """One frame of ``scene`` (anything :func:`scenes.load` takes) with the given settings."""
+    with Renderer(scene, **settings) as r:
+        return r.render()

@@ -1,0 +1,108 @@
+// Shared by every pass: the box, volume lookup (with the paper's perturbation), the
+// classification lookups, and the phase functions (the same numbers as scenes/phase.py).
+// Conventions (DESIGN.md): world box [-extent/2, extent/2]; volume coordinates tc in [0,1]^3;
+// cos(theta) between the light's propagation direction and the direction toward the eye.
+
+const float PI = 3.14159265358979;
+const float INV_4PI = 0.0795774715459477;
+
+uniform vec3 u_extent;            // box size, world units
+uniform float u_density_scale;    // sigma_t = density_scale * extinction(value)
+
+#ifdef PERTURB
+uniform sampler3D u_noise;        // RGB noise in [0,1], GL_REPEAT (scenes/perturb.py)
+uniform float u_perturb;          // amplitude, fraction of the box
+uniform float u_perturb_frequency;
+#endif
+
+vec3 volume_coord(vec3 world) {
+    vec3 tc = world / u_extent + 0.5;
+#ifdef PERTURB
+    tc += u_perturb * (2.0 * texture(u_noise, tc * u_perturb_frequency).rgb - 1.0);
+#endif
+    return tc;
+}
+
+bool inside_box(vec3 world) {
+    return all(lessThanEqual(abs(world), 0.5 * u_extent * (1.0 + 1e-5)));
+}
+
+// Transfer-function table (scenes.lookup_table): row 0 = (albedo.rgb, extinction),
+// row 1 = (indirect.rgb, surface); knots at v = i/(N-1).
+uniform sampler2D u_table;
+uniform float u_table_size;
+
+vec4 table_row(float v, float row) {
+    float u = (clamp(v, 0.0, 1.0) * (u_table_size - 1.0) + 0.5) / u_table_size;
+    return textureLod(u_table, vec2(u, row), 0.0);
+}
+
+#ifdef CLASSIFY_POST
+uniform sampler3D u_scalar;
+// (albedo.rgb, extinction) at volume coordinate tc
+vec4 eye_properties(vec3 tc) { return table_row(texture(u_scalar, tc).r, 0.25); }
+// (indirect.rgb, extinction)
+vec4 light_properties(vec3 tc) {
+    float v = texture(u_scalar, tc).r;
+    return vec4(table_row(v, 0.75).rgb, table_row(v, 0.25).a);
+}
+float surface_weight(vec3 tc) { return table_row(texture(u_scalar, tc).r, 0.75).a; }
+#else
+uniform sampler3D u_eye_properties;    // classified voxels: (albedo.rgb, extinction)
+uniform sampler3D u_light_properties;  // classified voxels: (indirect.rgb, extinction)
+vec4 eye_properties(vec3 tc) { return texture(u_eye_properties, tc); }
+vec4 light_properties(vec3 tc) { return texture(u_light_properties, tc); }
+#endif
+
+// Phase functions, normalised over the sphere (1/sr).
+uniform int u_phase_type;         // 0 isotropic, 1 Henyey-Greenstein, 2 Rayleigh, 3 tabulated
+uniform float u_phase_g;
+uniform sampler2D u_phase_table;  // tabulated: normalised p at cos = -1 .. 1, evenly spaced
+uniform float u_phase_table_size;
+
+float phase(float cos_theta) {
+    if (u_phase_type == 1) {
+        float g = u_phase_g;
+        float denom = 1.0 + g * g - 2.0 * g * cos_theta;
+        return INV_4PI * (1.0 - g * g) / (denom * sqrt(denom));
+    }
+    if (u_phase_type == 2) {
+        return 3.0 / (16.0 * PI) * (1.0 + cos_theta * cos_theta);
+    }
+    if (u_phase_type == 3) {
+        float u = ((clamp(cos_theta, -1.0, 1.0) * 0.5 + 0.5) * (u_phase_table_size - 1.0) + 0.5)
+                  / u_phase_table_size;
+        return textureLod(u_phase_table, vec2(u, 0.5), 0.0).r;
+    }
+    return INV_4PI;
+}
+
+// The light: directional (direction of propagation, irradiance) or point (position, intensity).
+uniform bool u_point_light;
+uniform vec3 u_light_direction;
+uniform vec3 u_light_position;
+uniform vec3 u_light_power;       // irradiance (directional) or intensity W/sr (point)
+
+vec3 light_direction_at(vec3 world) {
+    return u_point_light ? normalize(world - u_light_position) : u_light_direction;
+}
+
+vec3 light_irradiance_at(vec3 world) {
+    if (u_point_light) {
+        vec3 r = world - u_light_position;
+        return u_light_power / dot(r, r);
+    }
+    return u_light_power;
+}
+
+// Slicing: slice axis h, plane spacing d, and the opacity model.
+uniform vec3 u_slice_axis;
+uniform float u_slice_spacing;
+uniform bool u_physical_opacity;  // true: distance travelled between slices, d / |cos|
+
+float travelled(vec3 direction) {
+    return u_physical_opacity ? u_slice_spacing / abs(dot(direction, u_slice_axis))
+                              : u_slice_spacing;
+}
+
+uniform mat4 u_light_matrix;      // world -> light-buffer clip coordinates

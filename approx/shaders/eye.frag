@@ -1,0 +1,65 @@
+// Observer update (Kniss et al. 2003, pass 1): the slice's contribution to the eye buffer,
+//   alpha_eye * albedo * E * (p(theta) T_direct + T_indirect / 4pi) * ((1 - S) + S f_s),
+// premultiplied; the blend state composites it front to back ("under") or back to front
+// ("over"). The light buffer holds (T_indirect.rgb, T_direct) for this slice.
+in vec3 v_world;
+out vec4 f_color;
+
+uniform bool u_orthographic;
+uniform vec3 u_eye;               // perspective: eye position
+uniform vec3 u_forward;           // orthographic: view direction
+uniform sampler2D u_light_buffer;
+uniform bool u_use_phase;
+
+#ifdef SURFACE
+uniform sampler3D u_surface;      // (gradient of the scalar, world units; S for pre)
+uniform vec4 u_blinn_phong;       // ambient, diffuse, specular, shininess
+
+float blinn_phong(vec3 gradient, vec3 to_light, vec3 to_eye) {
+    float m = length(gradient);
+    if (m < 1e-6) return 1.0;     // no normal in uniform regions: unshaded
+    vec3 n = -gradient / m;
+    if (dot(n, to_eye) < 0.0) n = -n;
+    vec3 half_vector = normalize(to_light + to_eye);
+    return u_blinn_phong.x + u_blinn_phong.y * max(dot(n, to_light), 0.0)
+         + u_blinn_phong.z * pow(max(dot(n, half_vector), 0.0), u_blinn_phong.w);
+}
+#endif
+
+void main() {
+    if (!inside_box(v_world)) discard;
+    vec3 tc = volume_coord(v_world);
+    vec3 ray = u_orthographic ? u_forward : normalize(v_world - u_eye);
+    vec4 props = eye_properties(tc);                 // (albedo.rgb, extinction)
+    float alpha = 1.0 - exp(-u_density_scale * props.a * travelled(ray));
+#if MODE == MODE_TRANSMITTANCE
+    f_color = vec4(0.0, 0.0, 0.0, alpha);
+#else
+    vec3 to_light = -light_direction_at(v_world);
+    vec3 radiance = light_irradiance_at(v_world);
+#if MODE != MODE_UNLIT
+    vec4 clip = u_light_matrix * vec4(v_world, 1.0);
+    vec4 light = texture(u_light_buffer, clip.xy / clip.w * 0.5 + 0.5);
+    float direct_phase = u_use_phase ? phase(dot(-to_light, -ray)) : INV_4PI;
+    float transport = 0.0;
+    vec3 indirect = vec3(0.0);
+#if MODE == MODE_FULL || MODE == MODE_DIRECT
+    transport = direct_phase * light.a;
+#endif
+#if MODE == MODE_FULL || MODE == MODE_INDIRECT
+    indirect = light.rgb * INV_4PI;
+#endif
+    radiance *= transport + indirect;
+#endif
+#ifdef SURFACE
+    vec4 surface = texture(u_surface, tc);
+#ifdef CLASSIFY_POST
+    float S = surface_weight(tc);
+#else
+    float S = surface.a;
+#endif
+    radiance *= (1.0 - S) + S * blinn_phong(surface.xyz, to_light, -ray);
+#endif
+    f_color = vec4(alpha * props.rgb * radiance, alpha);
+#endif
+}

@@ -1,0 +1,37 @@
+// Light update (Kniss et al. 2003, pass 2): the slice seen from the light, written into the
+// next light buffer (ping-pong). Direct light is attenuated by sigma_t along the light ray;
+// indirect light is the average of perturbed taps of the current buffer (the blur),
+// attenuated by the indirect attenuation tau_i * sigma_t. Texels whose light ray meets this
+// slice outside the box carry the current value forward unchanged.
+in vec3 v_world;
+out vec4 f_light;                  // (T_indirect.rgb, T_direct)
+
+uniform sampler2D u_light_buffer;  // the current buffer (light arriving at this slice)
+uniform vec2 u_taps[MAX_TAPS];     // uv offsets at clip.w = 1
+uniform int u_tap_count;
+uniform float u_indirect_scale;
+
+void main() {
+    ivec2 texel = ivec2(gl_FragCoord.xy);
+    vec4 current = texelFetch(u_light_buffer, texel, 0);
+    if (!inside_box(v_world)) {
+        f_light = current;
+        return;
+    }
+    vec4 props = light_properties(volume_coord(v_world));   // (indirect.rgb, extinction)
+    float sigma_t = u_density_scale * props.a;
+    float dl = travelled(light_direction_at(v_world));
+    float direct = current.a * exp(-sigma_t * dl);
+#if MODE == MODE_FULL || MODE == MODE_INDIRECT
+    vec2 uv = (vec2(texel) + 0.5) / vec2(textureSize(u_light_buffer, 0));
+    float w = (u_light_matrix * vec4(v_world, 1.0)).w;
+    vec3 blurred = vec3(0.0);
+    for (int i = 0; i < u_tap_count; ++i) {
+        blurred += texture(u_light_buffer, uv + u_taps[i] / w).rgb;
+    }
+    blurred /= float(u_tap_count);
+    f_light = vec4(blurred * exp(-u_indirect_scale * props.rgb * sigma_t * dl), direct);
+#else
+    f_light = vec4(current.rgb, direct);
+#endif
+}

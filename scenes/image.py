@@ -1,0 +1,120 @@
+"""Images: linear float32 RGB radiance ``(H, W, 3)``, pixel (0, 0) top-left, plus metadata.
+
+Written as OpenEXR float32 (ZIP) with ``meta`` as a JSON string in the header attribute
+``volumelight``; extra layers (such as the reference's per-pixel standard error
+``stderr``) travel as further channel groups. PNG previews (exposure, tonemap, sRGB
+encoding) are for eyes only and never replace the data.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+META_ATTRIBUTE = "volumelight"
+
+
+@dataclass
+class Image:
+    pixels: np.ndarray                       # (H, W, 3) float32 linear RGB radiance
+    meta: dict = field(default_factory=dict)
+    layers: dict = field(default_factory=dict)  # name -> (H, W, 3) float32
+
+    def __post_init__(self):
+        self.pixels = np.ascontiguousarray(self.pixels, dtype=np.float32)
+        if self.pixels.ndim != 3 or self.pixels.shape[2] != 3:
+            raise ValueError(f"Image pixels must be (H, W, 3), got {self.pixels.shape}")
+        self.layers = {k: np.ascontiguousarray(v, dtype=np.float32) for k, v in self.layers.items()}
+
+    @property
+    def stderr(self) -> np.ndarray | None:
+        """Per-pixel standard error of the mean, where the renderer estimated it."""
+        return self.layers.get("stderr")
+
+    def write_exr(self, path: str | Path) -> Path:
+        """Write atomically (temporary file, then rename); return the path."""
+        import OpenEXR
+
+        path = Path(path)
+        header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage,
+                  META_ATTRIBUTE: json.dumps(self.meta, sort_keys=True, default=_json_default)}
+        channels = {"RGB": self.pixels, **self.layers}
+        with atomic_path(path) as tmp:
+            OpenEXR.File(header, channels).write(str(tmp))
+        return path
+
+    def save_png(self, path: str | Path, exposure: float = 0.0, tonemap: str = "reinhard") -> Path:
+        """An 8-bit sRGB preview: ``2^exposure`` scale, tonemap, sRGB encoding."""
+        import matplotlib.image
+
+        path = Path(path)
+        with atomic_path(path) as tmp:
+            matplotlib.image.imsave(str(tmp), preview(self.pixels, exposure, tonemap), format="png")
+        return path
+
+
+def read_exr(path: str | Path) -> Image:
+    import OpenEXR
+
+    f = OpenEXR.File(str(path))
+    channels = f.channels()
+    if "RGB" not in channels:
+        raise ValueError(f"{path}: no RGB channels")
+    meta_text = f.header().get(META_ATTRIBUTE)
+    meta = json.loads(meta_text) if meta_text else {}
+    layers = {k: np.array(c.pixels, dtype=np.float32) for k, c in channels.items() if k != "RGB"}
+    return Image(np.array(channels["RGB"].pixels, dtype=np.float32), meta, layers)
+
+
+TONEMAPS = {
+    "clip": lambda x: np.clip(x, 0.0, 1.0),
+    "reinhard": lambda x: x / (1.0 + x),
+    # Narkowicz's fit of the ACES filmic curve.
+    "aces": lambda x: np.clip(x * (2.51 * x + 0.03) / (x * (2.43 * x + 0.59) + 0.14), 0.0, 1.0),
+}
+
+
+def preview(pixels: np.ndarray, exposure: float = 0.0, tonemap: str = "reinhard") -> np.ndarray:
+    """Display-encoded RGB in [0, 1]: exposure, tonemap, then the sRGB transfer function."""
+    import colour
+
+    x = np.maximum(np.asarray(pixels, dtype=np.float64), 0.0) * 2.0 ** exposure
+    return np.clip(colour.cctf_encoding(TONEMAPS[tonemap](x), function="sRGB"), 0.0, 1.0)
+
+
+class atomic_path:
+    """``with atomic_path(p) as tmp``: write ``tmp`` (beside ``p``); renamed to ``p`` on success,
+    removed on error or Ctrl-C, so no half-written output is ever left behind."""
+
+    def __init__(self, path: Path):
+        self.path = Path(path)
+
+    def __enter__(self) -> Path:
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        fd, name = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=self.path.suffix,
+                                    dir=self.path.parent)
+        os.close(fd)
+        self.tmp = Path(name)
+        return self.tmp
+
+    def __exit__(self, exc_type, exc, tb):
+        if exc_type is None:
+            os.replace(self.tmp, self.path)
+        else:
+            self.tmp.unlink(missing_ok=True)
+        return False
+
+
+def _json_default(obj):
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, Path):
+        return str(obj)
+    raise TypeError(f"not JSON serialisable: {type(obj).__name__}")

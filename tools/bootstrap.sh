@@ -1,0 +1,40 @@
+#!/usr/bin/env bash
+# System libraries volumelight needs, checked (and installed with apt when running as root):
+#   libLLVM >= 16 for Dr.Jit's LLVM backend (Debian 12's default 15 aborts: "Cannot select fminimum")
+#   Mesa EGL (llvmpipe) for headless OpenGL
+#   --browser: Chromium, for the report's headless-browser test
+set -euo pipefail
+
+want_browser=0
+[[ "${1:-}" == "--browser" ]] && want_browser=1
+
+have_llvm() {
+  local f v
+  for f in /usr/lib/*/libLLVM-*.so* /usr/lib/*/libLLVM.so.* /usr/lib/llvm-*/lib/libLLVM*.so* \
+           /usr/local/lib/libLLVM*.so*; do
+    [[ -e "$f" ]] || continue
+    v=$(basename "$f" | grep -oE '[0-9]+' | head -n1)
+    [[ -n "$v" && "$v" -ge 16 ]] && return 0
+  done
+  return 1
+}
+have_egl() { ldconfig -p 2>/dev/null | grep -q 'libEGL_mesa.so.0' && ldconfig -p | grep -q 'libEGL.so.1'; }
+have_browser() { command -v chromium >/dev/null 2>&1; }
+
+missing=()
+have_llvm || missing+=(libllvm19)
+have_egl || missing+=(libegl1 libegl-mesa0 libgl1-mesa-dri)
+(( want_browser )) && ! have_browser && missing+=(chromium)
+
+(( ${#missing[@]} == 0 )) && exit 0
+
+if [[ $(id -u) -eq 0 ]] && command -v apt-get >/dev/null 2>&1; then
+  echo "bootstrap: installing ${missing[*]} with apt-get" >&2
+  export DEBIAN_FRONTEND=noninteractive
+  apt-get update -qq
+  apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
+  exit 0
+fi
+echo "bootstrap: missing system packages: ${missing[*]}" >&2
+echo "bootstrap: install them with:  sudo apt-get update && sudo apt-get install -y ${missing[*]}" >&2
+exit 1
