@@ -150,6 +150,19 @@ def slice_polygon(extent, h, s) -> np.ndarray:
     return pts[np.argsort(angle)]
 
 
+def expand_polygon(poly: np.ndarray, margin: float) -> np.ndarray:
+    """Push a convex polygon's vertices ``margin`` further from its centroid.
+
+    Proxy polygons are drawn slightly too large and the shaders' exact in-box test decides
+    coverage, so no result depends on the rasteriser's sub-pixel precision at the box's edges.
+    """
+    if len(poly) < 3:
+        return poly
+    centre = poly.mean(axis=0)
+    rel = poly - centre
+    return centre + rel * (1.0 + margin / np.linalg.norm(rel, axis=-1, keepdims=True))
+
+
 def fan_triangles(poly: np.ndarray) -> np.ndarray:
     """A convex polygon as a triangle list (n − 2 triangles, 3 vertices each)."""
     if len(poly) < 3:

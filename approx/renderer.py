@@ -263,11 +263,15 @@ class Renderer:
 
         # Proxy geometry for every slice: eye polygons and light silhouettes lifted onto the plane.
         eye_tris, light_tris = [], []
+        eye_margin = 1e-3 * float(np.linalg.norm(extent))
+        if lit:
+            silhouette = geo.expand_polygon(proj.silhouette, 4.0 / opts.light_resolution)
         for k in range(opts.slices):
             s = slicing.plane(k)
-            eye_tris.append(geo.fan_triangles(geo.slice_polygon(extent, slicing.h, s)))
+            polygon = geo.slice_polygon(extent, slicing.h, s)
+            eye_tris.append(geo.fan_triangles(geo.expand_polygon(polygon, eye_margin)))
             if lit:
-                light_tris.append(geo.fan_triangles(proj.lift_to_plane(proj.silhouette, slicing.h, s)))
+                light_tris.append(geo.fan_triangles(proj.lift_to_plane(silhouette, slicing.h, s)))
         eye_vbo, eye_ranges = self._vertex_buffer(eye_tris)
         light_vbo, light_ranges = self._vertex_buffer(light_tris) if lit else (None, None)
 

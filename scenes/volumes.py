@@ -37,7 +37,7 @@ def sample_trilinear(grid: np.ndarray, p: np.ndarray) -> np.ndarray:
     p = np.asarray(p, dtype=np.float64)
     shape = grid.shape[:3]
     idx, frac = [], []
-    for axis, n in zip((2, 1, 0), (shape[2], shape[1], shape[0])):
+    for axis, n in zip((0, 1, 2), (shape[2], shape[1], shape[0])):
         c = np.clip(p[..., axis] * n - 0.5, 0.0, n - 1.0)
         i0 = np.minimum(np.floor(c).astype(np.int64), max(n - 2, 0))
         idx.append((i0, np.minimum(i0 + 1, n - 1)))

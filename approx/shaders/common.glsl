@@ -23,8 +23,9 @@ vec3 volume_coord(vec3 world) {
     return tc;
 }
 
+// The exact coverage test: proxy polygons are drawn slightly too large (geometry.expand_polygon).
 bool inside_box(vec3 world) {
-    return all(lessThanEqual(abs(world), 0.5 * u_extent * (1.0 + 1e-5)));
+    return all(lessThanEqual(abs(world), 0.5 * u_extent));
 }
 
 // Transfer-function table (scenes.lookup_table): row 0 = (albedo.rgb, extinction),

@@ -1,0 +1,144 @@
+"""The ``volumelight`` command line.
+
+Bad input (a scene file, a key, a setting) prints one line on stderr naming the file and the
+key or value at fault, and exits with code 2; outputs are written to temporary files and
+renamed, so an error or Ctrl-C never leaves a half-written file.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tomllib
+from pathlib import Path
+
+EXIT_BAD_INPUT = 2
+
+
+def _value(text: str):
+    """A TOML value (``3``, ``0.5``, ``[1, 0, 0]``, ``true``, ``"pre"``), else the bare string."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def _pairs(items, flag):
+    from scenes import SettingsError
+
+    out = {}
+    for item in items or []:
+        if "=" not in item:
+            raise SettingsError(f"expected NAME=VALUE, got {item!r}", flag)
+        name, text = item.split("=", 1)
+        out[name.strip()] = _value(text.strip())
+    return out
+
+
+def _load_scene(args):
+    import scenes
+
+    scene = scenes.load(args.scene)
+    overrides = _pairs(getattr(args, "scene_set", None), "--scene-set")
+    return scene.with_(overrides) if overrides else scene
+
+
+def approx_settings(args) -> dict:
+    """Approx settings from the shared flags (``--slices`` …) and ``--set NAME=VALUE``."""
+    out = {}
+    for name in ("slices", "opacity", "precision"):
+        if getattr(args, name, None) is not None:
+            out[name] = getattr(args, name)
+    out.update(_pairs(getattr(args, "set", None), "--set"))
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# Commands
+
+def cmd_scenes(args):
+    import scenes
+
+    for name, (path, description) in scenes.library().items():
+        print(f"{name:24s} {description}")
+
+
+def cmd_render(args):
+    import approx
+    import reference
+
+    scene = _load_scene(args)
+    out = Path(args.output)
+    if args.renderer == "approx":
+        mode = args.mode or "full"
+        image = approx.render(scene, mode=mode, **approx_settings(args))
+    else:
+        mode = args.mode or "multiple"
+        mode = int(mode) if str(mode).isdigit() else mode
+        image = reference.render(scene, mode=mode, spp=args.spp, seeds=args.seeds, seed=args.seed,
+                                 cache=not args.no_cache, progress=None)
+    image.write_exr(out)
+    png = image.save_png(out.with_suffix(".png"), exposure=args.exposure)
+    print(f"wrote {out}")
+    print(f"wrote {png}")
+    if image.stderr is not None:
+        print(f"mean per-pixel standard error {float(image.stderr.mean()):.3g} "
+              f"(relative {float(image.stderr.mean() / max(image.pixels.mean(), 1e-12)):.2%})")
+
+
+def _add_approx_flags(p):
+    p.add_argument("--slices", type=int, help="approx: slices across the volume")
+    p.add_argument("--opacity", choices=["physical", "paper"], help="approx: opacity model")
+    p.add_argument("--precision", choices=["f32", "f16"], help="approx: buffer precision")
+    p.add_argument("--set", action="append", metavar="NAME=VALUE",
+                   help="approx: any other setting, e.g. --set blur_radius=0.3 (repeatable)")
+
+
+def _add_scene_flags(p):
+    p.add_argument("scene", help="built-in scene name, or a .toml scene file")
+    p.add_argument("--scene-set", action="append", metavar="KEY=VALUE",
+                   help="override a scene key, e.g. --scene-set medium.density_scale=4")
+
+
+def parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="volumelight", description=__doc__.splitlines()[0])
+    sub = ap.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("scenes", help="list the built-in scenes")
+    p.set_defaults(func=cmd_scenes)
+
+    p = sub.add_parser("render", help="render a scene to EXR (and a PNG preview)")
+    _add_scene_flags(p)
+    p.add_argument("--renderer", choices=["approx", "reference"], default="approx")
+    p.add_argument("--mode", help="approx: full|direct|indirect|transmittance|unlit; "
+                   "reference: transmittance|single|multiple|N (scattering order)")
+    _add_approx_flags(p)
+    p.add_argument("--spp", type=int, help="reference: samples per pixel (total over seeds)")
+    p.add_argument("--seeds", type=int, help="reference: independent renders for the noise estimate")
+    p.add_argument("--seed", type=int, default=0, help="reference: base seed")
+    p.add_argument("--no-cache", action="store_true", help="reference: bypass the render cache")
+    p.add_argument("--exposure", type=float, default=0.0, help="PNG preview exposure (stops)")
+    p.add_argument("-o", "--output", required=True, help="output .exr")
+    p.set_defaults(func=cmd_render)
+    return ap
+
+
+def main(argv=None) -> int:
+    from scenes import SceneError, SettingsError
+
+    import approx
+
+    args = parser().parse_args(argv)
+    try:
+        args.func(args)
+    except (SceneError, SettingsError, approx.UnsupportedGeometry, approx.GLUnavailable) as err:
+        print(f"volumelight: {err}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print("volumelight: interrupted; no output written", file=sys.stderr)
+        return 130
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,196 @@
+"""An independent numpy implementation of the discrete half-angle slicing algorithm.
+
+It shares with the GLSL renderer only the *definitions* of the discretisation — the slice
+axis and spacing (DESIGN.md), where the light buffer is placed (``light_projection``'s
+matrix: a parameter, not part of the model) — and the shared vocabulary (classification,
+phase functions, trilinear sampling). Everything else is recomputed here per pixel and per
+texel from first principles: eye rays from the camera parameters, ray–plane intersections,
+the light-buffer texel ↔ plane mapping, bilinear light-buffer lookups, the blur's Vogel taps,
+opacities, and compositing. Tiny volumes and images only.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from approx.geometry import light_projection, Slicing
+from scenes.perturb import displace
+from scenes.transfer import classify_values
+from scenes.volumes import sample_trilinear
+
+INV_4PI = 1.0 / (4.0 * math.pi)
+GOLDEN = math.pi * (3.0 - math.sqrt(5.0))
+
+
+def _unit(v):
+    v = np.asarray(v, dtype=np.float64)
+    return v / np.linalg.norm(v, axis=-1, keepdims=True)
+
+
+def eye_rays(camera):
+    """Ray origins and directions (H, W, 3) through pixel centres; row 0 is the top."""
+    w, h = camera.resolution
+    f = _unit(np.subtract(camera.target, camera.origin))
+    r = _unit(np.cross(f, camera.up))
+    u = np.cross(r, f)
+    x = ((np.arange(w) + 0.5) / w) * 2 - 1
+    y = 1 - ((np.arange(h) + 0.5) / h) * 2
+    X, Y = np.meshgrid(x, y)
+    aspect = w / h
+    eye = np.asarray(camera.origin, dtype=np.float64)
+    if camera.type == "perspective":
+        t = math.tan(math.radians(camera.fov) / 2)
+        d = f + (X * t * aspect)[..., None] * r + (Y * t)[..., None] * u
+        return np.broadcast_to(eye, d.shape), _unit(d)
+    o = eye + (X * camera.height * aspect / 2)[..., None] * r + (Y * camera.height / 2)[..., None] * u
+    return o, np.broadcast_to(f, o.shape)
+
+
+def bilinear(buffer, uv):
+    """GL_LINEAR + CLAMP_TO_EDGE lookup of ``buffer[row, col, c]`` (row 0 = v near 0)."""
+    n = buffer.shape[0]
+    cx = np.clip(uv[..., 0] * n - 0.5, 0, n - 1)
+    cy = np.clip(uv[..., 1] * n - 0.5, 0, n - 1)
+    x0 = np.minimum(np.floor(cx).astype(int), n - 2)
+    y0 = np.minimum(np.floor(cy).astype(int), n - 2)
+    fx, fy = (cx - x0)[..., None], (cy - y0)[..., None]
+    return ((buffer[y0, x0] * (1 - fx) + buffer[y0, x0 + 1] * fx) * (1 - fy)
+            + (buffer[y0 + 1, x0] * (1 - fx) + buffer[y0 + 1, x0 + 1] * fx) * fy)
+
+
+def render(scene, mode="full", slices=8, opacity="physical", light_resolution=16, blur_taps=4,
+           blur_radius=0.25, indirect_scale=1.0, phase=True, classification=None, perturb=0.0,
+           perturb_frequency=4.0, perturb_seed=0, half_angle="auto"):
+    extent = np.asarray(scene.volume.extent, dtype=np.float64)
+    half_extent = 0.5 * extent
+    values = scene.values
+    classification = classification or scene.transfer.classification
+    grids = classify_values(values, scene.transfer, 1.0)  # extinction, unscaled
+    density = scene.medium.density_scale
+    phase_fn = scene.medium.phase
+    light = scene.light
+
+    def volume_coord(world):
+        tc = world / extent + 0.5
+        return displace(tc, perturb, perturb_frequency, perturb_seed) if perturb > 0 else tc
+
+    def properties(tc):
+        """(albedo (…, 3), extinction, indirect (…, 3)) at volume coordinates."""
+        if classification == "pre":
+            return (sample_trilinear(grids.albedo, tc), sample_trilinear(grids.sigma_t, tc),
+                    sample_trilinear(grids.indirect, tc))
+        props = scene.transfer.evaluate(sample_trilinear(values, tc))
+        return props["albedo"], props["extinction"], props["indirect"]
+
+    def inside(world):
+        return np.all(np.abs(world) <= half_extent, axis=-1)
+
+    def light_dir(world):
+        if light.type == "directional":
+            return np.broadcast_to(_unit(light.direction), world.shape)
+        return _unit(world - np.asarray(light.position))
+
+    def irradiance(world):
+        if light.type == "directional":
+            return np.broadcast_to(np.asarray(light.irradiance, float), world.shape)
+        r = world - np.asarray(light.position)
+        return np.asarray(light.intensity, float) / np.sum(r * r, axis=-1, keepdims=True)
+
+    # Slice axis and spacing: the definitions of DESIGN.md.
+    cam = scene.camera
+    centre_view = _unit(np.subtract(cam.target, cam.origin)) if cam.type == "orthographic" \
+        else _unit(-np.asarray(cam.origin, dtype=float))
+    lit = mode not in ("transmittance", "unlit")
+    lc = _unit(light.direction) if light.type == "directional" else _unit(-np.asarray(light.position, float))
+    back = lit and (float(centre_view @ lc) < 0 if half_angle == "auto" else half_angle == "back")
+    h = centre_view if not lit else _unit(lc - centre_view if back else lc + centre_view)
+    corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * half_extent
+    s_min, s_max = (corners @ h).min(), (corners @ h).max()
+    d = (s_max - s_min) / slices
+
+    origins, dirs = eye_rays(cam)
+    H, W = cam.resolution[1], cam.resolution[0]
+    colour = np.zeros((H, W, 3))
+    alpha_acc = np.zeros((H, W))
+
+    n = light_resolution
+    if lit:
+        proj = light_projection(light, extent, Slicing(h, back, s_min, d, slices),
+                                blur_radius / math.sqrt(slices), n)
+        m = proj.matrix
+        buffer = np.ones((n, n, 4))  # (T_i.rgb, T_d), row = texel y
+        ty, tx = np.meshgrid((np.arange(n) + 0.5) / n * 2 - 1, (np.arange(n) + 0.5) / n * 2 - 1,
+                             indexing="ij")
+
+    for k in range(slices):
+        s = s_min + (k + 0.5) * d
+        # ---- observer update
+        cos_v = dirs @ h
+        t = (s - np.sum(origins * h, axis=-1)) / cos_v
+        p = origins + t[..., None] * dirs
+        ok = inside(p) & (t > 0)
+        tc = volume_coord(p)
+        albedo, ext, _ = properties(tc)
+        sigma_t = density * ext
+        ds = d / np.abs(cos_v) if opacity == "physical" else d
+        alpha = 1 - np.exp(-sigma_t * ds)
+        if mode == "transmittance":
+            c = np.zeros((H, W, 3))
+        else:
+            E = irradiance(p)
+            if mode == "unlit":
+                c = alpha[..., None] * albedo * E
+            else:
+                clip = np.c_[p.reshape(-1, 3), np.ones(H * W)] @ m.T
+                uv = (clip[:, :2] / clip[:, 3:4]) * 0.5 + 0.5
+                lb = bilinear(buffer, uv).reshape(H, W, 4)
+                cos_theta = np.sum(light_dir(p) * -dirs, axis=-1)
+                pv = phase_fn(cos_theta) if phase else np.full((H, W), INV_4PI)
+                transport = np.zeros((H, W, 3))
+                if mode in ("full", "direct"):
+                    transport += (pv * lb[..., 3])[..., None]
+                if mode in ("full", "indirect"):
+                    transport += lb[..., :3] * INV_4PI
+                c = alpha[..., None] * albedo * E * transport
+        c[~ok], alpha[~ok] = 0, 0
+        if back:   # over: src + dst (1 − src.a)
+            colour = c + colour * (1 - alpha[..., None])
+            alpha_acc = alpha + alpha_acc * (1 - alpha)
+        else:      # under: src (1 − dst.a) + dst
+            colour = colour + c * (1 - alpha_acc[..., None])
+            alpha_acc = alpha_acc + alpha * (1 - alpha_acc)
+        if not lit:
+            continue
+        # ---- light update: each texel's light ray meets plane k where (M0 − x M3)·X = 0 etc.
+        A = np.zeros((n, n, 3, 3))
+        b = np.zeros((n, n, 3))
+        A[..., 0, :] = m[0, :3] - tx[..., None] * m[3, :3]
+        b[..., 0] = -(m[0, 3] - tx * m[3, 3])
+        A[..., 1, :] = m[1, :3] - ty[..., None] * m[3, :3]
+        b[..., 1] = -(m[1, 3] - ty * m[3, 3])
+        A[..., 2, :] = h
+        b[..., 2] = s
+        q = np.linalg.solve(A, b[..., None])[..., 0]
+        upd = inside(q)
+        _, ext, indirect = properties(volume_coord(q))
+        sigma_t = density * ext
+        dl = d / np.sum(light_dir(q) * h, axis=-1) if opacity == "physical" else d
+        new = buffer.copy()
+        new[..., 3] = buffer[..., 3] * np.exp(-sigma_t * dl)
+        if mode in ("full", "indirect"):
+            w = (np.c_[q.reshape(-1, 3), np.ones(n * n)] @ m[3]).reshape(n, n)
+            i = np.arange(blur_taps)
+            r = blur_radius / math.sqrt(slices) * np.sqrt((i + 0.5) / blur_taps)
+            phi = i * GOLDEN + k * GOLDEN * 0.5
+            offsets = 0.5 * np.stack([r * np.cos(phi), r * np.sin(phi)], 1) / proj.half
+            uv0 = np.stack([(tx + 1) / 2, (ty + 1) / 2], -1)
+            blurred = sum(bilinear(buffer, uv0 + off / w[..., None])[..., :3] for off in offsets)
+            blurred /= blur_taps
+            new[..., :3] = blurred * np.exp(-indirect_scale * indirect * (sigma_t * dl)[..., None])
+        buffer = np.where(upd[..., None], new, buffer)
+
+    if mode == "transmittance":
+        return np.repeat((1 - alpha_acc)[..., None], 3, axis=2)
+    return colour
