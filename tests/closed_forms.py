@@ -1,0 +1,68 @@
+"""Closed forms and numerical oracles for homogeneous and gridded media (FIELD-NOTES.md)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from scenes.volumes import sample_trilinear
+
+
+def cube_side_lit_rows(sigma_t, albedo, phase_value, irradiance, y_edges):
+    """Cube [−1,1]³, light along −y, orthographic view along −z: single scattering averaged
+    over each pixel row [y0, y1] (box filter); rows outside the cube count only their overlap.
+
+    L(y) = ϖ p E e^{−σt(1−y)} (1 − e^{−2σt}).
+    """
+    out = []
+    for y0, y1 in y_edges:
+        a, b = max(y0, -1.0), min(y1, 1.0)
+        if b <= a:
+            out.append(0.0)
+            continue
+        integral = (math.exp(-sigma_t * (1 - b)) - math.exp(-sigma_t * (1 - a))) / sigma_t
+        out.append(albedo * phase_value * irradiance * (1 - math.exp(-2 * sigma_t)) * integral / (y1 - y0))
+    return np.array(out)
+
+
+def cube_side_lit_point(sigma_t, albedo, phase_value, irradiance, y):
+    """The same, point-sampled at height ``y`` (zero outside the cube)."""
+    y = np.asarray(y, dtype=float)
+    L = albedo * phase_value * irradiance * np.exp(-sigma_t * (1 - y)) * (1 - math.exp(-2 * sigma_t))
+    return np.where(np.abs(y) <= 1.0, L, 0.0)
+
+
+def pixel_edges(height_world, rows):
+    """(y0, y1) of each orthographic pixel row, top row first."""
+    top = height_world / 2
+    step = height_world / rows
+    return [(top - (j + 1) * step, top - j * step) for j in range(rows)]
+
+
+def optical_depth(sigma_t_grid, extent, x, y, steps=512):
+    """τ along +z through the box at world (x, y): midpoint rule on the trilinear field."""
+    ext = np.asarray(extent, dtype=float)
+    z = (np.arange(steps) + 0.5) / steps  # volume coordinate
+    xs = np.broadcast_to(np.asarray(x, float)[..., None], np.shape(x) + (steps,))
+    ys = np.broadcast_to(np.asarray(y, float)[..., None], np.shape(y) + (steps,))
+    p = np.stack([xs / ext[0] + 0.5, ys / ext[1] + 0.5, np.broadcast_to(z, xs.shape)], -1)
+    inside = (np.abs(xs) <= ext[0] / 2) & (np.abs(ys) <= ext[1] / 2)
+    sigma = sample_trilinear(sigma_t_grid, p) * inside
+    return sigma.sum(-1) * ext[2] / steps
+
+
+def orthographic_subpixels(height_world, width_px, height_px, n):
+    """World (x, y) of n×n sub-pixel samples: arrays (H, W, n*n) for an orthographic camera at
+    +z looking down −z, centred on the origin."""
+    w_world = height_world * width_px / height_px
+    sx = (np.arange(width_px * n) + 0.5) / (width_px * n) * w_world - w_world / 2
+    sy = height_world / 2 - (np.arange(height_px * n) + 0.5) / (height_px * n) * height_world
+    X, Y = np.meshgrid(sx, sy)
+    X = X.reshape(height_px, n, width_px, n).transpose(0, 2, 1, 3).reshape(height_px, width_px, n * n)
+    Y = Y.reshape(height_px, n, width_px, n).transpose(0, 2, 1, 3).reshape(height_px, width_px, n * n)
+    return X, Y
+
+
+def hg(g, cos_theta):
+    return (1 - g * g) / (4 * math.pi * (1 + g * g - 2 * g * cos_theta) ** 1.5)

@@ -1,0 +1,14 @@
+"""Test set-up: a private reference cache, and the shared datasets found as the README says."""
+
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(Path(__file__).parent))
+
+os.environ.setdefault("VOLUMELIGHT_CACHE", tempfile.mkdtemp(prefix="volumelight-test-cache-"))
+_shared = ROOT.parent / "shared" / "datasets"
+if "VOLUMELIGHT_DATA" not in os.environ and (_shared / "README.md").is_file():
+    os.environ["VOLUMELIGHT_DATA"] = str(_shared)
