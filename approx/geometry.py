@@ -80,10 +80,19 @@ def view_direction(camera, center=np.zeros(3)) -> np.ndarray:
     return normalize(center - np.asarray(camera.origin, dtype=np.float64))
 
 
+POINT_LIGHT_INSIDE = ("the point light is inside or too close to the volume: half-angle slicing "
+                      "cannot sweep every light ray front to back (render this scene with the "
+                      "reference only)")
+
+
 def light_direction(light, center=np.zeros(3)) -> np.ndarray:
+    """The light's direction of propagation at the volume's centre."""
     if light.type == "directional":
         return normalize(light.direction)
-    return normalize(center - np.asarray(light.position, dtype=np.float64))
+    rel = center - np.asarray(light.position, dtype=np.float64)
+    if np.linalg.norm(rel) < 1e-9:
+        raise UnsupportedGeometry(POINT_LIGHT_INSIDE)
+    return normalize(rel)
 
 
 # --------------------------------------------------------------------------------------------
@@ -237,9 +246,7 @@ def light_projection(light, extent, slicing: Slicing, margin_world: float, resol
         rel = corners - point
         w = rel @ axis
         if (rel @ slicing.h <= 1e-6 * np.linalg.norm(rel, axis=1)).any() or (w <= 1e-6).any():
-            raise UnsupportedGeometry(
-                "the point light is inside or too close to the volume: half-angle slicing cannot "
-                "sweep every light ray front to back (render this scene with the reference only)")
+            raise UnsupportedGeometry(POINT_LIGHT_INSIDE)
         a, b = (rel @ e1) / w, (rel @ e2) / w
         margin_world = margin_world / float(w.min())
     ca, cb = 0.5 * (a.max() + a.min()), 0.5 * (b.max() + b.min())

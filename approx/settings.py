@@ -49,7 +49,7 @@ class Settings:
     half_angle: str = "auto"
     #: volume perturbation amplitude, as a fraction of the box (0 = off)
     perturb: float = 0.0
-    perturb_frequency: float = 4.0
+    perturb_frequency: float = 1.0
     perturb_seed: int = 0
 
     def replace(self, **changes) -> "Settings":

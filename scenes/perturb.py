@@ -1,7 +1,7 @@
 """The paper's volume perturbation (Kniss et al. 2003, "Volume Perturbation"), defined once.
 
-A seeded, periodic RGB noise texture N (``size``³ texels, values in [0, 1], trilinear with
-repeat wrap) displaces every volume lookup: the field is read at
+A seeded, periodic RGB noise texture N (8³ texels, values in [0, 1], trilinear with repeat
+wrap; ``frequency`` periods across the box) displaces every volume lookup: the field is read at
 
     p' = p + amplitude · (2 N(frequency · p) − 1),    p ∈ [0, 1]³ volume coordinates,
 
@@ -15,7 +15,7 @@ import numpy as np
 
 from .volumes import voxel_centres, sample_trilinear
 
-NOISE_SIZE = 32
+NOISE_SIZE = 8
 
 
 def noise_texture(seed: int, size: int = NOISE_SIZE) -> np.ndarray:
@@ -46,7 +46,7 @@ def displace(p: np.ndarray, amplitude: float, frequency: float, seed: int) -> np
     return p + amplitude * (2.0 * noise - 1.0)
 
 
-def bake(scene, amplitude: float, frequency: float = 4.0, seed: int = 0, supersample: int = 2):
+def bake(scene, amplitude: float, frequency: float = 1.0, seed: int = 0, supersample: int = 2):
     """The scene with its scalar field replaced by the perturbed field, sampled at
     ``supersample``× finer voxel centres (so the reference renders what the approximation
     displaces on the fly)."""

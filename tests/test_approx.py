@@ -1,0 +1,283 @@
+"""The GLSL renderer: against an independent numpy oracle, and against closed forms."""
+
+import math
+
+import numpy as np
+import pytest
+
+import approx
+import kniss_numpy
+import scenes
+from closed_forms import cube_side_lit_point, hg, optical_depth
+from scenes import SettingsError
+from scenes.perturb import bake
+
+RNG_VOLUME = np.random.default_rng(3).random((5, 6, 7)).astype(np.float32)
+TINY = {
+    "name": "tiny",
+    "volume": {"source": RNG_VOLUME, "extent": [1.6, 1.2, 1.4], "normalize": "none"},
+    "transfer": {"points": [
+        {"value": 0.0, "extinction": 0.2, "albedo": [0.9, 0.6, 0.3], "indirect": [0.2, 0.4, 0.6]},
+        {"value": 0.6, "extinction": 2.5, "albedo": [0.3, 0.9, 0.5], "indirect": [0.1, 0.2, 0.3]},
+        {"value": 1.0, "extinction": 1.0, "albedo": [0.5, 0.8, 0.9], "indirect": [0.5, 0.3, 0.1]}]},
+    "medium": {"density_scale": 1.5, "phase": {"type": "hg", "g": 0.4}},
+    "light": {"type": "directional", "direction": [-0.4, -1.0, -0.3], "irradiance": [2, 3, 4]},
+    "camera": {"type": "perspective", "origin": [0.7, 0.9, 3.1], "target": [0.05, -0.02, 0],
+               "fov": 38.0, "resolution": [13, 11]},
+}
+VARIANTS = {
+    "perspective": {},
+    "orthographic": {"camera": {"type": "orthographic", "origin": [0.7, 0.9, 3.1],
+                                "target": [0.05, -0.02, 0], "height": 2.3, "resolution": [13, 11]}},
+    "point-light": {"light": {"type": "point", "position": [-1.5, 2.5, 1.8], "intensity": [20, 30, 40]}},
+    "back-lit": {"light": {"type": "directional", "direction": [-1.0, 0.2, 0.3], "irradiance": [2, 3, 4]}},
+    "rayleigh": {"medium": {"density_scale": 1.5, "phase": {"type": "rayleigh"}}},
+    "tabulated": {"medium": {"density_scale": 1.5, "phase": {"type": "tabulated",
+                                                             "values": [0.2, 0.5, 1, 3, 9]}}},
+}
+SETTINGS = {
+    "full": dict(mode="full"),
+    "direct": dict(mode="direct"),
+    "indirect-post": dict(mode="indirect", classification="post"),
+    "transmittance": dict(mode="transmittance"),
+    "unlit": dict(mode="unlit"),
+    "paper-opacity": dict(mode="full", opacity="paper", indirect_scale=2.0, phase=False),
+    "perturbed": dict(mode="full", perturb=0.05, perturb_frequency=3.0, perturb_seed=2),
+}
+
+
+@pytest.mark.parametrize("variant", VARIANTS)
+@pytest.mark.parametrize("setting", SETTINGS)
+def test_glsl_matches_the_numpy_slicing_oracle(variant, setting):
+    """The shader does what the paper says: the same discrete algorithm, to float32 precision."""
+    scene = scenes.load(TINY).with_(VARIANTS[variant])
+    kw = dict(SETTINGS[setting], slices=9, light_resolution=16, blur_taps=5, blur_radius=0.3)
+    glsl = approx.render(scene, **kw).pixels
+    oracle = kniss_numpy.render(scene, **kw)
+    assert oracle.max() > 0.01
+    # float32 arithmetic over 9 slices and a few exp() calls: ~1e-6 of the largest value.
+    assert np.abs(glsl - oracle).max() <= 2e-5 * np.abs(oracle).max()
+
+
+def test_post_classification_differs_from_pre_as_the_oracle_says():
+    scene = scenes.load(TINY)
+    pre = approx.render(scene, mode="direct", slices=9, light_resolution=16)
+    post = approx.render(scene, mode="direct", slices=9, light_resolution=16, classification="post")
+    assert np.abs(pre.pixels - post.pixels).max() > 1e-3
+    assert post.meta["classification"] == "post"
+
+
+def homogeneous(shape="procedural:constant", density=1.0, albedo=0.8, light=None, camera=None,
+                phase=None, extent=(2.0, 2.0, 2.0), **volume):
+    return scenes.load({
+        "name": "h",
+        "volume": {"source": shape, "resolution": volume.pop("resolution", 4), "extent": list(extent),
+                   **volume},
+        "transfer": {"points": [{"value": 0.0, "extinction": 0.0, "albedo": albedo},
+                                {"value": 1.0, "extinction": 1.0, "albedo": albedo}]},
+        "medium": {"density_scale": density, "phase": phase or {"type": "isotropic"}},
+        "light": light or {"type": "directional", "direction": [0, -1, 0], "irradiance": 3.0},
+        "camera": camera or {"type": "orthographic", "origin": [0, 0, 4], "target": [0, 0, 0],
+                             "height": 2.5, "resolution": [40, 40]},
+    })
+
+
+def test_transmittance_of_a_homogeneous_box_is_beer_lambert():
+    scene = homogeneous(density=0.8)
+    image = approx.render(scene, mode="transmittance", slices=64)
+    inside = image.pixels[4:36, 4:36]
+    assert np.allclose(inside, math.exp(-0.8 * 2.0), rtol=0.002)
+    assert np.all(image.pixels[:3] == 1.0)
+
+
+def _errors_over_slices(scene, exact, mask, slices=(32, 64, 128, 256, 512), **kw):
+    errors = []
+    for n in slices:
+        img = approx.render(scene, mode="direct", slices=n, **kw).pixels[..., 0]
+        errors.append(float(np.mean(np.abs(img[mask] - exact[mask])) / np.mean(exact[mask])))
+    return errors
+
+
+def assert_converges(errors, finest=0.01):
+    # Each doubling of the slices must cut the error (first-order scheme: about in half).
+    assert all(b < 0.8 * a for a, b in zip(errors, errors[1:])), errors
+    assert errors[-1] <= finest, errors
+
+
+def test_direct_mode_converges_to_the_cube_lit_at_90_degrees():
+    scene = scenes.load("cube-side-lit").with_({"camera.resolution": [48, 48]})
+    y = 1.2 - (np.arange(48) + 0.5) * 2.4 / 48                 # pixel-centre heights
+    exact = np.repeat(cube_side_lit_point(1.0, 0.8, 1 / (4 * math.pi), 3.0, y)[:, None], 48, 1)
+    mask = np.zeros((48, 48), bool)
+    mask[6:42, 6:42] = True
+    assert_converges(_errors_over_slices(scene, exact, mask))
+
+
+def _sphere(light_direction, g=0.5):
+    return homogeneous("procedural:sphere", density=1.5, albedo=0.9, resolution=32, radius=0.8,
+                       phase={"type": "hg", "g": g},
+                       light={"type": "directional", "direction": light_direction, "irradiance": 2.0},
+                       camera={"type": "orthographic", "origin": [0, 0, 4], "target": [0, 0, 0],
+                               "height": 2.2, "resolution": [32, 32]})
+
+
+def _tau_at_pixel_centres(scene, n=32, height=2.2):
+    c = (np.arange(n) + 0.5) / n * height - height / 2
+    X, Y = np.meshgrid(c, -c)
+    return optical_depth(scene.optical().sigma_t, scene.volume.extent, X, Y, 1024)
+
+
+def test_direct_mode_converges_for_the_back_lit_sphere():
+    """L = ϖ p(0) E τ e^{−τ} (light along the view axis, toward the eye)."""
+    scene = _sphere([0, 0, 1])
+    tau = _tau_at_pixel_centres(scene)
+    exact = 0.9 * hg(0.5, 1.0) * 2.0 * tau * np.exp(-tau)
+    assert_converges(_errors_over_slices(scene, exact, tau > 0.3))
+
+
+def test_direct_mode_converges_for_the_front_lit_sphere():
+    """L = ϖ p(π) E (1 − e^{−2τ}) / 2 (light along the view axis, away from the eye)."""
+    scene = _sphere([0, 0, -1])
+    tau = _tau_at_pixel_centres(scene)
+    exact = 0.9 * hg(0.5, -1.0) * 2.0 * (1 - np.exp(-2 * tau)) / 2
+    assert_converges(_errors_over_slices(scene, exact, tau > 0.3))
+
+
+def test_front_and_back_lit_paths_agree_on_a_flip_symmetric_configuration():
+    """A thin slab (each eye ray meets one slice), mirror-symmetric in z, light ⊥ view: the
+    'under' path (h = v + l) and the 'over' path (h = l − v) sample mirrored points with the
+    same light, so the images agree to float32 rounding."""
+    pattern = np.random.default_rng(5).random((1, 24, 24)).astype(np.float32)
+    volume = np.repeat(pattern, 4, axis=0)                 # constant along z
+    scene = scenes.load({**TINY, "volume": {"source": volume, "extent": [2.0, 2.0, 0.02]},
+                         "light": {"type": "directional", "direction": [0, -1, 0], "irradiance": 3.0},
+                         "camera": {"type": "orthographic", "origin": [0, 0, 4], "target": [0, 0, 0],
+                                    "height": 2.2, "resolution": [32, 32]}})
+    front = approx.render(scene, mode="direct", slices=48, half_angle="front")
+    back = approx.render(scene, mode="direct", slices=48, half_angle="back")
+    assert front.meta["compositing"].startswith("under") and back.meta["compositing"].startswith("over")
+    assert front.pixels.max() > 0.01
+    # float32 rounding of mirrored light-buffer coordinates: ~1e-5 of the peak (slicing
+    # differences would be ~1e-2)
+    assert np.abs(front.pixels - back.pixels).max() <= 5e-5 * front.pixels.max()
+
+
+def test_point_light_irradiance_falls_as_one_over_r_squared():
+    """A thin front-lit slab: the centre pixel's radiance × r² is the same at r = 1.5 and 3."""
+    values = []
+    for r in (1.5, 3.0):
+        scene = homogeneous(density=2.0, extent=(2.0, 2.0, 0.02),
+                            light={"type": "point", "position": [0, 0, r], "intensity": 10.0},
+                            camera={"type": "orthographic", "origin": [0, 0, 5], "target": [0, 0, 0],
+                                    "height": 2.2, "resolution": [33, 33]})
+        image = approx.render(scene, mode="direct", slices=64)
+        values.append(float(image.pixels[16, 16, 0]) * r * r)
+    # the slab's half-thickness 0.01 changes 1/r² by < 1.4 % at r = 1.5
+    assert values[0] == pytest.approx(values[1], rel=0.015)
+    assert values[0] > 0
+
+
+def test_renderer_reuses_the_uploaded_volume_across_frames():
+    scene = scenes.load("sphere-thin").with_({"camera.resolution": [24, 24]})
+    with approx.Renderer(scene, slices=32) as r:
+        first = r.render()
+        texture = r._textures["values"]
+        moved = scene.with_({"light.direction": [1.0, -0.2, 0.0], "medium.phase": {"type": "hg", "g": 0.3}})
+        second = r.render(moved, mode="direct")
+        assert r._textures["values"] is texture
+        recoloured = moved.with_({"transfer.points": [
+            {"value": 0.0, "extinction": 0.0, "albedo": 0.5}, {"value": 1.0, "extinction": 2.0, "albedo": 0.5}]})
+        third = r.render(recoloured)
+        assert r._textures["values"] is texture
+    assert np.array_equal(second.pixels, approx.render(moved, slices=32, mode="direct").pixels)
+    assert np.array_equal(third.pixels, approx.render(recoloured, slices=32).pixels)
+    assert not np.array_equal(first.pixels, second.pixels)
+
+
+def test_same_settings_give_bit_identical_images():
+    scene = scenes.load("cloud-procedural").with_({"camera.resolution": [32, 32],
+                                                   "volume.resolution": 32})
+    a = approx.render(scene, slices=64)
+    b = approx.render(scene, slices=64)
+    assert a.pixels.tobytes() == b.pixels.tobytes()
+    assert a.meta["settings"]["slices"] == 64 and "GL" not in a.meta["gl"]["renderer"][:0]
+
+
+def test_float16_buffers_stay_close_to_float32():
+    scene = scenes.load("sphere-thin").with_({"camera.resolution": [32, 32]})
+    f32 = approx.render(scene, slices=128).pixels
+    f16 = approx.render(scene, slices=128, precision="f16").pixels
+    assert np.abs(f16 - f32).mean() <= 0.03 * f32.mean()
+    assert not np.array_equal(f16, f32)
+
+
+def test_perturbation_converges_to_its_baked_grid():
+    """The reference renders the perturbed field through bake(); the baked grid, finer and
+    finer, approaches what the shader displaces on the fly."""
+    scene = scenes.load("sphere-thin").with_({"camera.resolution": [32, 32], "volume.resolution": 32})
+    live = approx.render(scene, mode="transmittance", slices=128, perturb=0.04, perturb_frequency=1.0)
+    plain = approx.render(scene, mode="transmittance", slices=128)
+    moved = np.abs(live.pixels - plain.pixels).mean()
+    assert moved > 0.005
+    gaps = [np.abs(live.pixels - approx.render(bake(scene, 0.04, 1.0, 0, supersample=ss),
+                                               mode="transmittance", slices=128).pixels).mean()
+            for ss in (2, 4)]
+    assert gaps[0] <= 0.15 * moved and gaps[1] <= 0.05 * moved
+
+
+@pytest.mark.parametrize("settings, name", [
+    (dict(slices=0), "slices"),
+    (dict(slices=-3), "slices"),
+    (dict(blur_taps=0), "blur_taps"),
+    (dict(blur_taps=65), "blur_taps"),
+    (dict(mode="shiny"), "mode"),
+    (dict(opacity="alpha"), "opacity"),
+    (dict(precision="f8"), "precision"),
+    (dict(blur_radius=-1.0), "blur_radius"),
+    (dict(colour=1), "colour"),
+])
+def test_bad_settings_give_one_clear_error(settings, name):
+    with pytest.raises(SettingsError) as err:
+        approx.render(scenes.load("sphere-thin"), **settings)
+    assert str(err.value).startswith(f"{name}: ")
+    assert "\n" not in str(err.value)
+
+
+def test_bad_scene_approx_table_names_file_and_key():
+    scene = scenes.load("sphere-thin").with_({"approx": {"slicez": 12}})
+    with pytest.raises(SettingsError) as err:
+        approx.render(scene)
+    assert "sphere-thin.toml: approx.slicez: unknown" in str(err.value)
+
+
+def test_unsupported_configurations_say_why():
+    with pytest.raises(approx.UnsupportedGeometry, match="point light is inside"):
+        approx.render(scenes.load("point-light-inside"), slices=8)
+    env = homogeneous(light={"type": "environment", "radiance": 1.0})
+    with pytest.raises(approx.UnsupportedGeometry, match="environment"):
+        approx.render(env, slices=8)
+    inside = homogeneous(camera={"type": "perspective", "origin": [0, 0, 0.5], "target": [0, 0, -1],
+                                 "fov": 40.0, "resolution": [8, 8]})
+    with pytest.raises(approx.UnsupportedGeometry, match="camera is inside"):
+        approx.render(inside, slices=8)
+
+
+def test_gl_limits_are_named():
+    too_long = scenes.load({**TINY, "volume": {"source": np.ones((1, 1, 2049), np.float32)}})
+    with pytest.raises(approx.GLUnavailable, match="GL_MAX_3D_TEXTURE_SIZE"):
+        approx.render(too_long, slices=4)
+
+
+def test_missing_egl_is_one_clear_line(monkeypatch):
+    import moderngl
+
+    import approx.context as context
+
+    def no_egl(*args, **kwargs):
+        raise Exception("eglGetDisplay failed\nmore detail")
+
+    monkeypatch.setattr(context, "_ctx", None)
+    monkeypatch.setattr(moderngl, "create_standalone_context", no_egl)
+    with pytest.raises(approx.GLUnavailable) as err:
+        context.context()
+    assert "EGL" in str(err.value) and "\n" not in str(err.value)
