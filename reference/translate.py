@@ -13,8 +13,9 @@ import numpy as np
 
 from scenes import OpticalGrids, Scene
 
-# mode -> volpath max_depth (order n uses n + 1 and n)
-MAX_DEPTH = {"transmittance": 1, "single": 2, "multiple": -1}
+# mode -> the volpath max_depth renders it is made of: one depth, or the difference of two
+# renders with the same seeds. Order n (an int) is (n + 1, n).
+DEPTHS = {"transmittance": (1,), "single": (2,), "multiple": (-1,), "higher": (-1, 2)}
 
 
 def phase_dict(phase) -> dict:

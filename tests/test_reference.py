@@ -217,3 +217,15 @@ def test_libllvm_detection_and_the_scalar_fallback():
                          env={"PATH": "/usr/bin:/bin", "HOME": "/tmp"})
     assert run.returncode == 0 and run.stdout.strip() == "scalar_rgb"
     assert run.stderr.count("\n") == 1 and "libLLVM" in run.stderr
+
+
+def test_modes_rendered_together_share_their_depths_and_agree():
+    scene = homogeneous(albedo=0.9, density=2.0).with_({"camera.resolution": [16, 16]})
+    together = reference.render_modes(scene, ["single", "multiple", "higher"], spp=32, seeds=4,
+                                      cache=False)
+    alone = reference.render(scene, "higher", spp=32, seeds=4, cache=False)
+    assert together["higher"].pixels.tobytes() == alone.pixels.tobytes()
+    assert np.allclose(together["single"].pixels + together["higher"].pixels,
+                       together["multiple"].pixels, atol=1e-6)
+    # the difference's noise is that of the per-seed differences, not a sum of the two
+    assert together["higher"].stderr.mean() < (together["single"].stderr + together["multiple"].stderr).mean()
