@@ -1,0 +1,219 @@
+"""Image metrics, each on the library that owns it, each beside the reference's own noise.
+
+Registry :data:`METRICS`: name → :class:`Metric` (what it reads — linear radiance, display
+encoding, Lab, or FLIP's HDR input — and whether lower or higher is better). :func:`compare`
+evaluates all of them over the whole image and over the volume's coverage mask, and
+propagates the reference's per-pixel standard error into each metric by Monte Carlo: the
+*noise floor* is the metric between the reference and the reference re-drawn with its own
+noise — what a perfect renderer would score against this reference. A comparison whose
+noise floor is not well below the measured value is flagged ``noisy``.
+
+Display encoding (PSNR, SSIM): both images × the exposure that puts the reference's 99.5th
+luminance percentile at 1, clipped, sRGB-encoded. CIEDE2000: linear sRGB (same exposure) →
+XYZ → CIELAB (D65), colour-science. FLIP: flip-evaluator, HDR mode, linear input, with an
+exposure range fixed per sweep (:func:`flip_exposure`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+EPS = 1e-2            # relMSE and SMAPE (FIELD-NOTES.md)
+NOISE_DRAWS = 3
+NOISY_FRACTION = 0.25  # flag when the noise floor reaches a quarter of the measured error
+LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
+
+
+@dataclass(frozen=True)
+class Metric:
+    name: str
+    space: str                 # "linear" | "display" | "lab" | "flip"
+    better: str                # "lower" | "higher"
+    fn: Callable               # (test, ref, mask, ctx) -> float
+    description: str
+
+    def dissimilarity(self, value: float) -> float:
+        """A lower-is-better, error-like version (PSNR → MSE, SSIM → 1 − SSIM) for flags."""
+        if self.name == "psnr":
+            return 10 ** (-value / 10)
+        if self.name == "ssim":
+            return 1.0 - value
+        return abs(value)
+
+
+def _masked(x, mask):
+    return x if mask is None else x[mask]
+
+
+def _rmse(t, r, m, c):
+    return float(np.sqrt(np.mean(_masked((t - r) ** 2, m))))
+
+
+def _relmse(t, r, m, c):
+    return float(np.mean(_masked((t - r) ** 2 / (r * r + EPS), m)))
+
+
+def _smape(t, r, m, c):
+    return float(np.mean(_masked(np.abs(t - r) / (np.abs(t) + np.abs(r) + EPS), m)))
+
+
+def _mae(t, r, m, c):
+    return float(np.mean(_masked(np.abs(t - r), m)))
+
+
+def _max_abs(t, r, m, c):
+    return float(np.max(_masked(np.abs(t - r), m)))
+
+
+def _bias(t, r, m, c):
+    return float(np.mean(_masked(t - r, m)))
+
+
+def display_encode(linear: np.ndarray, exposure_scale: float) -> np.ndarray:
+    import colour
+
+    return np.clip(colour.cctf_encoding(np.clip(linear * exposure_scale, 0.0, 1.0), function="sRGB"),
+                   0.0, 1.0)
+
+
+def _psnr(t, r, m, c):
+    from skimage.metrics import peak_signal_noise_ratio
+
+    a, b = display_encode(t, c["exposure"]), display_encode(r, c["exposure"])
+    if m is not None:
+        a, b = a[m], b[m]
+    if np.array_equal(a, b):
+        return float("inf")
+    return float(peak_signal_noise_ratio(b, a, data_range=1.0))
+
+
+def _ssim(t, r, m, c):
+    from skimage.metrics import structural_similarity
+
+    a, b = display_encode(t, c["exposure"]), display_encode(r, c["exposure"])
+    _, full = structural_similarity(b, a, data_range=1.0, channel_axis=2, full=True)
+    return float(np.mean(_masked(full.mean(axis=2), m)))
+
+
+def to_lab(linear: np.ndarray, exposure_scale: float) -> np.ndarray:
+    import colour
+
+    cs = colour.RGB_COLOURSPACES["sRGB"]
+    xyz = colour.RGB_to_XYZ(np.maximum(linear, 0.0) * exposure_scale, cs, apply_cctf_decoding=False)
+    return colour.XYZ_to_Lab(xyz, cs.whitepoint)
+
+
+def _ciede2000(t, r, m, c):
+    import colour
+
+    de = colour.delta_E(to_lab(t, c["exposure"]), to_lab(r, c["exposure"]), method="CIE 2000")
+    return float(np.mean(_masked(de, m)))
+
+
+def _flip_map(t, r, c):
+    import flip_evaluator
+
+    ref = np.ascontiguousarray(np.maximum(r, 0.0), dtype=np.float32)
+    test = np.ascontiguousarray(np.maximum(t, 0.0), dtype=np.float32)
+    if ref.ndim != 3 or ref.shape[2] != 3 or not (np.isfinite(ref).all() and np.isfinite(test).all()):
+        raise ValueError("FLIP needs finite, non-negative (H, W, 3) images")  # it would exit()
+    start, stop = c["flip_exposure"]
+    if not start <= stop:
+        raise ValueError(f"FLIP exposure range must have start <= stop, got {start}, {stop}")
+    error_map, _, _ = flip_evaluator.evaluate(ref, test, "HDR", applyMagma=False,
+                                              parameters={"startExposure": float(start),
+                                                          "stopExposure": float(stop)})
+    return np.asarray(error_map).reshape(ref.shape[:2])
+
+
+def _flip(t, r, m, c):
+    return float(np.mean(_masked(_flip_map(t, r, c), m)))
+
+
+METRICS = {m.name: m for m in [
+    Metric("rmse", "linear", "lower", _rmse, "root-mean-square error of linear radiance"),
+    Metric("relmse", "linear", "lower", _relmse, "mean (x−y)²/(y²+0.01)"),
+    Metric("smape", "linear", "lower", _smape, "mean |x−y|/(|x|+|y|+0.01)"),
+    Metric("mae", "linear", "lower", _mae, "mean absolute error"),
+    Metric("max_abs", "linear", "lower", _max_abs, "largest absolute error"),
+    Metric("bias", "linear", "lower", _bias, "mean signed error (approx − reference)"),
+    Metric("psnr", "display", "higher", _psnr, "PSNR of exposure-normalised sRGB, dB (scikit-image)"),
+    Metric("ssim", "display", "higher", _ssim, "SSIM of exposure-normalised sRGB (scikit-image)"),
+    Metric("ciede2000", "lab", "lower", _ciede2000, "mean ΔE₀₀, linear sRGB → XYZ → Lab (colour-science)"),
+    Metric("flip", "flip", "lower", _flip, "mean HDR-FLIP (flip-evaluator)"),
+]}
+
+
+def exposure_scale(reference: np.ndarray) -> float:
+    """The scale that puts the reference's 99.5th luminance percentile at display white."""
+    lum = np.maximum(reference, 0.0) @ LUMINANCE
+    top = float(np.percentile(lum, 99.5))
+    return 1.0 / top if top > 0 else 1.0
+
+
+def flip_exposure(reference: np.ndarray) -> tuple[float, float]:
+    """FLIP's own automatic exposure range for this reference (fix it once per sweep)."""
+    import flip_evaluator
+
+    ref = np.ascontiguousarray(np.maximum(reference, 0.0), dtype=np.float32)
+    _, _, params = flip_evaluator.evaluate(ref, ref, "HDR", applyMagma=False)
+    return float(params["startExposure"]), float(params["stopExposure"])
+
+
+def coverage_mask(transmittance: np.ndarray, threshold: float = 1e-3) -> np.ndarray:
+    """Pixels whose eye ray is attenuated by more than ``threshold``: where the volume is."""
+    return transmittance[..., 0] < 1.0 - threshold
+
+
+def compare(test: np.ndarray, reference: np.ndarray, stderr: np.ndarray | None = None,
+            mask: np.ndarray | None = None, *, exposure: float | None = None,
+            flip_range: tuple[float, float] | None = None, seed: int = 0,
+            metrics=None) -> dict:
+    """Every metric, whole image and masked, with the reference's noise floor beside it.
+
+    Returns ``{name: {value, masked, noise_floor, noise_floor_masked, noise_sd, noisy}}`` plus
+    ``"_context"`` with the exposure, FLIP range and mask size used.
+    """
+    test = np.asarray(test, dtype=np.float64)
+    reference = np.asarray(reference, dtype=np.float64)
+    if test.shape != reference.shape:
+        raise ValueError(f"image shapes differ: {test.shape} vs {reference.shape}")
+    ctx = {"exposure": exposure if exposure is not None else exposure_scale(reference),
+           "flip_exposure": flip_range if flip_range is not None else flip_exposure(reference)}
+    rng = np.random.default_rng(seed)
+    draws = []
+    if stderr is not None:
+        draws = [np.maximum(reference + rng.standard_normal(reference.shape) * stderr, 0.0)
+                 for _ in range(NOISE_DRAWS)]
+    if mask is not None and not mask.any():
+        mask = None
+    out = {}
+    for name, metric in (metrics or METRICS).items():
+        value = metric.fn(test, reference, None, ctx)
+        masked = metric.fn(test, reference, mask, ctx) if mask is not None else value
+        row = {"value": value, "masked": masked}
+        if draws:
+            floor = [metric.fn(d, reference, None, ctx) for d in draws]
+            floor_m = [metric.fn(d, reference, mask, ctx) for d in draws] if mask is not None else floor
+            spread = [metric.fn(test, d, None, ctx) for d in draws]
+            row["noise_floor"] = float(np.mean(floor))
+            row["noise_floor_masked"] = float(np.mean(floor_m))
+            row["noise_sd"] = float(np.std(spread, ddof=1)) if len(spread) > 1 else 0.0
+            if name == "bias":   # the standard error of a mean signed error
+                row["noise_floor"] = float(np.sqrt(np.sum(stderr ** 2)) / stderr.size)
+            row["noisy"] = bool(metric.dissimilarity(row["noise_floor"])
+                                > NOISY_FRACTION * metric.dissimilarity(value))
+        out[name] = row
+    out["_context"] = {"exposure": ctx["exposure"], "flip_exposure": list(ctx["flip_exposure"]),
+                       "mask_pixels": int(mask.sum()) if mask is not None else None,
+                       "noise_draws": len(draws)}
+    return out
+
+
+def flip_error_map(test, reference, flip_range) -> np.ndarray:
+    """The per-pixel FLIP error map (for figures)."""
+    return _flip_map(np.asarray(test, np.float64), np.asarray(reference, np.float64),
+                     {"flip_exposure": flip_range})
