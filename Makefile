@@ -18,7 +18,7 @@ $(VENV)/.installed: pyproject.toml tools/bootstrap.sh
 	touch $@
 
 report: setup
-	$(VENV)/bin/volumelight render cube-side-lit --renderer approx -o $(REPORT)/cube-side-lit.exr
+	$(VENV)/bin/volumelight report --suite quick -o $(REPORT)
 
 test: setup
 	tools/bootstrap.sh --browser

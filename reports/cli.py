@@ -8,6 +8,7 @@ renamed, so an error or Ctrl-C never leaves a half-written file.
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import tomllib
 from pathlib import Path
@@ -86,6 +87,33 @@ def cmd_render(args):
               f"(relative {float(image.stderr.mean() / max(image.pixels.mean(), 1e-12)):.2%})")
 
 
+def cmd_compare(args):
+    from . import compare
+    from .report import replace_dir
+
+    scene = _load_scene(args)
+    comp = compare.run(scene, approx_settings(args), spp=args.spp, seeds=args.seeds, seed=args.seed,
+                       cache=not args.no_cache)
+    out = Path(args.output)
+    with replace_dir(out) as tmp:
+        compare.write(comp, tmp)
+    summary = json.loads((out / "metrics.json").read_text())
+    if args.json:
+        print(json.dumps(summary, indent=1))
+    else:
+        full = summary["rows"]["full"]["metrics"]
+        print(f"{scene.name}: full vs multiple relMSE {full['relmse']['value']:.4g} "
+              f"FLIP {full['flip']['value']:.4g} ΔE00 {full['ciede2000']['value']:.3g}")
+        print(f"wrote {out / 'index.html'}")
+
+
+def cmd_report(args):
+    from .report import build
+
+    index = build(args.suite, Path(args.output), cache=not args.no_cache, spp=args.spp)
+    print(f"report: {index.resolve()}")
+
+
 def _add_approx_flags(p):
     p.add_argument("--slices", type=int, help="approx: slices across the volume")
     p.add_argument("--opacity", choices=["physical", "paper"], help="approx: opacity model")
@@ -120,6 +148,23 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--exposure", type=float, default=0.0, help="PNG preview exposure (stops)")
     p.add_argument("-o", "--output", required=True, help="output .exr")
     p.set_defaults(func=cmd_render)
+    p = sub.add_parser("compare", help="approx vs reference for one scene: images, metrics, page")
+    _add_scene_flags(p)
+    _add_approx_flags(p)
+    p.add_argument("--spp", type=int, help="reference samples per pixel (total over seeds)")
+    p.add_argument("--seeds", type=int, help="reference: independent renders for the noise estimate")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--no-cache", action="store_true", help="re-render the reference")
+    p.add_argument("--json", action="store_true", help="print metrics.json to stdout")
+    p.add_argument("-o", "--output", required=True, help="output folder")
+    p.set_defaults(func=cmd_compare)
+
+    p = sub.add_parser("report", help="the comparison report: every scene and sweep of a suite")
+    p.add_argument("--suite", choices=["quick", "full"], default="quick")
+    p.add_argument("--spp", type=int, help="override the suite's reference samples per pixel")
+    p.add_argument("--no-cache", action="store_true", help="re-render every reference")
+    p.add_argument("-o", "--output", default="build/report", help="output folder")
+    p.set_defaults(func=cmd_report)
     return ap
 
 

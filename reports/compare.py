@@ -1,0 +1,173 @@
+"""One scene, both renderers, the error decomposition, and the files that show it.
+
+Decomposition rows (DESIGN.md, "What the comparison suite measures"):
+
+============== ================= ===================== ==========================================
+row            approx mode       reference mode        isolates
+============== ================= ===================== ==========================================
+transmittance  transmittance     transmittance         the slicing of the eye ray alone
+direct         direct            single                shadows, phase, slicing (no indirect)
+indirect       indirect          higher (orders ≥ 2)   the indirect-blur approximation
+full           full              multiple              the paper's model against everything
+============== ================= ===================== ==========================================
+"""
+
+from __future__ import annotations
+
+import json
+import platform
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+import approx
+import reference
+import scenes
+from scenes import Image
+from scenes.image import atomic_path
+
+from . import figures, metrics
+
+ROWS = {
+    "transmittance": ("transmittance", "transmittance", "transmittance along the eye ray"),
+    "direct": ("direct", "single", "direct light (shadows, phase, slicing) vs single scattering"),
+    "indirect": ("indirect", "higher", "the blurred indirect term vs scattering orders ≥ 2"),
+    "full": ("full", "multiple", "the paper's model vs all orders"),
+}
+
+
+@dataclass
+class Row:
+    name: str
+    approx_mode: str
+    reference_mode: str
+    title: str
+    approx: Image
+    reference: Image
+    metrics: dict
+
+
+@dataclass
+class Comparison:
+    scene: scenes.Scene
+    settings: dict
+    rows: dict
+    mask: np.ndarray
+    timings: dict
+    reference_settings: dict
+    versions: dict = field(default_factory=dict)
+
+    def summary(self) -> dict:
+        """The metrics.json content."""
+        return {
+            "scene": self.scene.name,
+            "description": self.scene.description,
+            "scene_hash": self.scene.hash(),
+            "approx_settings": self.settings,
+            "reference_settings": self.reference_settings,
+            "coverage_pixels": int(self.mask.sum()),
+            "rows": {name: {"approx_mode": r.approx_mode, "reference_mode": r.reference_mode,
+                            "title": r.title, "metrics": r.metrics,
+                            "approx_frame_s": r.approx.meta.get("frame_s"),
+                            "reference_wall_s": r.reference.meta.get("wall_s"),
+                            "reference_cache": r.reference.meta.get("cache")}
+                     for name, r in self.rows.items()},
+            "timings": self.timings,
+            "versions": self.versions,
+        }
+
+
+def versions() -> dict:
+    import importlib.metadata as md
+
+    out = {"python": platform.python_version(), "platform": platform.platform()}
+    for dist in ("volumelight", "numpy", "mitsuba", "drjit", "moderngl", "OpenEXR",
+                 "colour-science", "scikit-image", "flip-evaluator", "matplotlib"):
+        try:
+            out[dist] = md.version(dist)
+        except md.PackageNotFoundError:
+            out[dist] = None
+    out["gl_renderer"] = approx.info()["renderer"]
+    return out
+
+
+def run(scene, settings: dict | None = None, *, spp: int | None = None, seeds: int | None = None,
+        seed: int = 0, rows=tuple(ROWS), cache: bool = True, progress: bool | None = None,
+        flip_ranges: dict | None = None, renderer: approx.Renderer | None = None) -> Comparison:
+    """Render both sides of every requested row and measure them.
+
+    ``flip_ranges`` (row → (start, stop)) fixes FLIP's exposure range, e.g. across a sweep.
+    """
+    scene = scenes.load(scene)
+    settings = dict(settings or {})
+    timings = {}
+    start = time.perf_counter()
+    own = renderer is None
+    renderer = renderer or approx.Renderer(scene)
+    try:
+        resolved = renderer.settings_for(scene, settings).as_dict()
+        approx_images = {}
+        for name in dict.fromkeys(("transmittance",) + tuple(rows)):
+            approx_images[name] = renderer.render(scene, **{**settings, "mode": ROWS[name][0]})
+    finally:
+        if own:
+            renderer.release()
+    timings["approx_s"] = time.perf_counter() - start
+    start = time.perf_counter()
+    ref_modes = [ROWS[name][1] for name in rows]
+    ref_images = reference.render_modes(scene, ref_modes, spp, seeds, seed, cache=cache,
+                                        progress=progress)
+    timings["reference_s"] = time.perf_counter() - start
+    mask = metrics.coverage_mask(approx_images["transmittance"].pixels)
+    out = {}
+    start = time.perf_counter()
+    for name in rows:
+        a_mode, r_mode, title = ROWS[name]
+        ref = ref_images[r_mode]
+        m = metrics.compare(approx_images[name].pixels, ref.pixels, ref.stderr, mask,
+                            flip_range=(flip_ranges or {}).get(name))
+        out[name] = Row(name, a_mode, r_mode, title, approx_images[name], ref, m)
+    timings["metrics_s"] = time.perf_counter() - start
+    any_ref = next(iter(ref_images.values())).meta
+    return Comparison(scene, resolved, out, mask, timings,
+                      {"spp": any_ref["spp"], "seeds": any_ref["seeds"], "variant": any_ref["variant"],
+                       "rr_depth": any_ref["rr_depth"]}, versions())
+
+
+def write(comp: Comparison, out: Path, *, sweeps: list | None = None,
+          back_link: str | None = None) -> Path:
+    """EXRs, previews, side-by-side PNGs, metrics.json, the viewer's data and index.html."""
+    from . import html
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    files = {}
+    for name, row in comp.rows.items():
+        exposure = preview_exposure(row.reference.pixels)
+        row.approx.write_exr(out / f"{name}_approx.exr")
+        row.reference.write_exr(out / f"{name}_reference.exr")
+        row.approx.save_png(out / f"{name}_approx.png", exposure=exposure)
+        row.reference.save_png(out / f"{name}_reference.png", exposure=exposure)
+        limit = figures.side_by_side(row.approx.pixels, row.reference.pixels,
+                                     out / f"{name}_side_by_side.png", exposure=exposure,
+                                     title=f"{comp.scene.name}: {row.title}")
+        files[name] = {"exposure": exposure, "error_scale": limit}
+    if "full" in comp.rows:
+        (out / "side_by_side.png").write_bytes((out / "full_side_by_side.png").read_bytes())
+    summary = comp.summary()
+    for name, extra in files.items():
+        summary["rows"][name].update(extra)
+    with atomic_path(out / "metrics.json") as tmp:
+        tmp.write_text(json.dumps(summary, indent=1, default=float))
+    html.write_viewer_data(comp, files, out / "data.js")
+    html.write_scene_page(summary, out / "index.html", sweeps or [], back_link)
+    return out
+
+
+def preview_exposure(reference_pixels: np.ndarray) -> float:
+    """Stops of exposure that bring the reference's 99th luminance percentile to about 0.8."""
+    lum = np.maximum(reference_pixels, 0.0) @ metrics.LUMINANCE
+    top = float(np.percentile(lum, 99))
+    return float(np.clip(np.log2(0.8 / top), -10, 10)) if top > 0 else 0.0

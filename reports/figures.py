@@ -1,0 +1,90 @@
+"""Figures (matplotlib, Agg): side-by-side comparisons with a signed error map, sweep plots.
+
+Every figure is written atomically and states its scale: previews share one exposure; the
+error map is approx − reference in linear radiance on a symmetric scale printed on its
+colour bar.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from scenes.image import atomic_path, preview
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def nice_limit(x: float) -> float:
+    """Round up to 1, 2 or 5 × 10^k (a readable colour-bar limit)."""
+    if not x > 0 or not math.isfinite(x):
+        return 1.0
+    k = math.floor(math.log10(x))
+    for m in (1, 2, 5, 10):
+        if m * 10 ** k >= x:
+            return m * 10 ** k
+    return 10 ** (k + 1)
+
+
+def error_limit(difference: np.ndarray) -> float:
+    """Symmetric scale for a signed error map: the 99th percentile of |error|, rounded up."""
+    return nice_limit(float(np.percentile(np.abs(difference), 99)))
+
+
+def side_by_side(approx: np.ndarray, reference: np.ndarray, path: Path, *, exposure: float,
+                 title: str, labels=("approx", "reference"), limit: float | None = None) -> float:
+    """approx | reference | signed difference (luminance-free, per-pixel mean over RGB)."""
+    plt = _pyplot()
+    diff = (np.asarray(approx, float) - np.asarray(reference, float)).mean(axis=2)
+    limit = limit or error_limit(diff)
+    fig, axes = plt.subplots(1, 3, figsize=(10.5, 3.6), constrained_layout=True)
+    for ax, img, label in zip(axes[:2], (approx, reference), labels):
+        ax.imshow(preview(img, exposure))
+        ax.set_title(label)
+    im = axes[2].imshow(diff, cmap="RdBu_r", vmin=-limit, vmax=limit)
+    axes[2].set_title("approx − reference")
+    bar = fig.colorbar(im, ax=axes[2], shrink=0.85)
+    bar.set_label(f"radiance difference (scale ±{limit:g})")
+    for ax in axes:
+        ax.set_xticks([])
+        ax.set_yticks([])
+    fig.suptitle(title, fontsize=10)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=90, format="png")
+    plt.close(fig)
+    return limit
+
+
+def sweep_plot(sweep: dict, path: Path, metric: str = "relmse") -> None:
+    """One panel per decomposition row: metric vs parameter, with the reference's noise floor."""
+    plt = _pyplot()
+    rows = sweep["rows"]
+    fig, axes = plt.subplots(1, len(rows), figsize=(4.2 * len(rows), 3.4), constrained_layout=True,
+                             squeeze=False)
+    x = np.asarray(sweep["values"], dtype=float)
+    for ax, row in zip(axes[0], rows):
+        y = np.array([p["rows"][row][metric]["value"] for p in sweep["points"]])
+        floor = np.array([p["rows"][row][metric].get("noise_floor", np.nan) for p in sweep["points"]])
+        ax.plot(x, y, "o-", label=f"{metric} ({row})")
+        if np.isfinite(floor).any():
+            ax.fill_between(x, 0, floor, color="0.8", label="reference noise floor")
+        if sweep.get("log_x"):
+            ax.set_xscale("log")
+        if (y > 0).all():
+            ax.set_yscale("log")
+        ax.set_xlabel(sweep["label"])
+        ax.set_ylabel(metric)
+        ax.set_title(f"{sweep['scene']}: {row}", fontsize=9)
+        ax.legend(fontsize=7)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=90, format="png")
+    plt.close(fig)

@@ -1,0 +1,139 @@
+"""Parameter sweeps: one parameter moves, everything else stays, both renderers re-measured.
+
+Registry :data:`SWEEPS`. A sweep of an approx setting re-uses one reference render (from the
+cache); a sweep of a scene parameter re-renders the reference at every point. FLIP's
+exposure range is fixed per sweep (taken at the first point). Results are plotted, tabulated
+and kept as JSON beside the plot.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+import approx
+import scenes
+from scenes.image import atomic_path
+
+from . import compare, figures
+
+
+def _albedo(scene, value):
+    points = [dict(p, albedo=value) for p in scene.to_dict()["transfer"]["points"]]
+    for p in points:
+        p.pop("indirect", None)    # re-derive the default τᵢ from the new albedo
+    return scene.with_({"transfer.points": points})
+
+
+def _density(scene, factor):
+    return scene.with_({"medium.density_scale": scene.medium.density_scale * factor})
+
+
+def light_at_angle(scene, degrees):
+    """Rotate the light's direction of propagation to ``degrees`` from the view direction
+    (0 = front-lit, light behind the eye; 180 = back-lit, shining at the eye) in the plane of
+    the view direction and the camera's up vector."""
+    right, up, forward = scene.camera.basis()
+    phi = math.radians(degrees)
+    direction = math.cos(phi) * forward - math.sin(phi) * up
+    return scene.with_({"light": {"type": "directional", "direction": [float(x) for x in direction],
+                                  "irradiance": list(scene.light.irradiance or (1.0, 1.0, 1.0))}})
+
+
+@dataclass(frozen=True)
+class Sweep:
+    name: str
+    title: str
+    label: str
+    values: tuple
+    what: str
+    rows: tuple
+    setting: str | None = None                      # an approx setting, or
+    apply: Callable | None = None                   # a change to the scene
+    log_x: bool = False
+
+
+SWEEPS = {s.name: s for s in [
+    Sweep("phase_g", "Phase approximation: Henyey–Greenstein g", "g", (0.0, 0.3, 0.6, 0.8, 0.95),
+          "The paper applies the phase function to the direct term only and treats the blurred "
+          "indirect light as isotropic; the sweep shows how that error grows with anisotropy.",
+          ("direct", "indirect", "full"),
+          apply=lambda s, g: s.with_({"medium.phase": {"type": "hg", "g": g}})),
+    Sweep("blur_radius", "Indirect blur radius", "blur_radius (world units over the volume)",
+          (0.0, 0.1, 0.25, 0.5, 1.0), "The spread of the blurred indirect light; 0 = no blur.",
+          ("indirect", "full"), setting="blur_radius"),
+    Sweep("blur_taps", "Indirect blur taps", "taps per slice", (1, 2, 4, 8, 16),
+          "Perturbed taps averaged per slice in the light pass.", ("indirect", "full"),
+          setting="blur_taps", log_x=True),
+    Sweep("indirect_scale", "Indirect attenuation τᵢ", "τᵢ scale", (0.25, 0.5, 1.0, 2.0, 4.0),
+          "A multiplier on the indirect attenuation colour (default: the diffusion coefficient).",
+          ("indirect", "full"), setting="indirect_scale", log_x=True),
+    Sweep("slices", "Slices (convergence)", "slices", (32, 64, 128, 256, 512),
+          "Direct light against single scattering as the slice count doubles.", ("direct",),
+          setting="slices", log_x=True),
+    Sweep("albedo", "Single-scattering albedo", "albedo ϖ", (0.3, 0.6, 0.9, 0.99),
+          "Higher albedo means more multiple scattering for the indirect term to fake.",
+          ("direct", "indirect", "full"), apply=_albedo),
+    Sweep("density_scale", "Optical thickness", "density scale × scene's", (0.25, 0.5, 1.0, 2.0, 4.0),
+          "σt scaled with everything else fixed: from thin to thick.", ("direct", "indirect", "full"),
+          apply=_density, log_x=True),
+    Sweep("light_angle", "Light angle: front-lit to back-lit", "angle between light and view (°)",
+          (0, 45, 90, 135, 180), "0° = light behind the eye ('under' path); 180° = light shining at "
+          "the eye ('over' path).", ("direct", "full"), apply=light_at_angle),
+]}
+
+
+def convergence_order(values, errors) -> float:
+    """Least-squares slope p of log(error) = −p log(value) + c."""
+    x, y = np.log(np.asarray(values, float)), np.log(np.maximum(np.asarray(errors, float), 1e-30))
+    return float(-np.polyfit(x, y, 1)[0])
+
+
+def run(sweep: Sweep, scene, settings: dict, *, spp, seeds, progress=None, out: Path | None = None,
+        cache=True) -> dict:
+    """Measure every point; write ``sweep_<name>.png`` and ``.json`` into ``out``."""
+    from tqdm import tqdm
+
+    scene = scenes.load(scene)
+    points, flip_ranges, direct_images = [], None, []
+    with approx.Renderer(scene) as renderer:
+        for value in tqdm(sweep.values, desc=f"sweep {sweep.name} ({scene.name})", leave=False,
+                          disable=progress is False):
+            s, kw = scene, dict(settings)
+            if sweep.setting:
+                kw[sweep.setting] = value
+            else:
+                s = sweep.apply(scene, value)
+            comp = compare.run(s, kw, spp=spp, seeds=seeds, rows=sweep.rows, cache=cache,
+                               progress=False, flip_ranges=flip_ranges, renderer=renderer)
+            if flip_ranges is None:
+                flip_ranges = {r: tuple(comp.rows[r].metrics["_context"]["flip_exposure"])
+                               for r in sweep.rows}
+            points.append({"value": value, "rows": {r: comp.rows[r].metrics for r in sweep.rows},
+                           "approx_frame_s": {r: comp.rows[r].approx.meta["frame_s"] for r in sweep.rows},
+                           "reference_wall_s": {r: comp.rows[r].reference.meta["wall_s"] for r in sweep.rows}})
+            if sweep.name == "slices":
+                direct_images.append(comp.rows["direct"].approx.pixels)
+    result = {"name": sweep.name, "title": sweep.title, "label": sweep.label, "what": sweep.what,
+              "scene": scene.name, "values": list(sweep.values), "rows": list(sweep.rows),
+              "points": points, "log_x": sweep.log_x, "approx_settings": settings,
+              "reference": {"spp": spp, "seeds": seeds}, "flip_exposure": flip_ranges,
+              "plot": f"sweep_{sweep.name}.png", "json": f"sweep_{sweep.name}.json"}
+    if sweep.name == "slices":
+        errors = [p["rows"]["direct"]["rmse"]["value"] for p in points]
+        steps = [float(np.sqrt(np.mean((a - b) ** 2))) for a, b in zip(direct_images, direct_images[1:])]
+        result["order"] = {"vs_reference": convergence_order(sweep.values, errors),
+                           "self": convergence_order(sweep.values[:-1], steps),
+                           "self_differences_rmse": steps}
+    if out is not None:
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        figures.sweep_plot(result, out / result["plot"])
+        with atomic_path(out / result["json"]) as tmp:
+            tmp.write_text(json.dumps(result, indent=1, default=float))
+    return result

@@ -1,0 +1,124 @@
+"""compare, the report, and the report in a real (headless) browser."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+import scenes
+from browser import Chromium
+from reports import cli, report
+from reports.report import Suite
+
+TINY = {"camera.resolution": [24, 24]}
+
+
+def test_compare_writes_every_promised_file_with_consistent_numbers(tmp_path, capsys):
+    out = tmp_path / "cmp"
+    code = cli.main(["compare", "cube-side-lit", "--scene-set", "camera.resolution=[24, 24]",
+                     "--slices", "64", "--spp", "32", "--seeds", "4", "--json", "-o", str(out)])
+    assert code == 0
+    printed = json.loads(capsys.readouterr().out)
+    written = json.loads((out / "metrics.json").read_text())
+    assert printed == written
+    for row in ("transmittance", "direct", "indirect", "full"):
+        for name in (f"{row}_approx.exr", f"{row}_reference.exr", f"{row}_approx.png",
+                     f"{row}_reference.png", f"{row}_side_by_side.png"):
+            assert (out / name).stat().st_size > 0, name
+    for name in ("side_by_side.png", "index.html", "data.js", "viewer.js", "style.css"):
+        assert (out / name).is_file(), name
+    # the numbers in metrics.json are those of the images written beside them
+    a = scenes.read_exr(out / "full_approx.exr")
+    r = scenes.read_exr(out / "full_reference.exr")
+    rmse = math.sqrt(float(np.mean((a.pixels.astype(float) - r.pixels) ** 2)))
+    assert written["rows"]["full"]["metrics"]["rmse"]["value"] == pytest.approx(rmse, rel=1e-6)
+    assert written["rows"]["direct"]["reference_mode"] == "single"
+    assert written["approx_settings"]["slices"] == 64
+    assert written["reference_settings"]["spp"] == 32
+    assert a.meta["settings"]["mode"] == "full" and r.meta["mode"] == "multiple"
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
+
+
+def tiny_suite():
+    return Suite("test", scenes=("cube-side-lit", "point-light-inside"), spp=16, seeds=2,
+                 sweeps={"cube-side-lit": ("blur_radius",)}, sweep_spp=16, sweep_resolution=(16, 16),
+                 approx={"slices": 32})
+
+
+@pytest.fixture(scope="module")
+def built_report(tmp_path_factory, monkeypatch_module):
+    out = tmp_path_factory.mktemp("report") / "report"
+    small = {name: scenes.load(name).with_(TINY) for name in ("cube-side-lit", "point-light-inside")}
+    load = scenes.load
+    monkeypatch_module.setattr(scenes, "load",
+                               lambda x: small[x] if isinstance(x, str) and x in small else load(x))
+    index = report.build(tiny_suite(), out, progress=False)
+    return out, index
+
+
+@pytest.fixture(scope="module")
+def monkeypatch_module():
+    mp = pytest.MonkeyPatch()
+    yield mp
+    mp.undo()
+
+
+def test_report_has_an_index_scene_pages_and_sweep_data(built_report):
+    out, index = built_report
+    data = json.loads((out / "report.json").read_text())
+    assert [s["name"] for s in data["scenes"]] == ["cube-side-lit", "point-light-inside"]
+    assert "headline" in data["scenes"][0] and "point light" in data["scenes"][1]["reason"]
+    sweep = json.loads((out / "scenes/cube-side-lit/sweep_blur_radius.json").read_text())
+    assert sweep["values"] == [0.0, 0.1, 0.25, 0.5, 1.0] and len(sweep["points"]) == 5
+    assert (out / "scenes/cube-side-lit/sweep_blur_radius.png").is_file()
+    assert (out / "scenes/point-light-inside/reference.exr").is_file()
+    text = index.read_text()
+    assert "cube-side-lit" in text and "http" not in text.replace("https://", "")
+
+
+def test_an_interrupted_report_leaves_the_previous_one_intact(built_report, monkeypatch):
+    out, index = built_report
+    before = index.read_text()
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(report.compare, "run", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        report.build(tiny_suite(), out, progress=False)
+    assert index.read_text() == before
+    assert not [p for p in out.parent.iterdir() if p.name.startswith(".")]
+
+
+def test_report_in_headless_chromium(built_report, tmp_path):
+    """No console errors, no broken images, the viewer toggles, and a screenshot is saved."""
+    out, index = built_report
+    browser = Chromium(tmp_path / "profile")
+    try:
+        browser.open(index.as_uri())
+        assert browser.evaluate("document.querySelectorAll('table tr').length") > 2
+        page = out / "scenes/cube-side-lit/index.html"
+        browser.open(page.as_uri())
+        broken = browser.evaluate(
+            "Array.from(document.images).filter(i => !i.complete || i.naturalWidth === 0).map(i => i.src)")
+        assert broken == []
+        assert browser.evaluate("document.images.length") >= 5
+        assert browser.evaluate("document.getElementById('view').dataset.state") == "full:approx"
+        browser.key("r")
+        assert browser.evaluate("document.getElementById('view').dataset.state") == "full:reference"
+        browser.evaluate("document.querySelector('[data-which=error]').click()")
+        browser.key("2")
+        assert browser.evaluate("document.getElementById('view').dataset.state") == "direct:error"
+        # the canvas shows the data: some non-black pixel in the error view
+        assert browser.evaluate(
+            "Array.from(document.getElementById('view').getContext('2d')"
+            ".getImageData(0, 0, 24, 24).data).some(v => v > 0 && v < 255)")
+        shot = tmp_path / "report.png"
+        browser.screenshot(shot)
+        assert shot.stat().st_size > 10_000
+        browser.open((out / "scenes/point-light-inside/index.html").as_uri())
+        assert browser.evaluate("Array.from(document.images).every(i => i.naturalWidth > 0)")
+        assert browser.errors() == []
+    finally:
+        browser.close()
