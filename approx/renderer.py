@@ -152,7 +152,7 @@ class Renderer:
 
         classification = opts.classification or scene.transfer.classification
         surface = opts.surface and any(p.surface > 0 for p in scene.transfer.points) \
-            and opts.mode not in ("transmittance",)
+            and opts.mode not in ("transmittance", "unlit")
         values = scene.values
         dtype = self._dtype(opts)
         self._check_limits(values.shape, opts, surface)
@@ -173,6 +173,11 @@ class Renderer:
                 self._textures["table"].release()
             self._textures["table"] = tex
             self._classify(scene, opts, classification, surface, dtype)
+            occupancy = occupied_blocks(values, table, scene.volume.key)
+            otex = self.ctx.texture3d(occupancy.shape[::-1], 1, occupancy.tobytes(), dtype="f1")
+            otex.filter = (moderngl.NEAREST, moderngl.NEAREST)
+            otex.repeat_x = otex.repeat_y = otex.repeat_z = False
+            self._replace("occupancy", otex)
             self._classified_key = ckey
 
         phase = scene.medium.phase
@@ -191,20 +196,20 @@ class Renderer:
             self._replace("noise", ntex)
 
         width, height = scene.camera.resolution
-        bkey = (width, height, opts.light_resolution, dtype)
+        ring = min(opts.chunk, opts.slices) + 1
+        bkey = (width, height, opts.light_resolution, dtype, ring)
         if bkey != self._buffers_key:
-            for name in ("eye", "light0", "light1"):
-                old = self._textures.pop(name, None)
-                if old is not None:
-                    old.release()
+            for name in [n for n in self._textures if n == "eye" or n.startswith("light")]:
+                self._textures.pop(name).release()
             self._textures["eye"] = self.ctx.texture((width, height), 4, dtype=dtype)
-            for name in ("light0", "light1"):
+            self._ring = []
+            for i in range(ring):
                 lt = self.ctx.texture((opts.light_resolution,) * 2, 4, dtype=dtype)
                 lt.filter = (moderngl.LINEAR, moderngl.LINEAR)
                 lt.repeat_x = lt.repeat_y = False
-                self._textures[name] = lt
-            self._fbos = {name: self.ctx.framebuffer([self._textures[name]])
-                          for name in ("eye", "light0", "light1")}
+                self._textures[f"light{i}"] = lt
+                self._ring.append((lt, self.ctx.framebuffer([lt])))
+            self._eye_fbo = self.ctx.framebuffer([self._textures["eye"]])
             self._buffers_key = bkey
         self._surface = surface
         self._classification = classification
@@ -289,7 +294,7 @@ class Renderer:
         # Texture units: 0 light buffer, 1/2 properties (or 1 scalar), 3 table, 4 surface,
         # 5 noise, 6 phase table.
         units = {"u_table": ("table", 3), "u_surface": ("surface", 4), "u_noise": ("noise", 5),
-                 "u_phase_table": ("phase_table", 6)}
+                 "u_phase_table": ("phase_table", 6), "u_occupancy": ("occupancy", 7)}
         if self._classification == "post":
             units["u_scalar"] = ("values", 1)
         else:
@@ -336,35 +341,44 @@ class Renderer:
             light_vao = ctx.vertex_array(light_prog, [(light_vbo, "3f", "in_position")])
 
         ctx.disable(moderngl.DEPTH_TEST | moderngl.CULL_FACE)
-        eye_fbo = self._fbos["eye"]
+        eye_fbo = self._eye_fbo
         eye_fbo.use()
         eye_fbo.clear(0.0, 0.0, 0.0, 0.0)
-        buffers = [self._fbos["light0"], self._fbos["light1"]]
-        for fbo in buffers:
+        for _, fbo in self._ring:
             fbo.clear(1.0, 1.0, 1.0, 1.0)
         eye_blend = (moderngl.ONE, moderngl.ONE_MINUS_SRC_ALPHA) if slicing.back_lit \
             else (moderngl.ONE_MINUS_DST_ALPHA, moderngl.ONE)
+        taps = np.zeros((opts.slices, MAX_TAPS, 2), dtype="f4")
+        if lit:
+            for k in range(opts.slices):
+                taps[k, : opts.blur_taps] = geo.blur_taps(opts.blur_taps, blur_per_slice, k, proj.half)
         ctx.finish()
 
+        # The light buffer arriving at slice k lives in ring slot k mod R. Light passes for a
+        # chunk of slices run first (each reads slot k, writes slot k + 1), then the chunk's
+        # observer passes, back to back into the eye buffer: the same values as alternating
+        # the two passes slice by slice (chunk = 1), without switching targets every slice.
         start = time.perf_counter()
-        current = 0
-        for k in range(opts.slices):
-            if "eye" in passes and eye_ranges[k][1]:
+        ring = len(self._ring)
+        for first in range(0, opts.slices, ring - 1):
+            chunk = range(first, min(first + ring - 1, opts.slices))
+            if lit and "light" in passes:
+                ctx.disable(moderngl.BLEND)
+                for k in chunk:
+                    self._ring[(k + 1) % ring][1].use()
+                    self._ring[k % ring][0].use(0)
+                    _set(light_prog, "u_taps", taps[k])
+                    light_vao.render(moderngl.TRIANGLES, vertices=light_ranges[k][1],
+                                     first=light_ranges[k][0])
+            if "eye" in passes:
                 eye_fbo.use()
                 ctx.enable(moderngl.BLEND)
                 ctx.blend_func = eye_blend
-                self._textures[f"light{current}"].use(0)
-                eye_vao.render(moderngl.TRIANGLES, vertices=eye_ranges[k][1], first=eye_ranges[k][0])
-            if lit and "light" in passes:
-                buffers[1 - current].use()
-                ctx.disable(moderngl.BLEND)
-                self._textures[f"light{current}"].use(0)
-                taps = geo.blur_taps(opts.blur_taps, blur_per_slice, k, proj.half)
-                padded = np.zeros((MAX_TAPS, 2), dtype="f4")
-                padded[: len(taps)] = taps
-                _set(light_prog, "u_taps", padded)
-                light_vao.render(moderngl.TRIANGLES, vertices=light_ranges[k][1], first=light_ranges[k][0])
-                current = 1 - current
+                for k in chunk:
+                    if eye_ranges[k][1]:
+                        self._ring[k % ring][0].use(0)
+                        eye_vao.render(moderngl.TRIANGLES, vertices=eye_ranges[k][1],
+                                       first=eye_ranges[k][0])
         ctx.finish()
         frame_s = time.perf_counter() - start
 
@@ -394,6 +408,49 @@ class Renderer:
             first += len(tris)
         data = np.concatenate([t for t in triangle_lists if len(t)] or [np.zeros((3, 3))])
         return self.ctx.buffer(data.astype("f4").tobytes()), ranges
+
+
+BLOCK = 8
+_value_ranges: dict = {}
+
+
+def occupied_blocks(values: np.ndarray, table: np.ndarray, key: str) -> np.ndarray:
+    """Empty-space skipping: 1 for every BLOCK³ brick whose values can reach a non-zero
+    extinction, dilated by one brick so that trilinear footprints across brick faces are
+    covered; 0 bricks are skipped exactly (σt = 0 there). ``[z, y, x]`` uint8."""
+    if key not in _value_ranges:
+        pad = [(0, (-n) % BLOCK) for n in values.shape]
+        v = np.pad(values, pad, mode="edge")
+        bz, by, bx = (n // BLOCK for n in v.shape)
+        blocks = v.reshape(bz, BLOCK, by, BLOCK, bx, BLOCK)
+        _value_ranges.clear()
+        _value_ranges[key] = (blocks.min(axis=(1, 3, 5)), blocks.max(axis=(1, 3, 5)))
+    lo, hi = _value_ranges[key]
+    size = len(table)
+    extinction = table[:, 3]
+    i = np.clip(np.floor(lo * (size - 1)).astype(int), 0, size - 1)
+    j = np.clip(np.ceil(hi * (size - 1)).astype(int), 0, size - 1)
+    nonzero = np.flatnonzero(extinction > 0)
+    if len(nonzero) == 0:
+        return np.zeros(lo.shape, np.uint8)
+    # an interval holds a non-zero entry iff the first non-zero index at or after i is <= j
+    next_nonzero = np.searchsorted(nonzero, i)
+    hit = (next_nonzero < len(nonzero)) & (nonzero[np.minimum(next_nonzero, len(nonzero) - 1)] <= j)
+    occ = hit.astype(np.uint8)
+    for axis in range(3):    # separable 3×3×3 dilation
+        grown = occ.copy()
+        for shift in (1, -1):
+            grown = np.maximum(grown, np.roll(occ, shift, axis=axis) * _not_wrapped(occ.shape, axis, shift))
+        occ = grown
+    return np.ascontiguousarray(occ * 255, dtype=np.uint8)
+
+
+def _not_wrapped(shape, axis, shift):
+    mask = np.ones(shape, np.uint8)
+    index = [slice(None)] * 3
+    index[axis] = 0 if shift == 1 else -1
+    mask[tuple(index)] = 0
+    return mask
 
 
 def _available_memory() -> int | None:

@@ -30,6 +30,9 @@ class Settings:
     precision: str = "f32"
     #: light buffer texels per side
     light_resolution: int = 256
+    #: slices whose light buffers are computed before their observer passes run (a ring of
+    #: chunk + 1 light buffers); 1 = the paper's slice-by-slice alternation. Same result.
+    chunk: int = 32
     #: perturbed taps per slice in the light pass's blur of the indirect light (≥ 1)
     blur_taps: int = 8
     #: world-space spread of the indirect blur over the whole depth of the volume; each slice
@@ -103,6 +106,7 @@ def make(values: dict, source: str | None = None, prefix: str = "") -> Settings:
             opacity=_choice("opacity", v["opacity"], ("physical", "paper")),
             precision=_choice("precision", v["precision"], ("f32", "f16")),
             light_resolution=_int("light_resolution", v["light_resolution"], 2),
+            chunk=_int("chunk", v["chunk"], 1),
             blur_taps=_int("blur_taps", v["blur_taps"], 1),
             blur_radius=_num("blur_radius", v["blur_radius"]),
             indirect_scale=_num("indirect_scale", v["indirect_scale"]),

@@ -114,6 +114,17 @@ def cmd_report(args):
     print(f"report: {index.resolve()}")
 
 
+def cmd_bench(args):
+    from . import bench
+
+    result = bench.run(quick=args.quick, out=Path(args.output))
+    if args.json:
+        print(json.dumps(result, indent=1))
+    else:
+        print(bench.table(result), end="")
+        print(f"wrote {Path(args.output) / 'bench.json'}")
+
+
 def _add_approx_flags(p):
     p.add_argument("--slices", type=int, help="approx: slices across the volume")
     p.add_argument("--opacity", choices=["physical", "paper"], help="approx: opacity model")
@@ -165,6 +176,12 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--no-cache", action="store_true", help="re-render every reference")
     p.add_argument("-o", "--output", default="build/report", help="output folder")
     p.set_defaults(func=cmd_report)
+
+    p = sub.add_parser("bench", help="frame times, lit/unlit ratios, reference rates, equal-error speed-up")
+    p.add_argument("--quick", action="store_true", help="one small configuration (seconds)")
+    p.add_argument("--json", action="store_true", help="print the JSON to stdout")
+    p.add_argument("-o", "--output", default="build/bench", help="output folder")
+    p.set_defaults(func=cmd_bench)
     return ap
 
 

@@ -18,7 +18,7 @@ uniform float u_perturb_frequency;
 vec3 volume_coord(vec3 world) {
     vec3 tc = world / u_extent + 0.5;
 #ifdef PERTURB
-    tc += u_perturb * (2.0 * texture(u_noise, tc * u_perturb_frequency).rgb - 1.0);
+    tc += u_perturb * (2.0 * textureLod(u_noise, tc * u_perturb_frequency, 0.0).rgb - 1.0);
 #endif
     return tc;
 }
@@ -27,6 +27,10 @@ vec3 volume_coord(vec3 world) {
 bool inside_box(vec3 world) {
     return all(lessThanEqual(abs(world), 0.5 * u_extent));
 }
+
+// Empty-space skipping: 0 where a brick of voxels (dilated by one brick) has zero extinction.
+uniform sampler3D u_occupancy;
+bool occupied(vec3 tc) { return textureLod(u_occupancy, tc, 0.0).r > 0.0; }
 
 // Transfer-function table (scenes.lookup_table): row 0 = (albedo.rgb, extinction),
 // row 1 = (indirect.rgb, surface); knots at v = i/(N-1).
@@ -41,18 +45,18 @@ vec4 table_row(float v, float row) {
 #ifdef CLASSIFY_POST
 uniform sampler3D u_scalar;
 // (albedo.rgb, extinction) at volume coordinate tc
-vec4 eye_properties(vec3 tc) { return table_row(texture(u_scalar, tc).r, 0.25); }
+vec4 eye_properties(vec3 tc) { return table_row(textureLod(u_scalar, tc, 0.0).r, 0.25); }
 // (indirect.rgb, extinction)
 vec4 light_properties(vec3 tc) {
-    float v = texture(u_scalar, tc).r;
+    float v = textureLod(u_scalar, tc, 0.0).r;
     return vec4(table_row(v, 0.75).rgb, table_row(v, 0.25).a);
 }
-float surface_weight(vec3 tc) { return table_row(texture(u_scalar, tc).r, 0.75).a; }
+float surface_weight(vec3 tc) { return table_row(textureLod(u_scalar, tc, 0.0).r, 0.75).a; }
 #else
 uniform sampler3D u_eye_properties;    // classified voxels: (albedo.rgb, extinction)
 uniform sampler3D u_light_properties;  // classified voxels: (indirect.rgb, extinction)
-vec4 eye_properties(vec3 tc) { return texture(u_eye_properties, tc); }
-vec4 light_properties(vec3 tc) { return texture(u_light_properties, tc); }
+vec4 eye_properties(vec3 tc) { return textureLod(u_eye_properties, tc, 0.0); }
+vec4 light_properties(vec3 tc) { return textureLod(u_light_properties, tc, 0.0); }
 #endif
 
 // Phase functions, normalised over the sphere (1/sr).

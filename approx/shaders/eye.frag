@@ -29,6 +29,7 @@ float blinn_phong(vec3 gradient, vec3 to_light, vec3 to_eye) {
 void main() {
     if (!inside_box(v_world)) discard;
     vec3 tc = volume_coord(v_world);
+    if (!occupied(tc)) discard;    // sigma_t = 0: nothing to add (exact)
     vec3 ray = u_orthographic ? u_forward : normalize(v_world - u_eye);
     vec4 props = eye_properties(tc);                 // (albedo.rgb, extinction)
     float alpha = 1.0 - exp(-u_density_scale * props.a * travelled(ray));
@@ -39,7 +40,7 @@ void main() {
     vec3 radiance = light_irradiance_at(v_world);
 #if MODE != MODE_UNLIT
     vec4 clip = u_light_matrix * vec4(v_world, 1.0);
-    vec4 light = texture(u_light_buffer, clip.xy / clip.w * 0.5 + 0.5);
+    vec4 light = textureLod(u_light_buffer, clip.xy / clip.w * 0.5 + 0.5, 0.0);
     float direct_phase = u_use_phase ? phase(dot(-to_light, -ray)) : INV_4PI;
     float transport = 0.0;
     vec3 indirect = vec3(0.0);
@@ -52,7 +53,7 @@ void main() {
     radiance *= transport + indirect;
 #endif
 #ifdef SURFACE
-    vec4 surface = texture(u_surface, tc);
+    vec4 surface = textureLod(u_surface, tc, 0.0);
 #ifdef CLASSIFY_POST
     float S = surface_weight(tc);
 #else

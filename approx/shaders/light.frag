@@ -18,7 +18,8 @@ void main() {
         f_light = current;
         return;
     }
-    vec4 props = light_properties(volume_coord(v_world));   // (indirect.rgb, extinction)
+    vec3 tc = volume_coord(v_world);
+    vec4 props = occupied(tc) ? light_properties(tc) : vec4(0.0);   // (indirect.rgb, extinction)
     float sigma_t = u_density_scale * props.a;
     float dl = travelled(light_direction_at(v_world));
     float direct = current.a * exp(-sigma_t * dl);
@@ -27,7 +28,7 @@ void main() {
     float w = (u_light_matrix * vec4(v_world, 1.0)).w;
     vec3 blurred = vec3(0.0);
     for (int i = 0; i < u_tap_count; ++i) {
-        blurred += texture(u_light_buffer, uv + u_taps[i] / w).rgb;
+        blurred += textureLod(u_light_buffer, uv + u_taps[i] / w, 0.0).rgb;
     }
     blurred /= float(u_tap_count);
     f_light = vec4(blurred * exp(-u_indirect_scale * props.rgb * sigma_t * dl), direct);

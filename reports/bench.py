@@ -1,0 +1,181 @@
+"""``volumelight bench``: what the approximation costs, and what the path tracer would cost
+for the same error.
+
+- Frame time of the approximation over a grid of configurations (volume 128³ / 256³, image
+  256² / 512², 128 / 256 slices, float16 / float32), for ``full``, ``direct`` and ``unlit``
+  slicing in the same run, with the per-pass breakdown (observer passes alone, light passes
+  alone) and ``lit_unlit_ratio``. Median of several frames after a warm-up; the GL context is
+  finished before every clock read (inside the renderer).
+- Reference samples per second on the same scene.
+- On the quick-suite scenes: the equal-error speed-up — the samples per pixel the path tracer
+  needs for the approximation's error against a high-sample reference, their time, divided
+  by the approximation's frame time.
+
+Benchmarks are not tests: absolute times on a shared machine are noise; ratios within one
+run are what to read.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import platform
+import statistics
+import time
+from datetime import datetime, timezone
+from pathlib import Path
+
+import numpy as np
+
+import approx
+import reference
+import scenes
+from scenes.image import atomic_path
+
+BENCH_SCENE = "bonsai"        # a real 256³ dataset; surface shading off (light transport only)
+QUICK_GRID = {"volume": (64,), "image": (128,), "slices": (64,), "precision": ("f16",)}
+FULL_GRID = {"volume": (128, 256), "image": (256, 512), "slices": (128, 256), "precision": ("f16", "f32")}
+
+
+def bench_scene(volume: int, image: int):
+    """The bonsai (or, without the datasets, a procedural cloud) at ``volume``³ voxels."""
+    try:
+        base = scenes.load(BENCH_SCENE)
+        values = base.values
+    except scenes.SceneError:
+        base = scenes.load("cloud-procedural").with_({"volume.resolution": 64})
+        values = base.values
+    n = values.shape[0]
+    if volume != n:
+        from scenes.volumes import voxel_centres, sample_trilinear
+
+        values = sample_trilinear(values, voxel_centres((volume,) * 3)).astype(np.float32)
+    spec = base.to_dict()
+    spec["volume"] = {"source": np.ascontiguousarray(values), "extent": list(base.volume.extent),
+                      "normalize": "none"}
+    spec["camera"]["resolution"] = [image, image]
+    return scenes.load(spec)
+
+
+def _median_frame(renderer, scene, settings, passes, frames):
+    opts = renderer.settings_for(scene, settings)
+    renderer._prepare(scene, opts)
+    renderer._draw(scene, opts, passes)                     # warm-up
+    return statistics.median(renderer._draw(scene, opts, passes)["frame_s"] for _ in range(frames))
+
+
+def approx_grid(grid: dict, frames: int, progress=None) -> list:
+    from tqdm import tqdm
+
+    configs = [(v, i, s, p) for v in grid["volume"] for i in grid["image"]
+               for s in grid["slices"] for p in grid["precision"]]
+    out = []
+    for volume, image, slices, precision in tqdm(configs, desc="bench approx", disable=progress is False):
+        scene = bench_scene(volume, image)
+        base = {"slices": slices, "precision": precision, "surface": False}
+        with approx.Renderer(scene) as r:
+            t = {mode: _median_frame(r, scene, {**base, "mode": mode}, ("eye", "light"), frames)
+                 for mode in ("unlit", "direct", "full")}
+            interleaved = _median_frame(r, scene, {**base, "mode": "full", "chunk": 1},
+                                        ("eye", "light"), frames)
+            eye = _median_frame(r, scene, {**base, "mode": "full"}, ("eye",), frames)
+            light = _median_frame(r, scene, {**base, "mode": "full"}, ("light",), frames)
+        out.append({"volume": volume, "image": image, "slices": slices, "precision": precision,
+                    "frame_s": t, "full_interleaved_s": interleaved,
+                    "full_observer_pass_s": eye, "full_light_pass_s": light,
+                    "lit_unlit_ratio": t["full"] / t["unlit"],
+                    "direct_unlit_ratio": t["direct"] / t["unlit"],
+                    "full_fps": 1.0 / t["full"]})
+    return out
+
+
+def reference_rate(volume: int, image: int, spp: int) -> dict:
+    scene = bench_scene(volume, image)
+    out = {}
+    for mode in ("single", "multiple"):
+        img = reference.render(scene, mode, spp=spp, seeds=2, cache=False, progress=False)
+        out[mode] = {"samples_per_s": img.meta["samples_per_s"], "wall_s": img.meta["wall_s"],
+                     "spp": img.meta["spp"], "variant": img.meta["variant"]}
+    return {"volume": volume, "image": image, **out}
+
+
+def equal_error(scene_name: str, spp_high: int, seeds: int, frames: int) -> dict:
+    """Samples per pixel at which the reference's own RMSE equals the approximation's RMSE
+    against a high-sample reference (noise model σ₁/√n, checked by rendering at that n)."""
+    scene = scenes.load(scene_name)
+    high = reference.render(scene, "multiple", spp=spp_high, seeds=seeds, progress=False)
+    with approx.Renderer(scene) as r:
+        image = r.render(scene, mode="full")
+        frame = _median_frame(r, scene, {"mode": "full"}, ("eye", "light"), frames)
+    mean_var_high = float(np.mean(high.stderr.astype(float) ** 2))
+    err2 = float(np.mean((image.pixels.astype(float) - high.pixels) ** 2))
+    true_err2 = max(err2 - mean_var_high, 1e-30)                # remove the ruler's own noise
+    sigma1_sq = mean_var_high * high.meta["spp"]               # per-sample variance
+    n_star = sigma1_sq / true_err2
+    n_check = max(seeds, int(2 ** math.ceil(math.log2(max(n_star, 1.0)))))
+    check = reference.render(scene, "multiple", spp=n_check, seeds=seeds, seed=1, cache=False,
+                             progress=False)
+    check_err2 = float(np.mean((check.pixels.astype(float) - high.pixels) ** 2)) - mean_var_high
+    seconds_per_spp = check.meta["wall_s"] / check.meta["spp"]
+    ref_time = n_star * seconds_per_spp
+    return {"scene": scene_name, "approx_rmse": math.sqrt(true_err2), "approx_frame_s": frame,
+            "reference_spp_for_equal_error": n_star, "reference_seconds_per_spp": seconds_per_spp,
+            "reference_time_for_equal_error_s": ref_time, "speedup": ref_time / frame,
+            "check": {"spp": check.meta["spp"], "rmse": math.sqrt(max(check_err2, 0.0))},
+            "high_reference_spp": high.meta["spp"]}
+
+
+def run(quick: bool = False, out: Path | None = None, progress=None) -> dict:
+    grid = QUICK_GRID if quick else FULL_GRID
+    frames = 2 if quick else 5
+    started = time.perf_counter()
+    gl = approx.info()
+    result = {
+        "created": datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
+        "machine": f"{platform.node()} ({os.cpu_count()} CPUs, {platform.machine()}, {platform.processor() or '?'})",
+        "gl_renderer": gl["renderer"], "gl_version": gl["version"],
+        "threads": int(os.environ.get("LP_NUM_THREADS") or os.cpu_count() or 1),
+        "quick": quick, "scene": BENCH_SCENE, "frames_per_median": frames,
+        "approx": approx_grid(grid, frames, progress),
+        "reference": [reference_rate(grid["volume"][-1], grid["image"][0], 4 if quick else 64)],
+    }
+    if not quick:
+        from .report import SUITES
+
+        result["equal_error"] = [equal_error(name, SUITES["quick"].spp, SUITES["quick"].seeds, frames)
+                                 for name in SUITES["quick"].scenes]
+    result["wall_s"] = time.perf_counter() - started
+    if out is not None:
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        with atomic_path(out / "bench.json") as tmp:
+            tmp.write_text(json.dumps(result, indent=1))
+        with atomic_path(out / "bench.md") as tmp:
+            tmp.write_text(table(result))
+    return result
+
+
+def table(result: dict) -> str:
+    """Markdown tables of a bench result."""
+    lines = [f"Measured {result['created']} on {result['machine']}; GL: {result['gl_renderer']}, "
+             f"{result['threads']} threads; median of {result['frames_per_median']} frames.", "",
+             "| volume | image | slices | precision | unlit s | direct s | full s | full, interleaved (chunk 1) s | observer passes s | light passes s | full / unlit |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for c in result["approx"]:
+        t = c["frame_s"]
+        lines.append(f"| {c['volume']}³ | {c['image']}² | {c['slices']} | {c['precision']} | {t['unlit']:.3f} | "
+                     f"{t['direct']:.3f} | {t['full']:.3f} | {c['full_interleaved_s']:.3f} | {c['full_observer_pass_s']:.3f} | "
+                     f"{c['full_light_pass_s']:.3f} | {c['lit_unlit_ratio']:.2f} |")
+    lines += ["", "| reference | image | mode | samples/s | variant |", "|---|---|---|---|---|"]
+    for r in result["reference"]:
+        for mode in ("single", "multiple"):
+            lines.append(f"| {r['volume']}³ | {r['image']}² | {mode} | {r[mode]['samples_per_s']:.3g} | {r[mode]['variant']} |")
+    if result.get("equal_error"):
+        lines += ["", "| scene | approx RMSE | approx frame s | reference spp for that error | reference s | speed-up |",
+                  "|---|---|---|---|---|---|"]
+        for e in result["equal_error"]:
+            lines.append(f"| {e['scene']} | {e['approx_rmse']:.4f} | {e['approx_frame_s']:.3f} | "
+                         f"{e['reference_spp_for_equal_error']:.2f} | {e['reference_time_for_equal_error_s']:.3f} | "
+                         f"{e['speedup']:.1f}× |")
+    return "\n".join(lines) + "\n"
