@@ -62,6 +62,7 @@ class Renderer:
 
     # -- public ------------------------------------------------------------------------------
     def settings_for(self, scene, overrides: dict) -> settings_mod.Settings:
+        """The settings of a frame: defaults < the scene's [approx] < Renderer(...) < render(...)."""
         table = settings_mod.make(scene.approx, scene.source, "approx.")
         return table.replace(**{**self.defaults, **overrides})
 
@@ -199,7 +200,7 @@ class Renderer:
         ring = min(opts.chunk, opts.slices) + 1
         bkey = (width, height, opts.light_resolution, dtype, ring)
         if bkey != self._buffers_key:
-            for name in [n for n in self._textures if n == "eye" or n.startswith("light")]:
+            for name in [n for n in self._textures if n == "eye" or n.startswith("ring")]:
                 self._textures.pop(name).release()
             self._textures["eye"] = self.ctx.texture((width, height), 4, dtype=dtype)
             self._ring = []
@@ -207,7 +208,7 @@ class Renderer:
                 lt = self.ctx.texture((opts.light_resolution,) * 2, 4, dtype=dtype)
                 lt.filter = (moderngl.LINEAR, moderngl.LINEAR)
                 lt.repeat_x = lt.repeat_y = False
-                self._textures[f"light{i}"] = lt
+                self._textures[f"ring{i}"] = lt
                 self._ring.append((lt, self.ctx.framebuffer([lt])))
             self._eye_fbo = self.ctx.framebuffer([self._textures["eye"]])
             self._buffers_key = bkey

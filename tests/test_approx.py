@@ -281,3 +281,13 @@ def test_missing_egl_is_one_clear_line(monkeypatch):
     with pytest.raises(approx.GLUnavailable) as err:
         context.context()
     assert "EGL" in str(err.value) and "\n" not in str(err.value)
+
+
+@pytest.mark.parametrize("scene_name", ["cloud-procedural", "sphere-forward-hg"])
+def test_chunked_schedule_is_the_interleaved_algorithm(scene_name):
+    """Light passes for a chunk of slices before its observer passes: the same light buffers
+    reach every slice, so the image is bit-identical to the paper's slice-by-slice order."""
+    scene = scenes.load(scene_name).with_({"camera.resolution": [32, 32], "volume.resolution": 32})
+    interleaved = approx.render(scene, slices=40, chunk=1).pixels
+    for chunk in (3, 32, 40):
+        assert approx.render(scene, slices=40, chunk=chunk).pixels.tobytes() == interleaved.tobytes()
