@@ -33,8 +33,8 @@ class Settings:
     #: slices whose light buffers are computed before their observer passes run (a ring of
     #: chunk + 1 light buffers); 1 = the paper's slice-by-slice alternation. Same result.
     chunk: int = 32
-    #: perturbed taps per slice in the light pass's blur of the indirect light (≥ 1)
-    blur_taps: int = 8
+    #: perturbed taps per slice in the light pass's blur of the indirect light (the paper: 4)
+    blur_taps: int = 4
     #: world-space spread of the indirect blur over the whole depth of the volume; each slice
     #: blurs with radius blur_radius/√slices so the accumulated spread is independent of slices
     blur_radius: float = 0.25

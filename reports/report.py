@@ -41,9 +41,9 @@ SUITES = {
     # case), and the phase, blur, slice and light-angle sweeps on a small image.
     "quick": Suite(
         "quick", scenes=("sphere-thin", "sphere-forward-hg", "cloud-procedural", "smoke-backlit"),
-        spp=256, seeds=8,
+        spp=512, seeds=8,
         sweeps={"sphere-thin": ("phase_g", "blur_radius", "slices", "light_angle")},
-        sweep_spp=128, sweep_resolution=(64, 64)),
+        sweep_spp=256, sweep_resolution=(64, 64)),
     "full": Suite(
         "full", scenes=tuple(scenes.library()), spp=1024, seeds=8,
         sweeps={"sphere-thin": tuple(sweeps.SWEEPS), "cloud-procedural": tuple(sweeps.SWEEPS)},
