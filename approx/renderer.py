@@ -18,14 +18,14 @@ import time
 import numpy as np
 
 import scenes
-from scenes import Image, SettingsError
+from scenes import Image
 from scenes.perturb import NOISE_SIZE, noise_texture
 
 from . import geometry as geo
 from . import settings as settings_mod
 from .context import GLUnavailable, context, info, shader_source
 
-MAX_TAPS = 64
+MAX_TAPS = settings_mod.MAX_TAPS
 TABLE_SIZE = 4096
 PHASE_TABLE_SIZE = 512
 PHASE_IDS = {"isotropic": 0, "hg": 1, "rayleigh": 2, "tabulated": 3}
@@ -59,6 +59,8 @@ class Renderer:
         self._volume_key = None
         self._classified_key = None
         self._buffers_key = None
+        self._ring: list = []          # (texture, framebuffer) light buffers
+        self._eye_fbo = None
 
     # -- public ------------------------------------------------------------------------------
     def settings_for(self, scene, overrides: dict) -> settings_mod.Settings:
@@ -71,8 +73,6 @@ class Renderer:
             self.scene = scenes.load(scene)
         scene = self.scene
         opts = self.settings_for(scene, settings)
-        if opts.blur_taps > MAX_TAPS:
-            raise SettingsError(f"must be <= {MAX_TAPS}, got {opts.blur_taps}", "blur_taps")
         if scene.light.type == "environment" and opts.mode not in ("transmittance",):
             raise geo.UnsupportedGeometry("the Kniss model has no environment lighting; use a "
                                           "directional or point light")
@@ -95,10 +95,13 @@ class Renderer:
         return Image(pixels, json.loads(json.dumps(meta, default=float)))
 
     def release(self):
-        for obj in list(self._programs.values()) + list(self._textures.values()):
+        """Free every GL object this renderer made."""
+        fbos = [fbo for _, fbo in self._ring] + ([self._eye_fbo] if self._eye_fbo else [])
+        for obj in list(self._programs.values()) + list(self._textures.values()) + fbos:
             obj.release()
         self._programs.clear()
         self._textures.clear()
+        self._ring, self._eye_fbo = [], None
         self._volume_key = self._classified_key = self._buffers_key = None
 
     def __enter__(self):
@@ -125,14 +128,11 @@ class Renderer:
     def _texture3d(self, name, shape_zyx, components, dtype, data=None):
         import moderngl
 
-        old = self._textures.pop(name, None)
-        if old is not None:
-            old.release()
         nz, ny, nx = shape_zyx
         tex = self.ctx.texture3d((nx, ny, nz), components, data, dtype=dtype)
         tex.filter = (moderngl.LINEAR, moderngl.LINEAR)
         tex.repeat_x = tex.repeat_y = tex.repeat_z = False
-        self._textures[name] = tex
+        self._replace(name, tex)
         return tex
 
     def _check_limits(self, shape, opts, surface):
@@ -202,6 +202,8 @@ class Renderer:
         if bkey != self._buffers_key:
             for name in [n for n in self._textures if n == "eye" or n.startswith("ring")]:
                 self._textures.pop(name).release()
+            for fbo in [fbo for _, fbo in self._ring] + ([self._eye_fbo] if self._eye_fbo else []):
+                fbo.release()
             self._textures["eye"] = self.ctx.texture((width, height), 4, dtype=dtype)
             self._ring = []
             for i in range(ring):

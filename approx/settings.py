@@ -12,6 +12,7 @@ from dataclasses import asdict, dataclass, fields
 from scenes import SettingsError
 
 MODES = ("full", "direct", "indirect", "transmittance", "unlit")
+MAX_TAPS = 64   # the shaders' u_taps array
 
 
 @dataclass(frozen=True)
@@ -65,9 +66,10 @@ class Settings:
 NAMES = tuple(f.name for f in fields(Settings))
 
 
-def _int(name, v, lo):
-    if isinstance(v, bool) or not isinstance(v, int) or v < lo:
-        raise SettingsError(f"must be an integer >= {lo}, got {v!r}", name)
+def _int(name, v, lo, hi=None):
+    if isinstance(v, bool) or not isinstance(v, int) or v < lo or (hi is not None and v > hi):
+        bound = f">= {lo}" if hi is None else f"in [{lo}, {hi}]"
+        raise SettingsError(f"must be an integer {bound}, got {v!r}", name)
     return v
 
 
@@ -107,7 +109,7 @@ def make(values: dict, source: str | None = None, prefix: str = "") -> Settings:
             precision=_choice("precision", v["precision"], ("f32", "f16")),
             light_resolution=_int("light_resolution", v["light_resolution"], 2),
             chunk=_int("chunk", v["chunk"], 1),
-            blur_taps=_int("blur_taps", v["blur_taps"], 1),
+            blur_taps=_int("blur_taps", v["blur_taps"], 1, MAX_TAPS),
             blur_radius=_num("blur_radius", v["blur_radius"]),
             indirect_scale=_num("indirect_scale", v["indirect_scale"]),
             phase=_bool("phase", v["phase"]),

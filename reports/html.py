@@ -179,15 +179,18 @@ def write_index(report: dict, path: Path):
             lines.append(f'<tr><td><a href="{s["link"]}">{escape(s["name"])}</a></td>'
                          f'<td colspan="9" class="note">{escape(s["reason"])}</td></tr>')
             continue
-        noisy = " noisy" if h["noisy"] else ""
+        def cell(name):
+            return f'<td{" class=noisy" if h["noisy"].get(name) else ""}>{fmt(h[name])}</td>'
+
         lines.append(
             f'<tr><td><a href="{s["link"]}">{escape(s["name"])}</a></td>'
-            f'<td class="{noisy}">{fmt(h["relmse"])}</td><td>{fmt(h["flip"])}</td><td>{fmt(h["ciede2000"])}</td>'
-            f'<td>{fmt(h["ssim"])}</td><td>{fmt(h["direct_relmse"])}</td><td>{fmt(h["indirect_relmse"])}</td>'
-            f'<td>{fmt(h["bias"])}</td><td>{fmt(h["approx_frame_s"])}</td><td>{fmt(h["reference_s"])}</td></tr>')
+            f'{cell("relmse")}{cell("flip")}{cell("ciede2000")}{cell("ssim")}'
+            f'<td>{fmt(h["direct_relmse"])}</td><td>{fmt(h["indirect_relmse"])}</td>'
+            f'{cell("bias")}<td>{fmt(h["approx_frame_s"])}</td><td>{fmt(h["reference_s"])}</td></tr>')
     sweeps = "".join(
         f'<tr><td><a href="{escape(sw["link"])}">{escape(sw["title"])}</a></td><td>{escape(sw["scene"])}</td>'
         f'<td>{escape(", ".join(map(str, sw["values"])))}</td>'
+        f'<td>{escape(sw["rows"][-1])}</td>'
         f'<td>{escape(", ".join(fmt(p["rows"][sw["rows"][-1]]["relmse"]["value"]) for p in sw["points"]))}</td></tr>'
         for sw in report["sweeps"])
     body = f"""<h1>volumelight: how wrong is Kniss et al. 2003?</h1>
@@ -201,6 +204,6 @@ Wall time {fmt(report['wall_s'])} s.</p>
 <p class="note">relMSE = mean (x−y)²/(y²+0.01) on linear radiance; FLIP is HDR-FLIP; ΔE₀₀ on exposure-normalised
 Lab. "direct" compares approx direct light with single scattering, "indirect" the blurred indirect term with orders ≥ 2.
 Amber: the reference's own noise is not well below the error.</p>
-<h2>Sweeps</h2><table><tr><th>sweep</th><th>scene</th><th>values</th><th>relMSE (last row)</th></tr>{sweeps}</table>
+<h2>Sweeps</h2><table><tr><th>sweep</th><th>scene</th><th>values</th><th>row</th><th>relMSE at each value</th></tr>{sweeps}</table>
 <h2>Versions</h2><pre>{escape(json.dumps(report['versions'], indent=1))}</pre>"""
     _write(path, _page("volumelight report", body))

@@ -75,11 +75,10 @@ def replace_dir(out: Path):
 def _headline(summary: dict) -> dict:
     full = summary["rows"]["full"]["metrics"]
     rows = summary["rows"]
+    shown = ("relmse", "flip", "ciede2000", "ssim", "bias", "rmse")
     return {
-        "relmse": full["relmse"]["value"], "flip": full["flip"]["value"],
-        "ciede2000": full["ciede2000"]["value"], "ssim": full["ssim"]["value"],
-        "bias": full["bias"]["value"], "rmse": full["rmse"]["value"],
-        "noisy": bool(full["relmse"].get("noisy") or full["flip"].get("noisy")),
+        **{name: full[name]["value"] for name in shown},
+        "noisy": {name: bool(full[name].get("noisy")) for name in shown},
         "direct_relmse": rows["direct"]["metrics"]["relmse"]["value"],
         "indirect_relmse": rows["indirect"]["metrics"]["relmse"]["value"],
         "approx_frame_s": rows["full"]["approx_frame_s"],

@@ -200,7 +200,7 @@ def test_same_settings_give_bit_identical_images():
     a = approx.render(scene, slices=64)
     b = approx.render(scene, slices=64)
     assert a.pixels.tobytes() == b.pixels.tobytes()
-    assert a.meta["settings"]["slices"] == 64 and "GL" not in a.meta["gl"]["renderer"][:0]
+    assert a.meta["settings"]["slices"] == 64 and a.meta["gl"]["renderer"]
 
 
 def test_float16_buffers_stay_close_to_float32():
