@@ -83,8 +83,8 @@ def metric_table(rows: dict) -> str:
             cls = ' class="noisy"' if v.get("noisy") else ""
             floor = f' title="noise floor {fmt(v.get("noise_floor"))}; masked {fmt(v.get("masked"))}"'
             cells.append(f"<td{cls}{floor}>{fmt(v['value'])}</td>")
-        lines.append(f"<tr><td>{name}: {escape(rows[name]['reference_mode'])} vs "
-                     f"{escape(rows[name]['approx_mode'])}</td>{''.join(cells)}</tr>")
+        lines.append(f"<tr><td>{name}: approx {escape(rows[name]['approx_mode'])} vs reference "
+                     f"{escape(rows[name]['reference_mode'])}</td>{''.join(cells)}</tr>")
         floors = "".join(f"<td>{fmt(m[key].get('noise_floor'))}</td>" for key in SHOWN)
         lines.append(f'<tr class="note"><td>&nbsp;&nbsp;reference noise floor</td>{floors}</tr>')
         masked = "".join(f"<td>{fmt(m[key].get('masked'))}</td>" for key in SHOWN)

@@ -62,7 +62,8 @@ def bilinear(buffer, uv):
 
 def render(scene, mode="full", slices=8, opacity="physical", light_resolution=16, blur_taps=4,
            blur_radius=0.25, indirect_scale=1.0, phase=True, classification=None, perturb=0.0,
-           perturb_frequency=4.0, perturb_seed=0, half_angle="auto"):
+           perturb_frequency=4.0, perturb_seed=0, half_angle="auto", surface=True,
+           blinn_phong=(0.1, 0.9, 0.3, 32.0)):
     extent = np.asarray(scene.volume.extent, dtype=np.float64)
     half_extent = 0.5 * extent
     values = scene.values
@@ -83,6 +84,35 @@ def render(scene, mode="full", slices=8, opacity="physical", light_resolution=16
                     sample_trilinear(grids.indirect, tc))
         props = scene.transfer.evaluate(sample_trilinear(values, tc))
         return props["albedo"], props["extinction"], props["indirect"]
+
+    shaded = (surface and any(p.surface > 0 for p in scene.transfer.points)
+              and mode not in ("transmittance", "unlit"))
+    if shaded:
+        # central differences with clamped neighbours, per world unit (as classify.comp)
+        voxel = extent / np.array(values.shape[::-1], dtype=np.float64)   # (x, y, z) sizes
+        gradient = np.zeros(values.shape + (3,))
+        for c, axis in enumerate((2, 1, 0)):
+            n = values.shape[axis]
+            up = np.take(values, np.minimum(np.arange(n) + 1, n - 1), axis=axis)
+            down = np.take(values, np.maximum(np.arange(n) - 1, 0), axis=axis)
+            gradient[..., c] = (up - down) / (2 * voxel[c])
+
+    def shading(tc, to_light, to_eye):
+        """(1 − S) + S · Blinn-Phong(gradient)."""
+        if classification == "pre":
+            S = sample_trilinear(grids.surface, tc)
+        else:
+            S = scene.transfer.evaluate(sample_trilinear(values, tc))["surface"]
+        g = sample_trilinear(gradient, tc)
+        m = np.linalg.norm(g, axis=-1, keepdims=True)
+        n = -g / np.maximum(m, 1e-30)
+        n = np.where(np.sum(n * to_eye, -1, keepdims=True) < 0, -n, n)
+        half = _unit(to_light + to_eye)
+        ka, kd, ks, shininess = blinn_phong
+        f = (ka + kd * np.maximum(np.sum(n * to_light, -1), 0)
+             + ks * np.maximum(np.sum(n * half, -1), 0) ** shininess)
+        f = np.where(m[..., 0] < 1e-6, 1.0, f)
+        return (1 - S) + S * f
 
     def inside(world):
         return np.all(np.abs(world) <= half_extent, axis=-1)
@@ -154,6 +184,8 @@ def render(scene, mode="full", slices=8, opacity="physical", light_resolution=16
                 if mode in ("full", "indirect"):
                     transport += lb[..., :3] * INV_4PI
                 c = alpha[..., None] * albedo * E * transport
+                if shaded:
+                    c = c * shading(tc, -light_dir(p), -dirs)[..., None]
         c[~ok], alpha[~ok] = 0, 0
         if back:   # over: src + dst (1 − src.a)
             colour = c + colour * (1 - alpha[..., None])

@@ -44,6 +44,24 @@ SETTINGS = {
     "paper-opacity": dict(mode="full", opacity="paper", indirect_scale=2.0, phase=False),
     "perturbed": dict(mode="full", perturb=0.05, perturb_frequency=3.0, perturb_seed=2),
 }
+SURFACE_TF = {"transfer": {"points": [
+    {"value": 0.0, "extinction": 0.2, "albedo": [0.9, 0.6, 0.3], "surface": 0.0},
+    {"value": 0.6, "extinction": 2.5, "albedo": [0.3, 0.9, 0.5], "surface": 1.0},
+    {"value": 1.0, "extinction": 1.0, "albedo": [0.5, 0.8, 0.9], "surface": 0.4}]}}
+
+
+@pytest.mark.parametrize("classification", ["pre", "post"])
+@pytest.mark.parametrize("mode", ["direct", "full"])
+def test_surface_shading_matches_the_oracle(classification, mode):
+    """Blinn-Phong on the scalar gradient, blended by the transfer function's S."""
+    scene = scenes.load(TINY).with_(SURFACE_TF)
+    kw = dict(mode=mode, classification=classification, slices=9, light_resolution=16,
+              blinn_phong=(0.05, 0.8, 0.5, 12.0))
+    glsl = approx.render(scene, **kw).pixels
+    oracle = kniss_numpy.render(scene, **kw)
+    plain = kniss_numpy.render(scene, **kw, surface=False)
+    assert np.abs(oracle - plain).max() > 0.05 * np.abs(plain).max()   # shading matters here
+    assert np.abs(glsl - oracle).max() <= 2e-5 * np.abs(oracle).max()
 
 
 @pytest.mark.parametrize("variant", VARIANTS)
