@@ -203,20 +203,24 @@ def convex_hull_2d(points: np.ndarray) -> np.ndarray:
 
 @dataclass
 class LightProjection:
-    """World → light-buffer clip coordinates; NDC [−1, 1]² covers the box's silhouette.
+    """World → light-buffer clip coordinates; NDC [−1, 1]² covers the box as seen from the light.
 
     Directional: NDC = ((x·e1, x·e2) − centre) / half. Point light at P: the same in the
     tangent plane at unit depth along ``axis`` (clip.w = (x − P)·axis).
     """
 
     matrix: np.ndarray         # 4×4 world → clip
-    silhouette: np.ndarray     # (n, 2) NDC hull of the box as seen from the light
     axis: np.ndarray
     e1: np.ndarray
     e2: np.ndarray
     centre: tuple[float, float]
     half: float                # world length of one NDC unit at clip.w = 1
     point: np.ndarray | None   # light position for a point light
+
+    def to_ndc(self, world: np.ndarray) -> np.ndarray:
+        """Light-buffer NDC (n, 2) of world points (n, 3)."""
+        clip = np.c_[world, np.ones(len(world))] @ self.matrix.T
+        return clip[:, :2] / clip[:, 3:4]
 
     def lift_to_plane(self, ndc: np.ndarray, h, s: float) -> np.ndarray:
         """World points on the plane h·x = s that project to NDC points ``ndc`` (n, 2)."""
@@ -261,9 +265,7 @@ def light_projection(light, extent, slicing: Slicing, margin_world: float, resol
             m[row, :3] = (e - c * axis) / half
             m[row, 3] = -m[row, :3] @ point
         m[3] = [*axis, -axis @ point]
-    clip = np.c_[corners, np.ones(8)] @ m.T
-    hull = convex_hull_2d(clip[:, :2] / clip[:, 3:4])
-    return LightProjection(m, hull, axis, e1, e2, (float(ca), float(cb)), float(half), point)
+    return LightProjection(m, axis, e1, e2, (float(ca), float(cb)), float(half), point)
 
 
 def blur_taps(count: int, radius_world: float, k: int, half: float) -> np.ndarray:

@@ -269,17 +269,25 @@ class Renderer:
         proj = geo.light_projection(light, extent, slicing, blur_per_slice, opts.light_resolution) \
             if lit else None
 
-        # Proxy geometry for every slice: eye polygons and light silhouettes lifted onto the plane.
-        eye_tris, light_tris = [], []
+        # Proxy geometry for every slice. Eye: the box–plane polygon. Light pass k writes the
+        # ring slot last written R slices ago, so it must cover every texel whose light ray
+        # was inside the box at slices k − R + 1 .. k: the hull of those polygons as seen from
+        # the light (a slab of the box), lifted onto plane k.
+        ring = len(self._ring)
         eye_margin = 1e-3 * float(np.linalg.norm(extent))
+        polygons = [geo.slice_polygon(extent, slicing.h, slicing.plane(k)) for k in range(opts.slices)]
+        eye_tris = [geo.fan_triangles(geo.expand_polygon(p, eye_margin)) for p in polygons]
+        light_tris = []
         if lit:
-            silhouette = geo.expand_polygon(proj.silhouette, 4.0 / opts.light_resolution)
-        for k in range(opts.slices):
-            s = slicing.plane(k)
-            polygon = geo.slice_polygon(extent, slicing.h, s)
-            eye_tris.append(geo.fan_triangles(geo.expand_polygon(polygon, eye_margin)))
-            if lit:
-                light_tris.append(geo.fan_triangles(proj.lift_to_plane(silhouette, slicing.h, s)))
+            seen = [proj.to_ndc(p) for p in polygons]
+            for k in range(opts.slices):
+                window = [v for v in seen[max(0, k - ring + 1): k + 1] if len(v)]
+                if not window:
+                    light_tris.append(np.zeros((0, 3)))
+                    continue
+                hull = geo.expand_polygon(geo.convex_hull_2d(np.concatenate(window)),
+                                          4.0 / opts.light_resolution)
+                light_tris.append(geo.fan_triangles(proj.lift_to_plane(hull, slicing.h, slicing.plane(k))))
         eye_vbo, eye_ranges = self._vertex_buffer(eye_tris)
         light_vbo, light_ranges = self._vertex_buffer(light_tris) if lit else (None, None)
 
@@ -362,7 +370,6 @@ class Renderer:
         # observer passes, back to back into the eye buffer: the same values as alternating
         # the two passes slice by slice (chunk = 1), without switching targets every slice.
         start = time.perf_counter()
-        ring = len(self._ring)
         for first in range(0, opts.slices, ring - 1):
             chunk = range(first, min(first + ring - 1, opts.slices))
             if lit and "light" in passes:

@@ -33,7 +33,7 @@ class Settings:
     light_resolution: int = 256
     #: slices whose light buffers are computed before their observer passes run (a ring of
     #: chunk + 1 light buffers); 1 = the paper's slice-by-slice alternation. Same result.
-    chunk: int = 32
+    chunk: int = 16
     #: perturbed taps per slice in the light pass's blur of the indirect light (the paper: 4)
     blur_taps: int = 4
     #: world-space spread of the indirect blur over the whole depth of the volume; each slice

@@ -66,3 +66,22 @@ def orthographic_subpixels(height_world, width_px, height_px, n):
 
 def hg(g, cos_theta):
     return (1 - g * g) / (4 * math.pi * (1 + g * g - 2 * g * cos_theta) ** 1.5)
+
+
+def homogeneous(source="procedural:constant", density=1.0, albedo=0.8, light=None, camera=None,
+                phase=None, extent=(2.0, 2.0, 2.0), **volume):
+    """A scene with a linear transfer function (σt = density × value, constant albedo): by
+    default a homogeneous box lit from above and seen orthographically along −z."""
+    import scenes
+
+    return scenes.load({
+        "name": "h",
+        "volume": {"source": source, "resolution": volume.pop("resolution", 4), "extent": list(extent),
+                   **volume},
+        "transfer": {"points": [{"value": 0.0, "extinction": 0.0, "albedo": albedo},
+                                {"value": 1.0, "extinction": 1.0, "albedo": albedo}]},
+        "medium": {"density_scale": density, "phase": phase or {"type": "isotropic"}},
+        "light": light or {"type": "directional", "direction": [0, -1, 0], "irradiance": 3.0},
+        "camera": camera or {"type": "orthographic", "origin": [0, 0, 4], "target": [0, 0, 0],
+                             "height": 2.5, "resolution": [40, 40]},
+    })

@@ -14,26 +14,12 @@ import pytest
 
 import reference
 import scenes
-from closed_forms import (cube_side_lit_rows, hg, optical_depth, orthographic_subpixels,
-                          pixel_edges)
+from closed_forms import (cube_side_lit_rows, hg, homogeneous, optical_depth,
+                          orthographic_subpixels, pixel_edges)
 from reference import cache as cache_mod
 from reference.variant import _llvm_version, find_libllvm
 
 SEEDS = 8
-
-
-def homogeneous(source="procedural:constant", density=0.5, albedo=0.8, light=None, camera=None,
-                phase=None, **volume):
-    return scenes.load({
-        "name": "h",
-        "volume": {"source": source, "resolution": volume.pop("resolution", 4), **volume},
-        "transfer": {"points": [{"value": 0.0, "extinction": 0.0, "albedo": albedo},
-                                {"value": 1.0, "extinction": 1.0, "albedo": albedo}]},
-        "medium": {"density_scale": density, "phase": phase or {"type": "isotropic"}},
-        "light": light or {"type": "directional", "direction": [0, -1, 0], "irradiance": 3.0},
-        "camera": camera or {"type": "orthographic", "origin": [0, 0, 4], "target": [0, 0, 0],
-                             "height": 2.5, "resolution": [40, 40]},
-    })
 
 
 def assert_within_noise(image, exact, mask=None, frac=0.05):
