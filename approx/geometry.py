@@ -141,22 +141,30 @@ def check_eye_order(camera, extent, slicing: Slicing) -> None:
             "eye ray")
 
 
-def slice_polygon(extent, h, s) -> np.ndarray:
-    """Vertices (n, 3), n ∈ {0, 3..6}, of the box ∩ plane h·x = s, in convex order."""
+def slice_polygons(extent, h, planes) -> list[np.ndarray]:
+    """For every plane h·x = s in ``planes``: the vertices (n, 3), n ∈ {0, 3..6}, of its
+    intersection with the box, in convex order."""
     c = box_corners(extent)
-    d = c @ h - s
-    pts = []
-    for a, b in _EDGES:
-        if (d[a] < 0.0) != (d[b] < 0.0):
-            t = d[a] / (d[a] - d[b])
-            pts.append(c[a] + t * (c[b] - c[a]))
-    if len(pts) < 3:
-        return np.zeros((0, 3))
-    pts = np.array(pts)
-    centre = pts.mean(axis=0)
+    a, b = np.array(_EDGES).T
+    d = (c @ h)[None, :] - np.asarray(planes, dtype=np.float64)[:, None]      # (slices, 8)
+    da, db = d[:, a], d[:, b]                                                 # (slices, 12)
+    crossing = (da < 0.0) != (db < 0.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.where(crossing, da / (da - db), 0.0)
+    points = c[a] + t[..., None] * (c[b] - c[a])                              # (slices, 12, 3)
+    count = crossing.sum(axis=1)
+    centre = (points * crossing[..., None]).sum(axis=1) / np.maximum(count, 1)[:, None]
     e1, e2 = orthonormal_basis(h)
-    angle = np.arctan2((pts - centre) @ e2, (pts - centre) @ e1)
-    return pts[np.argsort(angle)]
+    rel = points - centre[:, None, :]
+    angle = np.where(crossing, np.arctan2(rel @ e2, rel @ e1), np.inf)
+    order = np.argsort(angle, axis=1)
+    ordered = np.take_along_axis(points, order[..., None], axis=1)
+    return [ordered[k, :n] if n >= 3 else np.zeros((0, 3)) for k, n in enumerate(count)]
+
+
+def slice_polygon(extent, h, s) -> np.ndarray:
+    """The box ∩ plane h·x = s (see :func:`slice_polygons`)."""
+    return slice_polygons(extent, h, [s])[0]
 
 
 def expand_polygon(poly: np.ndarray, margin: float) -> np.ndarray:

@@ -257,6 +257,8 @@ class Renderer:
         import moderngl
 
         ctx = self.ctx
+        ctx.finish()
+        frame_start = time.perf_counter()
         cam, light = scene.camera, scene.light
         extent = scene.volume.extent
         lit = opts.mode not in ("transmittance", "unlit")
@@ -275,19 +277,23 @@ class Renderer:
         # the light (a slab of the box), lifted onto plane k.
         ring = len(self._ring)
         eye_margin = 1e-3 * float(np.linalg.norm(extent))
-        polygons = [geo.slice_polygon(extent, slicing.h, slicing.plane(k)) for k in range(opts.slices)]
+        planes = [slicing.plane(k) for k in range(opts.slices)]
+        polygons = geo.slice_polygons(extent, slicing.h, planes)
         eye_tris = [geo.fan_triangles(geo.expand_polygon(p, eye_margin)) for p in polygons]
         light_tris = []
         if lit:
-            seen = [proj.to_ndc(p) for p in polygons]
+            corners = geo.box_corners(extent)
+            along = corners @ slicing.h
             for k in range(opts.slices):
-                window = [v for v in seen[max(0, k - ring + 1): k + 1] if len(v)]
-                if not window:
+                # the slab of box between planes k0 and k: its two polygons and the corners between
+                k0 = max(0, k - ring + 1)
+                between = corners[(along > planes[k0]) & (along < planes[k])]
+                slab = np.concatenate([polygons[k0], polygons[k], between])
+                if len(slab) < 3:
                     light_tris.append(np.zeros((0, 3)))
                     continue
-                hull = geo.expand_polygon(geo.convex_hull_2d(np.concatenate(window)),
-                                          4.0 / opts.light_resolution)
-                light_tris.append(geo.fan_triangles(proj.lift_to_plane(hull, slicing.h, slicing.plane(k))))
+                hull = geo.expand_polygon(geo.convex_hull_2d(proj.to_ndc(slab)), 4.0 / opts.light_resolution)
+                light_tris.append(geo.fan_triangles(proj.lift_to_plane(hull, slicing.h, planes[k])))
         eye_vbo, eye_ranges = self._vertex_buffer(eye_tris)
         light_vbo, light_ranges = self._vertex_buffer(light_tris) if lit else (None, None)
 
@@ -303,7 +309,7 @@ class Renderer:
         progs = [p for p in (eye_prog, light_prog) if p is not None]
 
         # Texture units: 0 light buffer, 1/2 properties (or 1 scalar), 3 table, 4 surface,
-        # 5 noise, 6 phase table.
+        # 5 noise, 6 phase table, 7 occupancy.
         units = {"u_table": ("table", 3), "u_surface": ("surface", 4), "u_noise": ("noise", 5),
                  "u_phase_table": ("phase_table", 6), "u_occupancy": ("occupancy", 7)}
         if self._classification == "post":
@@ -390,7 +396,7 @@ class Renderer:
                         eye_vao.render(moderngl.TRIANGLES, vertices=eye_ranges[k][1],
                                        first=eye_ranges[k][0])
         ctx.finish()
-        frame_s = time.perf_counter() - start
+        passes_s = time.perf_counter() - start
 
         raw = np.frombuffer(eye_fbo.read(components=4, dtype="f4"), dtype="f4")
         rgba = raw.reshape(cam.resolution[1], cam.resolution[0], 4)[::-1]
@@ -405,7 +411,8 @@ class Renderer:
             light_vbo.release()
         return {
             "pixels": pixels,
-            "frame_s": frame_s,
+            "frame_s": time.perf_counter() - frame_start,   # geometry, passes, read-back
+            "passes_s": passes_s,
             "slice_axis": slicing.h.tolist(),
             "slice_spacing": slicing.spacing,
             "compositing": "over (back to front)" if slicing.back_lit else "under (front to back)",
