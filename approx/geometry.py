@@ -162,11 +162,6 @@ def slice_polygons(extent, h, planes) -> list[np.ndarray]:
     return [ordered[k, :n] if n >= 3 else np.zeros((0, 3)) for k, n in enumerate(count)]
 
 
-def slice_polygon(extent, h, s) -> np.ndarray:
-    """The box ∩ plane h·x = s (see :func:`slice_polygons`)."""
-    return slice_polygons(extent, h, [s])[0]
-
-
 def expand_polygon(poly: np.ndarray, margin: float) -> np.ndarray:
     """Push a convex polygon's vertices ``margin`` further from its centroid.
 

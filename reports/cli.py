@@ -172,7 +172,7 @@ def parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("report", help="the comparison report: every scene and sweep of a suite")
     p.add_argument("--suite", choices=["quick", "full"], default="quick")
-    p.add_argument("--spp", type=int, help="override the suite's reference samples per pixel")
+    p.add_argument("--spp", type=int, help="override the suite's reference samples per pixel (scenes and sweeps)")
     p.add_argument("--no-cache", action="store_true", help="re-render every reference")
     p.add_argument("-o", "--output", default="build/report", help="output folder")
     p.set_defaults(func=cmd_report)

@@ -92,7 +92,7 @@ def metric_table(rows: dict) -> str:
     return f"<table><tr><th>row</th>{head}</tr>{''.join(lines)}</table>"
 
 
-def sweep_section(sweep: dict, link_prefix: str = "") -> str:
+def sweep_section(sweep: dict) -> str:
     rows = sweep["rows"]
     head = "".join(f"<th>{escape(r)} relMSE</th><th>{escape(r)} FLIP</th>" for r in rows)
     body = []
@@ -109,9 +109,9 @@ def sweep_section(sweep: dict, link_prefix: str = "") -> str:
                  f"(|I<sub>n</sub> − I<sub>2n</sub>|) p = {fmt(sweep['order']['self'])}.</p>")
     return (f'<h3 id="sweep-{escape(sweep["name"])}">{escape(sweep["title"])}</h3>'
             f'<p class="note">{escape(sweep["what"])}</p>'
-            f'<img class="plot" src="{link_prefix}{escape(sweep["plot"])}" alt="sweep {escape(sweep["name"])}">'
+            f'<img class="plot" src="{escape(sweep["plot"])}" alt="sweep {escape(sweep["name"])}">'
             f"{extra}<table><tr><th>{escape(sweep['label'])}</th>{head}</tr>{''.join(body)}</table>"
-            f'<p class="note">Data: <a href="{link_prefix}{escape(sweep["json"])}">{escape(sweep["json"])}</a></p>')
+            f'<p class="note">Data: <a href="{escape(sweep["json"])}">{escape(sweep["json"])}</a></p>')
 
 
 def write_scene_page(summary: dict, path: Path, sweeps: list, back_link: str | None = None):
@@ -139,7 +139,7 @@ def write_scene_page(summary: dict, path: Path, sweeps: list, back_link: str | N
         f"<tr><td>{r}</td><td>{fmt(rows[r].get('approx_frame_s'))}</td><td>{fmt(rows[r].get('reference_wall_s'))}</td>"
         f"<td>{escape(str(rows[r].get('reference_cache')))}</td></tr>" for r in ROW_ORDER if r in rows)
     back = f'<p><a href="{back_link}">← report index</a></p>' if back_link else ""
-    sweep_html = "".join(sweep_section(s, "") for s in sweeps)
+    sweep_html = "".join(sweep_section(s) for s in sweeps)
     body = f"""{back}<h1>{escape(summary['scene'])}</h1><p>{escape(summary['description'])}</p>
 {flag_note}
 <h2>Viewer</h2>

@@ -211,9 +211,3 @@ def compare(test: np.ndarray, reference: np.ndarray, stderr: np.ndarray | None =
                        "mask_pixels": int(mask.sum()) if mask is not None else None,
                        "noise_draws": len(draws)}
     return out
-
-
-def flip_error_map(test, reference, flip_range) -> np.ndarray:
-    """The per-pixel FLIP error map (for figures)."""
-    return _flip_map(np.asarray(test, np.float64), np.asarray(reference, np.float64),
-                     {"flip_exposure": flip_range})

@@ -93,6 +93,7 @@ def build(suite: "str | Suite", out: Path, *, progress: bool | None = None, cach
 
     suite = SUITES[suite] if isinstance(suite, str) else suite
     suite_name = suite.name
+    sweep_spp = spp or suite.sweep_spp or suite.spp   # --spp overrides both
     spp = spp or suite.spp
     started = time.perf_counter()
     report = {"suite": suite_name, "created": datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
@@ -120,7 +121,7 @@ def build(suite: "str | Suite", out: Path, *, progress: bool | None = None, cach
                 small = scene.with_({"camera.resolution": list(suite.sweep_resolution)}) \
                     if suite.sweep_resolution else scene
                 result = sweeps.run(sweeps.SWEEPS[sweep_name], small, suite.approx,
-                                    spp=suite.sweep_spp or spp, seeds=suite.seeds, progress=progress,
+                                    spp=sweep_spp, seeds=suite.seeds, progress=progress,
                                     out=folder, cache=cache)
                 scene_sweeps.append(result)
                 report["sweeps"].append({**result, "link": f"scenes/{name}/index.html#sweep-{sweep_name}"})

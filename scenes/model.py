@@ -294,8 +294,7 @@ def _volume(v, check: Checker, base, source) -> Volume:
                            f"{', '.join(volumes.READERS)})")
             allowed = found[1].options
     check.no_unknown(v, list(VOLUME_KEYS) + list(allowed), "volume")
-    src_obj = volumes.Source(None, allowed)
-    options = volumes.check_options(src_obj, {k: v[k] for k in v if k in allowed}, check)
+    options = volumes.check_options(allowed, {k: v[k] for k in v if k in allowed}, check)
     extent = check.vector(v.get("extent", [2.0, 2.0, 2.0]), "volume.extent", lo=0.0,
                           lo_open=True)
     norm = v.get("normalize", "max")

@@ -333,9 +333,10 @@ def dataset_path(name: str) -> Path:
 # --------------------------------------------------------------------------------------------
 # Option validation shared by all sources
 
-def check_options(src: Source, given: dict, check: Checker, key: str = "volume") -> dict:
+def check_options(options: dict, given: dict, check: Checker, key: str = "volume") -> dict:
+    """Validate a source's options (``options``: name → (kind, default)); fill in defaults."""
     out = {}
-    for name, (kind, default) in src.options.items():
+    for name, (kind, default) in options.items():
         k = f"{key}.{name}"
         if name not in given:
             out[name] = list(default) if isinstance(default, list) else default
