@@ -24,7 +24,7 @@ have_browser() { command -v chromium >/dev/null 2>&1; }
 missing=()
 have_llvm || missing+=(libllvm19)
 have_egl || missing+=(libegl1 libegl-mesa0 libgl1-mesa-dri)
-(( want_browser )) && ! have_browser && missing+=(chromium)
+(( want_browser )) && ! have_browser && missing+=(chromium fonts-liberation)
 
 (( ${#missing[@]} == 0 )) && exit 0
 
