@@ -61,6 +61,7 @@ class Renderer:
         self._buffers_key = None
         self._ring: list = []          # (texture, framebuffer) light buffers
         self._eye_fbo = None
+        self._small_keys: dict = {}    # what the phase table and noise texture hold
 
     # -- public ------------------------------------------------------------------------------
     def settings_for(self, scene, overrides: dict) -> settings_mod.Settings:
@@ -101,7 +102,7 @@ class Renderer:
             obj.release()
         self._programs.clear()
         self._textures.clear()
-        self._ring, self._eye_fbo = [], None
+        self._ring, self._eye_fbo, self._small_keys = [], None, {}
         self._volume_key = self._classified_key = self._buffers_key = None
 
     def __enter__(self):
@@ -125,15 +126,24 @@ class Renderer:
                     fragment_shader=shader_source(f"{kind}.frag", defines))
         return self._programs[key]
 
-    def _texture3d(self, name, shape_zyx, components, dtype, data=None):
+    def _texture(self, name, size, components, data=None, dtype="f4", *, nearest=False,
+                 repeat=False):
+        """Create texture ``name`` (2D, or 3D for a 3-tuple ``size`` = (x, y, z)), replacing
+        any old one; linear (or nearest) filtering, clamp-to-edge (or repeat)."""
         import moderngl
 
-        nz, ny, nx = shape_zyx
-        tex = self.ctx.texture3d((nx, ny, nz), components, data, dtype=dtype)
-        tex.filter = (moderngl.LINEAR, moderngl.LINEAR)
-        tex.repeat_x = tex.repeat_y = tex.repeat_z = False
+        make = self.ctx.texture3d if len(size) == 3 else self.ctx.texture
+        tex = make(size, components, data, dtype=dtype)
+        mode = moderngl.NEAREST if nearest else moderngl.LINEAR
+        tex.filter = (mode, mode)
+        tex.repeat_x = tex.repeat_y = repeat
+        if len(size) == 3:
+            tex.repeat_z = repeat
         self._replace(name, tex)
         return tex
+
+    def _texture3d(self, name, shape_zyx, components, dtype, data=None):
+        return self._texture(name, tuple(shape_zyx[::-1]), components, data, dtype)
 
     def _check_limits(self, shape, opts, surface):
         limit = self.ctx.info["GL_MAX_3D_TEXTURE_SIZE"]
@@ -149,8 +159,6 @@ class Renderer:
                                 f"of the {avail / 2**30:.1f} GiB of memory available")
 
     def _prepare(self, scene, opts):
-        import moderngl
-
         classification = opts.classification or scene.transfer.classification
         surface = opts.surface and any(p.surface > 0 for p in scene.transfer.points) \
             and opts.mode not in ("transmittance", "unlit")
@@ -167,34 +175,21 @@ class Renderer:
         ckey = (vkey, table.tobytes(), classification, surface)
         if ckey != self._classified_key:
             rows = np.stack([table[:, :4], table[:, 4:]])          # (2, N, 4)
-            tex = self.ctx.texture((TABLE_SIZE, 2), 4, rows.astype("f4").tobytes(), dtype="f4")
-            tex.filter = (moderngl.LINEAR, moderngl.LINEAR)
-            tex.repeat_x = tex.repeat_y = False
-            if "table" in self._textures:
-                self._textures["table"].release()
-            self._textures["table"] = tex
+            self._texture("table", (TABLE_SIZE, 2), 4, rows.astype("f4").tobytes())
             self._classify(scene, opts, classification, surface, dtype)
             occupancy = occupied_blocks(values, table, scene.volume.key)
-            otex = self.ctx.texture3d(occupancy.shape[::-1], 1, occupancy.tobytes(), dtype="f1")
-            otex.filter = (moderngl.NEAREST, moderngl.NEAREST)
-            otex.repeat_x = otex.repeat_y = otex.repeat_z = False
-            self._replace("occupancy", otex)
+            self._texture("occupancy", occupancy.shape[::-1], 1, occupancy.tobytes(), "f1", nearest=True)
             self._classified_key = ckey
 
         phase = scene.medium.phase
-        if phase.type == "tabulated":
+        if phase.type == "tabulated" and self._small_keys.get("phase_table") != phase.values:
             mu = np.linspace(-1.0, 1.0, PHASE_TABLE_SIZE)
-            ptex = self.ctx.texture((PHASE_TABLE_SIZE, 1), 1, phase(mu).astype("f4").tobytes(),
-                                    dtype="f4")
-            ptex.filter = (moderngl.LINEAR, moderngl.LINEAR)
-            ptex.repeat_x = ptex.repeat_y = False
-            self._replace("phase_table", ptex)
-        if opts.perturb > 0:
+            self._texture("phase_table", (PHASE_TABLE_SIZE, 1), 1, phase(mu).astype("f4").tobytes())
+            self._small_keys["phase_table"] = phase.values
+        if opts.perturb > 0 and self._small_keys.get("noise") != opts.perturb_seed:
             noise = noise_texture(opts.perturb_seed)
-            ntex = self.ctx.texture3d((NOISE_SIZE,) * 3, 3, noise.tobytes(), dtype="f4")
-            ntex.filter = (moderngl.LINEAR, moderngl.LINEAR)
-            ntex.repeat_x = ntex.repeat_y = ntex.repeat_z = True
-            self._replace("noise", ntex)
+            self._texture("noise", (NOISE_SIZE,) * 3, 3, noise.tobytes(), repeat=True)
+            self._small_keys["noise"] = opts.perturb_seed
 
         width, height = scene.camera.resolution
         ring = min(opts.chunk, opts.slices) + 1
@@ -207,10 +202,7 @@ class Renderer:
             self._textures["eye"] = self.ctx.texture((width, height), 4, dtype=dtype)
             self._ring = []
             for i in range(ring):
-                lt = self.ctx.texture((opts.light_resolution,) * 2, 4, dtype=dtype)
-                lt.filter = (moderngl.LINEAR, moderngl.LINEAR)
-                lt.repeat_x = lt.repeat_y = False
-                self._textures[f"ring{i}"] = lt
+                lt = self._texture(f"ring{i}", (opts.light_resolution,) * 2, 4, dtype=dtype)
                 self._ring.append((lt, self.ctx.framebuffer([lt])))
             self._eye_fbo = self.ctx.framebuffer([self._textures["eye"]])
             self._buffers_key = bkey
