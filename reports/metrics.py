@@ -29,11 +29,29 @@ LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
 
 @dataclass(frozen=True)
 class Metric:
+    """A metric: a per-pixel map reduced over the image (or the mask), or, for PSNR, a direct
+    evaluation. The map is computed once for the whole image and its masked value."""
+
     name: str
-    space: str                 # "linear" | "display" | "lab" | "flip"
-    better: str                # "lower" | "higher"
-    fn: Callable               # (test, ref, mask, ctx) -> float
+    space: str                          # "linear" | "display" | "lab" | "flip"
+    better: str                         # "lower" | "higher"
     description: str
+    pixel_map: Callable | None = None   # (test, ref, ctx) -> per-pixel array
+    reduce: Callable = np.mean          # per-pixel values -> the metric
+    direct: Callable | None = None      # (test, ref, mask, ctx) -> float, without a map
+
+    def values(self, test, ref, mask, ctx) -> tuple[float, float]:
+        """(whole image, over ``mask``) — the mask value equals the whole when mask is None."""
+        if self.direct is not None:
+            whole = self.direct(test, ref, None, ctx)
+            return whole, (self.direct(test, ref, mask, ctx) if mask is not None else whole)
+        per_pixel = self.pixel_map(test, ref, ctx)
+        whole = float(self.reduce(per_pixel))
+        return whole, (float(self.reduce(per_pixel[mask])) if mask is not None else whole)
+
+    def fn(self, test, ref, mask, ctx) -> float:
+        """The metric over ``mask`` (None: the whole image)."""
+        return self.values(test, ref, mask, ctx)[1 if mask is not None else 0]
 
     def dissimilarity(self, value: float) -> float:
         """A lower-is-better, error-like version (PSNR → MSE, SSIM → 1 − SSIM) for flags."""
@@ -42,34 +60,6 @@ class Metric:
         if self.name == "ssim":
             return 1.0 - value
         return abs(value)
-
-
-def _masked(x, mask):
-    return x if mask is None else x[mask]
-
-
-def _rmse(t, r, m, c):
-    return float(np.sqrt(np.mean(_masked((t - r) ** 2, m))))
-
-
-def _relmse(t, r, m, c):
-    return float(np.mean(_masked((t - r) ** 2 / (r * r + EPS), m)))
-
-
-def _smape(t, r, m, c):
-    return float(np.mean(_masked(np.abs(t - r) / (np.abs(t) + np.abs(r) + EPS), m)))
-
-
-def _mae(t, r, m, c):
-    return float(np.mean(_masked(np.abs(t - r), m)))
-
-
-def _max_abs(t, r, m, c):
-    return float(np.max(_masked(np.abs(t - r), m)))
-
-
-def _bias(t, r, m, c):
-    return float(np.mean(_masked(t - r, m)))
 
 
 def display_encode(linear: np.ndarray, exposure_scale: float) -> np.ndarray:
@@ -90,12 +80,12 @@ def _psnr(t, r, m, c):
     return float(peak_signal_noise_ratio(b, a, data_range=1.0))
 
 
-def _ssim(t, r, m, c):
+def _ssim_map(t, r, c):
     from skimage.metrics import structural_similarity
 
     a, b = display_encode(t, c["exposure"]), display_encode(r, c["exposure"])
     _, full = structural_similarity(b, a, data_range=1.0, channel_axis=2, full=True)
-    return float(np.mean(_masked(full.mean(axis=2), m)))
+    return full.mean(axis=2)
 
 
 def to_lab(linear: np.ndarray, exposure_scale: float) -> np.ndarray:
@@ -106,11 +96,10 @@ def to_lab(linear: np.ndarray, exposure_scale: float) -> np.ndarray:
     return colour.XYZ_to_Lab(xyz, cs.whitepoint)
 
 
-def _ciede2000(t, r, m, c):
+def _ciede2000_map(t, r, c):
     import colour
 
-    de = colour.delta_E(to_lab(t, c["exposure"]), to_lab(r, c["exposure"]), method="CIE 2000")
-    return float(np.mean(_masked(de, m)))
+    return colour.delta_E(to_lab(t, c["exposure"]), to_lab(r, c["exposure"]), method="CIE 2000")
 
 
 def _flip_map(t, r, c):
@@ -129,21 +118,26 @@ def _flip_map(t, r, c):
     return np.asarray(error_map).reshape(ref.shape[:2])
 
 
-def _flip(t, r, m, c):
-    return float(np.mean(_masked(_flip_map(t, r, c), m)))
+def _root_mean(x):
+    return np.sqrt(np.mean(x))
 
 
 METRICS = {m.name: m for m in [
-    Metric("rmse", "linear", "lower", _rmse, "root-mean-square error of linear radiance"),
-    Metric("relmse", "linear", "lower", _relmse, "mean (x−y)²/(y²+0.01)"),
-    Metric("smape", "linear", "lower", _smape, "mean |x−y|/(|x|+|y|+0.01)"),
-    Metric("mae", "linear", "lower", _mae, "mean absolute error"),
-    Metric("max_abs", "linear", "lower", _max_abs, "largest absolute error"),
-    Metric("bias", "linear", "lower", _bias, "mean signed error (approx − reference)"),
-    Metric("psnr", "display", "higher", _psnr, "PSNR of exposure-normalised sRGB, dB (scikit-image)"),
-    Metric("ssim", "display", "higher", _ssim, "SSIM of exposure-normalised sRGB (scikit-image)"),
-    Metric("ciede2000", "lab", "lower", _ciede2000, "mean ΔE₀₀, linear sRGB → XYZ → Lab (colour-science)"),
-    Metric("flip", "flip", "lower", _flip, "mean HDR-FLIP (flip-evaluator)"),
+    Metric("rmse", "linear", "lower", "root-mean-square error of linear radiance",
+           lambda t, r, c: (t - r) ** 2, _root_mean),
+    Metric("relmse", "linear", "lower", "mean (x−y)²/(y²+0.01)",
+           lambda t, r, c: (t - r) ** 2 / (r * r + EPS)),
+    Metric("smape", "linear", "lower", "mean |x−y|/(|x|+|y|+0.01)",
+           lambda t, r, c: np.abs(t - r) / (np.abs(t) + np.abs(r) + EPS)),
+    Metric("mae", "linear", "lower", "mean absolute error", lambda t, r, c: np.abs(t - r)),
+    Metric("max_abs", "linear", "lower", "largest absolute error", lambda t, r, c: np.abs(t - r), np.max),
+    Metric("bias", "linear", "lower", "mean signed error (approx − reference)", lambda t, r, c: t - r),
+    Metric("psnr", "display", "higher", "PSNR of exposure-normalised sRGB, dB (scikit-image)",
+           direct=_psnr),
+    Metric("ssim", "display", "higher", "SSIM of exposure-normalised sRGB (scikit-image)", _ssim_map),
+    Metric("ciede2000", "lab", "lower", "mean ΔE₀₀, linear sRGB → XYZ → Lab (colour-science)",
+           _ciede2000_map),
+    Metric("flip", "flip", "lower", "mean HDR-FLIP (flip-evaluator)", _flip_map),
 ]}
 
 
@@ -192,15 +186,13 @@ def compare(test: np.ndarray, reference: np.ndarray, stderr: np.ndarray | None =
         mask = None
     out = {}
     for name, metric in (metrics or METRICS).items():
-        value = metric.fn(test, reference, None, ctx)
-        masked = metric.fn(test, reference, mask, ctx) if mask is not None else value
+        value, masked = metric.values(test, reference, mask, ctx)
         row = {"value": value, "masked": masked}
         if draws:
-            floor = [metric.fn(d, reference, None, ctx) for d in draws]
-            floor_m = [metric.fn(d, reference, mask, ctx) for d in draws] if mask is not None else floor
+            floors = [metric.values(d, reference, mask, ctx) for d in draws]
             spread = [metric.fn(test, d, None, ctx) for d in draws]
-            row["noise_floor"] = float(np.mean(floor))
-            row["noise_floor_masked"] = float(np.mean(floor_m))
+            row["noise_floor"] = float(np.mean([f[0] for f in floors]))
+            row["noise_floor_masked"] = float(np.mean([f[1] for f in floors]))
             row["noise_sd"] = float(np.std(spread, ddof=1)) if len(spread) > 1 else 0.0
             if name == "bias":   # the standard error of a mean signed error
                 row["noise_floor"] = float(np.sqrt(np.sum(stderr ** 2)) / stderr.size)
