@@ -2,11 +2,13 @@
 
 ``approx.render(scene, mode="full", slices=256, opacity="physical", precision="f32", ...)``
 returns an :class:`scenes.Image`; :class:`Renderer` keeps the volume on the GPU across frames.
+The settings and their defaults are :data:`scenes.settings.APPROX`.
 """
+
+from scenes.settings import MODES, ApproxSettings as Settings
 
 from .context import GLUnavailable, info
 from .geometry import UnsupportedGeometry
 from .renderer import Renderer, render
-from .settings import MODES, Settings
 
 __all__ = ["GLUnavailable", "MODES", "Renderer", "Settings", "UnsupportedGeometry", "info", "render"]

@@ -48,11 +48,12 @@ def info() -> dict:
     }
 
 
-def shader_source(name: str, defines: dict | None = None) -> str:
-    """``#version``, the ``#define``s, ``common.glsl``, then ``shaders/<name>``."""
+def shader_source(name: str, defines: dict | None = None, includes: tuple = ()) -> str:
+    """``#version``, the ``#define``s, ``common.glsl``, the ``includes`` (e.g. ``phase/hg.glsl``),
+    then ``shaders/<name>``."""
     header = ["#version 430 core"]
     for key, value in (defines or {}).items():
         header.append(f"#define {key} {value}")
-    common = (SHADER_DIR / "common.glsl").read_text()
+    parts = [(SHADER_DIR / f).read_text() for f in ("common.glsl", *includes)]
     body = (SHADER_DIR / name).read_text()
-    return "\n".join(header) + "\n" + common + "\n#line 1\n" + body
+    return "\n".join(header) + "\n" + "\n".join(parts) + "\n#line 1\n" + body

@@ -1,5 +1,9 @@
 """Half-angle slicing geometry (Kniss et al. 2003, §4), in numpy: no GL here.
 
+:func:`plan_frame` builds a frame's whole :class:`FramePlan` — the slicing, the camera and
+light-buffer projections, the proxy polygons of every eye and light pass, the blur taps —
+as pure data; the renderer only binds it and runs the passes.
+
 Conventions: ``v`` is the view direction of propagation (from the eye into the volume), ``l``
 the light's. Front-lit (v·l ≥ 0): slice axis h = normalize(v + l), slices swept along +h are
 front to back for both the eye ("under") and the light. Back-lit: h = normalize(l − v), the
@@ -13,6 +17,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+
+MAX_TAPS = 64   # the shaders' u_taps array
 
 # The 12 edges of a box, as pairs of corner indices (corner i has bit 0 = x, 1 = y, 2 = z).
 _EDGES = [(a, b) for a in range(8) for b in range(8) if a < b and bin(a ^ b).count("1") == 1]
@@ -108,6 +114,9 @@ class Slicing:
 
     def plane(self, k: int) -> float:
         return self.s_min + (k + 0.5) * self.spacing
+
+    def planes(self) -> list[float]:
+        return [self.plane(k) for k in range(self.count)]
 
 
 def choose_slicing(v, l, extent, slices: int, half_angle: str = "auto", lit: bool = True) -> Slicing:
@@ -271,7 +280,7 @@ def light_projection(light, extent, slicing: Slicing, margin_world: float, resol
     return LightProjection(m, axis, e1, e2, (float(ca), float(cb)), float(half), point)
 
 
-def blur_taps(count: int, radius_world: float, k: int, half: float) -> np.ndarray:
+def blur_taps_at(count: int, radius_world: float, k: int, half: float) -> np.ndarray:
     """Light-buffer uv offsets (count, 2) at clip.w = 1 of a Vogel disk of ``radius_world``,
     rotated by the golden angle per slice ``k`` (the paper's 'perturbed' taps)."""
     i = np.arange(count)
@@ -279,3 +288,85 @@ def blur_taps(count: int, radius_world: float, k: int, half: float) -> np.ndarra
     phi = i * GOLDEN_ANGLE + k * GOLDEN_ANGLE * 0.5
     ndc = np.stack([r * np.cos(phi), r * np.sin(phi)], axis=1) / half
     return 0.5 * ndc
+
+
+# --------------------------------------------------------------------------------------------
+# The frame plan
+
+@dataclass(frozen=True)
+class FramePlan:
+    """Everything a frame draws, as data. Vertex arrays are float32 world positions of
+    triangle lists; ``*_ranges[k]`` = (first vertex, vertex count) of slice k's pass."""
+
+    slicing: Slicing
+    view_proj: np.ndarray            # 4×4 world → eye clip
+    eye: np.ndarray | None           # perspective eye position
+    light: LightProjection | None    # None for unlit modes
+    eye_vertices: np.ndarray
+    eye_ranges: tuple
+    light_vertices: np.ndarray | None
+    light_ranges: tuple
+    taps: np.ndarray                 # (slices, MAX_TAPS, 2) light-buffer uv offsets
+    ring: int                        # light buffers in the ring (chunk + 1)
+
+    def chunks(self):
+        """Slice ranges whose light passes run before their observer passes."""
+        step = self.ring - 1
+        return [range(first, min(first + step, self.slicing.count))
+                for first in range(0, self.slicing.count, step)]
+
+
+def plan_frame(camera, light, extent, *, slices: int, lit: bool, half_angle: str = "auto",
+               blur_radius: float = 0.25, blur_taps: int = 4, light_resolution: int = 256,
+               ring: int = 17) -> FramePlan:
+    """The plan of one frame: slicing (§4), eye and light proxy geometry, blur taps."""
+    v = view_direction(camera)
+    l = light_direction(light) if light.type != "environment" else v
+    slicing = choose_slicing(v, l, extent, slices, half_angle, lit)
+    check_eye_order(camera, extent, slicing)
+    view_proj, eye = camera_matrices(camera, extent)
+    blur_per_slice = blur_radius / math.sqrt(slices)
+    proj = light_projection(light, extent, slicing, blur_per_slice, light_resolution) if lit else None
+    planes = slicing.planes()
+    polygons = slice_polygons(extent, slicing.h, planes)
+    margin = 1e-3 * float(np.linalg.norm(extent))
+    eye_vertices, eye_ranges = pack([fan_triangles(expand_polygon(p, margin)) for p in polygons])
+    light_vertices, light_ranges, taps = None, (), np.zeros((slices, MAX_TAPS, 2), dtype="f4")
+    if lit:
+        tris = light_slab_triangles(extent, slicing, polygons, proj, ring, light_resolution)
+        light_vertices, light_ranges = pack(tris)
+        for k in range(slices):
+            taps[k, :blur_taps] = blur_taps_at(blur_taps, blur_per_slice, k, proj.half)
+    return FramePlan(slicing, view_proj, eye, proj, eye_vertices, eye_ranges, light_vertices,
+                     light_ranges, taps, ring)
+
+
+def light_slab_triangles(extent, slicing: Slicing, polygons, proj: LightProjection, ring: int,
+                         light_resolution: int) -> list[np.ndarray]:
+    """Light pass k writes the ring slot last written ``ring`` slices ago, so it must cover
+    every texel whose light ray was inside the box at slices k − ring + 1 .. k: the hull of
+    those polygons as seen from the light (a slab of the box), lifted onto plane k."""
+    corners = box_corners(extent)
+    along = corners @ slicing.h
+    planes = slicing.planes()
+    out = []
+    for k in range(slicing.count):
+        k0 = max(0, k - ring + 1)
+        between = corners[(along > planes[k0]) & (along < planes[k])]
+        slab = np.concatenate([polygons[k0], polygons[k], between])
+        if len(slab) < 3:
+            out.append(np.zeros((0, 3)))
+            continue
+        hull = expand_polygon(convex_hull_2d(proj.to_ndc(slab)), 4.0 / light_resolution)
+        out.append(fan_triangles(proj.lift_to_plane(hull, slicing.h, planes[k])))
+    return out
+
+
+def pack(triangle_lists) -> tuple[np.ndarray, tuple]:
+    """One float32 vertex array for a list of triangle lists, and each one's (first, count)."""
+    ranges, first = [], 0
+    for tris in triangle_lists:
+        ranges.append((first, len(tris)))
+        first += len(tris)
+    data = np.concatenate([t for t in triangle_lists if len(t)] or [np.zeros((3, 3))])
+    return np.ascontiguousarray(data, dtype="f4"), tuple(ranges)

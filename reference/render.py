@@ -1,6 +1,6 @@
 """Ground-truth renders of a Scene with Mitsuba 3 volumetric path tracing.
 
-Modes (DESIGN.md, "Ground truth modes"): ``transmittance`` (max_depth 1 under a unit
+Modes: ``transmittance`` (max_depth 1 under a unit
 ``constant`` sky: pixel = T along the camera ray), ``single`` (max_depth 2: exactly single
 scattering), ``multiple`` (max_depth −1: all orders), ``higher`` (multiple − single: every
 order ≥ 2), and an integer ``n`` for the n-th order, ``render(max_depth n+1) − render(n)``.
@@ -21,14 +21,14 @@ import numpy as np
 
 import scenes
 from scenes import Image, SettingsError
+from scenes.errors import RenderError
+from scenes.volumes import available_memory
+from scenes import settings as settings_mod
+from scenes.settings import REFERENCE, validate
 
 from . import cache as cache_mod
 from . import variant as variant_mod
 from .translate import DEPTHS, scene_dict
-
-SETTINGS = ("spp", "seeds", "rr_depth")
-DEFAULTS = {"spp": 64, "seeds": 4, "rr_depth": 64}
-
 
 def passes_of(mode) -> tuple[tuple[int, bool], ...]:
     """The (max_depth, unit-sky) renders a mode is made of."""
@@ -37,35 +37,36 @@ def passes_of(mode) -> tuple[tuple[int, bool], ...]:
 
 
 def _check_mode(scene, mode):
-    if isinstance(mode, bool) or not (mode in DEPTHS or (isinstance(mode, int) and mode >= 1)):
-        raise SettingsError(f"must be one of {', '.join(DEPTHS)} or a scattering order n >= 1, "
+    if isinstance(mode, bool) or not (mode in DEPTHS or (isinstance(mode, int) and 1 <= mode <= 1000)):
+        raise SettingsError(f"must be one of {', '.join(DEPTHS)} or a scattering order n in [1, 1000], "
                             f"got {mode!r}", "mode", scene.source)
     if scene.light.type == "environment" and mode == "transmittance":
         raise SettingsError("transmittance mode brings its own unit sky", "mode", scene.source)
 
 
+def _check_memory(scene, opts):
+    """The K per-seed images are held in float64: refuse what would not fit."""
+    width, height = scene.camera.resolution
+    need = (opts["seeds"] * 2 + 4) * width * height * 3 * 8
+    avail = available_memory()
+    if avail is not None and need > 0.5 * avail:
+        raise SettingsError(f"{width}×{height} pixels over {opts['seeds']} seeds need about "
+                            f"{need / 2**30:.1f} GiB, more than half of the {avail / 2**30:.1f} GiB "
+                            "available (fewer pixels or seeds)", "camera.resolution", scene.source)
+
+
 def _settings(scene, spp, seeds, seed, rr_depth) -> dict:
-    table = scene.reference
-    for name in table:
-        if name not in SETTINGS:
-            raise SettingsError(f"unknown reference setting (known: {', '.join(SETTINGS)})",
-                                f"reference.{name}", scene.source)
-    given = {"spp": spp, "seeds": seeds, "rr_depth": rr_depth}
-    out = {}
-    for name in SETTINGS:
-        value = given[name] if given[name] is not None else table.get(name, DEFAULTS[name])
-        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-            raise SettingsError(f"must be a positive integer, got {value!r}", name, scene.source)
-        out[name] = value
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise SettingsError(f"must be a non-negative integer, got {seed!r}", "seed", scene.source)
-    out["spp_per_seed"] = math.ceil(out["spp"] / out["seeds"])
-    out["seed_values"] = [seed * out["seeds"] + i for i in range(out["seeds"])]
-    return out
+    """The sampling settings: defaults < the scene's [reference] table < the call's arguments."""
+    given = {k: v for k, v in (("spp", spp), ("seeds", seeds), ("seed", seed), ("rr_depth", rr_depth))
+             if v is not None}
+    s = settings_mod.reference(scene.reference, validate(REFERENCE, given), source=scene.source)
+    return {"spp": s.spp, "seeds": s.seeds, "rr_depth": s.rr_depth,
+            "spp_per_seed": s.spp // s.seeds,
+            "seed_values": [s.seed * s.seeds + i for i in range(s.seeds)]}
 
 
 def render(scene, mode="multiple", spp: int | None = None, seeds: int | None = None,
-           seed: int = 0, variant: str | None = None, *, rr_depth: int | None = None,
+           seed: int | None = None, variant: str | None = None, *, rr_depth: int | None = None,
            cache: bool = True, progress: bool | None = None) -> Image:
     """Render ``scene`` (anything :func:`scenes.load` takes) as ground truth.
 
@@ -76,7 +77,8 @@ def render(scene, mode="multiple", spp: int | None = None, seeds: int | None = N
                         cache=cache, progress=progress)[mode]
 
 
-def render_modes(scene, modes, spp: int | None = None, seeds: int | None = None, seed: int = 0,
+def render_modes(scene, modes, spp: int | None = None, seeds: int | None = None,
+                 seed: int | None = None,
                  variant: str | None = None, *, rr_depth: int | None = None, cache: bool = True,
                  progress: bool | None = None) -> dict:
     """Several modes of one scene, rendering each max_depth they need once (``single``,
@@ -85,6 +87,7 @@ def render_modes(scene, modes, spp: int | None = None, seeds: int | None = None,
     for mode in modes:
         _check_mode(scene, mode)
     opts = _settings(scene, spp, seeds, seed, rr_depth)
+    _check_memory(scene, opts)
     variant_name, why = variant_mod.choose(variant)
     import drjit as dr
     import mitsuba as mi
@@ -155,6 +158,9 @@ def render_modes(scene, modes, spp: int | None = None, seeds: int | None = None,
             "cache": "miss" if cache else "off",
         }
         image = Image(samples.mean(axis=0).astype(np.float32), meta, layers)
+        if not (np.isfinite(image.pixels).all() and all(np.isfinite(v).all() for v in layers.values())):
+            raise RenderError(f"the {mode} reference render is not finite (float32 overflow: "
+                              "lower medium.density_scale or the light's power)", "scene", scene.source)
         if cache:
             cache_mod.put(keys[mode], image)
         out[mode] = image

@@ -1,6 +1,6 @@
 """Scene → Mitsuba 3 scene dict, with every default that bites set explicitly.
 
-DESIGN.md, "Ground truth modes": a ``heterogeneous`` medium inside a ``cube`` with a ``null``
+The ground-truth set-up (README, "The reference"): a ``heterogeneous`` medium inside a ``cube`` with a ``null``
 BSDF; ``gridvolume`` grids with ``filter_type='trilinear'``, ``wrap_mode='clamp'``,
 ``accel=False``; ``volpath`` with an explicit ``rr_depth``; ``hdrfilm`` with a ``box`` filter
 and float32 components; ``fov_axis='y'``. The grids come from :meth:`scenes.Scene.optical`,
@@ -16,15 +16,6 @@ from scenes import OpticalGrids, Scene
 # mode -> the volpath max_depth renders it is made of: one depth, or the difference of two
 # renders with the same seeds. Order n (an int) is (n + 1, n).
 DEPTHS = {"transmittance": (1,), "single": (2,), "multiple": (-1,), "higher": (-1, 2)}
-
-
-def phase_dict(phase) -> dict:
-    kind = phase.type
-    if kind == "hg":
-        return {"type": "hg", "g": float(phase.g)}
-    if kind == "tabulated":
-        return {"type": "tabphase", "values": ", ".join(f"{v:.9g}" for v in phase.values)}
-    return {"type": kind}  # isotropic, rayleigh
 
 
 def _grid(data: np.ndarray, extent, raw: bool) -> dict:
@@ -91,7 +82,7 @@ def scene_dict(scene: Scene, grids: OpticalGrids, max_depth: int, spp: int,
         "scale": 1.0,
         "has_spectral_extinction": False,
         "sample_emitters": True,
-        "phase": phase_dict(scene.medium.phase),
+        "phase": scene.medium.phase.mitsuba(),
     }
     return {
         "type": "scene",

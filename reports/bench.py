@@ -59,10 +59,10 @@ def bench_scene(volume: int, image: int):
 
 
 def _median_frame(renderer, scene, settings, passes, frames):
-    opts = renderer.settings_for(scene, settings)
-    renderer._prepare(scene, opts)
-    renderer._draw(scene, opts, passes)                     # warm-up
-    return statistics.median(renderer._draw(scene, opts, passes)["frame_s"] for _ in range(frames))
+    """Median ``frame_s`` of ``frames`` frames after a warm-up (uploads are not timed)."""
+    renderer.frame(scene, passes=passes, **settings)
+    return statistics.median(renderer.frame(scene, passes=passes, **settings)["frame_s"]
+                             for _ in range(frames))
 
 
 def approx_grid(grid: dict, frames: int, progress=None) -> list:

@@ -96,8 +96,7 @@ def cmd_compare(args):
                        cache=not args.no_cache)
     out = Path(args.output)
     with replace_dir(out) as tmp:
-        compare.write(comp, tmp)
-    summary = json.loads((out / "metrics.json").read_text())
+        summary = compare.write(comp, tmp)
     if args.json:
         print(json.dumps(summary, indent=1))
     else:

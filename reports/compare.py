@@ -1,6 +1,7 @@
 """One scene, both renderers, the error decomposition, and the files that show it.
 
-Decomposition rows (DESIGN.md, "What the comparison suite measures"):
+:func:`run` renders and measures, returning a :class:`Comparison` whose :meth:`~Comparison.summary`
+is everything the writers need; :func:`write` writes its files. Decomposition rows:
 
 ============== ================= ===================== ==========================================
 row            approx mode       reference mode        isolates
@@ -47,6 +48,8 @@ class Row:
     approx: Image
     reference: Image
     metrics: dict
+    exposure: float          # preview stops shared by both sides' PNGs
+    error_scale: float       # ± limit of the signed error map's colour bar
 
 
 @dataclass
@@ -60,7 +63,7 @@ class Comparison:
     versions: dict = field(default_factory=dict)
 
     def summary(self) -> dict:
-        """The metrics.json content."""
+        """Everything measured: the content of metrics.json, the report's headline source."""
         return {
             "scene": self.scene.name,
             "description": self.scene.description,
@@ -70,6 +73,7 @@ class Comparison:
             "coverage_pixels": int(self.mask.sum()),
             "rows": {name: {"approx_mode": r.approx_mode, "reference_mode": r.reference_mode,
                             "title": r.title, "metrics": r.metrics,
+                            "exposure": r.exposure, "error_scale": r.error_scale,
                             "approx_frame_s": r.approx.meta.get("frame_s"),
                             "reference_wall_s": r.reference.meta.get("wall_s"),
                             "reference_cache": r.reference.meta.get("cache")}
@@ -126,9 +130,11 @@ def run(scene, settings: dict | None = None, *, spp: int | None = None, seeds: i
     for name in rows:
         a_mode, r_mode, title = ROWS[name]
         ref = ref_images[r_mode]
-        m = metrics.compare(approx_images[name].pixels, ref.pixels, ref.stderr, mask,
-                            flip_range=(flip_ranges or {}).get(name))
-        out[name] = Row(name, a_mode, r_mode, title, approx_images[name], ref, m)
+        test = approx_images[name].pixels
+        m = metrics.compare(test, ref.pixels, ref.stderr, mask, flip_range=(flip_ranges or {}).get(name))
+        scale = figures.error_limit((test.astype(float) - ref.pixels).mean(axis=2))
+        out[name] = Row(name, a_mode, r_mode, title, approx_images[name], ref, m,
+                        preview_exposure(ref.pixels), scale)
     timings["metrics_s"] = time.perf_counter() - start
     any_ref = next(iter(ref_images.values())).meta
     return Comparison(scene, resolved, out, mask, timings,
@@ -137,33 +143,29 @@ def run(scene, settings: dict | None = None, *, spp: int | None = None, seeds: i
 
 
 def write(comp: Comparison, out: Path, *, sweeps: list | None = None,
-          back_link: str | None = None) -> Path:
-    """EXRs, previews, side-by-side PNGs, metrics.json, the viewer's data and index.html."""
+          back_link: str | None = None) -> dict:
+    """EXRs, previews, side-by-side PNGs, metrics.json, the viewer's data and index.html;
+    returns the summary it wrote."""
     from . import html
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    files = {}
     for name, row in comp.rows.items():
-        exposure = preview_exposure(row.reference.pixels)
         row.approx.write_exr(out / f"{name}_approx.exr")
         row.reference.write_exr(out / f"{name}_reference.exr")
-        row.approx.save_png(out / f"{name}_approx.png", exposure=exposure)
-        row.reference.save_png(out / f"{name}_reference.png", exposure=exposure)
-        limit = figures.side_by_side(row.approx.pixels, row.reference.pixels,
-                                     out / f"{name}_side_by_side.png", exposure=exposure,
-                                     title=f"{comp.scene.name}: {row.title}")
-        files[name] = {"exposure": exposure, "error_scale": limit}
+        row.approx.save_png(out / f"{name}_approx.png", exposure=row.exposure)
+        row.reference.save_png(out / f"{name}_reference.png", exposure=row.exposure)
+        figures.side_by_side(row.approx.pixels, row.reference.pixels, out / f"{name}_side_by_side.png",
+                             exposure=row.exposure, title=f"{comp.scene.name}: {row.title}",
+                             limit=row.error_scale)
     if "full" in comp.rows:
         (out / "side_by_side.png").write_bytes((out / "full_side_by_side.png").read_bytes())
     summary = comp.summary()
-    for name, extra in files.items():
-        summary["rows"][name].update(extra)
     with atomic_path(out / "metrics.json") as tmp:
         tmp.write_text(json.dumps(summary, indent=1, default=float))
-    html.write_viewer_data(comp, files, out / "data.js")
+    html.write_viewer_data(comp, out / "data.js")
     html.write_scene_page(summary, out / "index.html", sweeps or [], back_link)
-    return out
+    return summary
 
 
 def preview_exposure(reference_pixels: np.ndarray) -> float:

@@ -56,13 +56,13 @@ def _page(title: str, body: str, scripts: tuple = ()) -> str:
             f'<link rel="icon" href="data:,"></head><body>{body}{tags}</body></html>')
 
 
-def write_viewer_data(comp, files: dict, path: Path):
+def write_viewer_data(comp, path: Path):
     rows = {}
     for name, row in comp.rows.items():
         rows[name] = {
             "title": row.title,
-            "exposure": files[name]["exposure"],
-            "error_scale": files[name]["error_scale"],
+            "exposure": row.exposure,
+            "error_scale": row.error_scale,
             "approx": base64.b64encode(np.ascontiguousarray(row.approx.pixels, "<f4").tobytes()).decode(),
             "reference": base64.b64encode(np.ascontiguousarray(row.reference.pixels, "<f4").tobytes()).decode(),
         }

@@ -125,8 +125,7 @@ def build(suite: "str | Suite", out: Path, *, progress: bool | None = None, cach
                                     out=folder, cache=cache)
                 scene_sweeps.append(result)
                 report["sweeps"].append({**result, "link": f"scenes/{name}/index.html#sweep-{sweep_name}"})
-            compare.write(comp, folder, sweeps=scene_sweeps, back_link="../../index.html")
-            summary = json.loads((folder / "metrics.json").read_text())
+            summary = compare.write(comp, folder, sweeps=scene_sweeps, back_link="../../index.html")
             report["scenes"].append({"name": name, "link": f"scenes/{name}/index.html",
                                      "headline": _headline(summary)})
             report["versions"] = summary["versions"]

@@ -10,9 +10,7 @@ from __future__ import annotations
 import copy
 import hashlib
 import json
-import math
 import tomllib
-from collections import OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -20,121 +18,23 @@ from typing import Any
 import numpy as np
 
 from . import phase as phase_mod
+from . import settings as settings_mod
+from . import transfer as transfer_mod
 from . import volumes
 from .errors import Checker, SceneError
-from .transfer import OpticalGrids, Transfer, TransferPoint, classify, lookup_table
+from .transfer import OpticalGrids, Transfer, classify, lookup_table
+from .volumes import Volume
 
 LIBRARY_DIR = Path(__file__).with_name("library")
 TOP_KEYS = ("name", "description", "volume", "transfer", "medium", "light", "camera",
             "approx", "reference")
-VOLUME_KEYS = ("source", "extent", "normalize", "axes")
+MAX_RESOLUTION = 16384        # pixels per side (GL_MAX_TEXTURE_SIZE of common GL drivers)
+MAX_DESCRIPTION = 1000        # characters: copied into every output's metadata
+MAX_TOML_BYTES = 1 << 20
 
 
 # --------------------------------------------------------------------------------------------
-# Parts of a scene
-
-@dataclass(frozen=True)
-class Volume:
-    """The scalar field: where it comes from and the box [−extent/2, extent/2] it fills."""
-
-    source: Any                   # "procedural:NAME", "dataset:NAME", a path, or an ndarray
-    extent: tuple[float, float, float]
-    normalize: Any                # "max" | "range" | "none" | (lo, hi)
-    axes: tuple[str, str, str]
-    options: dict
-    base: Path | None             # folder of the scene file, for relative paths
-    origin: str | None            # the scene file, for messages
-
-    @property
-    def key(self) -> str:
-        """Stable identity of the values this volume loads to."""
-        src = self.source
-        if isinstance(src, np.ndarray):
-            src = "array:" + hashlib.sha256(np.ascontiguousarray(src).tobytes()).hexdigest()
-        elif not src.startswith(("procedural:", "dataset:")):
-            src = str((self.base / src) if self.base and not Path(src).is_absolute() else src)
-        return json.dumps([src, self.normalize, self.axes, self.options], sort_keys=True,
-                          default=list)
-
-    def load(self) -> np.ndarray:
-        """Normalised float32 grid ``[z, y, x]`` in [0, 1] (cached per :attr:`key`)."""
-        key = self.key
-        if key in _GRID_CACHE:
-            _GRID_CACHE.move_to_end(key)
-            return _GRID_CACHE[key]
-        try:
-            grid = self._load()
-        except SceneError as err:
-            raise SceneError(err.problem, err.key or "volume.source",
-                             self.origin if err.source == "<dict>" else err.source) from None
-        grid.setflags(write=False)
-        _GRID_CACHE[key] = grid
-        while len(_GRID_CACHE) > 4:
-            _GRID_CACHE.popitem(last=False)
-        return grid
-
-    def _load(self) -> np.ndarray:
-        src = self.source
-        if isinstance(src, np.ndarray):
-            raw = src
-        elif src.startswith("procedural:"):
-            raw = volumes.generate(src.split(":", 1)[1], self.options)
-        else:
-            raw = volumes.read(src, self.options, self.base)
-        raw = np.asarray(raw)
-        if raw.ndim == 4 and raw.shape[-1] == 1:
-            raw = raw[..., 0]
-        if raw.ndim != 3 or raw.size == 0 or min(raw.shape) < 1:
-            raise SceneError(f"must be a non-empty 3D grid [z, y, x], got shape {raw.shape}",
-                             "volume.source")
-        if not np.issubdtype(raw.dtype, np.number) or np.issubdtype(raw.dtype, np.complexfloating):
-            raise SceneError(f"must hold real numbers, got dtype {raw.dtype}", "volume.source")
-        raw = orient(raw, self.axes)
-        data = raw.astype(np.float32)
-        bad = ~np.isfinite(data)
-        if bad.any():
-            at = tuple(int(i) for i in np.argwhere(bad)[0])
-            raise SceneError(f"non-finite value {data[at]} at voxel [z, y, x] = {list(at)}",
-                             "volume.source")
-        return normalise(data, self.normalize)
-
-
-_GRID_CACHE: "OrderedDict[str, np.ndarray]" = OrderedDict()
-
-
-def orient(raw: np.ndarray, axes: tuple[str, str, str]) -> np.ndarray:
-    """Apply ``volume.axes``: world axis x, y, z takes data axis ``axes[i]`` ('-y' flips)."""
-    perm, flips = [], []
-    for out_axis, world in enumerate("zyx"):
-        spec = axes["xyz".index(world)]
-        perm.append("zyx".index(spec[-1]))
-        if spec.startswith("-"):
-            flips.append(out_axis)
-    out = raw.transpose(perm)
-    return np.flip(out, axis=flips) if flips else out
-
-
-def normalise(data: np.ndarray, how) -> np.ndarray:
-    """Map raw values into [0, 1]: ``max`` (v / max), ``range``, ``none``, or a window [lo, hi]."""
-    if isinstance(how, (tuple, list)):
-        lo, hi = how
-        return np.clip((data - lo) / (hi - lo), 0.0, 1.0).astype(np.float32)
-    if (data < 0).any():
-        at = tuple(int(i) for i in np.argwhere(data < 0)[0])
-        raise SceneError(f"negative value {data[at]} at voxel [z, y, x] = {list(at)} (use "
-                         "volume.normalize = [lo, hi] to window signed data)", "volume.source")
-    if how == "none":
-        if data.max() > 1.0:
-            raise SceneError(f"values reach {data.max():g} > 1 with normalize = 'none'",
-                             "volume.normalize")
-        return data
-    hi = float(data.max())
-    lo = float(data.min()) if how == "range" else 0.0
-    if hi <= lo:
-        raise SceneError(f"degenerate grid: all values equal {hi:g}, nothing to normalise by "
-                         f"{how!r}", "volume.normalize")
-    return ((data - lo) / (hi - lo)).astype(np.float32)
-
+# Parts of a scene (the volume and the transfer function parse in their own modules)
 
 @dataclass(frozen=True)
 class Medium:
@@ -194,6 +94,7 @@ class Scene:
     reference: dict
     spec: dict             # the validated input, as given (for with_ and to_dict)
     source: str | None     # the scene file, or None for a dict
+    base: Path | None = None  # its folder, against which relative volume paths resolve
 
     # -- construction ------------------------------------------------------------------------
     @classmethod
@@ -205,20 +106,28 @@ class Scene:
             if required not in spec:
                 check.fail(required, "is required")
         name = check.string(spec["name"], "name")
+        if not 0 < len(name) <= 200 or any(c in name for c in "/\\\0"):
+            check.fail("name", "must be 1 to 200 characters without '/', '\\' or NUL")
         description = check.string(spec.get("description", ""), "description")
+        if len(description) > MAX_DESCRIPTION:
+            check.fail("description", f"must be at most {MAX_DESCRIPTION} characters (it is copied "
+                       f"into every output), got {len(description)}")
         medium = _medium(spec.get("medium", {}), check)
         return cls(
             name=name,
             description=description,
-            volume=_volume(spec["volume"], check, base, source),
-            transfer=_transfer(spec["transfer"], check, medium.phase.mean_cosine()),
+            volume=volumes.parse(spec["volume"], check, base, source),
+            transfer=transfer_mod.parse(spec["transfer"], check, medium.phase.mean_cosine()),
             medium=medium,
             light=_light(spec["light"], check),
             camera=_camera(spec["camera"], check),
-            approx=dict(check.table(spec.get("approx", {}), "approx")),
-            reference=dict(check.table(spec.get("reference", {}), "reference")),
+            approx=settings_mod.validate(settings_mod.APPROX, spec.get("approx", {}), source,
+                                         "approx."),
+            reference=settings_mod.validate(settings_mod.REFERENCE, spec.get("reference", {}),
+                                            source, "reference."),
             spec=spec,
             source=source,
+            base=base,
         )
 
     def to_dict(self) -> dict:
@@ -235,7 +144,7 @@ class Scene:
                 if not isinstance(node, dict):
                     raise SceneError(f"cannot override inside a non-table", dotted, self.source)
             node[parts[-1]] = copy.deepcopy(value)
-        return Scene.from_dict(spec, self.source, self.volume.base)
+        return Scene.from_dict(spec, self.source, self.base)
 
     # -- derived data -----------------------------------------------------------------------
     @property
@@ -251,10 +160,9 @@ class Scene:
         return lookup_table(self.transfer, size)
 
     def describe(self) -> dict:
-        """The spec as JSON-safe data (arrays replaced by their hash), for output metadata."""
+        """The spec as JSON-safe data (an array source replaced by its hash), for metadata."""
         spec = self.to_dict()
-        if isinstance(spec["volume"].get("source"), np.ndarray):
-            spec["volume"]["source"] = json.loads(self.volume.key)[0]
+        spec["volume"]["source"] = self.volume.source.describe()
         return spec
 
     def hash(self) -> str:
@@ -266,101 +174,12 @@ class Scene:
 # --------------------------------------------------------------------------------------------
 # Section parsers
 
-def _volume(v, check: Checker, base, source) -> Volume:
-    v = check.table(v, "volume")
-    if "source" not in v:
-        check.fail("volume.source", "is required")
-    src = v["source"]
-    if isinstance(src, np.ndarray):
-        allowed = {}
-    else:
-        src = check.string(src, "volume.source")
-        if src.startswith("procedural:"):
-            name = src.split(":", 1)[1]
-            if name not in volumes.PROCEDURAL:
-                check.fail("volume.source", f"unknown procedural volume {name!r} (known: "
-                           f"{', '.join(volumes.PROCEDURAL)})")
-            allowed = volumes.PROCEDURAL[name].options
-        elif src.startswith("dataset:"):
-            name = src.split(":", 1)[1]
-            if name not in volumes.DATASETS:
-                check.fail("volume.source", f"unknown dataset {name!r} (known: "
-                           f"{', '.join(volumes.DATASETS)})")
-            allowed = {}
-        else:
-            found = volumes.reader_for(src)
-            if found is None:
-                check.fail("volume.source", f"unknown file type {src!r} (readable: "
-                           f"{', '.join(volumes.READERS)})")
-            allowed = found[1].options
-    check.no_unknown(v, list(VOLUME_KEYS) + list(allowed), "volume")
-    options = volumes.check_options(allowed, {k: v[k] for k in v if k in allowed}, check)
-    extent = check.vector(v.get("extent", [2.0, 2.0, 2.0]), "volume.extent", lo=0.0,
-                          lo_open=True)
-    norm = v.get("normalize", "max")
-    if isinstance(norm, list):
-        lo, hi = check.vector(norm, "volume.normalize", 2)
-        if hi <= lo:
-            check.fail("volume.normalize", f"window [lo, hi] needs hi > lo, got {norm!r}")
-        norm = (lo, hi)
-    else:
-        check.string(norm, "volume.normalize", ["max", "range", "none"])
-    axes = v.get("axes", ["x", "y", "z"])
-    if (not isinstance(axes, list) or len(axes) != 3
-            or not all(isinstance(a, str) and a.lstrip("-") in ("x", "y", "z") and len(a) <= 2
-                       for a in axes)
-            or sorted(a[-1] for a in axes) != ["x", "y", "z"]):
-        check.fail("volume.axes", f"must be a permutation of ['x', 'y', 'z'], each optionally "
-                   f"negated like '-y', got {axes!r}")
-    return Volume(src, extent, norm, tuple(axes), options, base, source)
-
-
-def _transfer(t, check: Checker, mean_cosine: float) -> Transfer:
-    t = check.table(t, "transfer")
-    check.no_unknown(t, ["classification", "points", "supersample"], "transfer")
-    cls = check.string(t.get("classification", "pre"), "transfer.classification", ["pre", "post"])
-    supersample = check.integer(t.get("supersample", 2), "transfer.supersample", lo=1)
-    pts = t.get("points")
-    if not isinstance(pts, list) or not pts:
-        check.fail("transfer.points", "must be a non-empty list of points")
-    points = []
-    for i, p in enumerate(pts):
-        key = f"transfer.points[{i}]"
-        p = check.table(p, key)
-        check.no_unknown(p, ["value", "extinction", "albedo", "indirect", "surface"], key)
-        for required in ("value", "extinction", "albedo"):
-            if required not in p:
-                check.fail(f"{key}.{required}", "is required")
-        albedo = check.vector(p["albedo"], f"{key}.albedo", lo=0.0, hi=1.0, scalar_ok=True)
-        if "indirect" in p:
-            indirect = check.vector(p["indirect"], f"{key}.indirect", lo=0.0, scalar_ok=True)
-        else:
-            indirect = tuple(diffusion_attenuation(a, mean_cosine) for a in albedo)
-        points.append(TransferPoint(
-            value=check.number(p["value"], f"{key}.value", lo=0.0, hi=1.0),
-            extinction=check.number(p["extinction"], f"{key}.extinction", lo=0.0),
-            albedo=albedo,
-            indirect=indirect,
-            surface=check.number(p.get("surface", 0.0), f"{key}.surface", lo=0.0, hi=1.0),
-        ))
-    for i in range(1, len(points)):
-        if points[i].value <= points[i - 1].value:
-            check.fail(f"transfer.points[{i}].value", "values must increase strictly")
-    return Transfer(tuple(points), cls, supersample)
-
-
-def diffusion_attenuation(albedo: float, mean_cosine: float) -> float:
-    """Default τᵢ: σ_tr/σt = √(3 (1 − ϖ)(1 − g ϖ)), the diffusion approximation's effective
-    attenuation in units of σt (clamped to 1)."""
-    return min(1.0, math.sqrt(3.0 * (1.0 - albedo) * (1.0 - mean_cosine * albedo)))
-
-
 def _medium(m, check: Checker) -> Medium:
     m = check.table(m, "medium")
     check.no_unknown(m, ["density_scale", "phase"], "medium")
     return Medium(
         density_scale=check.number(m.get("density_scale", 1.0), "medium.density_scale", lo=0.0,
-                                   lo_open=True),
+                                   lo_open=True, hi=1e6),
         phase=phase_mod.from_spec(m.get("phase"), check),
     )
 
@@ -409,11 +228,12 @@ def _camera(c, check: Checker) -> Camera:
     res = c["resolution"]
     if not isinstance(res, list) or len(res) != 2:
         check.fail("camera.resolution", f"must be [width, height], got {res!r}")
-    resolution = tuple(check.integer(r, f"camera.resolution[{i}]", lo=1) for i, r in enumerate(res))
+    resolution = tuple(check.integer(r, f"camera.resolution[{i}]", lo=1, hi=MAX_RESOLUTION)
+                       for i, r in enumerate(res))
     if kind == "perspective":
-        fov = check.number(c["fov"], "camera.fov", lo=0.0, hi=180.0, lo_open=True, hi_open=True)
+        fov = check.number(c["fov"], "camera.fov", lo=1e-3, hi=180.0, hi_open=True)
         return Camera(kind, origin, target, up, resolution, fov=fov)
-    height = check.number(c["height"], "camera.height", lo=0.0, lo_open=True)
+    height = check.number(c["height"], "camera.height", lo=1e-6)
     return Camera(kind, origin, target, up, resolution, height=height)
 
 
@@ -444,11 +264,27 @@ def load(scene: "str | Path | dict | Scene") -> Scene:
         known = ", ".join(library())
         raise SceneError(f"no such scene file or built-in scene (built-in: {known})",
                          source=text)
+    return Scene.from_dict(read_toml(path), str(path), path.parent)
+
+
+def read_toml(path: Path) -> dict:
+    """A TOML file as a dict: UTF-8 (a byte-order mark is allowed), at most 1 MiB; every
+    failure is one :class:`SceneError` line naming the file."""
     try:
         with open(path, "rb") as f:
-            data = tomllib.load(f)
-    except tomllib.TOMLDecodeError as exc:
-        raise SceneError(f"not valid TOML: {exc}", source=str(path)) from None
+            blob = f.read(MAX_TOML_BYTES + 1)
     except OSError as exc:
         raise SceneError(f"cannot read: {exc.strerror}", source=str(path)) from None
-    return Scene.from_dict(data, str(path), path.parent)
+    if len(blob) > MAX_TOML_BYTES:
+        raise SceneError(f"larger than {MAX_TOML_BYTES >> 20} MiB: not a scene file", source=str(path))
+    try:
+        text = blob.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise SceneError(f"not UTF-8 text (byte {exc.start}: {blob[exc.start:exc.start + 1]!r}); "
+                         "save the scene file as UTF-8", source=str(path)) from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise SceneError(f"not valid TOML: {exc}", source=str(path)) from None
+    except RecursionError:
+        raise SceneError("not valid TOML: nested too deeply", source=str(path)) from None

@@ -1,50 +1,94 @@
 """Phase functions, normalised over the sphere (∫ p dΩ = 1, units 1/sr).
 
-Angle convention (DESIGN.md, "Units and conventions"): θ is the angle between the light's
-direction of propagation and the direction from the scattering point toward the eye, so
-cos θ = 1 is forward scattering and HG with g > 0 scatters forward. This is also the
-"physics convention" of Mitsuba's ``tabphase``.
+Angle convention: θ is the angle between the light's direction of propagation and the
+direction from the scattering point toward the eye, so cos θ = 1 is forward scattering and HG
+with g > 0 scatters forward. This is also the "physics convention" of Mitsuba's ``tabphase``.
 
-Phase functions sit in a registry (:data:`PHASE_FUNCTIONS`) behind :func:`from_spec`.
+Every phase function is one class in the registry :data:`PHASE_FUNCTIONS` (behind
+:func:`from_spec`, in the manner of colour-science's method registries): its parameters'
+schema, its values, its mean cosine, the Mitsuba plugin that renders it (``mitsuba()``), and
+its GLSL (``approx/shaders/phase/<type>.glsl``, fed by ``gl_params()`` and ``gl_table()``).
+A new phase function is one class here plus its GLSL file.
 
 >>> round(float(HenyeyGreenstein(0.0)(0.3)), 6) == round(1 / (4 * 3.141592653589793), 6)
 True
+>>> round(Tabulated((1.0, 3.0)).mean_cosine(), 6)   # p ∝ 2 + μ: mean cosine 1/6
+0.166667
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
+from typing import ClassVar
 
 import numpy as np
 
-from .errors import Checker
+from .errors import Checker, Field
 
 INV_4PI = 1.0 / (4.0 * math.pi)
+PHASE_FUNCTIONS: dict[str, type] = {}
+FLOAT32_TINY = float(np.finfo(np.float32).tiny)
 
 
-@dataclass(frozen=True)
-class Isotropic:
-    """p = 1/4π."""
+def register(cls):
+    PHASE_FUNCTIONS[cls.type] = cls
+    return cls
 
-    type = "isotropic"
+
+class PhaseFunction:
+    """Base of the registry: subclasses are frozen dataclasses whose fields are the
+    parameters named in ``params``."""
+
+    type: ClassVar[str]
+    params: ClassVar[dict[str, Field]] = {}
 
     def __call__(self, cos_theta):
-        return np.full_like(np.asarray(cos_theta, dtype=np.float64), INV_4PI)
+        raise NotImplementedError
 
     def mean_cosine(self) -> float:
         return 0.0
 
     def spec(self) -> dict:
+        return {"type": self.type, **{f.name: _plain(getattr(self, f.name)) for f in fields(self)}}
+
+    def mitsuba(self) -> dict:
+        """The Mitsuba 3 phase plugin dict that renders this function."""
         return {"type": self.type}
 
+    def gl_params(self) -> tuple[float, float, float, float]:
+        """The four floats of the GLSL uniform ``u_phase_params``."""
+        return (0.0, 0.0, 0.0, 0.0)
 
+    def gl_table(self) -> np.ndarray | None:
+        """Normalised values on evenly spaced cos θ ∈ [−1, 1] for ``u_phase_table``, or None."""
+        return None
+
+    @classmethod
+    def check(cls, values: dict, check: Checker, key: str) -> dict:
+        """Cross-parameter checks beyond the schema (override where needed)."""
+        return values
+
+
+@register
 @dataclass(frozen=True)
-class HenyeyGreenstein:
+class Isotropic(PhaseFunction):
+    """p = 1/4π."""
+
+    type: ClassVar[str] = "isotropic"
+
+    def __call__(self, cos_theta):
+        return np.full_like(np.asarray(cos_theta, dtype=np.float64), INV_4PI)
+
+
+@register
+@dataclass(frozen=True)
+class HenyeyGreenstein(PhaseFunction):
     """Henyey & Greenstein (1941): p = (1 − g²) / (4π (1 + g² − 2g cos θ)^{3/2}); mean cosine g."""
 
     g: float
-    type = "hg"
+    type: ClassVar[str] = "hg"
+    params: ClassVar[dict] = {"g": Field("number", None, "asymmetry, mean cosine")}
 
     def __call__(self, cos_theta):
         mu = np.asarray(cos_theta, dtype=np.float64)
@@ -54,36 +98,44 @@ class HenyeyGreenstein:
     def mean_cosine(self) -> float:
         return self.g
 
-    def spec(self) -> dict:
-        return {"type": self.type, "g": self.g}
+    def mitsuba(self) -> dict:
+        return {"type": "hg", "g": float(self.g)}
+
+    def gl_params(self):
+        return (float(self.g), 0.0, 0.0, 0.0)
+
+    @classmethod
+    def check(cls, values, check, key):
+        g = values["g"]
+        if not -1.0 < g < 1.0:
+            check.fail(f"{key}.g", f"must be {'< 1' if g > 0 else '> -1'}, got {g!r}")
+        return values
 
 
+@register
 @dataclass(frozen=True)
-class Rayleigh:
+class Rayleigh(PhaseFunction):
     """Rayleigh scattering: p = 3 (1 + cos² θ) / (16π); mean cosine 0."""
 
-    type = "rayleigh"
+    type: ClassVar[str] = "rayleigh"
 
     def __call__(self, cos_theta):
         mu = np.asarray(cos_theta, dtype=np.float64)
         return 3.0 * (1.0 + mu * mu) / (16.0 * math.pi)
 
-    def mean_cosine(self) -> float:
-        return 0.0
 
-    def spec(self) -> dict:
-        return {"type": self.type}
-
-
+@register
 @dataclass(frozen=True)
-class Tabulated:
+class Tabulated(PhaseFunction):
     """Piecewise-linear table over cos θ, knots evenly spaced on [−1, 1] (Mitsuba ``tabphase``).
 
     ``values`` are relative; they are normalised here so that 2π ∫ p dμ = 1.
     """
 
     values: tuple[float, ...]
-    type = "tabulated"
+    type: ClassVar[str] = "tabulated"
+    params: ClassVar[dict] = {"values": Field("list", None, "relative values over cos θ ∈ [−1, 1]")}
+    GL_TABLE_SIZE: ClassVar[int] = 512
 
     @property
     def knots(self) -> np.ndarray:
@@ -110,13 +162,28 @@ class Tabulated:
     def spec(self) -> dict:
         return {"type": self.type, "values": list(self.values)}
 
+    def mitsuba(self) -> dict:
+        return {"type": "tabphase", "values": ", ".join(f"{v:.9g}" for v in self.values)}
 
-PHASE_FUNCTIONS = {
-    "isotropic": Isotropic,
-    "hg": HenyeyGreenstein,
-    "rayleigh": Rayleigh,
-    "tabulated": Tabulated,
-}
+    def gl_params(self):
+        return (float(self.GL_TABLE_SIZE), 0.0, 0.0, 0.0)
+
+    def gl_table(self):
+        return self(np.linspace(-1.0, 1.0, self.GL_TABLE_SIZE)).astype(np.float32)
+
+    @classmethod
+    def check(cls, values, check, key):
+        raw = values["values"]
+        if not isinstance(raw, (list, tuple)) or not 2 <= len(raw) <= 4096:
+            check.fail(f"{key}.values", "must be a list of 2 to 4096 numbers over cos θ in [-1, 1]")
+        vals = tuple(check.number(v, f"{key}.values[{i}]", lo=0.0) for i, v in enumerate(raw))
+        for i, v in enumerate(vals):
+            if 0.0 < v < FLOAT32_TINY:
+                check.fail(f"{key}.values[{i}]", f"must be 0 or at least {FLOAT32_TINY:.3g} "
+                           f"(float32 has no normal number below it), got {v!r}")
+        if max(vals) <= 0.0:
+            check.fail(f"{key}.values", "must not be all zero")
+        return {"values": vals}
 
 
 def from_spec(spec: dict | None, check: Checker | None = None, key: str = "medium.phase"):
@@ -126,20 +193,17 @@ def from_spec(spec: dict | None, check: Checker | None = None, key: str = "mediu
         return Isotropic()
     spec = check.table(spec, key)
     kind = check.string(spec.get("type", "isotropic"), f"{key}.type", list(PHASE_FUNCTIONS))
-    if kind == "hg":
-        check.no_unknown(spec, ["type", "g"], key)
-        if "g" not in spec:
-            check.fail(f"{key}.g", "is required for the hg phase function")
-        g = check.number(spec["g"], f"{key}.g", lo=-1.0, hi=1.0, lo_open=True, hi_open=True)
-        return HenyeyGreenstein(g)
-    if kind == "tabulated":
-        check.no_unknown(spec, ["type", "values"], key)
-        values = spec.get("values")
-        if not isinstance(values, (list, tuple)) or len(values) < 2:
-            check.fail(f"{key}.values", "must be a list of at least 2 numbers over cos θ in [-1, 1]")
-        vals = tuple(check.number(v, f"{key}.values[{i}]", lo=0.0) for i, v in enumerate(values))
-        if sum(vals) <= 0.0:
-            check.fail(f"{key}.values", "must not be all zero")
-        return Tabulated(vals)
-    check.no_unknown(spec, ["type"], key)
-    return PHASE_FUNCTIONS[kind]()
+    cls = PHASE_FUNCTIONS[kind]
+    check.no_unknown(spec, ["type", *cls.params], key)
+    values = {}
+    for name, field in cls.params.items():
+        if name not in spec:
+            check.fail(f"{key}.{name}", f"is required for the {kind} phase function")
+        values[name] = spec[name] if field.kind == "list" else field.read(check, spec[name],
+                                                                          f"{key}.{name}")
+    return cls(**cls.check(values, check, key))
+
+
+def _plain(value):
+    return list(value) if isinstance(value, tuple) else value
+

@@ -1,6 +1,6 @@
 """The transfer function and THE classification step: scalar values → optical properties.
 
-Both renderers call this module; neither re-implements it (DESIGN.md, "Classification").
+Both renderers call this module; neither re-implements it.
 
 - ``pre`` classification: classify every voxel, then the renderer interpolates the
   properties (what Mitsuba's grids do exactly).
@@ -16,10 +16,12 @@ fraction of σt; ``surface`` is the surface-shading weight S ∈ [0, 1].
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
+from .errors import Checker
 from .volumes import upsample
 
 # Channel layout of lookup_table(): one row per table entry.
@@ -60,6 +62,49 @@ class Transfer:
             "indirect": interp3([p.indirect for p in self.points]),
             "surface": interp([p.surface for p in self.points]),
         }
+
+
+def diffusion_attenuation(albedo: float, mean_cosine: float) -> float:
+    """Default τᵢ: σ_tr/σt = √(3 (1 − ϖ)(1 − g ϖ)), the diffusion approximation's effective
+    attenuation in units of σt (clamped to 1)."""
+    return min(1.0, math.sqrt(3.0 * (1.0 - albedo) * (1.0 - mean_cosine * albedo)))
+
+
+def parse(t, check: Checker, mean_cosine: float) -> Transfer:
+    """The ``[transfer]`` table → a :class:`Transfer`; a point without ``indirect`` gets the
+    diffusion default for its albedo and the phase function's ``mean_cosine``."""
+    t = check.table(t, "transfer")
+    check.no_unknown(t, ["classification", "points", "supersample"], "transfer")
+    cls = check.string(t.get("classification", "pre"), "transfer.classification", ["pre", "post"])
+    supersample = check.integer(t.get("supersample", 2), "transfer.supersample", lo=1, hi=8)
+    pts = t.get("points")
+    if not isinstance(pts, list) or not 1 <= len(pts) <= 4096:
+        check.fail("transfer.points", "must be a non-empty list of at most 4096 points")
+    points = [_point(p, f"transfer.points[{i}]", check, mean_cosine) for i, p in enumerate(pts)]
+    for i in range(1, len(points)):
+        if points[i].value <= points[i - 1].value:
+            check.fail(f"transfer.points[{i}].value", "values must increase strictly")
+    return Transfer(tuple(points), cls, supersample)
+
+
+def _point(p, key: str, check: Checker, mean_cosine: float) -> TransferPoint:
+    p = check.table(p, key)
+    check.no_unknown(p, ["value", "extinction", "albedo", "indirect", "surface"], key)
+    for required in ("value", "extinction", "albedo"):
+        if required not in p:
+            check.fail(f"{key}.{required}", "is required")
+    albedo = check.vector(p["albedo"], f"{key}.albedo", lo=0.0, hi=1.0, scalar_ok=True)
+    if "indirect" in p:
+        indirect = check.vector(p["indirect"], f"{key}.indirect", lo=0.0, hi=1e6, scalar_ok=True)
+    else:
+        indirect = tuple(diffusion_attenuation(a, mean_cosine) for a in albedo)
+    return TransferPoint(
+        value=check.number(p["value"], f"{key}.value", lo=0.0, hi=1.0),
+        extinction=check.number(p["extinction"], f"{key}.extinction", lo=0.0, hi=1e6),
+        albedo=albedo,
+        indirect=indirect,
+        surface=check.number(p.get("surface", 0.0), f"{key}.surface", lo=0.0, hi=1.0),
+    )
 
 
 @dataclass(frozen=True)

@@ -1,29 +1,35 @@
-"""Volume sources: procedural generators, file readers, the shared datasets, and sampling.
+"""Volume sources and the scalar field they load to: procedural generators, file readers, the
+shared datasets, orientation, normalisation, and trilinear sampling.
 
-Every source returns a float32 grid indexed ``[z, y, x]`` (x fastest) with values at voxel
-centres (DESIGN.md, "Units and conventions"). A source string is ``procedural:NAME``,
-``dataset:NAME`` or a file path; generators and readers sit in the registries
+Every source returns a grid indexed ``[z, y, x]`` (x fastest) with values at voxel centres,
+sampled at ``p·N − 0.5`` with clamp-to-edge (OpenGL ``GL_LINEAR`` and Mitsuba's ``gridvolume``
+alike). A ``volume.source`` string is parsed once, by :func:`parse`, into a typed source —
+:class:`Procedural`, :class:`DatasetFile`, :class:`File` or :class:`Array` — and nothing
+downstream sees the string again. Generators and readers sit in the registries
 :data:`PROCEDURAL` and :data:`READERS`, each declaring the options it accepts.
 
 Orientation: file readers return ``[z, y, x]`` exactly as the file stores it (NIfTI and NRRD
 store ``[x, y, z]`` and are transposed); the scene's ``volume.axes`` then says which data
-axis becomes which world axis.
+axis becomes which world axis (:func:`orient`).
 """
 
 from __future__ import annotations
 
 import hashlib
+import json
 import os
 import struct
+from collections import OrderedDict
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
 
-from .errors import Checker, SceneError
+from .errors import Checker, Field, SceneError
 
 DATA_ENV = "VOLUMELIGHT_DATA"
+UINT32 = 2 ** 32 - 1
 
 
 # --------------------------------------------------------------------------------------------
@@ -155,29 +161,35 @@ def _cloud(res, opt, rng):
 
 
 @dataclass(frozen=True)
-class Source:
-    """A registered generator or reader and the options it accepts (name → (kind, default))."""
+class Loader:
+    """A registered generator or reader and the options it accepts (name → Field)."""
 
     make: Callable
-    options: dict[str, tuple[str, Any]] = field(default_factory=dict)
-    description: str = ""
+    options: dict[str, Field] = field(default_factory=dict)
 
 
-_RES = {"resolution": ("resolution", 64), "seed": ("int", 0)}
+def _res(default=64):
+    return {"resolution": Field("resolution", default, "voxels: an integer or [x, y, z]"),
+            "seed": Field("int", 0, "seed of the generator", lo=0, hi=UINT32)}
+
+
+def _num(default, lo=-1e6, hi=1e6, doc=""):
+    return Field("number", default, doc, lo=lo, hi=hi)
+
+
 PROCEDURAL = {
-    "constant": Source(_constant, {**_RES, "value": ("number", 1.0)}, "homogeneous box"),
-    "sphere": Source(_sphere, {**_RES, "radius": ("number", 0.8), "value": ("number", 1.0)},
-                     "hard-edged sphere (radius in units of the half-extent)"),
-    "gaussian": Source(_gaussian, {**_RES, "sigma": ("number", 0.35),
-                                   "center": ("vector", [0.0, 0.0, 0.0])}, "Gaussian blob"),
-    "shell": Source(_shell, {**_RES, "inner": ("number", 0.5), "outer": ("number", 0.8)},
-                    "hollow spherical shell"),
-    "step": Source(_step, {**_RES, "axis": ("axis", "x"), "position": ("number", 0.0),
-                           "low": ("number", 0.0), "high": ("number", 1.0)},
-                   "sharp step along one axis (for edge tests)"),
-    "cloud": Source(_cloud, {**_RES, "octaves": ("int", 4), "frequency": ("number", 3.0),
-                             "worley": ("number", 0.5), "coverage": ("number", 0.2),
-                             "radius": ("number", 0.95)}, "fBm + Worley cloud"),
+    "constant": Loader(_constant, {**_res(), "value": _num(1.0)}),
+    "sphere": Loader(_sphere, {**_res(), "radius": _num(0.8, 0.0, 1e3, "in units of the half-extent"),
+                               "value": _num(1.0)}),
+    "gaussian": Loader(_gaussian, {**_res(), "sigma": _num(0.35, 1e-6, 1e3),
+                                   "center": Field("vector", [0.0, 0.0, 0.0], lo=-1e3, hi=1e3)}),
+    "shell": Loader(_shell, {**_res(), "inner": _num(0.5, 0.0, 1e3), "outer": _num(0.8, 0.0, 1e3)}),
+    "step": Loader(_step, {**_res(), "axis": Field("choice", "x", choices=("x", "y", "z")),
+                           "position": _num(0.0), "low": _num(0.0), "high": _num(1.0)}),
+    "cloud": Loader(_cloud, {**_res(), "octaves": Field("int", 4, "fBm octaves", lo=1, hi=8),
+                             "frequency": _num(3.0, 1.0, 16.0, "base lattice cells across the box"),
+                             "worley": _num(0.5, 0.0, 1.0), "coverage": _num(0.2, -1.0, 1.0),
+                             "radius": _num(0.95, 1e-3, 1e3)}),
 }
 
 
@@ -245,21 +257,21 @@ def _read_mitsuba_vol(path, opt):
     return grid[..., 0] if channels == 1 else grid
 
 
-_FILE_OPTS = {"key": ("str", None), "shape": ("shape", None), "dtype": ("str", None),
-              "offset": ("int", 0)}
+_KEY = {"key": Field("string", None, "which array of the archive")}
 READERS = {
-    ".npy": Source(_read_npy, {}, "numpy array [z, y, x]"),
-    ".npz": Source(_read_npz, {"key": _FILE_OPTS["key"]}, "numpy archive; volume.key names the array"),
-    ".nii": Source(_read_nifti, {}, "NIfTI (nibabel), stored [x, y, z]"),
-    ".nii.gz": Source(_read_nifti, {}, "NIfTI (nibabel), stored [x, y, z]"),
-    ".nrrd": Source(_read_nrrd, {}, "NRRD (pynrrd), stored [x, y, z]"),
-    ".raw": Source(_read_raw, {k: _FILE_OPTS[k] for k in ("shape", "dtype", "offset")},
-                   "raw binary; volume.shape [z, y, x] and volume.dtype (numpy) required"),
-    ".vol": Source(_read_mitsuba_vol, {}, "Mitsuba binary grid"),
+    ".npy": Loader(_read_npy),
+    ".npz": Loader(_read_npz, _KEY),
+    ".nii": Loader(_read_nifti),
+    ".nii.gz": Loader(_read_nifti),
+    ".nrrd": Loader(_read_nrrd),
+    ".raw": Loader(_read_raw, {"shape": Field("shape", None, "[z, y, x]"),
+                               "dtype": Field("dtype", None, "a numpy dtype, e.g. '<u2'"),
+                               "offset": Field("int", 0, "bytes to skip", lo=0, hi=2 ** 62)}),
+    ".vol": Loader(_read_mitsuba_vol),
 }
 
 
-def reader_for(path: str) -> tuple[str, Source] | None:
+def reader_for(path: str) -> tuple[str, Loader] | None:
     name = path.lower()
     for ext in sorted(READERS, key=len, reverse=True):
         if name.endswith(ext):
@@ -268,7 +280,7 @@ def reader_for(path: str) -> tuple[str, Source] | None:
 
 
 # --------------------------------------------------------------------------------------------
-# The shared datasets (../shared/datasets/README.md), found through $VOLUMELIGHT_DATA
+# The real datasets (sources and licences: the README's "Data"), found through $VOLUMELIGHT_DATA
 
 @dataclass(frozen=True)
 class Dataset:
@@ -276,25 +288,24 @@ class Dataset:
     sha256: str
     key: str | None
     shape: tuple[int, int, int]  # [z, y, x] as read, before volume.axes
-    description: str
 
 
 DATASETS = {
     "bonsai": Dataset("bonsai.nii.gz",
                       "8b8a817f6c6386810e15a4a2c24566e6c3a6f5ced9466a8274a11aba89b85013",
-                      None, (256, 256, 256), "CT of a bonsai tree (Roettger)"),
+                      None, (256, 256, 256)),
     "engine": Dataset("engine.nii.gz",
                       "da3e2935e329575cfda6b50e27f7ef5f1c8262c1738c77e6ebba039415842d5e",
-                      None, (128, 256, 256), "industrial CT of an engine block (GE)"),
+                      None, (128, 256, 256)),
     "chest_ct": Dataset("chest_ct_lidc2.nrrd",
                         "b4779115ff2f5dd2a0963701098401a377dd970c56b12dfadea607cff631fc1d",
-                        None, (133, 256, 256), "thoracic CT, LIDC-IDRI (CC BY 3.0)"),
+                        None, (133, 256, 256)),
     "smoke1": Dataset("smoke1_density.npz",
                       "0eff865bb341e018b443b293d10eb335f7e400754885316938e8897d597b0e75",
-                      "density", (112, 222, 111), "OpenVDB smoke1 density (CC BY-SA)"),
+                      "density", (112, 222, 111)),
     "cumulus": Dataset("rico_cumulus_lwc.npz",
                        "e6247b5bbe26c712318bd1c2e59d6ffa513ddec05c782878d1f0956eb3229e44",
-                       "lwc", (39, 106, 122), "RICO trade-wind cumulus LWC, g/m³ (JPL LES)"),
+                       "lwc", (39, 106, 122)),
 }
 
 _verified: dict[tuple[str, int, int], str] = {}
@@ -331,70 +342,316 @@ def dataset_path(name: str) -> Path:
 
 
 # --------------------------------------------------------------------------------------------
-# Option validation shared by all sources
+# Typed sources: what `volume.source` names, parsed once
 
-def check_options(options: dict, given: dict, check: Checker, key: str = "volume") -> dict:
-    """Validate a source's options (``options``: name → (kind, default)); fill in defaults."""
+class Source:
+    """A parsed ``volume.source``: :meth:`raw` loads its data ``[z, y, x]`` (any real dtype),
+    :attr:`key` is a stable identity of that data, :meth:`describe` its JSON-safe spec."""
+
+    key: str
+
+    def raw(self) -> np.ndarray:
+        raise NotImplementedError
+
+    def describe(self) -> Any:
+        return self.key
+
+
+@dataclass(frozen=True)
+class Procedural(Source):
+    name: str
+    options: dict
+
+    @property
+    def key(self) -> str:
+        return json.dumps([f"procedural:{self.name}", self.options], sort_keys=True)
+
+    def describe(self):
+        return f"procedural:{self.name}"
+
+    def raw(self):
+        res = tuple(self.options["resolution"])
+        return PROCEDURAL[self.name].make(res, self.options, np.random.default_rng(self.options["seed"]))
+
+
+@dataclass(frozen=True)
+class DatasetFile(Source):
+    name: str
+
+    @property
+    def key(self) -> str:
+        return f"dataset:{self.name}"
+
+    def raw(self):
+        ds = DATASETS[self.name]
+        return reader_for(ds.file)[1].make(dataset_path(self.name), {"key": ds.key})
+
+
+@dataclass(frozen=True)
+class File(Source):
+    path: Path           # as resolved against the scene file's folder
+    given: str           # as written in the scene
+    options: dict
+
+    @property
+    def key(self) -> str:
+        return json.dumps([str(self.path), self.options], sort_keys=True)
+
+    def describe(self):
+        return self.given
+
+    def raw(self):
+        if not self.path.is_file():
+            raise SceneError(f"file {str(self.path)!r} does not exist", "volume.source")
+        try:
+            return reader_for(str(self.path))[1].make(self.path, self.options)
+        except SceneError:
+            raise
+        except Exception as exc:  # a reader's own parse error, as one line
+            raise SceneError(f"cannot read {self.path}: {exc}", "volume.source") from None
+
+
+@dataclass(frozen=True, eq=False)
+class Array(Source):
+    array: np.ndarray
+
+    @property
+    def key(self) -> str:
+        return "array:" + hashlib.sha256(np.ascontiguousarray(self.array).tobytes()).hexdigest()
+
+    def raw(self):
+        return self.array
+
+
+def parse_source(v: dict, check: Checker, base: Path | None) -> tuple[Source, list[str]]:
+    """The typed source of a ``[volume]`` table, and the option names it consumed."""
+    src = v["source"]
+    if isinstance(src, np.ndarray):
+        return Array(src), []
+    src = check.string(src, "volume.source")
+    kind, _, name = src.partition(":")
+    if kind == "procedural":
+        if name not in PROCEDURAL:
+            check.fail("volume.source", f"unknown procedural volume {name!r} (known: "
+                       f"{', '.join(PROCEDURAL)})")
+        loader = PROCEDURAL[name]
+    elif kind == "dataset":
+        if name not in DATASETS:
+            check.fail("volume.source", f"unknown dataset {name!r} (known: {', '.join(DATASETS)})")
+        return DatasetFile(name), []
+    else:
+        found = reader_for(src)
+        if found is None:
+            check.fail("volume.source", f"unknown file type {src!r} (readable: {', '.join(READERS)})")
+        loader = found[1]
+    given = {k: v[k] for k in v if k in loader.options}
+    options = check_options(loader.options, given, check)
+    if kind == "procedural":
+        return Procedural(name, options), list(loader.options)
+    path = Path(src).expanduser()
+    if not path.is_absolute() and base is not None:
+        path = base / path
+    return File(path, src, options), list(loader.options)
+
+
+def check_options(options: dict[str, Field], given: dict, check: Checker, key: str = "volume") -> dict:
+    """Validate a source's options against its schema; fill in defaults."""
     out = {}
-    for name, (kind, default) in options.items():
+    for name, f in options.items():
         k = f"{key}.{name}"
         if name not in given:
-            out[name] = list(default) if isinstance(default, list) else default
+            out[name] = list(f.default) if isinstance(f.default, list) else f.default
             continue
         v = given[name]
-        if kind == "resolution":
+        if f.kind == "resolution":
             if isinstance(v, int) and not isinstance(v, bool):
                 v = [v, v, v]
             if not (isinstance(v, list) and len(v) == 3):
                 check.fail(k, f"must be an integer or [x, y, z], got {v!r}")
-            out[name] = [check.integer(x, f"{k}[{i}]", lo=1) for i, x in enumerate(v)]
-            if np.prod(out[name]) > 1024 ** 3:
-                check.fail(k, f"{out[name]} is larger than 1024³ voxels")
-        elif kind == "int":
-            out[name] = check.integer(v, k, lo=0)
-        elif kind == "number":
-            out[name] = check.number(v, k)
-        elif kind == "vector":
-            out[name] = list(check.vector(v, k))
-        elif kind == "axis":
-            out[name] = check.string(v, k, ["x", "y", "z"])
-        elif kind == "str":
-            out[name] = check.string(v, k)
-        elif kind == "shape":
+            out[name] = [check.integer(x, f"{k}[{i}]", lo=1, hi=16384) for i, x in enumerate(v)]
+            _check_memory(out[name], k, check)
+        elif f.kind == "shape":
             if not isinstance(v, list) or len(v) != 3:
                 check.fail(k, f"must be [z, y, x], got {v!r}")
-            out[name] = [check.integer(x, f"{k}[{i}]", lo=1) for i, x in enumerate(v)]
-    if "dtype" in out and out["dtype"] is not None:
-        try:
-            np.dtype(out["dtype"])
-        except TypeError:
-            check.fail(f"{key}.dtype", f"not a numpy dtype: {out['dtype']!r}")
+            out[name] = [check.integer(x, f"{k}[{i}]", lo=1, hi=16384) for i, x in enumerate(v)]
+        elif f.kind == "dtype":
+            try:
+                dt = np.dtype(check.string(v, k))
+            except TypeError:
+                check.fail(k, f"not a numpy dtype: {v!r}")
+            if dt.kind not in "uif":
+                check.fail(k, f"must be an integer or float dtype, got {v!r}")
+            out[name] = v
+        else:
+            out[name] = f.read(check, v, k)
+            if f.kind == "vector":
+                out[name] = list(out[name])
     return out
 
 
-def generate(name: str, options: dict) -> np.ndarray:
-    src = PROCEDURAL[name]
-    res = tuple(options["resolution"])
-    rng = np.random.default_rng(options["seed"])
-    return src.make(res, options, rng)
+BYTES_PER_GENERATED_VOXEL = 64   # float64 coordinates and temporaries while generating
 
 
-def read(source: str, options: dict, base: Path | None) -> np.ndarray:
-    """Raw data of a file or dataset source, ``[z, y, x]``, before axes and normalisation."""
-    if source.startswith("dataset:"):
-        ds = DATASETS[source.split(":", 1)[1]]
-        path = dataset_path(source.split(":", 1)[1])
-        ext, reader = reader_for(ds.file)
-        return reader.make(path, {"key": ds.key})
-    path = Path(source).expanduser()
-    if not path.is_absolute() and base is not None:
-        path = base / path
-    if not path.is_file():
-        raise SceneError(f"file {str(path)!r} does not exist", "volume.source")
-    ext, reader = reader_for(str(path))
+def _check_memory(resolution, key, check):
+    voxels = int(np.prod(resolution))
+    need = voxels * BYTES_PER_GENERATED_VOXEL
+    avail = available_memory()
+    if avail is not None and need > 0.5 * avail:
+        check.fail(key, f"{resolution} = {voxels:.3g} voxels needs about {need / 2**30:.1f} GiB to "
+                   f"generate, more than half of the {avail / 2**30:.1f} GiB available")
+
+
+def available_memory() -> int | None:
+    """MemAvailable from /proc/meminfo, bytes (None where unknown)."""
     try:
-        return reader.make(path, options)
-    except SceneError:
-        raise
-    except Exception as exc:  # a reader's own parse error, as one line
-        raise SceneError(f"cannot read {path}: {exc}", "volume.source") from None
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        return None
+    return None
+
+
+def read(source: str, options: dict, base: Path | None = None) -> np.ndarray:
+    """Raw data of a source string with its options, ``[z, y, x]``, before axes and
+    normalisation (a convenience for scripts and tests)."""
+    src, _ = parse_source({"source": source, **options}, Checker(None), base)
+    return src.raw()
+
+
+# --------------------------------------------------------------------------------------------
+# The scalar field: a source, oriented and normalised
+
+def orient(raw: np.ndarray, axes: tuple[str, str, str]) -> np.ndarray:
+    """Apply ``volume.axes``: world axis x, y, z takes data axis ``axes[i]`` ('-y' flips)."""
+    perm, flips = [], []
+    for out_axis, world in enumerate("zyx"):
+        spec = axes["xyz".index(world)]
+        perm.append("zyx".index(spec[-1]))
+        if spec.startswith("-"):
+            flips.append(out_axis)
+    out = raw.transpose(perm)
+    return np.flip(out, axis=flips) if flips else out
+
+
+def normalise(data: np.ndarray, how) -> np.ndarray:
+    """Map raw values into [0, 1]: ``max`` (v / max), ``range``, ``none``, or a window [lo, hi]."""
+    if isinstance(how, (tuple, list)):
+        lo, hi = how
+        return np.clip((data - lo) / (hi - lo), 0.0, 1.0).astype(np.float32)
+    if (data < 0).any():
+        at = tuple(int(i) for i in np.argwhere(data < 0)[0])
+        raise SceneError(f"negative value {data[at]} at voxel [z, y, x] = {list(at)} (use "
+                         "volume.normalize = [lo, hi] to window signed data)", "volume.source")
+    if how == "none":
+        if data.max() > 1.0:
+            raise SceneError(f"values reach {data.max():g} > 1 with normalize = 'none'",
+                             "volume.normalize")
+        return data
+    hi = float(data.max())
+    lo = float(data.min()) if how == "range" else 0.0
+    if hi <= lo:
+        raise SceneError(f"degenerate grid: all values equal {hi:g}, nothing to normalise by "
+                         f"{how!r}", "volume.normalize")
+    return ((data - lo) / (hi - lo)).astype(np.float32)
+
+
+class GridCache:
+    """Loaded grids by volume key, least recently used first out; ``max_entries`` bounds it."""
+
+    def __init__(self, max_entries: int = 4):
+        self.max_entries = max_entries
+        self._grids: OrderedDict[str, np.ndarray] = OrderedDict()
+
+    def get(self, key: str, load: Callable[[], np.ndarray]) -> np.ndarray:
+        if key in self._grids:
+            self._grids.move_to_end(key)
+            return self._grids[key]
+        grid = load()
+        grid.setflags(write=False)
+        self._grids[key] = grid
+        while len(self._grids) > self.max_entries:
+            self._grids.popitem(last=False)
+        return grid
+
+    def clear(self) -> None:
+        self._grids.clear()
+
+
+#: The process's loaded grids (a scene's ``values`` reads through it).
+GRIDS = GridCache()
+
+VOLUME_KEYS = ("source", "extent", "normalize", "axes")
+
+
+@dataclass(frozen=True)
+class Volume:
+    """The scalar field: a typed source, and the box [−extent/2, extent/2] it fills."""
+
+    source: Source
+    extent: tuple[float, float, float]
+    normalize: Any                # "max" | "range" | "none" | (lo, hi)
+    axes: tuple[str, str, str]
+    origin: str | None            # the scene file, for messages
+
+    @property
+    def key(self) -> str:
+        """Stable identity of the values this volume loads to."""
+        return json.dumps([self.source.key, self.normalize, self.axes], sort_keys=True, default=list)
+
+    def load(self) -> np.ndarray:
+        """Normalised float32 grid ``[z, y, x]`` in [0, 1] (through :data:`GRIDS`)."""
+        try:
+            return GRIDS.get(self.key, self._load)
+        except SceneError as err:
+            raise SceneError(err.problem, err.key or "volume.source",
+                             self.origin if err.source == "<dict>" else err.source) from None
+
+    def _load(self) -> np.ndarray:
+        raw = np.asarray(self.source.raw())
+        if raw.ndim == 4 and raw.shape[-1] == 1:
+            raw = raw[..., 0]
+        if raw.ndim != 3 or raw.size == 0 or min(raw.shape) < 1:
+            raise SceneError(f"must be a non-empty 3D grid [z, y, x], got shape {raw.shape}",
+                             "volume.source")
+        if not np.issubdtype(raw.dtype, np.number) or np.issubdtype(raw.dtype, np.complexfloating):
+            raise SceneError(f"must hold real numbers, got dtype {raw.dtype}", "volume.source")
+        with np.errstate(over="ignore", invalid="ignore"):
+            data = orient(raw, self.axes).astype(np.float32)
+            bad = ~np.isfinite(data)
+            if bad.any():
+                at = tuple(int(i) for i in np.argwhere(bad)[0])
+                raise SceneError(f"non-finite value {data[at]} at voxel [z, y, x] = {list(at)} "
+                                 "(as float32)", "volume.source")
+            out = normalise(data, self.normalize)
+        if not np.isfinite(out).all():
+            raise SceneError("normalisation overflows float32 (narrow volume.normalize)",
+                             "volume.normalize")
+        return out
+
+
+def parse(v, check: Checker, base: Path | None, source: str | None) -> Volume:
+    """The ``[volume]`` table → a :class:`Volume` (validated; the data is loaded on use)."""
+    v = check.table(v, "volume")
+    if "source" not in v:
+        check.fail("volume.source", "is required")
+    src, option_names = parse_source(v, check, base)
+    check.no_unknown(v, list(VOLUME_KEYS) + option_names, "volume")
+    extent = check.vector(v.get("extent", [2.0, 2.0, 2.0]), "volume.extent", lo=1e-6, hi=1e6)
+    norm = v.get("normalize", "max")
+    if isinstance(norm, list):
+        lo, hi = check.vector(norm, "volume.normalize", 2)
+        if hi <= lo:
+            check.fail("volume.normalize", f"window [lo, hi] needs hi > lo, got {norm!r}")
+        norm = (lo, hi)
+    else:
+        check.string(norm, "volume.normalize", ["max", "range", "none"])
+    axes = v.get("axes", ["x", "y", "z"])
+    if (not isinstance(axes, list) or len(axes) != 3
+            or not all(isinstance(a, str) and a.lstrip("-") in ("x", "y", "z") and len(a) <= 2
+                       for a in axes)
+            or sorted(a[-1] for a in axes) != ["x", "y", "z"]):
+        check.fail("volume.axes", f"must be a permutation of ['x', 'y', 'z'], each optionally "
+                   f"negated like '-y', got {axes!r}")
+    return Volume(src, extent, norm, tuple(axes), source)

@@ -78,11 +78,17 @@ def test_glsl_matches_the_numpy_slicing_oracle(variant, setting):
 
 
 def test_post_classification_differs_from_pre_as_the_oracle_says():
+    """Interpolate-then-classify and classify-then-interpolate give different images; the
+    shader's difference is the oracle's difference, to float32 rounding."""
     scene = scenes.load(TINY)
-    pre = approx.render(scene, mode="direct", slices=9, light_resolution=16)
-    post = approx.render(scene, mode="direct", slices=9, light_resolution=16, classification="post")
-    assert np.abs(pre.pixels - post.pixels).max() > 1e-3
-    assert post.meta["classification"] == "post"
+    kw = dict(mode="direct", slices=9, light_resolution=16)
+    pre = approx.render(scene, **kw)
+    post = approx.render(scene, **kw, classification="post")
+    oracle = {c: kniss_numpy.render(scene, **kw, classification=c) for c in ("pre", "post")}
+    expected = oracle["post"] - oracle["pre"]
+    assert np.abs(expected).max() > 0.05 * np.abs(oracle["pre"]).max()   # a real difference
+    assert np.abs((post.pixels - pre.pixels) - expected).max() <= 4e-5 * np.abs(oracle["pre"]).max()
+    assert post.meta["classification"] == "post" and pre.meta["classification"] == "pre"
 
 
 def test_transmittance_of_a_homogeneous_box_is_beer_lambert():
@@ -184,14 +190,14 @@ def test_renderer_reuses_the_uploaded_volume_across_frames():
     scene = scenes.load("sphere-thin").with_({"camera.resolution": [24, 24]})
     with approx.Renderer(scene, slices=32) as r:
         first = r.render()
-        texture = r._textures["values"]
+        texture = r._gl["values"]
         moved = scene.with_({"light.direction": [1.0, -0.2, 0.0], "medium.phase": {"type": "hg", "g": 0.3}})
         second = r.render(moved, mode="direct")
-        assert r._textures["values"] is texture
+        assert r._gl["values"] is texture
         recoloured = moved.with_({"transfer.points": [
             {"value": 0.0, "extinction": 0.0, "albedo": 0.5}, {"value": 1.0, "extinction": 2.0, "albedo": 0.5}]})
         third = r.render(recoloured)
-        assert r._textures["values"] is texture
+        assert r._gl["values"] is texture
     assert np.array_equal(second.pixels, approx.render(moved, slices=32, mode="direct").pixels)
     assert np.array_equal(third.pixels, approx.render(recoloured, slices=32).pixels)
     assert not np.array_equal(first.pixels, second.pixels)
@@ -246,11 +252,14 @@ def test_bad_settings_give_one_clear_error(settings, name):
     assert "\n" not in str(err.value)
 
 
-def test_bad_scene_approx_table_names_file_and_key():
-    scene = scenes.load("sphere-thin").with_({"approx": {"slicez": 12}})
+def test_a_typo_in_the_scene_approx_table_fails_at_load_naming_file_and_key(tmp_path):
+    path = tmp_path / "typo.toml"
+    path.write_text(scenes.library()["sphere-thin"][0].read_text() + "\n[approx]\nslicez = 12\n")
     with pytest.raises(SettingsError) as err:
-        approx.render(scene)
-    assert "sphere-thin.toml: approx.slicez: unknown" in str(err.value)
+        scenes.load(path)
+    assert f"{path}: approx.slicez: unknown setting" in str(err.value)
+    with pytest.raises(SettingsError, match="sphere-thin.toml: approx.slices: must be an integer"):
+        scenes.load("sphere-thin").with_({"approx": {"slices": 0}})
 
 
 def test_unsupported_configurations_say_why():

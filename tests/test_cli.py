@@ -16,7 +16,7 @@ def run(capsys, *argv):
     (["render", "no-such-scene", "-o", "{tmp}/x.exr"], "no-such-scene: no such scene"),
     (["render", "{bad_toml}", "-o", "{tmp}/x.exr"], "bad.toml: not valid TOML"),
     (["render", "{bad_key}", "-o", "{tmp}/x.exr"], "badkey.toml: light.colour: unknown key"),
-    (["render", "sphere-thin", "--slices", "0", "-o", "{tmp}/x.exr"], "slices: must be an integer >= 1"),
+    (["render", "sphere-thin", "--slices", "0", "-o", "{tmp}/x.exr"], "slices: must be an integer in [1, 16384]"),
     (["render", "sphere-thin", "--set", "blur_taps=0", "-o", "{tmp}/x.exr"], "blur_taps: must be"),
     (["render", "sphere-thin", "--set", "nonsense", "-o", "{tmp}/x.exr"], "--set: expected NAME=VALUE"),
     (["render", "sphere-forward-hg", "--scene-set", "medium.phase.g=1.5", "-o", "{tmp}/x.exr"],

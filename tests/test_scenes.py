@@ -2,7 +2,9 @@
 
 import copy
 import math
+import re
 import struct
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,6 +14,8 @@ from scenes import SceneError, read_exr
 from scenes.image import Image
 from scenes.transfer import classify, lookup_table
 from scenes.volumes import DATASETS, read, sample_trilinear
+
+ROOT = Path(__file__).resolve().parents[1]
 
 BASE = {
     "name": "t",
@@ -142,14 +146,17 @@ def test_with_returns_a_new_validated_scene():
         s.with_({"medium.phase.g": 1.0})
 
 
-def test_library_has_every_promised_scene_and_all_load():
+def test_library_has_exactly_the_scenes_the_readme_promises_and_all_load():
+    readme = (ROOT / "README.md").read_text()
+    table = readme.split("### The built-in scenes", 1)[1].split("\n\n", 2)[1]
+    promised = re.findall(r"^\| `([a-z0-9-]+)` \|", table, flags=re.M)
     lib = scenes.library()
-    assert len(lib) >= 10
+    assert sorted(promised) == sorted(lib)
     for name, (path, description) in lib.items():
         assert description, name
         scene = scenes.load(name)
         assert scene.name == name
-    used = {scenes.load(n).volume.source for n in lib}
+    used = {scenes.load(n).volume.source.key for n in lib}
     for ds in DATASETS:
         assert f"dataset:{ds}" in used, f"no built-in scene for dataset {ds}"
 
@@ -276,21 +283,26 @@ def test_default_indirect_attenuation_is_the_diffusion_coefficient():
 
 # ---- phase functions ------------------------------------------------------------------------
 
-PHASES = [{"type": "isotropic"}, {"type": "hg", "g": 0.0}, {"type": "hg", "g": 0.6},
-          {"type": "hg", "g": -0.3}, {"type": "hg", "g": 0.9}, {"type": "rayleigh"},
-          {"type": "tabulated", "values": [0.1, 0.3, 1.0, 4.0, 12.0]}]
+# (spec, mean cosine in closed form). Tabulated tables are piecewise linear in μ = cos θ:
+# [1, 3] is p ∝ 2 + μ (mean cosine 1/6); [0, 1, 2] is p ∝ 1 + μ (1/3); [1, 0, 1] is p ∝ |μ| (0);
+# [0, 0, 1] is p ∝ max(μ, 0) (2/3).
+PHASES = [({"type": "isotropic"}, 0.0), ({"type": "hg", "g": 0.0}, 0.0),
+          ({"type": "hg", "g": 0.6}, 0.6), ({"type": "hg", "g": -0.3}, -0.3),
+          ({"type": "hg", "g": 0.9}, 0.9), ({"type": "rayleigh"}, 0.0),
+          ({"type": "tabulated", "values": [1.0, 3.0]}, 1 / 6),
+          ({"type": "tabulated", "values": [0.0, 1.0, 2.0]}, 1 / 3),
+          ({"type": "tabulated", "values": [1.0, 0.0, 1.0]}, 0.0),
+          ({"type": "tabulated", "values": [0.0, 0.0, 1.0]}, 2 / 3)]
 
 
-@pytest.mark.parametrize("spec", PHASES, ids=lambda s: f"{s['type']}{s.get('g', '')}")
-def test_phase_functions_are_normalised_with_the_right_mean_cosine(spec):
+@pytest.mark.parametrize("spec, mean_cosine", PHASES,
+                         ids=lambda s: f"{s['type']}{s.get('g', s.get('values', ''))}" if isinstance(s, dict) else "")
+def test_phase_functions_are_normalised_with_the_right_mean_cosine(spec, mean_cosine):
     p = scenes.phase_from_spec(spec)
     mu = np.linspace(-1, 1, 200001)
-    integral = 2 * math.pi * np.trapezoid(p(mu), mu)
-    assert integral == pytest.approx(1.0, abs=1e-3)
-    mean_cos = 2 * math.pi * np.trapezoid(mu * p(mu), mu)
-    expected = spec.get("g", 0.0) if spec["type"] in ("hg", "isotropic", "rayleigh") else p.mean_cosine()
-    assert mean_cos == pytest.approx(expected, abs=0.01)
-    assert p.mean_cosine() == pytest.approx(mean_cos, abs=0.01)
+    assert 2 * math.pi * np.trapezoid(p(mu), mu) == pytest.approx(1.0, abs=1e-6)
+    assert 2 * math.pi * np.trapezoid(mu * p(mu), mu) == pytest.approx(mean_cosine, abs=1e-6)
+    assert p.mean_cosine() == pytest.approx(mean_cosine, abs=1e-9)
 
 
 def test_isotropic_is_one_over_four_pi_and_hg_peaks_forward():

@@ -1,6 +1,7 @@
 // Shared by every pass: the box, volume lookup (with the paper's perturbation), the
-// classification lookups, and the phase functions (the same numbers as scenes/phase.py).
-// Conventions (DESIGN.md): world box [-extent/2, extent/2]; volume coordinates tc in [0,1]^3;
+// classification lookups, the light and the slicing. The phase function of the observer pass
+// is one file of phase/ (scenes/phase.py's registry names it).
+// Conventions: world box [-extent/2, extent/2]; volume coordinates tc in [0,1]^3;
 // cos(theta) between the light's propagation direction and the direction toward the eye.
 
 const float PI = 3.14159265358979;
@@ -58,29 +59,6 @@ uniform sampler3D u_light_properties;  // classified voxels: (indirect.rgb, exti
 vec4 eye_properties(vec3 tc) { return textureLod(u_eye_properties, tc, 0.0); }
 vec4 light_properties(vec3 tc) { return textureLod(u_light_properties, tc, 0.0); }
 #endif
-
-// Phase functions, normalised over the sphere (1/sr).
-uniform int u_phase_type;         // 0 isotropic, 1 Henyey-Greenstein, 2 Rayleigh, 3 tabulated
-uniform float u_phase_g;
-uniform sampler2D u_phase_table;  // tabulated: normalised p at cos = -1 .. 1, evenly spaced
-uniform float u_phase_table_size;
-
-float phase(float cos_theta) {
-    if (u_phase_type == 1) {
-        float g = u_phase_g;
-        float denom = 1.0 + g * g - 2.0 * g * cos_theta;
-        return INV_4PI * (1.0 - g * g) / (denom * sqrt(denom));
-    }
-    if (u_phase_type == 2) {
-        return 3.0 / (16.0 * PI) * (1.0 + cos_theta * cos_theta);
-    }
-    if (u_phase_type == 3) {
-        float u = ((clamp(cos_theta, -1.0, 1.0) * 0.5 + 0.5) * (u_phase_table_size - 1.0) + 0.5)
-                  / u_phase_table_size;
-        return textureLod(u_phase_table, vec2(u, 0.5), 0.0).r;
-    }
-    return INV_4PI;
-}
 
 // The light: directional (direction of propagation, irradiance) or point (position, intensity).
 uniform bool u_point_light;

@@ -1,0 +1,115 @@
+"""The renderers' settings, as part of the scene vocabulary: one schema per renderer, read
+with the same :class:`~scenes.errors.Checker` as the scene itself.
+
+A scene's ``[approx]`` and ``[reference]`` tables are validated when the scene is loaded (a
+typo fails at load and names the key); keyword arguments are validated when the call is
+made. Layering: defaults < the scene's table < the renderer's own defaults < the call.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+from .errors import Checker, Field, SettingsError, defaults
+
+MODES = ("full", "direct", "indirect", "transmittance", "unlit")
+MAX_TAPS = 64          # the shaders' u_taps array
+UINT32 = 2 ** 32 - 1
+
+APPROX = {
+    "mode": Field("choice", "full", "full = the paper's model (direct + indirect); direct = shadows "
+                  "and phase, no indirect; indirect = the indirect term alone (full − direct); "
+                  "transmittance = pixel is T along the eye ray; unlit = emission–absorption slicing "
+                  "without a light buffer (the speed baseline)", choices=MODES),
+    "slices": Field("int", 256, "slices across the box along the slice axis", lo=1, hi=16384),
+    "opacity": Field("choice", "physical", "physical: α = 1 − exp(−σt Δs), Δs the distance the eye "
+                     "(light) ray travels between slices, d/|cos|; paper: one α = 1 − exp(−σt d)",
+                     choices=("physical", "paper")),
+    "precision": Field("choice", "f32", "f32 or f16 buffers and volume textures (never 8-bit)",
+                       choices=("f32", "f16")),
+    "light_resolution": Field("int", 256, "light-buffer texels per side", lo=2, hi=16384),
+    "chunk": Field("int", 16, "slices whose light passes run before their observer passes (a ring "
+                   "of chunk + 1 light buffers); 1 = the paper's alternation; same result", lo=1,
+                   hi=16384),
+    "blur_taps": Field("int", 4, "perturbed taps per slice in the indirect blur (the paper: 4)",
+                       lo=1, hi=MAX_TAPS),
+    "blur_radius": Field("number", 0.25, "world-space spread of the indirect blur over the volume's "
+                         "depth; each slice blurs with radius/√slices", lo=0.0, hi=1e6),
+    "indirect_scale": Field("number", 1.0, "multiplier on the indirect attenuation τᵢ", lo=0.0,
+                            hi=1e6),
+    "phase": Field("bool", True, "the phase function on the direct term (false: isotropic 1/4π)"),
+    "surface": Field("bool", True, "Blinn-Phong surface shading blended in by the transfer "
+                     "function's surface weight S"),
+    "blinn_phong": Field("vector", (0.1, 0.9, 0.3, 32.0), "Blinn-Phong ambient, diffuse, "
+                         "specular, shininess", lo=0.0, hi=1e4, n=4),
+    "classification": Field("choice", None, "None: the scene's; or force 'pre' / 'post'",
+                            choices=(None, "pre", "post")),
+    "half_angle": Field("choice", "auto", "auto, or force the 'front' (under) or 'back' (over) "
+                        "half-angle path", choices=("auto", "front", "back")),
+    "perturb": Field("number", 0.0, "volume perturbation amplitude, a fraction of the box (0 = off)",
+                     lo=0.0, hi=10.0),
+    "perturb_frequency": Field("number", 1.0, "noise periods across the box", lo=0.0, hi=1e4),
+    "perturb_seed": Field("int", 0, "seed of the perturbation noise", lo=0, hi=UINT32),
+}
+
+REFERENCE = {
+    "spp": Field("int", 64, "samples per pixel, in total over the seeds", lo=1, hi=2 ** 24),
+    "seeds": Field("int", 4, "independent renders (the standard error comes from their spread)",
+                   lo=1, hi=4096),
+    "rr_depth": Field("int", 64, "depth at which Russian roulette starts", lo=1, hi=2 ** 16),
+    "seed": Field("int", 0, "base seed: the renders use seeds seed·K … seed·K + K − 1", lo=0,
+                  hi=UINT32),
+}
+
+
+def _settings_class(name: str, schema: dict, doc: str):
+    cls = dataclasses.make_dataclass(
+        name, [(n, Any, dataclasses.field(default=f.default)) for n, f in schema.items()],
+        frozen=True, namespace={
+            "__doc__": doc,
+            "as_dict": lambda self: dataclasses.asdict(self),
+            "replace": lambda self, **kw: dataclasses.replace(self, **validate(schema, kw)),
+        })
+    cls.__module__ = __name__
+    return cls
+
+
+def validate(schema: dict, table: dict, source: str | None = None, prefix: str = "") -> dict:
+    """The entries of ``table``, each checked against ``schema``; raises :class:`SettingsError`
+    naming ``prefix + name`` (and ``source``)."""
+    check = Checker(source, SettingsError)
+    out = check.fields(check.table(table, prefix.rstrip(".") or "settings"), schema, prefix)
+    if "blinn_phong" in out:
+        out["blinn_phong"] = tuple(out["blinn_phong"])
+    return out
+
+
+ApproxSettings = _settings_class("ApproxSettings", APPROX, "The approximation's settings: every "
+                                 "approximation of the model is a switch (see the README's table).")
+ReferenceSettings = _settings_class("ReferenceSettings", REFERENCE, "The reference's sampling "
+                                    "settings.")
+
+
+def approx(*tables: dict) -> "ApproxSettings":
+    """Settings from already validated partial tables, later ones winning."""
+    merged = defaults(APPROX)
+    for table in tables:
+        merged.update(table)
+    return ApproxSettings(**merged)
+
+
+def reference(*tables: dict, source: str | None = None) -> "ReferenceSettings":
+    """Reference settings from already validated partial tables, later ones winning; checks
+    that ``spp`` splits evenly over the seeds and that every seed fits in 32 bits."""
+    merged = defaults(REFERENCE)
+    for table in tables:
+        merged.update(table)
+    out = ReferenceSettings(**merged)
+    if out.spp % out.seeds:
+        raise SettingsError(f"must be a multiple of seeds = {out.seeds} (each seed renders spp/seeds "
+                            f"samples), got {out.spp}", "spp", source)
+    if (out.seed + 1) * out.seeds - 1 > UINT32:
+        raise SettingsError(f"seed · seeds + seeds − 1 must fit in 32 bits, got seed {out.seed} with "
+                            f"{out.seeds} seeds", "seed", source)
+    return out
