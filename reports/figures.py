@@ -25,7 +25,11 @@ def _pyplot():
 
 
 def nice_limit(x: float) -> float:
-    """Round up to 1, 2 or 5 × 10^k (a readable colour-bar limit)."""
+    """Round up to 1, 2 or 5 × 10^k (a readable colour-bar limit).
+
+    >>> nice_limit(0.37), nice_limit(1.2), nice_limit(0.0)
+    (0.5, 2, 1.0)
+    """
     if not x > 0 or not math.isfinite(x):
         return 1.0
     k = math.floor(math.log10(x))

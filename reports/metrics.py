@@ -21,7 +21,7 @@ from typing import Callable
 
 import numpy as np
 
-EPS = 1e-2            # relMSE and SMAPE (FIELD-NOTES.md)
+EPS = 1e-2            # relMSE and SMAPE (Rousselle et al. 2011; Vogels et al. 2018)
 NOISE_DRAWS = 3
 NOISY_FRACTION = 0.25  # flag when the noise floor reaches a quarter of the measured error
 LUMINANCE = np.array([0.2126, 0.7152, 0.0722])

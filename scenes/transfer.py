@@ -66,7 +66,13 @@ class Transfer:
 
 def diffusion_attenuation(albedo: float, mean_cosine: float) -> float:
     """Default τᵢ: σ_tr/σt = √(3 (1 − ϖ)(1 − g ϖ)), the diffusion approximation's effective
-    attenuation in units of σt (clamped to 1)."""
+    attenuation in units of σt (clamped to 1).
+
+    >>> round(diffusion_attenuation(0.9, 0.0), 4)   # √0.3
+    0.5477
+    >>> diffusion_attenuation(0.2, 0.0)               # dark media: clamped to σt itself
+    1.0
+    """
     return min(1.0, math.sqrt(3.0 * (1.0 - albedo) * (1.0 - mean_cosine * albedo)))
 
 

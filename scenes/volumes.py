@@ -524,7 +524,11 @@ def read(source: str, options: dict, base: Path | None = None) -> np.ndarray:
 # The scalar field: a source, oriented and normalised
 
 def orient(raw: np.ndarray, axes: tuple[str, str, str]) -> np.ndarray:
-    """Apply ``volume.axes``: world axis x, y, z takes data axis ``axes[i]`` ('-y' flips)."""
+    """Apply ``volume.axes``: world axis x, y, z takes data axis ``axes[i]`` ('-y' flips).
+
+    >>> orient(np.zeros((2, 3, 4)), ("x", "z", "y")).shape   # data z becomes world y
+    (3, 2, 4)
+    """
     perm, flips = [], []
     for out_axis, world in enumerate("zyx"):
         spec = axes["xyz".index(world)]

@@ -1,6 +1,6 @@
 """Headless Chromium driven over the DevTools protocol (websocket-client), for report tests.
 
-Started as root-safe as FIELD-NOTES.md says: --headless --no-sandbox --disable-gpu, the
+Started as root-safe: --headless --no-sandbox --disable-gpu, the
 background-networking flags, and a fresh user-data dir.
 """
 

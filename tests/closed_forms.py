@@ -1,4 +1,5 @@
-"""Closed forms and numerical oracles for homogeneous and gridded media (FIELD-NOTES.md)."""
+"""Closed forms and numerical oracles for homogeneous and gridded media (single scattering:
+Chandrasekhar, "Radiative Transfer" (1950), ch. 1; the 90° cube: pbrt-v3 issue #69)."""
 
 from __future__ import annotations
 

@@ -1,7 +1,7 @@
 """An independent numpy implementation of the discrete half-angle slicing algorithm.
 
 It shares with the GLSL renderer only the *definitions* of the discretisation — the slice
-axis and spacing (DESIGN.md), where the light buffer is placed (``light_projection``'s
+axis and spacing (the README, "The approximation"), where the light buffer is placed (``light_projection``'s
 matrix: a parameter, not part of the model) — and the shared vocabulary (classification,
 phase functions, trilinear sampling). Everything else is recomputed here per pixel and per
 texel from first principles: eye rays from the camera parameters, ray–plane intersections,
@@ -128,7 +128,7 @@ def render(scene, mode="full", slices=8, opacity="physical", light_resolution=16
         r = world - np.asarray(light.position)
         return np.asarray(light.intensity, float) / np.sum(r * r, axis=-1, keepdims=True)
 
-    # Slice axis and spacing: the definitions of DESIGN.md.
+    # Slice axis and spacing: the definitions in the README ("The approximation").
     cam = scene.camera
     centre_view = _unit(np.subtract(cam.target, cam.origin)) if cam.type == "orthographic" \
         else _unit(-np.asarray(cam.origin, dtype=float))

@@ -1,19 +1,42 @@
-"""The benchmark is not a test; this only checks that `bench --quick` runs and writes valid JSON."""
+"""The benchmark is not a test of speed; this checks that `bench --quick` measures what it says
+and that its table shows the JSON's numbers."""
 
 import json
 
-from reports import cli
+import numpy as np
+
+import approx
+from reports import bench, cli
 
 
-def test_bench_quick_runs_and_writes_valid_json(tmp_path, capsys):
+def test_bench_quick_runs_and_its_table_shows_its_json(tmp_path, capsys):
     assert cli.main(["bench", "--quick", "--json", "-o", str(tmp_path)]) == 0
     printed = json.loads(capsys.readouterr().out)
     written = json.loads((tmp_path / "bench.json").read_text())
     assert printed == written
     (config,) = written["approx"]
     assert set(config["frame_s"]) == {"unlit", "direct", "full"}
-    assert config["lit_unlit_ratio"] == config["frame_s"]["full"] / config["frame_s"]["unlit"]
     assert all(t > 0 for t in config["frame_s"].values())
     assert written["gl_renderer"] and written["threads"] >= 1
     assert written["reference"][0]["multiple"]["samples_per_s"] > 0
-    assert (tmp_path / "bench.md").read_text().count("|") > 20
+    # The markdown row of this configuration carries the JSON's numbers, column by column.
+    lines = (tmp_path / "bench.md").read_text().splitlines()
+    header = next(l for l in lines if l.startswith("| volume |"))
+    row = next(l for l in lines if l.startswith(f"| {config['volume']}³ |"))
+    cells = dict(zip([c.strip() for c in header.strip("|").split("|")],
+                     [c.strip() for c in row.strip("|").split("|")]))
+    assert float(cells["full s"]) == round(config["frame_s"]["full"], 3)
+    assert float(cells["unlit s"]) == round(config["frame_s"]["unlit"], 3)
+    assert float(cells["full / unlit"]) == round(config["lit_unlit_ratio"], 2)
+
+
+def test_bench_frames_are_the_renders_it_names():
+    """What the bench times is a real frame of its scene: the image of a timed frame is the
+    image approx.render gives for the same settings."""
+    scene = bench.bench_scene(32, 24)
+    settings = {"slices": 16, "precision": "f32", "surface": False, "mode": "full"}
+    with approx.Renderer(scene) as r:
+        timed = r.frame(scene, **settings)
+    assert timed["frame_s"] > 0 and timed["passes_s"] <= timed["frame_s"]
+    assert np.array_equal(timed["pixels"], approx.render(scene, **settings).pixels)
+    assert timed["pixels"].max() > 0

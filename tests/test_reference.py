@@ -1,8 +1,10 @@
 """The Mitsuba reference against closed forms, within its own reported standard error.
 
 Per-pixel checks use z = (x − exact) / stderr with stderr from K seeds, which follows a
-Student t with K − 1 degrees of freedom; "within 3σ" is asserted as: at most 5 % of pixels
-beyond 3σ (P(|t₇| > 3) ≈ 2 %) and a mean z² consistent with an honest stderr.
+Student t with K − 1 degrees of freedom. Asserted over the N pixels: at most 5 % beyond 3σ
+(P(|t₇| > 3) ≈ 2 %); the mean z within 5 standard errors of 0 (sd(t₇) = √1.4, so a bias of
+a fraction of σ per pixel fails); and the mean z² within 5 standard errors of E[t²] = (K−1)/(K−3)
+(Var t² = E t⁴ − (E t²)², E t⁴ = 3(K−1)²/((K−3)(K−5))) — a stderr that is wrong by 20 % fails.
 """
 
 import math
@@ -32,9 +34,13 @@ def assert_within_noise(image, exact, mask=None, frac=0.05):
     assert np.all(np.abs(x[silent] - e[silent]) <= 2e-3 * max(e.max(), 1e-12))
     x, se, e = x[~silent], se[~silent], e[~silent]
     z = (x - e) / se
+    n, k = len(z), len(image.meta["seeds"])
     assert np.mean(np.abs(z) > 3) <= frac, f"{np.mean(np.abs(z) > 3):.1%} of pixels beyond 3σ"
-    # E[t²] = (K−1)/(K−3) = 1.4 for K = 8; a wrong stderr (or bias) moves it far away.
-    assert 0.6 < np.mean(z * z) < 2.5, f"mean z² = {np.mean(z * z):.2f}"
+    t2 = (k - 1) / (k - 3)
+    t4 = 3 * (k - 1) ** 2 / ((k - 3) * (k - 5))
+    assert abs(np.mean(z)) < 5 * math.sqrt(t2 / n), f"mean z = {np.mean(z):.3f} over {n} pixels"
+    assert abs(np.mean(z * z) - t2) < 5 * math.sqrt((t4 - t2 * t2) / n), \
+        f"mean z² = {np.mean(z * z):.3f}, expected {t2:.3f} ± {math.sqrt((t4 - t2 * t2) / n):.3f}"
 
 
 def test_transmittance_through_a_homogeneous_box_is_beer_lambert():
@@ -175,7 +181,8 @@ def test_render_records_its_settings_and_noise_method():
     image = reference.render(scene, "single", spp=8, seeds=2, cache=False)
     m = image.meta
     assert m["renderer"] == "reference" and m["max_depth"] == [2] and m["rr_depth"] == 64
-    assert m["variant"] == "llvm_ad_rgb" and m["mitsuba"].startswith("3.")
+    assert m["variant"] == reference.choose_variant()[0] and m["mitsuba"].startswith("3.")
+    assert m["variant"].endswith("_rgb") and m["variant_reason"]
     assert "K=2" in m["stderr_method"] and m["wall_s"] > 0
     assert m["scene"]["name"] == "h"
 

@@ -2,6 +2,7 @@
 
 import json
 import math
+import re
 
 import numpy as np
 import pytest
@@ -73,8 +74,12 @@ def test_report_has_an_index_scene_pages_and_sweep_data(built_report):
     assert sweep["values"] == [0.0, 0.1, 0.25, 0.5, 1.0] and len(sweep["points"]) == 5
     assert (out / "scenes/cube-side-lit/sweep_blur_radius.png").is_file()
     assert (out / "scenes/point-light-inside/reference.exr").is_file()
-    text = index.read_text()
-    assert "cube-side-lit" in text and "http" not in text.replace("https://", "")
+    assert "cube-side-lit" in index.read_text()
+    # self-contained: no page, script or style sheet refers to anything on a network
+    for path in [p for p in out.rglob("*") if p.suffix in (".html", ".js", ".css")]:
+        text = path.read_text()
+        assert not re.search(r"(https?:|ftp:|wss?:)?//[a-z0-9.-]+\.[a-z]{2,}", text, re.I), path
+        assert not re.search(r"(src|href)\s*=\s*[\"']?(https?:|//)", text, re.I), path
 
 
 def test_an_interrupted_report_leaves_the_previous_one_intact(built_report, monkeypatch):
