@@ -31,6 +31,7 @@ import numpy as np
 import approx
 import reference
 import scenes
+from scenes import SettingsError
 from scenes.image import atomic_path
 
 BENCH_SCENE = "bonsai"        # a real 256³ dataset; surface shading off (light transport only)
@@ -38,14 +39,20 @@ QUICK_GRID = {"volume": (64,), "image": (128,), "slices": (64,), "precision": ("
 FULL_GRID = {"volume": (128, 256), "image": (256, 512), "slices": (128, 256), "precision": ("f16", "f32")}
 
 
-def bench_scene(volume: int, image: int):
-    """The bonsai (or, without the datasets, a procedural cloud) at ``volume``³ voxels."""
+def bench_base():
+    """The bonsai, or — where its dataset is absent (said in the result) — a procedural cloud."""
+    base = scenes.load(BENCH_SCENE)
     try:
-        base = scenes.load(BENCH_SCENE)
-        values = base.values
+        base.volume.verify()
+        return base
     except scenes.SceneError:
-        base = scenes.load("cloud-procedural").with_({"volume.resolution": 64})
-        values = base.values
+        return scenes.load("cloud-procedural").with_({"volume.resolution": 64})
+
+
+def bench_scene(volume: int, image: int):
+    """:func:`bench_base` resampled to ``volume``³ voxels, seen at ``image``² pixels."""
+    base = bench_base()
+    values = base.values
     n = values.shape[0]
     if volume != n:
         from scenes.volumes import voxel_centres, sample_trilinear
@@ -65,12 +72,12 @@ def _median_frame(renderer, scene, settings, passes, frames):
                              for _ in range(frames))
 
 
-def approx_grid(grid: dict, frames: int, progress=None) -> list:
+def approx_grid(grid: dict, frames: int, progress=None):
+    """Each configuration's frame times, yielded as soon as it is measured."""
     from tqdm import tqdm
 
     configs = [(v, i, s, p) for v in grid["volume"] for i in grid["image"]
                for s in grid["slices"] for p in grid["precision"]]
-    out = []
     for volume, image, slices, precision in tqdm(configs, desc="bench approx", disable=progress is False):
         scene = bench_scene(volume, image)
         base = {"slices": slices, "precision": precision, "surface": False}
@@ -81,13 +88,12 @@ def approx_grid(grid: dict, frames: int, progress=None) -> list:
                                         ("eye", "light"), frames)
             eye = _median_frame(r, scene, {**base, "mode": "full"}, ("eye",), frames)
             light = _median_frame(r, scene, {**base, "mode": "full"}, ("light",), frames)
-        out.append({"volume": volume, "image": image, "slices": slices, "precision": precision,
-                    "frame_s": t, "full_interleaved_s": interleaved,
-                    "full_observer_pass_s": eye, "full_light_pass_s": light,
-                    "lit_unlit_ratio": t["full"] / t["unlit"],
-                    "direct_unlit_ratio": t["direct"] / t["unlit"],
-                    "full_fps": 1.0 / t["full"]})
-    return out
+        yield {"volume": volume, "image": image, "slices": slices, "precision": precision,
+               "frame_s": t, "full_interleaved_s": interleaved,
+               "full_observer_pass_s": eye, "full_light_pass_s": light,
+               "lit_unlit_ratio": t["full"] / t["unlit"],
+               "direct_unlit_ratio": t["direct"] / t["unlit"],
+               "full_fps": 1.0 / t["full"]}
 
 
 def reference_rate(volume: int, image: int, spp: int) -> dict:
@@ -126,39 +132,84 @@ def equal_error(scene_name: str, spp_high: int, seeds: int, frames: int) -> dict
             "high_reference_spp": high.meta["spp"]}
 
 
-def run(quick: bool = False, out: Path | None = None, progress=None) -> dict:
-    grid = QUICK_GRID if quick else FULL_GRID
+def machine() -> str:
+    """This machine in words: host, CPUs, architecture and (where known) the CPU model."""
+    model = platform.processor()
+    try:
+        with open("/proc/cpuinfo") as f:
+            model = next((line.split(":", 1)[1].strip() for line in f if line.startswith("model name")),
+                         model)
+    except OSError:
+        pass
+    return f"{platform.node()} ({os.cpu_count()} CPUs, {platform.machine()}{', ' + model if model else ''})"
+
+
+def select(grid: dict, config: dict | None) -> dict:
+    """The grid restricted by ``config`` ({"volume": 256, "precision": "f32", ...})."""
+    out = dict(grid)
+    for name, value in (config or {}).items():
+        if name not in grid:
+            raise SettingsError(f"unknown bench configuration key (known: {', '.join(grid)})", "--config")
+        if value not in grid[name] and not (name != "precision" and isinstance(value, int) and value > 0):
+            raise SettingsError(f"{name} must be one of {list(grid[name])} or a positive integer, "
+                                f"got {value!r}", "--config")
+        out[name] = (value,)
+    return out
+
+
+def run(quick: bool = False, out: Path | None = None, progress=None, config: dict | None = None) -> dict:
+    """Every phase of the benchmark; ``bench.json`` and ``bench.md`` are rewritten after each
+    measurement, so an interruption or a failing phase keeps what was measured."""
+    from tqdm import tqdm
+
+    grid = select(QUICK_GRID if quick else FULL_GRID, config)
     frames = 2 if quick else 5
     started = time.perf_counter()
     gl = approx.info()
     result = {
-        "created": datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
-        "machine": f"{platform.node()} ({os.cpu_count()} CPUs, {platform.machine()}, {platform.processor() or '?'})",
+        "created": datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC"), "machine": machine(),
         "gl_renderer": gl["renderer"], "gl_version": gl["version"],
         "threads": int(os.environ.get("LP_NUM_THREADS") or os.cpu_count() or 1),
-        "quick": quick, "scene": BENCH_SCENE, "frames_per_median": frames,
-        "approx": approx_grid(grid, frames, progress),
-        "reference": [reference_rate(grid["volume"][-1], grid["image"][0], 4 if quick else 64)],
+        "quick": quick, "scene": bench_base().name,
+        "frames_per_median": frames, "config": config or {}, "approx": [], "reference": [],
     }
-    if not quick:
+
+    def save():
+        result["wall_s"] = time.perf_counter() - started
+        if out is not None:
+            write(result, Path(out))
+
+    for found in approx_grid(grid, frames, progress):
+        result["approx"].append(found)
+        save()
+    with tqdm(total=1, desc="bench reference", disable=progress is False) as bar:
+        result["reference"].append(reference_rate(grid["volume"][-1], grid["image"][0], 4 if quick else 64))
+        bar.update()
+    save()
+    if not quick and not config:
         from .report import SUITES
 
-        result["equal_error"] = [equal_error(name, SUITES["quick"].spp, SUITES["quick"].seeds, frames)
-                                 for name in SUITES["quick"].scenes]
-    result["wall_s"] = time.perf_counter() - started
-    if out is not None:
-        out = Path(out)
-        out.mkdir(parents=True, exist_ok=True)
-        with atomic_path(out / "bench.json") as tmp:
-            tmp.write_text(json.dumps(result, indent=1))
-        with atomic_path(out / "bench.md") as tmp:
-            tmp.write_text(table(result))
+        names = SUITES["quick"].scenes
+        result["equal_error"] = []
+        for name in tqdm(names, desc="bench equal error", disable=progress is False):
+            result["equal_error"].append(equal_error(name, SUITES["quick"].spp, SUITES["quick"].seeds, frames))
+            save()
+    save()
     return result
+
+
+def write(result: dict, out: Path) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    with atomic_path(out / "bench.json") as tmp:
+        tmp.write_text(json.dumps(result, indent=1))
+    with atomic_path(out / "bench.md") as tmp:
+        tmp.write_text(table(result))
 
 
 def table(result: dict) -> str:
     """Markdown tables of a bench result."""
-    lines = [f"Measured {result['created']} on {result['machine']}; GL: {result['gl_renderer']}, "
+    lines = [f"Measured {result['created']} on {result['machine']}, scene {result['scene']}; "
+             f"GL: {result['gl_renderer']}, "
              f"{result['threads']} threads; median of {result['frames_per_median']} frames.", "",
              "| volume | image | slices | precision | unlit s | direct s | full s | full, interleaved (chunk 1) s | observer passes s | light passes s | full / unlit |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]

@@ -116,7 +116,8 @@ def cmd_report(args):
 def cmd_bench(args):
     from . import bench
 
-    result = bench.run(quick=args.quick, out=Path(args.output))
+    config = _pairs(args.config, "--config") if args.config else None
+    result = bench.run(quick=args.quick, out=Path(args.output), config=config)
     if args.json:
         print(json.dumps(result, indent=1))
     else:
@@ -178,6 +179,9 @@ def parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("bench", help="frame times, lit/unlit ratios, reference rates, equal-error speed-up")
     p.add_argument("--quick", action="store_true", help="one small configuration (seconds)")
+    p.add_argument("--config", action="append", metavar="NAME=VALUE",
+                   help="measure only this configuration: volume=256, image=512, slices=256, "
+                        "precision=f32 (repeatable; skips the equal-error phase)")
     p.add_argument("--json", action="store_true", help="print the JSON to stdout")
     p.add_argument("-o", "--output", default="build/bench", help="output folder")
     p.set_defaults(func=cmd_bench)

@@ -37,10 +37,11 @@ class Suite:
 
 
 SUITES = {
-    # ≤ 10 minutes on 2 cores with an empty cache: four scenes (a real dataset, a back-lit
-    # case), and the phase, blur, slice and light-angle sweeps on a small image.
+    # ≤ 10 minutes on 2 cores with an empty cache, and no dataset needed: four procedural
+    # scenes (thin, forward-scattering, a cloud, a back-lit smoke plume), and the phase, blur,
+    # slice and light-angle sweeps on a small image. The datasets belong to the full suite.
     "quick": Suite(
-        "quick", scenes=("sphere-thin", "sphere-forward-hg", "cloud-procedural", "smoke-backlit"),
+        "quick", scenes=("sphere-thin", "sphere-forward-hg", "cloud-procedural", "smoke-procedural"),
         spp=512, seeds=8,
         sweeps={"sphere-thin": ("phase_g", "blur_radius", "slices", "light_angle")},
         sweep_spp=256, sweep_resolution=(64, 64)),
@@ -72,6 +73,15 @@ def replace_dir(out: Path):
     shutil.rmtree(old, ignore_errors=True)
 
 
+def load_suite(suite: Suite) -> dict:
+    """Every scene of the suite, validated and its data found, before the first render: a
+    missing dataset fails in a second, not after minutes of rendering."""
+    loaded = {name: scenes.load(name) for name in suite.scenes}
+    for scene in loaded.values():
+        scene.volume.verify()
+    return loaded
+
+
 def _headline(summary: dict) -> dict:
     full = summary["rows"]["full"]["metrics"]
     rows = summary["rows"]
@@ -96,13 +106,14 @@ def build(suite: "str | Suite", out: Path, *, progress: bool | None = None, cach
     sweep_spp = spp or suite.sweep_spp or suite.spp   # --spp overrides both
     spp = spp or suite.spp
     started = time.perf_counter()
+    loaded = load_suite(suite)
     report = {"suite": suite_name, "created": datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
               "machine": f"{platform.node()} ({os.cpu_count()} CPUs, {platform.machine()})",
               "reference_settings": {"spp": spp, "seeds": suite.seeds}, "approx_settings": suite.approx,
               "scenes": [], "sweeps": []}
     with replace_dir(out) as tmp:
-        for name in tqdm(suite.scenes, desc=f"report {suite_name}", unit="scene", disable=progress is False):
-            scene = scenes.load(name)
+        for name, scene in tqdm(loaded.items(), desc=f"report {suite_name}", unit="scene",
+                                disable=progress is False):
             folder = tmp / "scenes" / name
             folder.mkdir(parents=True)
             try:

@@ -160,6 +160,27 @@ def _cloud(res, opt, rng):
     return d.astype(np.float32)
 
 
+def _plume(res, opt, rng):
+    """A rising smoke plume: fBm-modulated density in a column that widens and meanders with
+    height (y up), thinning toward the top and cut off at the floor of the box."""
+    x, y, z = _coords(res)
+    t = 0.5 * (y + 1.0)                                   # height in [0, 1]
+    phase = rng.uniform(0.0, 2.0 * np.pi, 2)
+    cx = opt["drift"] * np.sin(2.0 * np.pi * 1.3 * t + phase[0]) * t
+    cz = opt["drift"] * np.cos(2.0 * np.pi * 0.9 * t + phase[1]) * t
+    width = opt["radius"] * (0.35 + 0.65 * t ** 0.7)
+    column = np.exp(-0.5 * ((x - cx) ** 2 + (z - cz) ** 2) / width ** 2)
+    fbm, amp, total = 0.0, 1.0, 0.0
+    for octave in range(opt["octaves"]):
+        fbm = fbm + amp * _value_noise(res, int(opt["frequency"] * 2 ** octave), rng)
+        total += amp
+        amp *= 0.5
+    noise = (fbm / total - 0.5) / max(float(np.std(fbm / total)), 1e-6)   # zero mean, unit sd
+    wisps = np.clip(column + 0.35 * noise - 0.25, 0.0, None) * column
+    density = wisps * np.clip(1.15 - t, 0.0, 1.0) * np.clip(8.0 * t, 0.0, 1.0)
+    return np.clip(density - opt["coverage"], 0.0, None).astype(np.float32)
+
+
 @dataclass(frozen=True)
 class Loader:
     """A registered generator or reader and the options it accepts (name → Field)."""
@@ -190,6 +211,11 @@ PROCEDURAL = {
                              "frequency": _num(3.0, 1.0, 16.0, "base lattice cells across the box"),
                              "worley": _num(0.5, 0.0, 1.0), "coverage": _num(0.2, -1.0, 1.0),
                              "radius": _num(0.95, 1e-3, 1e3)}),
+    "plume": Loader(_plume, {**_res(), "octaves": Field("int", 4, "fBm octaves", lo=1, hi=8),
+                             "frequency": _num(4.0, 1.0, 16.0, "base lattice cells across the box"),
+                             "radius": _num(0.3, 1e-3, 1e3, "column width at the top, half-extents"),
+                             "drift": _num(0.25, 0.0, 1.0, "meander of the column's axis"),
+                             "coverage": _num(0.02, -1.0, 1.0, "density cut below which air is clear")}),
 }
 
 
@@ -356,6 +382,9 @@ class Source:
     def describe(self) -> Any:
         return self.key
 
+    def verify(self) -> None:
+        """Raise :class:`SceneError` now if the data cannot be found (without loading it)."""
+
 
 @dataclass(frozen=True)
 class Procedural(Source):
@@ -382,6 +411,9 @@ class DatasetFile(Source):
     def key(self) -> str:
         return f"dataset:{self.name}"
 
+    def verify(self):
+        dataset_path(self.name)
+
     def raw(self):
         ds = DATASETS[self.name]
         return reader_for(ds.file)[1].make(dataset_path(self.name), {"key": ds.key})
@@ -400,9 +432,12 @@ class File(Source):
     def describe(self):
         return self.given
 
-    def raw(self):
+    def verify(self):
         if not self.path.is_file():
             raise SceneError(f"file {str(self.path)!r} does not exist", "volume.source")
+
+    def raw(self):
+        self.verify()
         try:
             return reader_for(str(self.path))[1].make(self.path, self.options)
         except SceneError:
@@ -606,8 +641,15 @@ class Volume:
 
     def load(self) -> np.ndarray:
         """Normalised float32 grid ``[z, y, x]`` in [0, 1] (through :data:`GRIDS`)."""
+        return self._named(lambda: GRIDS.get(self.key, self._load))
+
+    def verify(self) -> None:
+        """Fail now, naming the scene file, if the data cannot be found (loads nothing)."""
+        self._named(self.source.verify)
+
+    def _named(self, action):
         try:
-            return GRIDS.get(self.key, self._load)
+            return action()
         except SceneError as err:
             raise SceneError(err.problem, err.key or "volume.source",
                              self.origin if err.source == "<dict>" else err.source) from None
