@@ -125,6 +125,22 @@ def cmd_bench(args):
         print(f"wrote {Path(args.output) / 'bench.json'}")
 
 
+def cmd_data_list(args):
+    from scenes import data
+
+    print(data.listing())
+
+
+def cmd_data_fetch(args):
+    from scenes import data
+
+    if args.all == bool(args.names):
+        raise data.DataError(" ".join(args.names) or "", "name one or more datasets, or --all "
+                             f"(known: {', '.join(data.DATASETS)})")
+    for name in list(data.DATASETS) if args.all else args.names:
+        data.fetch(name, progressbar=not args.no_progress)
+
+
 def _add_approx_flags(p):
     p.add_argument("--slices", type=int, help="approx: slices across the volume")
     p.add_argument("--opacity", choices=["physical", "paper"], help="approx: opacity model")
@@ -182,6 +198,17 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print the JSON to stdout")
     p.add_argument("-o", "--output", default="build/bench", help="output folder")
     p.set_defaults(func=cmd_bench)
+
+    p = sub.add_parser("data", help="the real datasets: list them, fetch them into the cache")
+    data_sub = p.add_subparsers(dest="data_command", required=True)
+    q = data_sub.add_parser("list", help="each dataset: where it is, its size, licence, source")
+    q.set_defaults(func=cmd_data_list)
+    q = data_sub.add_parser("fetch", help="download (and convert) datasets into the cache; "
+                            "$VOLUMELIGHT_DATA_URL names a mirror of the prepared files")
+    q.add_argument("names", nargs="*", metavar="NAME", help="dataset name(s)")
+    q.add_argument("--all", action="store_true", help="every dataset")
+    q.add_argument("--no-progress", action="store_true", help="no progress bar")
+    q.set_defaults(func=cmd_data_fetch)
     return ap
 
 

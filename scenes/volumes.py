@@ -23,7 +23,7 @@ import numpy as np
 
 from .errors import Checker, SceneError
 
-DATA_ENV = "VOLUMELIGHT_DATA"
+from .data import DATA_ENV  # noqa: F401  (re-exported; the datasets live in scenes/data.py)
 
 
 # --------------------------------------------------------------------------------------------
@@ -268,66 +268,10 @@ def reader_for(path: str) -> tuple[str, Source] | None:
 
 
 # --------------------------------------------------------------------------------------------
-# The shared datasets (../shared/datasets/README.md), found through $VOLUMELIGHT_DATA
+# The datasets: registry, cache and fetching live in scenes/data.py
 
-@dataclass(frozen=True)
-class Dataset:
-    file: str
-    sha256: str
-    key: str | None
-    shape: tuple[int, int, int]  # [z, y, x] as read, before volume.axes
-    description: str
-
-
-DATASETS = {
-    "bonsai": Dataset("bonsai.nii.gz",
-                      "8b8a817f6c6386810e15a4a2c24566e6c3a6f5ced9466a8274a11aba89b85013",
-                      None, (256, 256, 256), "CT of a bonsai tree (Roettger)"),
-    "engine": Dataset("engine.nii.gz",
-                      "da3e2935e329575cfda6b50e27f7ef5f1c8262c1738c77e6ebba039415842d5e",
-                      None, (128, 256, 256), "industrial CT of an engine block (GE)"),
-    "chest_ct": Dataset("chest_ct_lidc2.nrrd",
-                        "b4779115ff2f5dd2a0963701098401a377dd970c56b12dfadea607cff631fc1d",
-                        None, (133, 256, 256), "thoracic CT, LIDC-IDRI (CC BY 3.0)"),
-    "smoke1": Dataset("smoke1_density.npz",
-                      "0eff865bb341e018b443b293d10eb335f7e400754885316938e8897d597b0e75",
-                      "density", (112, 222, 111), "OpenVDB smoke1 density (CC BY-SA)"),
-    "cumulus": Dataset("rico_cumulus_lwc.npz",
-                       "e6247b5bbe26c712318bd1c2e59d6ffa513ddec05c782878d1f0956eb3229e44",
-                       "lwc", (39, 106, 122), "RICO trade-wind cumulus LWC, g/m³ (JPL LES)"),
-}
-
-_verified: dict[tuple[str, int, int], str] = {}
-
-
-def data_dir() -> Path | None:
-    value = os.environ.get(DATA_ENV)
-    return Path(value).expanduser() if value else None
-
-
-def dataset_path(name: str) -> Path:
-    """Path of a shared dataset, its SHA-256 checked (once per process and file version)."""
-    ds = DATASETS[name]
-    root = data_dir()
-    if root is None:
-        raise SceneError(f"dataset {name!r} needs the data directory: set ${DATA_ENV} to the "
-                         "folder holding the shared datasets (see README)", "volume.source")
-    path = root / ds.file
-    if not path.is_file():
-        raise SceneError(f"dataset {name!r}: {path} does not exist (${DATA_ENV}={root})",
-                         "volume.source")
-    st = path.stat()
-    tag = (str(path), st.st_size, st.st_mtime_ns)
-    if tag not in _verified:
-        h = hashlib.sha256()
-        with open(path, "rb") as f:
-            for block in iter(lambda: f.read(1 << 20), b""):
-                h.update(block)
-        _verified[tag] = h.hexdigest()
-    if _verified[tag] != ds.sha256:
-        raise SceneError(f"dataset {name!r}: {path} has SHA-256 {_verified[tag][:16]}…, "
-                         f"expected {ds.sha256[:16]}… (wrong or corrupted file)", "volume.source")
-    return path
+from . import data as _data
+from .data import DATASETS, Dataset, data_dir, dataset_path  # noqa: F401  (re-exported)
 
 
 # --------------------------------------------------------------------------------------------
@@ -382,10 +326,7 @@ def generate(name: str, options: dict) -> np.ndarray:
 def read(source: str, options: dict, base: Path | None) -> np.ndarray:
     """Raw data of a file or dataset source, ``[z, y, x]``, before axes and normalisation."""
     if source.startswith("dataset:"):
-        ds = DATASETS[source.split(":", 1)[1]]
-        path = dataset_path(source.split(":", 1)[1])
-        ext, reader = reader_for(ds.file)
-        return reader.make(path, {"key": ds.key})
+        return _data.read(source.split(":", 1)[1])
     path = Path(source).expanduser()
     if not path.is_absolute() and base is not None:
         path = base / path

@@ -9,6 +9,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(Path(__file__).parent))
 
 os.environ.setdefault("VOLUMELIGHT_CACHE", tempfile.mkdtemp(prefix="volumelight-test-cache-"))
+# Never the user's download cache: a dataset found there would hide a missing one.
+os.environ["VOLUMELIGHT_DATA_CACHE"] = tempfile.mkdtemp(prefix="volumelight-test-data-cache-")
 _shared = ROOT.parent / "shared" / "datasets"
 if "VOLUMELIGHT_DATA" not in os.environ and (_shared / "README.md").is_file():
     os.environ["VOLUMELIGHT_DATA"] = str(_shared)

@@ -1,0 +1,556 @@
+"""The real volume datasets: a registry of public sources, a download cache, and converters.
+
+Each dataset has a *prepared* file, the one the scenes read (``bonsai.nii.gz``,
+``chest_ct_lidc2.nrrd``, …), with its SHA-256; and one or more *upstream* files, the public
+files it comes from, with theirs. Where the two differ the upstream file is converted here,
+by the project's own readers, and the converted grid is checked against the SHA-256 of the
+prepared file's array (:attr:`Dataset.array_sha256`), so a fetched dataset reads exactly the
+grid that the shared file holds.
+
+Where a dataset is looked for, in order (:func:`dataset_path`):
+
+1. ``$VOLUMELIGHT_DATA`` (a folder of prepared files; ``.ci/run`` points it at
+   ``../shared/datasets``);
+2. the download cache, ``$VOLUMELIGHT_DATA_CACHE`` or else ``pooch.os_cache("volumelight")/data``
+   (``~/.cache/volumelight/data`` on Linux, under ``$XDG_CACHE_HOME`` when that is set).
+
+``volumelight data fetch NAME`` fills the cache: from the upstream sources, or, when
+``$VOLUMELIGHT_DATA_URL`` is set, from a mirror that serves the prepared files by their names
+(a lab's own copy of ``../shared/datasets`` behind any static web server).
+"""
+
+from __future__ import annotations
+
+import gzip
+import hashlib
+import json
+import os
+import re
+import sys
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from .errors import SceneError
+
+OPENVDB_PYTHON_ENV = "VOLUMELIGHT_OPENVDB_PYTHON"  # a Python that can import pyopenvdb
+DATA_ENV = "VOLUMELIGHT_DATA"          # folder of prepared files, looked in first
+CACHE_ENV = "VOLUMELIGHT_DATA_CACHE"   # download cache (default: pooch.os_cache)
+URL_ENV = "VOLUMELIGHT_DATA_URL"       # mirror serving the prepared files by name
+
+
+class DataError(SceneError):
+    """A dataset that cannot be fetched or converted; prints as ``data fetch NAME: problem``."""
+
+    def __init__(self, name: str, problem: str):
+        super().__init__(problem, source=f"data fetch {name}")
+
+
+@dataclass(frozen=True)
+class Upstream:
+    """One public file a dataset is made from."""
+
+    url: str
+    sha256: str
+    size: int
+    path: str  # where it sits in the cache's ``upstream/NAME/`` folder (keeps vtk-js's layout)
+
+
+@dataclass(frozen=True)
+class Dataset:
+    file: str                       # the prepared file the scenes read
+    sha256: str                     # its SHA-256
+    key: str | None                 # array name inside an .npz
+    shape: tuple[int, int, int]     # [z, y, x] as read, before volume.axes
+    description: str
+    size: int = 0                   # bytes of the prepared file
+    dtype: str = ""                 # numpy dtype of the grid as read
+    array_sha256: str = ""          # SHA-256 of that grid's C-order bytes
+    licence: str = ""
+    source: str = ""                # the public source, in words
+    upstream: tuple[Upstream, ...] = ()
+    conversion: str | None = None   # None: the upstream file is the prepared file
+    note: str = ""                  # what a user needs to know to get it
+
+    @property
+    def converted(self) -> bool:
+        return self.conversion is not None
+
+
+_NEURO = "https://github.com/neurolabusc/VolumeRenderingData/raw/master/OpenSciVis/"
+_VTKJS = "https://github.com/Kitware/vtk-js/raw/master/Data/volume/LIDC2.vti/"
+_AT3D = ("https://github.com/CloudTomography/AT3D/raw/main/"
+         "at3d/data/synthetic_cloud_fields/jpl_les/")
+_OPENVDB = "https://github.com/mjurczyk/openvdb/raw/main/examples/public/assets/"
+_OPENSCIVIS = ("repository MIT; data from volvis.org / Open SciVis datasets (research and "
+               "visualisation use, acknowledge the source)")
+
+DATASETS: dict[str, Dataset] = {
+    "bonsai": Dataset(
+        "bonsai.nii.gz", "8b8a817f6c6386810e15a4a2c24566e6c3a6f5ced9466a8274a11aba89b85013",
+        None, (256, 256, 256), "CT of a bonsai tree (Roettger)", size=2617407, dtype="uint8",
+        array_sha256="d5c346c6c7507e88ba2bb93700d1223188f0566a93956ede73ea2df9559c2e4e",
+        licence=_OPENSCIVIS,
+        source="GitHub neurolabusc/VolumeRenderingData, OpenSciVis/bonsai.nii.gz",
+        upstream=(Upstream(_NEURO + "bonsai.nii.gz",
+                           "8b8a817f6c6386810e15a4a2c24566e6c3a6f5ced9466a8274a11aba89b85013",
+                           2617407, "bonsai.nii.gz"),)),
+    "engine": Dataset(
+        "engine.nii.gz", "da3e2935e329575cfda6b50e27f7ef5f1c8262c1738c77e6ebba039415842d5e",
+        None, (128, 256, 256), "industrial CT of an engine block (GE)", size=1365495,
+        dtype="uint8",
+        array_sha256="0824611d5656143ee2d6fb4ad5cec3b6f64e1736b34e66217f5375da9fb63575",
+        licence=_OPENSCIVIS,
+        source="GitHub neurolabusc/VolumeRenderingData, OpenSciVis/engine.nii.gz",
+        upstream=(Upstream(_NEURO + "engine.nii.gz",
+                           "da3e2935e329575cfda6b50e27f7ef5f1c8262c1738c77e6ebba039415842d5e",
+                           1365495, "engine.nii.gz"),)),
+    "chest_ct": Dataset(
+        "chest_ct_lidc2.nrrd", "b4779115ff2f5dd2a0963701098401a377dd970c56b12dfadea607cff631fc1d",
+        None, (133, 256, 256), "thoracic CT, LIDC-IDRI (CC BY 3.0)", size=1461025,
+        dtype="uint8",
+        array_sha256="d697a46dadafc1b2e08b9c088e7e78b905c3ddfa602f397992f54cd593ec8b25",
+        licence="LIDC-IDRI (The Cancer Imaging Archive), CC BY 3.0; repository BSD-3",
+        source="GitHub Kitware/vtk-js, Data/volume/LIDC2.vti (a vtk-js HttpDataSet folder)",
+        upstream=(
+            Upstream(_VTKJS + "index.json",
+                     "edca2a4e15375a2c64cb25b0c8339e4a4042692f3ddb33745871f74db11109b4",
+                     1043, "index.json"),
+            Upstream(_VTKJS + "data/b1ad142a1ebc80f957fcdc329e876d51.gz",
+                     "dcfcad573a568d8a6baf606d77bec4d6e3d5c81da3a961511bdd831d947ff28f",
+                     1460715, "data/b1ad142a1ebc80f957fcdc329e876d51.gz")),
+        conversion="vtkjs",
+        note="converted from vtk-js's index.json + gzipped raw uint8 to NRRD (values unchanged)"),
+    "smoke1": Dataset(
+        "smoke1_density.npz", "0eff865bb341e018b443b293d10eb335f7e400754885316938e8897d597b0e75",
+        "density", (112, 222, 111), "OpenVDB smoke1 density (CC BY-SA)", size=2716673,
+        dtype="float32",
+        array_sha256="d169b485322974f559e87f4b39fb2b0b76c4e9b564fe3a7055528faad0dcef4b",
+        licence="openvdb.org sample models, CC BY-SA",
+        source="GitHub mjurczyk/openvdb, examples/public/assets/smoke.vdb",
+        upstream=(Upstream(_OPENVDB + "smoke.vdb",
+                           "09e5727dab14d1ef46532b9b731a8d2de4c1de333a97c443516fd8ae8ca8c03b",
+                           2511715, "smoke.vdb"),),
+        conversion="openvdb",
+        note="converted from OpenVDB by OpenVDB's own Python module, run in a Python that has "
+             "it (Debian's python3-openvdb: /usr/bin/python3, or "
+             f"${OPENVDB_PYTHON_ENV}); no PyPI package reads it on Python 3.11 "
+             "(pyopenvdb: no wheel; tinyvdb 0.9.0 reads 2 % of its voxels); without one, "
+             f"fetch the prepared .npz from a mirror (${URL_ENV})"),
+    "cumulus": Dataset(
+        "rico_cumulus_lwc.npz", "e6247b5bbe26c712318bd1c2e59d6ffa513ddec05c782878d1f0956eb3229e44",
+        "lwc", (39, 106, 122), "RICO trade-wind cumulus LWC, g/m³ (JPL LES)", size=69911,
+        dtype="float32",
+        array_sha256="6420810143ccbf65c8fc6decb394a27d02f6e6698ccb5f908e69efe99373253f",
+        licence="repository GPL-3.0",
+        source="GitHub CloudTomography/AT3D, "
+               "at3d/data/synthetic_cloud_fields/jpl_les/rico122x106x39.txt",
+        upstream=(Upstream(_AT3D + "rico122x106x39.txt",
+                           "117e39a633aa0df9ade71312b5bfa3d83e39f78811f46ce331a5172585e8d8d7",
+                           377303, "rico122x106x39.txt"),),
+        conversion="at3d",
+        note="converted from AT3D's sparse text (i,j,k,lwc,reff rows) to a dense .npz"),
+}
+
+
+# --------------------------------------------------------------------------------------------
+# Where datasets are
+
+def data_dir() -> Path | None:
+    value = os.environ.get(DATA_ENV)
+    return Path(value).expanduser() if value else None
+
+
+def cache_dir() -> Path:
+    value = os.environ.get(CACHE_ENV)
+    if value:
+        return Path(value).expanduser()
+    import pooch
+
+    return Path(pooch.os_cache("volumelight")) / "data"
+
+
+def mirror_url() -> str | None:
+    value = os.environ.get(URL_ENV, "").strip()
+    return value.rstrip("/") + "/" if value else None
+
+
+def file_sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def array_sha256(grid: np.ndarray) -> str:
+    return hashlib.sha256(np.ascontiguousarray(grid).tobytes()).hexdigest()
+
+
+def _read_prepared(path: Path, ds: Dataset) -> np.ndarray:
+    from .volumes import reader_for
+
+    ext, reader = reader_for(ds.file)
+    return reader.make(path, {"key": ds.key})
+
+
+_verified: dict[tuple[str, int, int], bool] = {}
+
+
+def check(name: str, path: Path) -> str | None:
+    """None if ``path`` holds dataset ``name``, else the problem (once per file version).
+
+    A file is right if its SHA-256 is the prepared file's, or, for a converted dataset, if its
+    grid is (dtype, shape and the SHA-256 of its bytes): a converter's container (the NRRD
+    header's date) need not match byte for byte.
+    """
+    ds = DATASETS[name]
+    st = path.stat()
+    tag = (str(path), st.st_size, st.st_mtime_ns)
+    if _verified.get(tag):
+        return None
+    digest = file_sha256(path)
+    ok = digest == ds.sha256
+    if not ok and ds.converted:
+        try:
+            grid = _read_prepared(path, ds)
+            ok = (str(grid.dtype) == ds.dtype and tuple(grid.shape) == ds.shape
+                  and array_sha256(grid) == ds.array_sha256)
+        except Exception:
+            ok = False
+    if not ok:
+        return (f"{path} has SHA-256 {digest[:16]}…, expected {ds.sha256[:16]}… "
+                "(wrong or corrupted file)")
+    _verified[tag] = True
+    return None
+
+
+def locate(name: str) -> tuple[Path, str] | None:
+    """The first place holding the dataset's file, and which (``$VOLUMELIGHT_DATA`` or cache)."""
+    ds = DATASETS[name]
+    root = data_dir()
+    if root is not None and (root / ds.file).is_file():
+        return root / ds.file, f"${DATA_ENV}"
+    cached = cache_dir() / ds.file
+    if cached.is_file():
+        return cached, "cache"
+    return None
+
+
+def dataset_path(name: str) -> Path:
+    """Path of a dataset, its SHA-256 checked: ``$VOLUMELIGHT_DATA`` first, then the cache."""
+    if name not in DATASETS:
+        raise SceneError(f"unknown dataset {name!r} (known: {', '.join(DATASETS)})",
+                         "volume.source")
+    found = locate(name)
+    if found is None:
+        root = data_dir()
+        where = f"${DATA_ENV}={root}" if root is not None else f"${DATA_ENV} unset"
+        raise SceneError(f"dataset {name!r} is not on this machine ({where}, cache "
+                         f"{cache_dir()}): fetch it with `volumelight data fetch {name}`",
+                         "volume.source")
+    path, _ = found
+    problem = check(name, path)
+    if problem:
+        raise SceneError(f"dataset {name!r}: {problem}", "volume.source")
+    return path
+
+
+def read(name: str) -> np.ndarray:
+    """The grid of dataset ``name``, ``[z, y, x]`` as its file stores it."""
+    return _read_prepared(dataset_path(name), DATASETS[name])
+
+
+# --------------------------------------------------------------------------------------------
+# Converters: upstream format -> grid and the prepared file
+
+_VTK_TYPES = {"Int8Array": "i1", "Uint8Array": "u1", "Int16Array": "i2", "Uint16Array": "u2",
+              "Int32Array": "i4", "Uint32Array": "u4", "Float32Array": "f4",
+              "Float64Array": "f8"}
+
+
+def read_vtkjs_image(index_json: Path) -> tuple[np.ndarray, dict]:
+    """A vtk-js HttpDataSet ``vtkImageData`` (``NAME.vti/index.json`` + ``data/ID[.gz]``).
+
+    This is what vtk-js's ``Data/volume/*.vti`` folders hold (not VTK's XML format): the
+    scalars array is raw little-endian values in ``basepath/id``, gzipped as ``id.gz``, x
+    fastest over ``extent``. Returns the grid ``[z, y, x]`` and ``{"spacing", "origin"}``.
+    """
+    meta = json.loads(Path(index_json).read_text())
+    if meta.get("vtkClass") != "vtkImageData":
+        raise ValueError(f"{index_json}: vtkClass {meta.get('vtkClass')!r}, not vtkImageData")
+    arrays = meta.get("pointData", {}).get("arrays", [])
+    if not arrays:
+        raise ValueError(f"{index_json}: no point data arrays")
+    arr = arrays[0]["data"]
+    if arr.get("numberOfComponents", 1) != 1:
+        raise ValueError(f"{index_json}: {arr['numberOfComponents']} components, expected 1")
+    ref = arr["ref"]
+    base = Path(index_json).parent / ref.get("basepath", "")
+    blob = base / ref["id"]
+    if blob.is_file():
+        raw = blob.read_bytes()
+    elif blob.with_name(blob.name + ".gz").is_file():
+        raw = gzip.decompress(blob.with_name(blob.name + ".gz").read_bytes())
+    else:
+        raise ValueError(f"{index_json}: array file {blob}(.gz) is missing")
+    order = "<" if ref.get("encode", "LittleEndian") == "LittleEndian" else ">"
+    dtype = np.dtype(order + _VTK_TYPES[arr["dataType"]])
+    e = meta["extent"]
+    nx, ny, nz = e[1] - e[0] + 1, e[3] - e[2] + 1, e[5] - e[4] + 1
+    grid = np.frombuffer(raw, dtype=dtype)
+    if grid.size != nx * ny * nz or arr.get("size", grid.size) != grid.size:
+        raise ValueError(f"{blob}: {grid.size} values, extent {e} needs {nx * ny * nz}")
+    return grid.reshape(nz, ny, nx).astype(dtype.newbyteorder("="), copy=False), {
+        "spacing": tuple(meta.get("spacing", (1, 1, 1))),
+        "origin": tuple(meta.get("origin", (0, 0, 0)))}
+
+
+def read_at3d_sparse(path: Path) -> tuple[np.ndarray, dict]:
+    """AT3D's sparse LES text (``at3d.util.load_from_csv``), LWC densified to ``[z, y, x]``.
+
+    Lines: a comment; ``nx,ny,nz``; ``dx,dy`` [km]; the ``nz`` altitude levels [km]; column
+    names (``i,j,k,lwc,reff`` or ``x,y,z,lwc,reff``); then one row per cloudy voxel, its
+    first three columns the 0-based indices (AT3D puts row ``i, j, k`` at ``data[i, j, k]``).
+    Empty voxels (NaN in AT3D) are 0 here. Returns the grid (float32, g/m³) and
+    ``{"spacing_km": (dz, dy, dx), "levels_km": ...}``.
+    """
+    def fields(line):
+        return [t for t in line.split("#", 1)[0].replace(",", " ").split()]
+
+    with open(path) as f:
+        lines = f.read().splitlines()
+    nx, ny, nz = (int(t) for t in fields(lines[1])[:3])
+    dx, dy = (float(t) for t in fields(lines[2])[:2])
+    levels = np.array([float(t) for t in fields(lines[3])], dtype=np.float64)
+    names = [t.strip().lower() for t in fields(lines[4])]
+    if "lwc" not in names or len(levels) != nz:
+        raise ValueError(f"{path}: not an AT3D LES text file (columns {names}, "
+                         f"{len(levels)} levels for nz = {nz})")
+    rows = np.loadtxt(lines[5:], delimiter=",", ndmin=2)
+    i, j, k = (rows[:, c].astype(np.int64) for c in range(3))
+    if len(rows) and (i.min() < 0 or j.min() < 0 or k.min() < 0
+                      or i.max() >= nx or j.max() >= ny or k.max() >= nz):
+        raise ValueError(f"{path}: an index lies outside {nx}×{ny}×{nz}")
+    grid = np.zeros((nz, ny, nx), dtype=np.float32)
+    grid[k, j, i] = rows[:, names.index("lwc")]
+    dz = float(levels[1] - levels[0]) if nz > 1 else 0.0
+    return grid, {"spacing_km": (dz, dy, dx), "levels_km": levels}
+
+
+# Run in that interpreter: pyopenvdb builds (Debian's python3-openvdb) are compiled against
+# their own numpy, and importing one into this process can crash it (numpy 1.x vs 2.x ABI).
+_VDB_SCRIPT = """
+import sys, numpy as np
+try:
+    import openvdb as vdb
+except ImportError:
+    import pyopenvdb as vdb
+grid = vdb.readAll(sys.argv[1])[0][0]
+(x0, y0, z0), (x1, y1, z1) = grid.evalActiveVoxelBoundingBox()
+dense = np.zeros((x1 - x0 + 1, y1 - y0 + 1, z1 - z0 + 1), dtype=np.float32)
+grid.copyToArray(dense, ijk=(x0, y0, z0))
+np.save(sys.argv[2], np.ascontiguousarray(dense.transpose(2, 1, 0)))
+np.save(sys.argv[3], np.array(grid.transform.voxelSize(), dtype=np.float64)[::-1].copy())
+"""
+
+
+def openvdb_python() -> str | None:
+    """An interpreter that imports OpenVDB's Python module: ``$VOLUMELIGHT_OPENVDB_PYTHON``,
+    this one, or the system ``/usr/bin/python3`` (Debian's ``python3-openvdb``)."""
+    import shutil
+    import subprocess
+
+    candidates = [os.environ.get(OPENVDB_PYTHON_ENV), sys.executable, "/usr/bin/python3",
+                  shutil.which("python3")]
+    for exe in dict.fromkeys(c for c in candidates if c):
+        try:
+            r = subprocess.run([exe, "-c", "try:\n import openvdb\nexcept ImportError:\n"
+                                " import pyopenvdb"], capture_output=True, timeout=60)
+        except (OSError, subprocess.TimeoutExpired):
+            continue
+        if r.returncode == 0:
+            return exe
+    return None
+
+
+def read_openvdb_density(path: Path, python: str | None = None) -> tuple[np.ndarray, dict]:
+    """The first grid of an OpenVDB file, densified over its active voxels' bounding box,
+    ``[z, y, x]`` float32, with ``{"spacing": (dz, dy, dx)}`` (OpenVDB's own reader, run in
+    :func:`openvdb_python`'s interpreter)."""
+    import subprocess
+
+    python = python or openvdb_python()
+    if python is None:
+        raise ImportError("no Python with OpenVDB's module (pyopenvdb); install Debian's "
+                          f"python3-openvdb or set ${OPENVDB_PYTHON_ENV}")
+    with tempfile.TemporaryDirectory() as tmp:
+        grid_npy, spacing_npy = Path(tmp) / "grid.npy", Path(tmp) / "spacing.npy"
+        r = subprocess.run([python, "-c", _VDB_SCRIPT, str(path), str(grid_npy),
+                            str(spacing_npy)], capture_output=True, text=True, timeout=600)
+        if r.returncode != 0:
+            last = (r.stderr.strip().splitlines() or [f"exit code {r.returncode}"])[-1]
+            raise ValueError(f"{python} could not read {path}: {last}")
+        return np.load(grid_npy), {"spacing": np.load(spacing_npy)}
+
+
+def _write_atomic(path: Path, write: Callable[[Path], None]):
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix, dir=path.parent)
+    os.close(fd)
+    try:
+        write(Path(tmp))
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _prepare_vtkjs(folder: Path, out: Path):
+    import nrrd
+
+    grid, meta = read_vtkjs_image(folder / "index.json")
+    sx, sy, sz = meta["spacing"]
+    header = {"space": "left-posterior-superior", "encoding": "gzip",
+              "space directions": np.diag([sx, sy, sz]).astype(float),
+              "space origin": np.asarray(meta["origin"], dtype=float)}
+    _write_atomic(out, lambda tmp: nrrd.write(str(tmp), grid, header, index_order="C"))
+    return grid
+
+
+def _prepare_at3d(folder: Path, out: Path):
+    grid, meta = read_at3d_sparse(folder / "rico122x106x39.txt")
+
+    def write(tmp):
+        with open(tmp, "wb") as f:
+            np.savez_compressed(f, lwc=grid, spacing_km=np.array(meta["spacing_km"]))
+    _write_atomic(out, write)
+    return grid
+
+
+def _prepare_openvdb(folder: Path, out: Path):
+    grid, meta = read_openvdb_density(folder / "smoke.vdb")
+
+    def write(tmp):
+        with open(tmp, "wb") as f:
+            np.savez_compressed(f, density=grid, spacing=meta["spacing"])
+    _write_atomic(out, write)
+    return grid
+
+
+CONVERTERS: dict[str, Callable[[Path, Path], np.ndarray]] = {
+    "vtkjs": _prepare_vtkjs, "at3d": _prepare_at3d, "openvdb": _prepare_openvdb}
+
+
+# --------------------------------------------------------------------------------------------
+# Fetching (pooch: download to a temporary file, check the SHA-256, then rename)
+
+def _reason(exc: BaseException) -> str:
+    """A one-line reason for a failed download: the OS error if there is one."""
+    text = str(exc)
+    m = re.search(r"\[Errno -?\d+\] [^'\")\]]+", text)
+    if m:
+        return m.group(0).strip()
+    text = " ".join(text.split())
+    return text if len(text) <= 200 else text[:200] + "…"
+
+
+def _download(name: str, url: str, sha256: str, target: Path, progressbar: bool):
+    import pooch
+    import requests
+
+    pooch.get_logger().setLevel("WARNING")
+    target.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        pooch.retrieve(url, known_hash=f"sha256:{sha256}", fname=target.name,
+                       path=target.parent,
+                       downloader=pooch.HTTPDownloader(progressbar=progressbar, timeout=60))
+    except ValueError as exc:  # pooch: the downloaded file's hash does not match
+        if "hash" not in str(exc).lower():
+            raise
+        raise DataError(name, f"{url} does not have the recorded SHA-256 {sha256[:16]}… "
+                        "(refused; nothing kept)") from None
+    except (requests.exceptions.RequestException, OSError) as exc:
+        raise DataError(name, f"cannot download {url}: {_reason(exc)}") from None
+
+
+def fetch(name: str, *, progressbar: bool = True, log: Callable[[str], None] = print) -> Path:
+    """Bring dataset ``name`` into the cache (from the mirror, or upstream and converted)."""
+    if name not in DATASETS:
+        raise DataError(name, f"unknown dataset (known: {', '.join(DATASETS)})")
+    ds = DATASETS[name]
+    cache = cache_dir()
+    target = cache / ds.file
+    if target.is_file() and check(name, target) is None:
+        log(f"{name}: already in the cache, {target}")
+        return target
+    mirror = mirror_url()
+    if mirror is not None:
+        log(f"{name}: {mirror}{ds.file} -> {target}")
+        _download(name, mirror + ds.file, ds.sha256, target, progressbar)
+        return target
+    if not ds.converted:
+        up = ds.upstream[0]
+        log(f"{name}: {up.url} -> {target}")
+        _download(name, up.url, up.sha256, target, progressbar)
+        return target
+    if ds.conversion == "openvdb" and openvdb_python() is None:
+        raise DataError(name, f"cannot convert {ds.upstream[0].url}: {ds.note}")
+    folder = cache / "upstream" / name
+    for up in ds.upstream:
+        log(f"{name}: {up.url} -> {folder / up.path}")
+        _download(name, up.url, up.sha256, folder / up.path, progressbar)
+    try:
+        grid = CONVERTERS[ds.conversion](folder, target)
+    except Exception as exc:
+        raise DataError(name, f"cannot convert {folder}: {exc}") from None
+    if (str(grid.dtype), tuple(grid.shape), array_sha256(grid)) != (ds.dtype, ds.shape,
+                                                                    ds.array_sha256):
+        target.unlink(missing_ok=True)
+        raise DataError(name, f"the grid converted from {folder} is not the recorded one "
+                        f"({grid.dtype} {grid.shape}; refused)")
+    log(f"{name}: converted ({ds.conversion}) -> {target}")
+    return target
+
+
+# --------------------------------------------------------------------------------------------
+# What `volumelight data list` prints
+
+def _size(n: int) -> str:
+    return f"{n / 1e6:.1f} MB" if n >= 1e5 else f"{n / 1e3:.0f} kB"
+
+
+def status(name: str) -> str:
+    found = locate(name)
+    if found is None:
+        return "missing"
+    path, where = found
+    problem = check(name, path)
+    return f"{'BAD FILE' if problem else 'present'} ({where}): {path}"
+
+
+def listing() -> str:
+    mirror = mirror_url()
+    root = data_dir()
+    lines = [f"data folder  ${DATA_ENV}: {root if root is not None else '(unset)'}",
+             f"cache        {cache_dir()}  (${CACHE_ENV} to change)",
+             f"fetches from {mirror + ' (mirror, $' + URL_ENV + ')' if mirror else 'the upstream sources ($' + URL_ENV + ' for a mirror)'}",
+             ""]
+    for name, ds in DATASETS.items():
+        lines.append(f"{name:9s} {ds.file:22s} {_size(ds.size):>8s}  {status(name)}")
+        lines.append(f"{'':9s} {ds.description}; licence: {ds.licence}")
+        for up in ds.upstream:
+            lines.append(f"{'':9s} upstream: {up.url}  ({_size(up.size)}, sha256 {up.sha256[:12]}…)")
+        if ds.conversion == "openvdb":
+            python = openvdb_python()
+            lines.append(f"{'':9s} converter: "
+                         + (f"OpenVDB via {python}" if python else "NONE on this machine"))
+        if ds.converted:
+            lines.append(f"{'':9s} {ds.note}")
+    return "\n".join(lines)
