@@ -403,9 +403,7 @@ def _write_atomic(path: Path, write: Callable[[Path], None]):
     os.close(fd)
     try:
         write(Path(tmp))
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
+        _readable(Path(tmp))
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -478,6 +476,14 @@ def _download(name: str, url: str, sha256: str, target: Path, progressbar: bool)
                         "(refused; nothing kept)") from None
     except (requests.exceptions.RequestException, OSError) as exc:
         raise DataError(name, f"cannot download {url}: {_reason(exc)}") from None
+    _readable(target)
+
+
+def _readable(path: Path):
+    """Give a finished file the umask's permissions (temporary files are created 0600)."""
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(path, 0o666 & ~umask)
 
 
 def fetch(name: str, *, progressbar: bool = True, log: Callable[[str], None] = print) -> Path:
