@@ -46,7 +46,7 @@ class DataError(SceneError):
     """A dataset that cannot be fetched or converted; prints as ``data fetch NAME: problem``."""
 
     def __init__(self, name: str, problem: str):
-        super().__init__(problem, source=f"data fetch {name}")
+        super().__init__(problem, source=f"data fetch {name}".rstrip())
 
 
 @dataclass(frozen=True)
