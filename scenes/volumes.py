@@ -27,6 +27,8 @@ import numpy as np
 
 from .errors import Checker, Field, SceneError
 
+UINT32 = 2 ** 32 - 1
+
 
 # --------------------------------------------------------------------------------------------
 # Sampling (OpenGL GL_LINEAR + CLAMP_TO_EDGE = Mitsuba gridvolume trilinear + clamp)
