@@ -50,8 +50,8 @@ class Renderer:
     with the same volume re-uses the uploaded grid.
     """
 
-    def __init__(self, scene, **settings):
-        self.ctx = context()
+    def __init__(self, scene, ctx=None, **settings):
+        self.ctx = ctx or context()
         self.scene = scenes.load(scene)
         self.defaults = settings
         self._programs: dict = {}

@@ -66,19 +66,22 @@ def _settings(scene, spp, seeds, seed, rr_depth) -> dict:
 
 def render(scene, mode="multiple", spp: int | None = None, seeds: int | None = None,
            seed: int = 0, variant: str | None = None, *, rr_depth: int | None = None,
-           cache: bool = True, progress: bool | None = None) -> Image:
+           cache: bool = True, progress=None, cache_only: bool = False) -> Image | None:
     """Render ``scene`` (anything :func:`scenes.load` takes) as ground truth.
 
     ``spp`` is the total samples per pixel, split over ``seeds`` independent renders;
     defaults come from the scene's ``[reference]`` table, then 64 spp over 4 seeds.
+    ``progress``: True/False for a progress bar on stderr (None: when it is a terminal), or a
+    callable ``progress(done, total)`` called after each pass. ``cache_only``: return the
+    cached image, or None without rendering.
     """
     return render_modes(scene, [mode], spp, seeds, seed, variant, rr_depth=rr_depth,
-                        cache=cache, progress=progress)[mode]
+                        cache=cache, progress=progress, cache_only=cache_only).get(mode)
 
 
 def render_modes(scene, modes, spp: int | None = None, seeds: int | None = None, seed: int = 0,
                  variant: str | None = None, *, rr_depth: int | None = None, cache: bool = True,
-                 progress: bool | None = None) -> dict:
+                 progress=None, cache_only: bool = False) -> dict:
     """Several modes of one scene, rendering each max_depth they need once (``single``,
     ``multiple`` and ``higher`` together cost two renders, not four)."""
     scene = scenes.load(scene)
@@ -101,12 +104,13 @@ def render_modes(scene, modes, spp: int | None = None, seeds: int | None = None,
             hit.meta["cache"] = "hit"
             out[mode] = hit
     missing = [m for m in modes if m not in out]
-    if not missing:
+    if not missing or cache_only:
         return out
 
     needed = sorted({p for m in missing for p in passes_of(m)}, key=lambda p: (p[0] < 0, p))
     stacks, walls = {}, {}
-    show = progress if progress is not None else sys.stderr.isatty()
+    report = progress if callable(progress) else None
+    show = bool(progress) and not report if progress is not None else sys.stderr.isatty()
     from tqdm import tqdm
 
     with tqdm(total=len(needed) * len(opts["seed_values"]), disable=not show, leave=False,
@@ -120,6 +124,8 @@ def render_modes(scene, modes, spp: int | None = None, seeds: int | None = None,
                 passes.append(np.array(mi.render(mi_scene, seed=s, spp=opts["spp_per_seed"]),
                                        dtype=np.float64)[..., :3])
                 bar.update()
+                if report:
+                    report(bar.n, bar.total)
             dr.sync_thread()
             stacks[depth, sky], walls[depth, sky] = np.stack(passes), time.perf_counter() - start
 
