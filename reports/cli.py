@@ -125,6 +125,19 @@ def cmd_bench(args):
         print(f"wrote {Path(args.output) / 'bench.json'}")
 
 
+def cmd_view(args):
+    from . import viewer
+
+    scene = _load_scene(args)
+    try:
+        viewer.run(scene, source=args.scene, scene_overrides=_pairs(args.scene_set, "--scene-set"),
+                   settings=approx_settings(args), scale=args.scale, output_dir=args.output,
+                   spp=args.spp, seeds=args.seeds, exposure=args.exposure, log=args.log)
+    except viewer.ViewerUnavailable as err:
+        print(f"volumelight: {err}", file=sys.stderr)
+        raise SystemExit(EXIT_BAD_INPUT) from None
+
+
 def _add_approx_flags(p):
     p.add_argument("--slices", type=int, help="approx: slices across the volume")
     p.add_argument("--opacity", choices=["physical", "paper"], help="approx: opacity model")
@@ -169,6 +182,17 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print metrics.json to stdout")
     p.add_argument("-o", "--output", required=True, help="output folder")
     p.set_defaults(func=cmd_compare)
+
+    p = sub.add_parser("view", help="an interactive window: the approximation live, the reference on R")
+    _add_scene_flags(p)
+    _add_approx_flags(p)
+    p.add_argument("--scale", type=int, help="screen pixels per image pixel (default: up to 512 px)")
+    p.add_argument("--spp", type=int, help="reference (R): samples per pixel (default: the scene's)")
+    p.add_argument("--seeds", type=int, help="reference (R): independent renders")
+    p.add_argument("--exposure", type=float, default=0.0, help="display exposure (stops)")
+    p.add_argument("--log", action="store_true", help="print a line per frame (size, slices, time)")
+    p.add_argument("-o", "--output", default="out/view", help="folder for S (save)")
+    p.set_defaults(func=cmd_view)
 
     p = sub.add_parser("report", help="the comparison report: every scene and sweep of a suite")
     p.add_argument("--suite", choices=["quick", "full"], default="quick")

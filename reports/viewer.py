@@ -1,0 +1,735 @@
+"""``volumelight view SCENE``: the approximation live in a window (glfw + moderngl).
+
+Mouse: drag orbits the camera around the scene's target, the wheel (or a right-drag) zooms
+(changes the distance), shift- or ctrl-drag turns the light. Keys (``h`` shows them on
+screen): 1-4 the mode, d/D density scale, g/G the HG g, i/I the tau_i scale, b/B the blur
+radius, [/] slices, e/E exposure, 0 the scene's own view, R the path-traced reference of the
+current view, S saves EXR + PNG, q/Esc quits.
+
+While the mouse moves (and for :data:`SETTLE_S` after the last input) frames are rendered at
+a reduced image size, slice count and light-buffer size, adapted to stay near
+:data:`PREVIEW_TARGET_S` per frame; when input stops the frame is refined to the full
+settings. The image is shown as the PNG preview shows it (``scenes.image.preview`` with the
+viewer's exposure), one image pixel per ``scale`` × ``scale`` screen pixels, with a status bar
+below it.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+import scenes
+from scenes.image import preview
+
+MODES = ("full", "direct", "indirect", "transmittance")
+SETTLE_S = 0.3             # no input for this long: refine
+PREVIEW_TARGET_S = 0.06    # aim of an interactive frame (≥ 10 fps with the event handling)
+STATUS_H = 36              # status bar height, screen pixels
+MIN_PREVIEW_SLICES = 8
+MIN_WIDTH = 520            # room for the status bar
+HELP = """\
+drag              orbit the camera
+wheel, right-drag zoom (distance)
+shift/ctrl-drag   turn the light
+1 2 3 4           full/direct/indirect/transmittance
+d D               density scale / 1.25, x 1.25
+g G               HG g - 0.1, + 0.1
+i I               tau_i scale / 1.25, x 1.25
+b B               blur radius - 0.05, + 0.05
+[ ]               slices / 2, x 2
+e E               exposure - 0.5, + 0.5 stops
+0                 the scene's camera and light
+R                 path-traced reference (toggle)
+S                 save EXR + PNG (+ the screen)
+h                 this help     q Esc  quit"""
+
+
+class ViewerUnavailable(RuntimeError):
+    """No display (or no windowing library): the viewer cannot open a window."""
+
+
+# --------------------------------------------------------------------------------------------
+# The view: everything that defines a frame, independent of any window
+
+def _normalize(v):
+    v = np.asarray(v, dtype=float)
+    return v / np.linalg.norm(v)
+
+
+def _basis(up):
+    """Orthonormal (u, a, b) with u = up."""
+    u = _normalize(up)
+    a = np.cross(u, [1.0, 0.0, 0.0] if abs(u[0]) < 0.9 else [0.0, 0.0, 1.0])
+    a = _normalize(a)
+    return u, a, np.cross(a, u)
+
+
+def to_spherical(v, up):
+    """(length, azimuth, elevation) of ``v`` about ``up``."""
+    u, a, b = _basis(up)
+    r = float(np.linalg.norm(v))
+    w = np.asarray(v, float) / r
+    return r, math.atan2(w @ b, w @ a), math.asin(max(-1.0, min(1.0, float(w @ u))))
+
+
+def from_spherical(r, azimuth, elevation, up):
+    u, a, b = _basis(up)
+    c = math.cos(elevation)
+    return r * (c * math.cos(azimuth) * a + c * math.sin(azimuth) * b + math.sin(elevation) * u)
+
+
+class View:
+    """The scene as the user has turned it: camera and light orbits, scene values, settings."""
+
+    MAX_ELEVATION = math.radians(85.0)
+
+    def __init__(self, scene, source=None, scene_overrides=None, settings=None):
+        self.base = scenes.load(scene)
+        self.source = source if source is not None else str(self.base.source)
+        self.base_overrides = dict(scene_overrides or {})
+        self.settings = {"mode": "full", **(settings or {})}
+        self.reset()
+
+    def reset(self):
+        """Back to the scene's own camera and light (the values and settings stay)."""
+        scene = self.base
+        cam = scene.camera
+        self.target = np.asarray(cam.target, float)
+        self.up = np.asarray(cam.up, float)
+        self.distance, self.azimuth, self.elevation = to_spherical(
+            np.asarray(cam.origin, float) - self.target, self.up)
+        self.height = getattr(cam, "height", None)
+        self.camera_changed = False
+        light = scene.light
+        if light.type == "point":
+            _, self.light_azimuth, self.light_elevation = to_spherical(
+                np.asarray(light.position, float) - self.target, self.up)
+            self.light_distance = float(np.linalg.norm(np.asarray(light.position) - self.target))
+        elif light.type == "directional":
+            _, self.light_azimuth, self.light_elevation = to_spherical(light.direction, self.up)
+        self.light_changed = False
+        extent = np.asarray(scene.volume.extent, float)
+        self.min_distance = 0.5 * float(np.linalg.norm(extent)) * 1.05 + 1e-3
+
+    # -- interaction --------------------------------------------------------------------------
+    def orbit(self, d_azimuth, d_elevation):
+        self.azimuth += d_azimuth
+        self.elevation = max(-self.MAX_ELEVATION, min(self.MAX_ELEVATION, self.elevation + d_elevation))
+        self.camera_changed = True
+
+    def zoom(self, factor):
+        new = max(self.min_distance, self.distance * factor)
+        if self.height is not None:
+            self.height *= new / self.distance
+        self.distance = new
+        self.camera_changed = True
+
+    def turn_light(self, d_azimuth, d_elevation):
+        if self.base.light.type not in ("directional", "point"):
+            return
+        self.light_azimuth += d_azimuth
+        self.light_elevation = max(-self.MAX_ELEVATION,
+                                   min(self.MAX_ELEVATION, self.light_elevation + d_elevation))
+        self.light_changed = True
+
+    # -- what it renders ------------------------------------------------------------------------
+    def camera_overrides(self) -> dict:
+        origin = self.target + from_spherical(self.distance, self.azimuth, self.elevation, self.up)
+        out = {"camera.origin": [float(x) for x in origin]}
+        if self.height is not None:
+            out["camera.height"] = float(self.height)
+        return out
+
+    def light_overrides(self) -> dict:
+        light = self.base.light
+        if light.type == "directional":
+            d = from_spherical(1.0, self.light_azimuth, self.light_elevation, self.up)
+            return {"light.direction": [float(x) for x in d]}
+        if light.type == "point":
+            p = self.target + from_spherical(self.light_distance, self.light_azimuth,
+                                             self.light_elevation, self.up)
+            return {"light.position": [float(x) for x in p]}
+        return {}
+
+    def overrides(self) -> dict:
+        """Scene overrides of this view on top of the loaded scene (values, camera, light)."""
+        out = dict(self.base_overrides)
+        if self.camera_changed:
+            out.update(self.camera_overrides())
+        if self.light_changed:
+            out.update(self.light_overrides())
+        return out
+
+    def scene(self, resolution=None):
+        overrides = self.overrides()
+        if resolution is not None:
+            overrides["camera.resolution"] = [int(resolution[0]), int(resolution[1])]
+        return self.base.with_(overrides) if overrides else self.base
+
+    def set_value(self, key, value):
+        self.base_overrides[key] = value
+
+    def value(self, key):
+        scene = self.scene()
+        node = scene.describe()
+        for part in key.split("."):
+            node = node[part]
+        return node
+
+    def meta(self, full_settings: dict) -> dict:
+        """Enough to reproduce the frame: ``approx.render(scenes.load(source).with_(overrides),
+        **settings)``."""
+        scene = self.scene()
+        return {
+            "source": self.source,
+            "scene_overrides": self.overrides(),
+            "settings": full_settings,
+            "camera": {k: scene.describe()["camera"][k] for k in scene.describe()["camera"]},
+            "light": scene.describe()["light"],
+            "reproduce": "approx.render(scenes.load(view['source']).with_(view['scene_overrides']), "
+                         "**view['settings'])",
+        }
+
+
+def reproduce(view_meta: dict):
+    """The scene and settings a saved frame's ``meta['view']`` describes."""
+    scene = scenes.load(view_meta["source"])
+    if view_meta["scene_overrides"]:
+        scene = scene.with_(view_meta["scene_overrides"])
+    return scene, dict(view_meta["settings"])
+
+
+class Refiner:
+    """Interactive frames at reduced size and slices, adapted to :data:`PREVIEW_TARGET_S`."""
+
+    def __init__(self, target_s=PREVIEW_TARGET_S):
+        self.target_s = target_s
+        self.fraction = 1 / 8       # of the full slices while moving
+
+    def preview(self, resolution, full):
+        """(resolution, settings overrides) of an interactive frame."""
+        w, h = resolution
+        shrink = 2 if max(w, h) > 64 else 1
+        slices = max(MIN_PREVIEW_SLICES, int(round(full["slices"] * self.fraction)))
+        slices = min(slices, full["slices"])
+        return ((max(8, w // shrink), max(8, h // shrink)),
+                {"slices": slices, "light_resolution": min(full["light_resolution"], 128)})
+
+    def measured(self, frame_s):
+        if frame_s > 1.25 * self.target_s:
+            self.fraction = max(1 / 64, self.fraction / 1.5)
+        elif frame_s < 0.6 * self.target_s:
+            self.fraction = min(1 / 2, self.fraction * 1.25)
+
+
+# --------------------------------------------------------------------------------------------
+# The window
+
+def _release_egl():
+    """approx's headless EGL context is made current when created; hand the thread back so
+    that the window's (GLX) context can become current."""
+    import ctypes
+
+    try:
+        egl = ctypes.CDLL("libEGL.so.1")
+    except OSError:
+        return
+    egl.eglGetCurrentDisplay.restype = ctypes.c_void_p
+    egl.eglMakeCurrent.argtypes = [ctypes.c_void_p] * 4
+    display = egl.eglGetCurrentDisplay()
+    if display:
+        egl.eglMakeCurrent(display, None, None, None)
+
+
+def _font(size):
+    from PIL import ImageFont
+
+    for path in ("/usr/share/fonts/truetype/dejavu/DejaVuSansMono.ttf",
+                 "/usr/share/fonts/truetype/liberation/LiberationMono-Regular.ttf"):
+        if os.path.exists(path):
+            return ImageFont.truetype(path, size)
+    try:
+        return ImageFont.load_default(size=size)
+    except TypeError:
+        return ImageFont.load_default()
+
+
+QUAD_VS = """
+#version 330 core
+in vec2 in_pos;
+out vec2 v_uv;
+uniform vec4 u_rect;   // x0, y0, x1, y1 in NDC
+void main() {
+    v_uv = vec2(in_pos.x, 1.0 - in_pos.y);
+    gl_Position = vec4(mix(u_rect.xy, u_rect.zw, in_pos), 0.0, 1.0);
+}
+"""
+QUAD_FS = """
+#version 330 core
+in vec2 v_uv;
+out vec4 f_color;
+uniform sampler2D u_tex;
+void main() { f_color = texture(u_tex, v_uv); }
+"""
+
+
+class Viewer:
+    def __init__(self, view: View, *, scale=None, output_dir="out/view", spp=None, seeds=None,
+                 exposure=0.0, log=False):
+        self.view = view
+        self.output_dir = Path(output_dir)
+        self.spp, self.seeds = spp, seeds
+        self.exposure = exposure
+        self.log = log
+        self.refiner = Refiner()
+        self.resolution = tuple(view.base.camera.resolution)
+        w, h = self.resolution
+        self.scale = scale or max(1, min(4, 512 // max(w, h)))
+        self.show_help = False
+        self.show_reference = False
+        self.reference = None          # (overrides key, Image)
+        self.reference_job = None      # dict(key, done, total, start, error)
+        self.message = ""
+        self.message_until = 0.0
+        self.dirty = True
+        self.quality = None            # "full" | "preview" of what is on screen
+        self.last_input = -1e9
+        self.drag = None               # (button, x, y, light)
+        self.frame_s = 0.0
+        self.frame_info = ""
+        self.image = None              # the last full Image
+        self.saves = 0
+        self.fps_times = []
+
+    # -- setup ------------------------------------------------------------------------------------
+    def open(self):
+        if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY")
+                                                      or os.environ.get("WAYLAND_DISPLAY")):
+            raise ViewerUnavailable("view needs a display (DISPLAY is not set); run it on a desktop, "
+                                    "over ssh -X, or under Xvfb")
+        try:
+            import glfw
+        except ImportError:
+            raise ViewerUnavailable("view needs the glfw package (pip install glfw, or "
+                                    "pip install -e '.[viewer]')") from None
+        import moderngl
+
+        import approx
+
+        approx.info()          # approx's own context first (its info() goes into every image's meta)
+        _release_egl()
+        glfw.ERROR_REPORTING = "ignore"
+        if not glfw.init():
+            raise ViewerUnavailable(f"view needs a display: cannot connect to "
+                                    f"{os.environ.get('DISPLAY') or os.environ.get('WAYLAND_DISPLAY')!r}")
+        glfw.window_hint(glfw.CONTEXT_VERSION_MAJOR, 4)
+        glfw.window_hint(glfw.CONTEXT_VERSION_MINOR, 3)
+        glfw.window_hint(glfw.OPENGL_PROFILE, glfw.OPENGL_CORE_PROFILE)
+        glfw.window_hint(glfw.OPENGL_FORWARD_COMPAT, True)
+        glfw.window_hint(glfw.RESIZABLE, False)
+        w, h = self.resolution
+        self.win_size = (max(w * self.scale, MIN_WIDTH), h * self.scale + STATUS_H)
+        self.window = glfw.create_window(*self.win_size, f"volumelight view {self.view.base.name}",
+                                         None, None)
+        if not self.window:
+            glfw.terminate()
+            raise ViewerUnavailable("view needs a display with OpenGL 4.3: cannot create a window")
+        glfw.make_context_current(self.window)
+        glfw.swap_interval(0)
+        self.glfw = glfw
+        self.ctx = moderngl.create_context(require=430)
+        self.renderer = approx.Renderer(self.view.base, ctx=self.ctx)
+        self.prog = self.ctx.program(vertex_shader=QUAD_VS, fragment_shader=QUAD_FS)
+        quad = np.array([0, 0, 1, 0, 0, 1, 1, 1], dtype="f4")
+        self.quad_vbo = self.ctx.buffer(quad.tobytes())
+        self.quad = self.ctx.vertex_array(self.prog, [(self.quad_vbo, "2f", "in_pos")])
+        self.strip = moderngl.TRIANGLE_STRIP
+        self.tex_image = None
+        self.tex_status = None
+        self.tex_help = None
+        self.font = _font(12)
+        glfw.set_cursor_pos_callback(self.window, self._on_motion)
+        glfw.set_mouse_button_callback(self.window, self._on_button)
+        glfw.set_scroll_callback(self.window, self._on_scroll)
+        glfw.set_char_callback(self.window, self._on_char)
+        glfw.set_key_callback(self.window, self._on_key)
+
+    def close(self):
+        try:
+            self.renderer.release()
+        finally:
+            self.glfw.destroy_window(self.window)
+            self.glfw.terminate()
+
+    # -- input ----------------------------------------------------------------------------------
+    def _touch(self):
+        self.last_input = time.perf_counter()
+        self.dirty = True
+        self.show_reference = False
+
+    def _on_button(self, window, button, action, mods):
+        glfw = self.glfw
+        if action == glfw.PRESS:
+            x, y = glfw.get_cursor_pos(window)
+            light = bool(mods & (glfw.MOD_SHIFT | glfw.MOD_CONTROL))
+            self.drag = (button, x, y, light)
+        elif action == glfw.RELEASE:
+            self.drag = None
+
+    def _on_motion(self, window, x, y):
+        if self.drag is None:
+            return
+        button, x0, y0, light = self.drag
+        dx, dy = x - x0, y - y0
+        self.drag = (button, x, y, light)
+        if dx == 0 and dy == 0:
+            return
+        per_pixel = math.pi / max(self.win_size)       # a window width: ~180°
+        if button == self.glfw.MOUSE_BUTTON_RIGHT:
+            self.view.zoom(math.exp(0.01 * dy))
+        elif light:
+            self.view.turn_light(-dx * per_pixel, -dy * per_pixel)
+        else:
+            self.view.orbit(-dx * per_pixel, dy * per_pixel)
+        self._touch()
+
+    def _on_scroll(self, window, dx, dy):
+        self.view.zoom(0.9 ** dy)
+        self._touch()
+
+    def _on_key(self, window, key, scancode, action, mods):
+        if action == self.glfw.PRESS and key == self.glfw.KEY_ESCAPE:
+            self.glfw.set_window_should_close(window, True)
+
+    def _on_char(self, window, codepoint):
+        c = chr(codepoint)
+        v = self.view
+        s = v.settings
+        full = self.full_settings()
+        if c in "1234":
+            s["mode"] = MODES[int(c) - 1]
+        elif c in "dD":
+            v.set_value("medium.density_scale",
+                        float(v.value("medium.density_scale")) * (1.25 if c == "D" else 0.8))
+        elif c in "gG":
+            phase = v.value("medium.phase")
+            g = float(phase.get("g", 0.0)) if phase.get("type") == "hg" else 0.0
+            g = max(-0.95, min(0.95, round(g + (0.1 if c == "G" else -0.1), 4)))
+            v.set_value("medium.phase", {"type": "hg", "g": g})
+        elif c in "iI":
+            s["indirect_scale"] = float(full["indirect_scale"]) * (1.25 if c == "I" else 0.8)
+        elif c in "bB":
+            s["blur_radius"] = max(0.0, round(float(full["blur_radius"]) + (0.05 if c == "B" else -0.05), 4))
+        elif c in "[]":
+            s["slices"] = int(max(8, min(2048, full["slices"] * (2 if c == "]" else 0.5))))
+        elif c in "eE":
+            self.exposure += 0.5 if c == "E" else -0.5
+            if self.show_reference:
+                self.upload_image(self.reference[1].pixels)
+            elif self.quality == "full" and self.image is not None:
+                self.upload_image(self.image.pixels)
+            else:
+                self.quality = None
+            return
+        elif c == "0":
+            v.reset()
+        elif c in "hH":
+            self.show_help = not self.show_help
+            return
+        elif c in "rR":
+            self.toggle_reference()
+            return
+        elif c in "sS":
+            self.save()
+            return
+        elif c in "qQ":
+            self.glfw.set_window_should_close(window, True)
+            return
+        else:
+            return
+        self._touch()
+        self.last_input -= SETTLE_S      # a key: refine at once
+
+    # -- frames ---------------------------------------------------------------------------------
+    def full_settings(self) -> dict:
+        return self.renderer.settings_for(self.view.scene(), self.view.settings).as_dict()
+
+    def render_frame(self, quality):
+        t0 = time.perf_counter()
+        try:
+            full = self.full_settings()
+            if quality == "preview":
+                res, extra = self.refiner.preview(self.resolution, full)
+                scene = self.view.scene(res)
+                settings = {**self.view.settings, **extra}
+            else:
+                scene = self.view.scene()
+                settings = dict(self.view.settings)
+            image = self.renderer.render(scene, **settings)
+        except Exception as err:   # a view the model refuses (camera inside, ...): say so, keep the last
+            self.flash(f"{type(err).__name__}: {err}"[:120])
+            self.quality = quality
+            if quality == "full":
+                self.image = None          # nothing to save for this view
+            return None
+        wall = time.perf_counter() - t0
+        self.frame_s = wall
+        if quality == "preview":
+            self.refiner.measured(wall)
+        else:
+            self.image = image
+        h, w = image.pixels.shape[:2]
+        self.frame_info = f"{quality} {w}x{h} {image.meta['settings']['slices']} slices {wall * 1000:.0f} ms"
+        self.upload_image(image.pixels, linear=quality == "preview")
+        self.quality = quality
+        if self.log:
+            print(f"frame {quality} {w}x{h} slices={image.meta['settings']['slices']} "
+                  f"light={image.meta['settings']['light_resolution']} wall_s={wall:.4f}", flush=True)
+        return image
+
+    def upload_image(self, pixels, linear=False):
+        import moderngl
+
+        rgb = preview(pixels, self.exposure).astype("f4")
+        h, w = rgb.shape[:2]
+        if self.tex_image is None or self.tex_image.size != (w, h):
+            if self.tex_image is not None:
+                self.tex_image.release()
+            self.tex_image = self.ctx.texture((w, h), 3, dtype="f4")
+        self.tex_image.write(np.ascontiguousarray(rgb).tobytes())
+        mode = moderngl.LINEAR if linear else moderngl.NEAREST
+        self.tex_image.filter = (mode, mode)
+
+    def flash(self, text, seconds=4.0):
+        self.message = text
+        self.message_until = time.perf_counter() + seconds
+
+    # -- the reference ----------------------------------------------------------------------------
+    def _reference_key(self):
+        import json
+
+        return json.dumps(self.view.overrides(), sort_keys=True)
+
+    def toggle_reference(self):
+        if self.show_reference:
+            self.show_reference = False
+            self.quality = None
+            self.dirty = True
+            return
+        key = self._reference_key()
+        if self.reference is not None and self.reference[0] == key:
+            self._show_reference()
+            return
+        job = self.reference_job
+        if job is not None and not job["finished"]:
+            self.flash("the reference of an earlier view is still rendering")
+            return
+        scene = self.view.scene()
+        job = {"key": key, "done": 0, "total": 0, "start": time.perf_counter(), "finished": False,
+               "error": None, "image": None, "cached": False, "want": True}
+        self.reference_job = job
+
+        def work():
+            import reference
+
+            try:
+                image = reference.render(scene, "multiple", spp=self.spp, seeds=self.seeds,
+                                         cache_only=True)
+                job["cached"] = image is not None
+                if image is None:
+                    image = reference.render(scene, "multiple", spp=self.spp, seeds=self.seeds,
+                                             progress=lambda done, total: job.update(done=done, total=total))
+                job["image"] = image
+            except Exception as err:
+                job["error"] = f"{type(err).__name__}: {err}"
+            job["finished"] = True
+            self.glfw.post_empty_event()
+
+        threading.Thread(target=work, daemon=True).start()
+
+    def _poll_reference(self):
+        job = self.reference_job
+        if job is None or not job["finished"] or job.get("taken"):
+            return
+        job["taken"] = True
+        if job["error"]:
+            self.flash(f"reference failed: {job['error']}"[:120], 8.0)
+            return
+        self.reference = (job["key"], job["image"])
+        if self.log:
+            print(f"reference {'cached' if job['cached'] else 'rendered'} "
+                  f"in {time.perf_counter() - job['start']:.2f} s", flush=True)
+        if job["key"] == self._reference_key():
+            self._show_reference()
+        else:
+            self.flash("reference ready (for an earlier view)")
+
+    def _show_reference(self):
+        image = self.reference[1]
+        self.upload_image(image.pixels)
+        self.show_reference = True
+        m = image.meta
+        self.flash(f"reference: Mitsuba multiple, {m.get('spp')} spp, {m.get('cache', '')}", 6.0)
+
+    # -- saving -----------------------------------------------------------------------------------
+    def save(self):
+        if self.dirty or self.quality != "full" or self.image is None or self.show_reference:
+            self.show_reference = False
+            self.render_frame("full")
+            self.dirty = False
+        image = self.image
+        if image is None:
+            self.flash("nothing to save")
+            return
+        self.draw(swap=False, help=False)   # the frame as shown, without the help overlay
+        screen = self.grab()
+        self.glfw.swap_buffers(self.window)
+        image.meta["view"] = self.view.meta(image.meta["settings"])
+        image.meta["view"]["exposure"] = self.exposure
+        self.output_dir.mkdir(parents=True, exist_ok=True)
+        while True:
+            stem = self.output_dir / f"{self.view.base.name}-{self.saves:03d}"
+            self.saves += 1
+            if not stem.with_suffix(".exr").exists():
+                break
+        from PIL import Image as PILImage
+
+        PILImage.fromarray(screen).save(str(stem) + "-screen.png")
+        png = image.save_png(stem.with_suffix(".png"), exposure=self.exposure)
+        exr = image.write_exr(stem.with_suffix(".exr"))   # last: its presence means all are written
+        self.flash(f"saved {exr} and {png.name}")
+        print(f"saved {exr}", flush=True)
+
+    def grab(self) -> np.ndarray:
+        """The image area of the window's back buffer, drawn and not yet swapped,
+        (H·scale, W·scale, 3) uint8."""
+        w, h = self.resolution
+        fb = self.ctx.screen
+        data = fb.read(viewport=(0, STATUS_H, w * self.scale, h * self.scale), components=3)
+        return np.frombuffer(data, np.uint8).reshape(h * self.scale, w * self.scale, 3)[::-1].copy()
+
+    # -- drawing ----------------------------------------------------------------------------------
+    def _text_texture(self, old, lines, size, alpha=255):
+        from PIL import Image as PILImage, ImageDraw
+
+        img = PILImage.new("RGBA", size, (24, 24, 24, alpha))
+        draw = ImageDraw.Draw(img)
+        y = 3
+        for line in lines:
+            draw.text((6, y), line, fill=(235, 235, 235, 255), font=self.font)
+            y += 15
+        data = np.asarray(img)
+        if old is None or old.size != size:
+            if old is not None:
+                old.release()
+            old = self.ctx.texture(size, 4)
+        old.write(np.ascontiguousarray(data).tobytes())
+        return old
+
+    def status_lines(self):
+        full = self.full_settings()
+        scene = self.view.scene()
+        phase = scene.medium.phase
+        g = f"g {phase.g:.2f}" if phase.type == "hg" else phase.type
+        what = "REFERENCE" if self.show_reference else full["mode"]
+        line1 = (f"{what} | density {scene.medium.density_scale:.3g} {g} tau_i x{full['indirect_scale']:.3g} "
+                 f"blur {full['blur_radius']:.3g} slices {full['slices']} exp {self.exposure:+.1f}")
+        fps = ""
+        if len(self.fps_times) > 1:
+            span = self.fps_times[-1] - self.fps_times[0]
+            if span > 0:
+                fps = f" | {(len(self.fps_times) - 1) / span:.1f} fps"
+        line2 = f"{self.frame_info}{fps} | h: help"
+        job = self.reference_job
+        if job is not None and not job["finished"]:
+            elapsed = time.perf_counter() - job["start"]
+            if job["total"]:
+                bar = int(10 * job["done"] / job["total"])
+                line2 = (f"reference [{'#' * bar}{'.' * (10 - bar)}] {job['done']}/{job['total']} "
+                         f"passes {elapsed:.0f} s | " + line2)
+            else:
+                line2 = f"reference: preparing {elapsed:.0f} s | " + line2
+        if self.message and time.perf_counter() < self.message_until:
+            line2 = self.message
+        return [line1, line2]
+
+    def _blit(self, tex, x0, y0, x1, y1):
+        """Draw ``tex`` over window pixels [x0, x1) × [y0, y1), y from the bottom."""
+        W, H = self.win_size
+        self.prog["u_rect"].value = (2 * x0 / W - 1, 2 * y0 / H - 1, 2 * x1 / W - 1, 2 * y1 / H - 1)
+        tex.use(0)
+        self.prog["u_tex"].value = 0
+        self.quad.render(self.strip)
+
+    def draw(self, swap=True, help=None):
+        import moderngl
+
+        ctx = self.ctx
+        ctx.screen.use()
+        ctx.viewport = (0, 0, *self.win_size)
+        ctx.disable(moderngl.DEPTH_TEST | moderngl.CULL_FACE | moderngl.BLEND)
+        ctx.clear(0.0, 0.0, 0.0, 1.0)
+        w, h = self.resolution
+        W, H = self.win_size
+        if self.tex_image is not None:
+            self._blit(self.tex_image, 0, STATUS_H, w * self.scale, H)
+        self.tex_status = self._text_texture(self.tex_status, self.status_lines(), (W, STATUS_H))
+        self._blit(self.tex_status, 0, 0, W, STATUS_H)
+        if self.show_help if help is None else help:
+            lines = HELP.splitlines()
+            width = max(int(self.font.getlength(line)) for line in lines) + 12
+            size = (min(W, width), min(H - STATUS_H, 15 * len(lines) + 8))
+            self.tex_help = self._text_texture(self.tex_help, lines, size, alpha=200)
+            ctx.enable(moderngl.BLEND)
+            ctx.blend_func = moderngl.SRC_ALPHA, moderngl.ONE_MINUS_SRC_ALPHA
+            self._blit(self.tex_help, 0, H - size[1], size[0], H)
+            ctx.disable(moderngl.BLEND)
+        if swap:
+            self.glfw.swap_buffers(self.window)
+
+    def run(self):
+        glfw = self.glfw
+        last_status = 0.0
+        while not glfw.window_should_close(self.window):
+            now = time.perf_counter()
+            self._poll_reference()
+            moving = now - self.last_input < SETTLE_S
+            drew = False
+            if not self.show_reference:
+                if self.dirty and moving:
+                    self.render_frame("preview")
+                    self.dirty = False
+                    drew = True
+                elif not moving and (self.dirty or self.quality != "full"):
+                    self.render_frame("full")
+                    self.dirty = False
+                    drew = True
+            if drew:
+                self.fps_times = [t for t in self.fps_times if now - t < 2.0] + [time.perf_counter()]
+            job = self.reference_job
+            busy = job is not None and not job["finished"]
+            if drew or now - last_status > 0.25 or self.show_help:
+                self.draw()
+                last_status = now
+            if moving or self.dirty:
+                glfw.poll_events()
+            else:
+                glfw.wait_events_timeout(0.25 if busy or self.message else 1.0)
+
+
+def run(scene, source=None, scene_overrides=None, settings=None, **options) -> int:
+    view = View(scene, source, scene_overrides, settings)
+    viewer = Viewer(view, **options)
+    viewer.open()
+    try:
+        viewer.run()
+    finally:
+        viewer.close()
+    return 0
