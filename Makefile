@@ -14,14 +14,14 @@ $(VENV)/.installed: pyproject.toml tools/bootstrap.sh
 	tools/bootstrap.sh
 	$(PYTHON) -m venv $(VENV)
 	$(VENV)/bin/python -m pip install -q --upgrade pip
-	$(VENV)/bin/python -m pip install -q -e '.[test]'
+	$(VENV)/bin/python -m pip install -q -e '.[test,viewer]'
 	touch $@
 
 report: setup
 	$(VENV)/bin/volumelight report --suite quick -o $(REPORT)
 
 test: setup
-	tools/bootstrap.sh --browser
+	tools/bootstrap.sh --browser --viewer
 	$(VENV)/bin/python -m pytest
 
 clean:

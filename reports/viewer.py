@@ -491,7 +491,8 @@ class Viewer:
         self.quality = quality
         if self.log:
             print(f"frame {quality} {w}x{h} slices={image.meta['settings']['slices']} "
-                  f"light={image.meta['settings']['light_resolution']} wall_s={wall:.4f}", flush=True)
+                  f"light={image.meta['settings']['light_resolution']} wall_s={wall:.4f} "
+                  f"t={time.perf_counter():.3f}", flush=True)
         return image
 
     def upload_image(self, pixels, linear=False):
@@ -576,7 +577,8 @@ class Viewer:
         self.upload_image(image.pixels)
         self.show_reference = True
         m = image.meta
-        self.flash(f"reference: Mitsuba multiple, {m.get('spp')} spp, {m.get('cache', '')}", 6.0)
+        how = "from the cache" if m.get("cache") == "hit" else "rendered now"
+        self.flash(f"reference: Mitsuba, all orders, {m.get('spp')} spp, {how} (R: back)", 6.0)
 
     # -- saving -----------------------------------------------------------------------------------
     def save(self):
@@ -642,7 +644,7 @@ class Viewer:
         line1 = (f"{what} | density {scene.medium.density_scale:.3g} {g} tau_i x{full['indirect_scale']:.3g} "
                  f"blur {full['blur_radius']:.3g} slices {full['slices']} exp {self.exposure:+.1f}")
         fps = ""
-        if len(self.fps_times) > 1:
+        if self.quality == "preview" and len(self.fps_times) > 1:
             span = self.fps_times[-1] - self.fps_times[0]
             if span > 0:
                 fps = f" | {(len(self.fps_times) - 1) / span:.1f} fps"

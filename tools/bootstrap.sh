@@ -3,10 +3,18 @@
 #   libLLVM >= 16 for Dr.Jit's LLVM backend (Debian 12's default 15 aborts: "Cannot select fminimum")
 #   Mesa EGL (llvmpipe) for headless OpenGL
 #   --browser: Chromium, for the report's headless-browser test
+#   --viewer: Xvfb, xdotool and ImageMagick, for the viewer's test (a private X server, real input)
 set -euo pipefail
 
 want_browser=0
-[[ "${1:-}" == "--browser" ]] && want_browser=1
+want_viewer=0
+for arg in "$@"; do
+  case "$arg" in
+    --browser) want_browser=1 ;;
+    --viewer) want_viewer=1 ;;
+    *) echo "bootstrap: unknown flag $arg" >&2; exit 2 ;;
+  esac
+done
 
 have_llvm() {
   local f v
@@ -20,11 +28,18 @@ have_llvm() {
 }
 have_egl() { ldconfig -p 2>/dev/null | grep -q 'libEGL_mesa.so.0' && ldconfig -p | grep -q 'libEGL.so.1'; }
 have_browser() { command -v chromium >/dev/null 2>&1; }
+have() { command -v "$1" >/dev/null 2>&1; }
 
 missing=()
 have_llvm || missing+=(libllvm19)
 have_egl || missing+=(libegl1 libegl-mesa0 libgl1-mesa-dri)
 (( want_browser )) && ! have_browser && missing+=(chromium fonts-liberation)
+if (( want_viewer )); then
+  have Xvfb || missing+=(xvfb)
+  have xdotool || missing+=(xdotool)
+  have import || missing+=(imagemagick)
+  ldconfig -p 2>/dev/null | grep -q 'libGLX_mesa.so.0' || missing+=(libglx-mesa0)
+fi
 
 (( ${#missing[@]} == 0 )) && exit 0
 
