@@ -31,6 +31,14 @@ class Image:
             raise ValueError(f"Image pixels must be (H, W, 3), got {self.pixels.shape}")
         self.layers = {k: np.ascontiguousarray(v, dtype=np.float32) for k, v in self.layers.items()}
 
+    def __repr__(self) -> str:
+        h, w = self.pixels.shape[:2]
+        what = " ".join(str(self.meta[k]) for k in ("renderer", "mode") if k in self.meta)
+        if "settings" in self.meta and "mode" in self.meta["settings"]:
+            what += f" {self.meta['settings']['mode']}"
+        layers = f", layers {', '.join(self.layers)}" if self.layers else ""
+        return f"Image({w}×{h}{', ' + what.strip() if what.strip() else ''}{layers})"
+
     @property
     def stderr(self) -> np.ndarray | None:
         """Per-pixel standard error of the mean, where the renderer estimated it."""
@@ -57,6 +65,17 @@ class Image:
             matplotlib.image.imsave(str(tmp), preview(self.pixels, exposure, tonemap), format="png")
         return path
 
+    def _repr_png_(self) -> bytes:
+        """Notebooks show an Image as its exposure-normalised PNG preview (:func:`auto_exposure`,
+        Reinhard, sRGB)."""
+        import io
+
+        import matplotlib.image
+
+        buffer = io.BytesIO()
+        matplotlib.image.imsave(buffer, preview(self.pixels, auto_exposure(self.pixels)), format="png")
+        return buffer.getvalue()
+
 
 def read_exr(path: str | Path) -> Image:
     import OpenEXR
@@ -77,6 +96,19 @@ TONEMAPS = {
     # Narkowicz's fit of the ACES filmic curve.
     "aces": lambda x: np.clip(x * (2.51 * x + 0.03) / (x * (2.43 * x + 0.59) + 0.14), 0.0, 1.0),
 }
+
+
+LUMINANCE = np.array([0.2126, 0.7152, 0.0722])   # Rec. 709 / linear sRGB
+
+
+def auto_exposure(pixels: np.ndarray, percentile: float = 99.0, target: float = 0.8) -> float:
+    """The exposure (stops) that scales the ``percentile``-th luminance percentile of the linear
+    pixels to ``target`` before the tonemap (0 for an image with no light)."""
+    lum = np.maximum(np.asarray(pixels, dtype=np.float64), 0.0) @ LUMINANCE
+    level = float(np.percentile(lum, percentile)) if lum.size else 0.0
+    if not np.isfinite(level) or level <= 0.0:
+        level = float(lum.max()) if lum.size and np.isfinite(lum.max()) else 0.0
+    return float(np.log2(target / level)) if level > 0.0 else 0.0
 
 
 def preview(pixels: np.ndarray, exposure: float = 0.0, tonemap: str = "reinhard") -> np.ndarray:
