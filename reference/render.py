@@ -110,10 +110,13 @@ def render_modes(scene, modes, spp: int | None = None, seeds: int | None = None,
     needed = sorted({p for m in missing for p in passes_of(m)}, key=lambda p: (p[0] < 0, p))
     stacks, walls = {}, {}
     report = progress if callable(progress) else None
+    done, total = 0, len(needed) * len(opts["seed_values"])
     show = bool(progress) and not report if progress is not None else sys.stderr.isatty()
+    if report:
+        report(done, total)
     from tqdm import tqdm
 
-    with tqdm(total=len(needed) * len(opts["seed_values"]), disable=not show, leave=False,
+    with tqdm(total=total, disable=not show, leave=False,
               desc=f"reference {scene.name}", unit="pass") as bar:
         for depth, sky in needed:
             start = time.perf_counter()
@@ -125,7 +128,8 @@ def render_modes(scene, modes, spp: int | None = None, seeds: int | None = None,
                                        dtype=np.float64)[..., :3])
                 bar.update()
                 if report:
-                    report(bar.n, bar.total)
+                    done += 1
+                    report(done, total)
             dr.sync_thread()
             stacks[depth, sky], walls[depth, sky] = np.stack(passes), time.perf_counter() - start
 

@@ -537,6 +537,11 @@ class Viewer:
                "error": None, "image": None, "cached": False, "want": True}
         self.reference_job = job
 
+        def progress(done, total):
+            job.update(done=done, total=total)
+            if self.log:
+                print(f"reference progress {done}/{total}", flush=True)
+
         def work():
             import reference
 
@@ -546,7 +551,7 @@ class Viewer:
                 job["cached"] = image is not None
                 if image is None:
                     image = reference.render(scene, "multiple", spp=self.spp, seeds=self.seeds,
-                                             progress=lambda done, total: job.update(done=done, total=total))
+                                             progress=progress)
                 job["image"] = image
             except Exception as err:
                 job["error"] = f"{type(err).__name__}: {err}"

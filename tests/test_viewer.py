@@ -147,6 +147,8 @@ def test_viewer_drag_keys_save_reference(display, tmp_path):
         screen = s.screenshot(tmp_path / "screen.png")
         s.key("R")                                      # the reference of this view, rendered now
         s.wait_for("reference rendered", timeout=90)
+        assert s.wait_for("reference progress") == ["reference progress 0/2", "reference progress 1/2",
+                                                    "reference progress 2/2"]
         time.sleep(0.3)
         shown = s.screenshot(tmp_path / "reference-screen.png")
     finally:
