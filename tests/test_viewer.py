@@ -1,8 +1,9 @@
 """`volumelight view`: the live viewer under Xvfb, driven by real X input events (xdotool).
 
-The viewer runs as a subprocess on a private X server; the test drags to orbit, shift-drags
-the light, presses keys, saves (S), grabs the window with ImageMagick's ``import``, asks for
-the reference (R), and quits (q). Then: the saved EXR equals ``approx.render`` of the view its
+The viewer runs as a subprocess on a private X server; the test shows the (pre-cached)
+reference of the opening view (R), drags to orbit, shift-drags the light, presses keys, saves
+(S), grabs the window with ImageMagick's ``import``, asks for the reference of the new view
+(R: rendered in the background, with progress), and quits (q). Then: the saved EXR equals ``approx.render`` of the view its
 meta describes (float32 rounding), the screen equals the PNG preview within 8-bit rounding,
 and the camera and light really moved.
 """
@@ -134,9 +135,16 @@ class Session:
         self.log.close()
 
 
-def test_viewer_drag_keys_save_reference(display, tmp_path):
+def test_viewer_drag_keys_save_reference(display, tmp_path, monkeypatch):
+    import reference
+
+    monkeypatch.setenv("VOLUMELIGHT_CACHE", str(tmp_path / "cache"))
+    reference.render(SCENE, "multiple", spp=4, seeds=2, progress=False)   # the opening view, cached
     s = Session(display, tmp_path)
     try:
+        s.key("R")                                      # cached: shown without rendering
+        s.wait_for("reference cached", timeout=60)
+        s.key("R")                                      # back to the approximation
         s.drag(64, 64, 50, 12)                          # orbit
         s.drag(64, 64, -30, 25, modifier="shift")       # the light
         s.key("2", "D", "G", "b")                       # direct mode, density ×1.25, g + 0.1, blur − 0.05
@@ -194,14 +202,9 @@ def test_viewer_drag_keys_save_reference(display, tmp_path):
 
     # R showed something else (the path-traced reference), and cached it for this very view
     assert np.abs(shown[:h, :w] - png).mean() > 1.0
-    import reference
-
-    os.environ["VOLUMELIGHT_CACHE"] = s.env["VOLUMELIGHT_CACHE"]
-    try:
-        cached = reference.render(scene, "multiple", spp=4, seeds=2, cache_only=True)
-    finally:
-        del os.environ["VOLUMELIGHT_CACHE"]
+    cached = reference.render(scene, "multiple", spp=4, seeds=2, cache_only=True)
     assert cached is not None and cached.pixels.shape == image.pixels.shape
+    assert len(list((tmp_path / "cache" / "reference").glob("*.exr"))) == 2
 
 
 def test_view_without_display_is_one_line():
