@@ -129,8 +129,9 @@ def cmd_view(args):
     from . import viewer
 
     scene = _load_scene(args)
+    source = str(Path(args.scene).resolve()) if Path(args.scene).is_file() else args.scene
     try:
-        viewer.run(scene, source=args.scene, scene_overrides=_pairs(args.scene_set, "--scene-set"),
+        viewer.run(scene, source=source, scene_overrides=_pairs(args.scene_set, "--scene-set"),
                    settings=approx_settings(args), scale=args.scale, output_dir=args.output,
                    spp=args.spp, seeds=args.seeds, exposure=args.exposure, log=args.log)
     except viewer.ViewerUnavailable as err:

@@ -427,6 +427,7 @@ class Viewer:
             s["indirect_scale"] = float(full["indirect_scale"]) * (1.25 if c == "I" else 0.8)
         elif c in "bB":
             s["blur_radius"] = max(0.0, round(float(full["blur_radius"]) + (0.05 if c == "B" else -0.05), 4))
+        # (room for more: an ``indirect_model`` setting would cycle on "m")
         elif c in "[]":
             s["slices"] = int(max(8, min(2048, full["slices"] * (2 if c == "]" else 0.5))))
         elif c in "eE":

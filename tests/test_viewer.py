@@ -10,7 +10,6 @@ and the camera and light really moved.
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import shutil
