@@ -38,7 +38,13 @@ if (( want_viewer )); then
   have Xvfb || missing+=(xvfb)
   have xdotool || missing+=(xdotool)
   have import || missing+=(imagemagick)
-  ldconfig -p 2>/dev/null | grep -q 'libGLX_mesa.so.0' || missing+=(libglx-mesa0)
+  # what glfw's bundled libglfw opens on X11 (and GLX for the window's context)
+  for pair in libGLX_mesa.so.0:libglx-mesa0 libGL.so.1:libgl1 libX11.so.6:libx11-6 \
+              libX11-xcb.so.1:libx11-xcb1 libXext.so.6:libxext6 libXrandr.so.2:libxrandr2 \
+              libXinerama.so.1:libxinerama1 libXcursor.so.1:libxcursor1 libXi.so.6:libxi6 \
+              libXrender.so.1:libxrender1 libXxf86vm.so.1:libxxf86vm1; do
+    ldconfig -p 2>/dev/null | grep -q "${pair%%:*}" || missing+=("${pair##*:}")
+  done
 fi
 
 (( ${#missing[@]} == 0 )) && exit 0
