@@ -437,7 +437,8 @@ def check_options(options: dict[str, Field], given: dict, check: Checker, key: s
     for name, f in options.items():
         k = f"{key}.{name}"
         if name not in given:
-            out[name] = list(f.default) if isinstance(f.default, list) else f.default
+            default = [f.default] * 3 if f.kind == "resolution" else f.default
+            out[name] = list(default) if isinstance(default, list) else default
             continue
         v = given[name]
         if f.kind == "resolution":
