@@ -21,7 +21,7 @@ report: setup
 	$(VENV)/bin/volumelight report --suite quick -o $(REPORT)
 
 test: setup
-	tools/bootstrap.sh --browser --viewer
+	tools/bootstrap.sh --browser --viewer --data
 	$(VENV)/bin/python -m pytest
 
 clean:

@@ -4,14 +4,17 @@
 #   Mesa EGL (llvmpipe) for headless OpenGL
 #   --browser: Chromium, for the report's headless-browser test
 #   --viewer: Xvfb, xdotool and ImageMagick, for the viewer's test (a private X server, real input)
+#   --data: Debian's python3-openvdb, the only working OpenVDB reader (smoke1's converter)
 set -euo pipefail
 
 want_browser=0
 want_viewer=0
+want_data=0
 for arg in "$@"; do
   case "$arg" in
     --browser) want_browser=1 ;;
     --viewer) want_viewer=1 ;;
+    --data) want_data=1 ;;
     *) echo "bootstrap: unknown flag $arg" >&2; exit 2 ;;
   esac
 done
@@ -46,6 +49,8 @@ if (( want_viewer )); then
     ldconfig -p 2>/dev/null | grep -q "${pair%%:*}" || missing+=("${pair##*:}")
   done
 fi
+
+(( want_data )) && ! /usr/bin/python3 -c "import pyopenvdb" >/dev/null 2>&1 && missing+=(python3-openvdb)
 
 (( ${#missing[@]} == 0 )) && exit 0
 
