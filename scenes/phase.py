@@ -80,6 +80,9 @@ class Isotropic(PhaseFunction):
     def __call__(self, cos_theta):
         return np.full_like(np.asarray(cos_theta, dtype=np.float64), INV_4PI)
 
+    def gl_params(self):
+        return (INV_4PI, 0.0, 0.0, 0.0)
+
 
 @register
 @dataclass(frozen=True)
