@@ -101,7 +101,7 @@ class Renderer:
                               light_resolution=opts.light_resolution, ring=state["ring"])
         programs = self._bind(plan, scene, opts, state)
         passes_s = self._run(plan, programs, passes)
-        pixels = self._read(scene.camera, opts.mode)
+        pixels = self._read(scene.camera, opts.mode, opts.supersample)
         if not np.isfinite(pixels).all():
             raise RenderError("the approximation's image is not finite (float32 overflow: lower "
                               "medium.density_scale or the light's power)", "scene", scene.source)
@@ -203,7 +203,9 @@ class Renderer:
             self._texture("occupancy", occupancy.shape[::-1], 1, occupancy.tobytes(), "f1",
                           nearest=True)
         self._upload_small(scene.medium.phase, opts)
-        self._buffers(scene.camera.resolution, opts.light_resolution, dtype, ring)
+        width, height = scene.camera.resolution
+        k = opts.supersample
+        self._buffers((width * k, height * k), opts.light_resolution, dtype, ring)
         return {"classification": classification, "lit": lit, "surface": surface, "ring": ring}
 
     def _upload_small(self, phase, opts):
@@ -234,15 +236,16 @@ class Renderer:
         if max(shape) > limits["GL_MAX_3D_TEXTURE_SIZE"]:
             raise GLUnavailable(f"the volume's {max(shape)} voxels along one axis exceed "
                                 f"GL_MAX_3D_TEXTURE_SIZE = {limits['GL_MAX_3D_TEXTURE_SIZE']}")
-        side = max(max(scene.camera.resolution), opts.light_resolution)
+        eye_side = max(scene.camera.resolution) * opts.supersample
+        side = max(eye_side, opts.light_resolution)
         viewport = min(limits["GL_MAX_TEXTURE_SIZE"], *limits["GL_MAX_VIEWPORT_DIMS"])
         if side > viewport:
-            which = "camera.resolution" if max(scene.camera.resolution) == side else "light_resolution"
+            which = ("camera.resolution × supersample" if eye_side == side else "light_resolution")
             raise GLUnavailable(f"{which} {side} exceeds this GL's limit of {viewport} pixels per side "
                                 f"(GL_MAX_TEXTURE_SIZE {limits['GL_MAX_TEXTURE_SIZE']}, "
                                 f"GL_MAX_VIEWPORT_DIMS {list(limits['GL_MAX_VIEWPORT_DIMS'])})")
         bytes_per = 4 if opts.precision == "f32" else 2
-        width, height = scene.camera.resolution
+        width, height = (n * opts.supersample for n in scene.camera.resolution)
         need = (int(np.prod(shape)) * bytes_per * (1 + 4 * (2 + surface))
                 + bytes_per * 4 * (ring * opts.light_resolution ** 2 + width * height))
         avail = available_memory()
@@ -401,14 +404,16 @@ class Renderer:
         ctx.finish()
         return time.perf_counter() - start
 
-    def _read(self, camera, mode) -> np.ndarray:
-        """The eye buffer as (H, W, 3) linear radiance, row 0 at the top (or 1 − α as T)."""
+    def _read(self, camera, mode, k: int = 1) -> np.ndarray:
+        """The eye buffer as (H, W, 3) linear radiance, row 0 at the top (or 1 − α as T);
+        with ``k`` > 1, the mean of each pixel's k×k samples (a box filter)."""
         width, height = camera.resolution
         raw = np.frombuffer(self._gl["eye_fbo"].read(components=4, dtype="f4"), dtype="f4")
-        rgba = raw.reshape(height, width, 4)[::-1]
-        if mode == "transmittance":
-            return np.repeat(1.0 - rgba[..., 3:4], 3, axis=2)
-        return rgba[..., :3].copy()
+        rgba = raw.reshape(height * k, width * k, 4)[::-1]
+        out = np.repeat(1.0 - rgba[..., 3:4], 3, axis=2) if mode == "transmittance" else rgba[..., :3]
+        if k == 1:
+            return out.copy()
+        return out.reshape(height, k, width, k, 3).mean(axis=(1, 3), dtype=np.float64).astype(np.float32)
 
 
 def brick_ranges(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -29,6 +29,7 @@ import scenes
 from scenes import Image
 from scenes.image import atomic_path
 
+from . import budget as budget_mod
 from . import figures, metrics
 
 ROWS = {
@@ -61,6 +62,7 @@ class Comparison:
     timings: dict
     reference_settings: dict
     versions: dict = field(default_factory=dict)
+    budget: dict | None = None
 
     def summary(self) -> dict:
         """Everything measured: the content of metrics.json, the report's headline source."""
@@ -78,6 +80,7 @@ class Comparison:
                             "reference_wall_s": r.reference.meta.get("wall_s"),
                             "reference_cache": r.reference.meta.get("cache")}
                      for name, r in self.rows.items()},
+            "budget": self.budget,
             "timings": self.timings,
             "versions": self.versions,
         }
@@ -97,15 +100,22 @@ def versions() -> dict:
     return out
 
 
+#: k×k samples per pixel for the approximation in comparisons (unless the scene or the call
+#: says otherwise): both renderers then integrate the same pixel footprint.
+COMPARE_SUPERSAMPLE = 4
+
+
 def run(scene, settings: dict | None = None, *, spp: int | None = None, seeds: int | None = None,
-        seed: int = 0, rows=tuple(ROWS), cache: bool = True, progress: bool | None = None,
-        flip_ranges: dict | None = None, renderer: approx.Renderer | None = None) -> Comparison:
-    """Render both sides of every requested row and measure them.
+        seed: int | None = None, rows=tuple(ROWS), cache: bool = True, progress: bool | None = None,
+        flip_ranges: dict | None = None, renderer: approx.Renderer | None = None,
+        budget: bool = False) -> Comparison:
+    """Render both sides of every requested row and measure them; with ``budget`` (needs the
+    ``full`` row), also the error budget (:mod:`reports.budget`).
 
     ``flip_ranges`` (row → (start, stop)) fixes FLIP's exposure range, e.g. across a sweep.
     """
     scene = scenes.load(scene)
-    settings = dict(settings or {})
+    settings = {"supersample": scene.approx.get("supersample", COMPARE_SUPERSAMPLE), **(settings or {})}
     timings = {}
     start = time.perf_counter()
     own = renderer is None
@@ -115,6 +125,7 @@ def run(scene, settings: dict | None = None, *, spp: int | None = None, seeds: i
         approx_images = {}
         for name in dict.fromkeys(("transmittance",) + tuple(rows)):
             approx_images[name] = renderer.render(scene, **{**settings, "mode": ROWS[name][0]})
+        extra = _budget_approx(renderer, scene, settings, resolved) if budget else {}
     finally:
         if own:
             renderer.release()
@@ -123,6 +134,9 @@ def run(scene, settings: dict | None = None, *, spp: int | None = None, seeds: i
     ref_modes = [ROWS[name][1] for name in rows]
     ref_images = reference.render_modes(scene, ref_modes, spp, seeds, seed, cache=cache,
                                         progress=progress)
+    if budget:
+        extra["reference_iso"] = reference.render(scene, "multiple", spp, seeds, seed, cache=cache,
+                                                  progress=progress, **ISOTROPIC_EYE)
     timings["reference_s"] = time.perf_counter() - start
     mask = metrics.coverage_mask(approx_images["transmittance"].pixels)
     out = {}
@@ -135,11 +149,27 @@ def run(scene, settings: dict | None = None, *, spp: int | None = None, seeds: i
         scale = figures.error_limit((test.astype(float) - ref.pixels).mean(axis=2))
         out[name] = Row(name, a_mode, r_mode, title, approx_images[name], ref, m,
                         preview_exposure(ref.pixels), scale)
+    the_budget = (budget_mod.compute({**extra, "approx": out["full"].approx,
+                                      "reference": out["full"].reference}) if budget else None)
     timings["metrics_s"] = time.perf_counter() - start
     any_ref = next(iter(ref_images.values())).meta
     return Comparison(scene, resolved, out, mask, timings,
                       {"spp": any_ref["spp"], "seeds": any_ref["seeds"], "variant": any_ref["variant"],
-                       "rr_depth": any_ref["rr_depth"]}, versions())
+                       "rr_depth": any_ref["rr_depth"]}, versions(), the_budget)
+
+
+#: The reference with the paper's phase assumption imposed (reports.budget, "phase").
+ISOTROPIC_EYE = {"integrator": "vl_volpath", "integrator_options": {"eye_indirect_phase": "isotropic"}}
+
+
+def _budget_approx(renderer, scene, settings, resolved) -> dict:
+    """The approximation's images the budget needs beyond the comparison's own."""
+    full = {**settings, "mode": "full"}
+    return {
+        "approx_1spp": renderer.render(scene, **{**full, "supersample": 1}),
+        "approx_fine": renderer.render(scene, **{**full, "slices": resolved["slices"] * budget_mod.SLICING_FACTOR}),
+        "unscattered": renderer.render(scene, **{**settings, "mode": "direct", "phase": False}),
+    }
 
 
 def write(comp: Comparison, out: Path, *, sweeps: list | None = None,
@@ -161,6 +191,9 @@ def write(comp: Comparison, out: Path, *, sweeps: list | None = None,
     if "full" in comp.rows:
         (out / "side_by_side.png").write_bytes((out / "full_side_by_side.png").read_bytes())
     summary = comp.summary()
+    if comp.budget:
+        figures.budget_bars({comp.scene.name: comp.budget}, out / "budget.png", "Error budget")
+        summary["budget_plot"] = "budget.png"
     with atomic_path(out / "metrics.json") as tmp:
         tmp.write_text(json.dumps(summary, indent=1, default=float))
     html.write_viewer_data(comp, out / "data.js")

@@ -92,3 +92,41 @@ def sweep_plot(sweep: dict, path: Path, metric: str = "relmse") -> None:
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=90, format="png")
     plt.close(fig)
+
+
+BUDGET_PARTS = ("slicing", "phase", "unscattered", "diffusion")
+BUDGET_COLOURS = {"slicing": "#7f7f7f", "phase": "#1f77b4", "unscattered": "#d62728",
+                  "diffusion": "#2ca02c"}
+
+
+def budget_bars(budgets: dict, path: Path, title: str = "") -> None:
+    """One horizontal bar per scene (``budgets``: name → reports.budget result): the signed
+    energy error of each approximation stacked from zero (positives right, negatives left),
+    the total as a black tick, the reconstruction line as a hollow tick."""
+    plt = _pyplot()
+    names = list(budgets)
+    fig, ax = plt.subplots(figsize=(7.5, 0.55 * len(names) + 1.3), constrained_layout=True)
+    for row, name in enumerate(names):
+        b = budgets[name]
+        left = {1: 0.0, -1: 0.0}
+        for part in BUDGET_PARTS:
+            e = b[part]["energy"]
+            sign = 1 if e >= 0 else -1
+            ax.barh(row, e, left=left[sign], color=BUDGET_COLOURS[part], height=0.6,
+                    label=part if row == 0 else None)
+            left[sign] += e
+        ax.plot([b["total"]["energy"]] * 2, [row - 0.38, row + 0.38], color="k", lw=2,
+                label="total" if row == 0 else None)
+        ax.plot(b["reconstruction"]["energy"], row, marker="o", mfc="none", mec="k", ls="none",
+                label="reconstruction (1 sample/pixel)" if row == 0 else None)
+    ax.axvline(0.0, color="0.6", lw=0.8)
+    ax.set_yticks(range(len(names)), names)
+    ax.invert_yaxis()
+    ax.set_xlabel("signed energy error (Δ mean radiance / mean reference)")
+    if title:
+        ax.set_title(title, fontsize=10)
+    ax.legend(fontsize=7, ncol=3, loc="lower center", bbox_to_anchor=(0.5, 1.0 if not title else 1.08),
+              frameon=False)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=90, format="png")
+    plt.close(fig)

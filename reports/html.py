@@ -92,6 +92,33 @@ def metric_table(rows: dict) -> str:
     return f"<table><tr><th>row</th>{head}</tr>{''.join(lines)}</table>"
 
 
+BUDGET_ROWS = (("reconstruction", "pixel reconstruction: 1 sample/pixel vs k×k (not in the total)"),
+               ("slicing", "slicing: default vs 4× the slices"),
+               ("phase", "phase: isotropic indirect light at the eye (reference with the paper's "
+                         "assumption vs exact)"),
+               ("unscattered", "unscattered light counted twice by the indirect term"),
+               ("diffusion", "diffusion/blur: the rest of the indirect model"),
+               ("total", "total: the paper's model vs all orders"))
+
+
+def budget_section(budget: dict | None, plot: str | None) -> str:
+    """The error budget's table (and its bar chart) for a scene page."""
+    if not budget:
+        return ""
+    rows = "".join(
+        f"<tr><td>{escape(label)}</td><td>{fmt(budget[name]['energy'])}</td>"
+        f"<td>{fmt(budget[name]['energy_noise'])}</td><td>{fmt(budget[name]['relmse'])}</td>"
+        f"<td>{fmt(budget[name]['relmse_noise'])}</td></tr>" for name, label in BUDGET_ROWS)
+    total = budget["sum_of_lines"]
+    img = f'<img class="plot" src="{escape(plot)}" alt="error budget">' if plot else ""
+    return (f"<h2>Error budget</h2>{img}<table><tr><th>line</th><th>energy error</th><th>noise</th>"
+            f"<th>relMSE</th><th>noise floor</th></tr>{rows}"
+            f"<tr class=note><td>slicing + phase + unscattered + diffusion</td><td>{fmt(total['energy'])}</td>"
+            f"<td></td><td>{fmt(total['relmse'])}</td><td></td></tr></table>"
+            f"<p class=note>Energy error = Δ mean radiance / mean reference radiance. The largest "
+            f"part here: <b>{escape(budget['dominant'])}</b>.</p>")
+
+
 def sweep_section(sweep: dict) -> str:
     rows = sweep["rows"]
     head = "".join(f"<th>{escape(r)} relMSE</th><th>{escape(r)} FLIP</th>" for r in rows)
@@ -152,6 +179,7 @@ def write_scene_page(summary: dict, path: Path, sweeps: list, back_link: str | N
 <h2>Metrics</h2>{metric_table(rows)}
 <p class="note">Display metrics use exposure-normalised sRGB; FLIP is HDR-FLIP on linear radiance. Hover a value for its noise floor.</p>
 <h2>Error decomposition</h2><div class="thumbs">{thumbs}</div>
+{budget_section(summary.get('budget'), summary.get('budget_plot'))}
 {'<h2>Sweeps</h2>' + sweep_html if sweeps else ''}
 <h2>Timings (seconds)</h2><table><tr><th>row</th><th>approx frame</th><th>reference wall</th><th>reference cache</th></tr>{timing_rows}</table>
 <p class="note">Reference: {escape(json.dumps(summary['reference_settings']))}. Coverage mask: {summary['coverage_pixels']} pixels.</p>

@@ -28,6 +28,8 @@ APPROX = {
                      choices=("physical", "paper")),
     "precision": Field("choice", "f32", "f32 or f16 buffers and volume textures (never 8-bit)",
                        choices=("f32", "f16")),
+    "supersample": Field("int", 1, "k: k×k samples per pixel, box-filtered (the footprint Mitsuba's "
+                         "box filter integrates); 1 = the pixel centre", lo=1, hi=8),
     "light_resolution": Field("int", 256, "light-buffer texels per side", lo=2, hi=16384),
     "chunk": Field("int", 16, "slices whose light passes run before their observer passes (a ring "
                    "of chunk + 1 light buffers); 1 = the paper's alternation; same result", lo=1,

@@ -8,7 +8,7 @@ import pytest
 import approx
 import kniss_numpy
 import scenes
-from closed_forms import cube_side_lit_point, hg, homogeneous, optical_depth
+from closed_forms import cube_side_lit_point, cube_side_lit_rows, hg, homogeneous, optical_depth, pixel_edges
 from scenes import SettingsError
 from scenes.perturb import bake
 
@@ -120,6 +120,24 @@ def test_direct_mode_converges_to_the_cube_lit_at_90_degrees():
     mask = np.zeros((48, 48), bool)
     mask[6:42, 6:42] = True
     assert_converges(_errors_over_slices(scene, exact, mask))
+
+
+def test_supersampling_integrates_the_pixel_footprint_like_the_reference():
+    """k×k samples per pixel, box-averaged, converge to the closed form averaged over each
+    pixel row (Mitsuba's box filter); one sample per pixel misses the rows that straddle the
+    cube's top face by their whole partial coverage."""
+    rows = 32
+    scene = scenes.load("cube-side-lit").with_({"camera.resolution": [rows, rows]})
+    exact = cube_side_lit_rows(1.0, 0.8, 1 / (4 * math.pi), 3.0, pixel_edges(2.4, rows))
+    columns = slice(8, 24)                                   # wholly inside the cube in x
+    edge = [j for j, (y0, y1) in enumerate(pixel_edges(2.4, rows)) if y0 < 1.0 < y1]
+    errors = {}
+    for k in (1, 2, 8):
+        image = approx.render(scene, mode="direct", slices=256, supersample=k).pixels[:, columns, 0]
+        errors[k] = float(np.abs(image[edge].mean(axis=1) - exact[edge]).max() / exact.max())
+    assert errors[1] > 0.1                                   # the straddling row is badly wrong
+    # the partial row's coverage is resolved to 1/k of a pixel: error ≈ errors[1] / k
+    assert all(errors[k] <= 1.5 * errors[1] / k for k in (2, 8)), errors
 
 
 def _sphere(light_direction, g=0.5):

@@ -1,0 +1,77 @@
+"""The error budget: how much of the paper's error each of its approximations causes.
+
+Every line is the difference between two images, one with the approximation in question and
+one without it, reported as a signed energy error (Δ mean radiance / mean reference radiance)
+and as its relMSE contribution, mean((x − y)² / (ref² + ε)), each beside its noise floor (the
+same quantities for the reference's own noise). A = the approximation's ``full`` image as the
+comparison renders it (k×k samples per pixel), R = the reference (all orders), R_iso = the
+reference with the paper's phase assumption imposed (at the first scattering vertex seen
+from the camera, light that has already scattered arrives with 1/4π instead of p(θ); the
+project's Dr.Jit integrator, ``eye_indirect_phase="isotropic"``).
+
+======================= ==================================== =====================================
+line                    difference                           what it measures
+======================= ==================================== =====================================
+reconstruction          A(1 sample/pixel) − A(k×k)           what point-sampling pixel centres adds
+slicing                 A − A(4× the slices)                 the slice discretisation
+phase                   R_iso − R                            the isotropic indirect light at the eye
+unscattered             U = A(direct, isotropic phase)       the unscattered light the indirect
+                                                             buffer counts a second time
+diffusion               A(4× slices) − U − R_iso             the rest: forward-only blurred
+                                                             diffusion with attenuation τᵢ
+total                   A − R                                = slicing + phase + unscattered + diffusion
+======================= ==================================== =====================================
+
+The last four lines telescope: their energies add up to the total's exactly; their relMSEs
+need not (cross terms), and the report shows both. ``reconstruction`` is not part of the
+total: the comparison integrates the pixel footprint; the line says what it would add.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .metrics import EPS
+
+LINES = ("reconstruction", "slicing", "phase", "unscattered", "diffusion", "total")
+SLICING_FACTOR = 4
+
+
+def line(x: np.ndarray, y: np.ndarray, ref: np.ndarray, se_x=None, se_y=None) -> dict:
+    """Signed energy and relMSE of the difference x − y, normalised by ``ref``, with the noise
+    floors from the per-pixel standard errors of x and y (None: noiseless)."""
+    x, y, ref = (np.asarray(a, dtype=np.float64) for a in (x, y, ref))
+    mean_ref = float(ref.mean()) or 1.0
+    var = sum(np.asarray(se, dtype=np.float64) ** 2 for se in (se_x, se_y) if se is not None)
+    var = var if isinstance(var, np.ndarray) else np.zeros_like(ref)
+    weight = 1.0 / (ref * ref + EPS)
+    return {
+        "energy": float((x - y).mean()) / mean_ref,
+        "energy_noise": math.sqrt(float(var.sum())) / var.size / mean_ref,
+        "relmse": float(((x - y) ** 2 * weight).mean()),
+        "relmse_noise": float((var * weight).mean()),
+    }
+
+
+def compute(images: dict) -> dict:
+    """The budget from the images it needs (``scenes.Image`` each): ``approx`` (full, k×k),
+    ``approx_1spp``, ``approx_fine`` (4× slices), ``unscattered`` (direct, isotropic phase),
+    ``reference`` and ``reference_iso`` (with their ``stderr`` layers)."""
+    a, a1, fine, u = (images[n].pixels for n in ("approx", "approx_1spp", "approx_fine", "unscattered"))
+    r, r_iso = images["reference"], images["reference_iso"]
+    ref = r.pixels
+    out = {
+        "reconstruction": line(a1, a, ref),
+        "slicing": line(a, fine, ref),
+        "phase": line(r_iso.pixels, ref, ref, r_iso.stderr, r.stderr),
+        "unscattered": line(u, np.zeros_like(u), ref),
+        "diffusion": line(fine - u, r_iso.pixels, ref, None, r_iso.stderr),
+        "total": line(a, ref, ref, None, r.stderr),
+    }
+    parts = ("slicing", "phase", "unscattered", "diffusion")
+    out["sum_of_lines"] = {"energy": sum(out[p]["energy"] for p in parts),
+                           "relmse": sum(out[p]["relmse"] for p in parts)}
+    out["dominant"] = max(parts, key=lambda p: abs(out[p]["energy"]))
+    return out
