@@ -66,19 +66,25 @@ def _settings(scene, spp, seeds, seed, rr_depth) -> dict:
 
 def render(scene, mode="multiple", spp: int | None = None, seeds: int | None = None,
            seed: int = 0, variant: str | None = None, *, rr_depth: int | None = None,
-           cache: bool = True, progress: bool | None = None) -> Image:
+           cache: bool = True, progress: bool | None = None, integrator: str = "volpath",
+           integrator_options: dict | None = None) -> Image:
     """Render ``scene`` (anything :func:`scenes.load` takes) as ground truth.
 
     ``spp`` is the total samples per pixel, split over ``seeds`` independent renders;
     defaults come from the scene's ``[reference]`` table, then 64 spp over 4 seeds.
+    ``integrator``: ``"volpath"`` (Mitsuba's C++ plugin) or ``"vl_volpath"`` (the project's,
+    reference/integrator.py) with its switches in ``integrator_options``, e.g.
+    ``{"eye_indirect_phase": "isotropic"}``.
     """
     return render_modes(scene, [mode], spp, seeds, seed, variant, rr_depth=rr_depth,
-                        cache=cache, progress=progress)[mode]
+                        cache=cache, progress=progress, integrator=integrator,
+                        integrator_options=integrator_options)[mode]
 
 
 def render_modes(scene, modes, spp: int | None = None, seeds: int | None = None, seed: int = 0,
                  variant: str | None = None, *, rr_depth: int | None = None, cache: bool = True,
-                 progress: bool | None = None) -> dict:
+                 progress: bool | None = None, integrator: str = "volpath",
+                 integrator_options: dict | None = None) -> dict:
     """Several modes of one scene, rendering each max_depth they need once (``single``,
     ``multiple`` and ``higher`` together cost two renders, not four)."""
     scene = scenes.load(scene)
@@ -89,12 +95,20 @@ def render_modes(scene, modes, spp: int | None = None, seeds: int | None = None,
     import drjit as dr
     import mitsuba as mi
 
+    from .integrator import integrator_dict
+
+    try:  # validates the name and the switches; the options with their defaults filled in
+        int_opts = {k: v for k, v in integrator_dict(integrator, -1, 1, integrator_options).items()
+                    if k not in ("type", "max_depth", "rr_depth", "hide_emitters")}
+    except ValueError as err:
+        raise SettingsError(str(err), "integrator", scene.source) from None
     grids = scene.optical()
     out, keys = {}, {}
     for mode in modes:
         identity = {"mode": mode, "spp_per_seed": opts["spp_per_seed"],
                     "seeds": opts["seed_values"], "rr_depth": opts["rr_depth"],
-                    "variant": variant_name, "mitsuba": mi.__version__}
+                    "variant": variant_name, "mitsuba": mi.__version__,
+                    "integrator": integrator, "integrator_options": int_opts}
         keys[mode] = cache_mod.key(grids, scene, identity)
         hit = cache_mod.get(keys[mode]) if cache else None
         if hit is not None:
@@ -114,7 +128,8 @@ def render_modes(scene, modes, spp: int | None = None, seeds: int | None = None,
         for depth, sky in needed:
             start = time.perf_counter()
             mi_scene = mi.load_dict(scene_dict(scene, grids, depth, opts["spp_per_seed"],
-                                               opts["rr_depth"], "transmittance" if sky else "scene"))
+                                               opts["rr_depth"], "transmittance" if sky else "scene",
+                                               integrator, int_opts))
             passes = []
             for s in opts["seed_values"]:
                 passes.append(np.array(mi.render(mi_scene, seed=s, spp=opts["spp_per_seed"]),
@@ -138,7 +153,8 @@ def render_modes(scene, modes, spp: int | None = None, seeds: int | None = None,
             "spp_per_seed": opts["spp_per_seed"],
             "seeds": opts["seed_values"],
             "rr_depth": opts["rr_depth"],
-            "integrator": "volpath",
+            "integrator": integrator,
+            "integrator_options": int_opts,
             "variant": variant_name,
             "variant_reason": why,
             "mitsuba": mi.__version__,

@@ -79,9 +79,14 @@ def emitter_dict(scene: Scene, mode: str) -> dict:
 
 
 def scene_dict(scene: Scene, grids: OpticalGrids, max_depth: int, spp: int,
-               rr_depth: int, light_mode: str) -> dict:
-    """The complete Mitsuba scene dict; ``light_mode`` 'transmittance' swaps in a unit sky."""
+               rr_depth: int, light_mode: str, integrator: str = "volpath",
+               integrator_options: dict | None = None) -> dict:
+    """The complete Mitsuba scene dict; ``light_mode`` 'transmittance' swaps in a unit sky.
+    ``integrator``: Mitsuba's ``volpath`` or the project's ``vl_volpath`` (reference/integrator.py)
+    with its switches ``integrator_options``."""
     import mitsuba as mi
+
+    from .integrator import integrator_dict
 
     ext = np.asarray(scene.volume.extent, dtype=float)
     medium = {
@@ -95,8 +100,7 @@ def scene_dict(scene: Scene, grids: OpticalGrids, max_depth: int, spp: int,
     }
     return {
         "type": "scene",
-        "integrator": {"type": "volpath", "max_depth": max_depth, "rr_depth": rr_depth,
-                       "hide_emitters": False},
+        "integrator": integrator_dict(integrator, max_depth, rr_depth, integrator_options),
         "volume": {"type": "cube", "to_world": mi.ScalarTransform4f().scale((0.5 * ext).tolist()),
                    "bsdf": {"type": "null"}, "interior": medium},
         "light": emitter_dict(scene, light_mode),

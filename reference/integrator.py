@@ -1,0 +1,323 @@
+"""``vl_volpath``: the project's own volumetric path tracer, a Mitsuba integrator on Dr.Jit.
+
+A :class:`mitsuba.SamplingIntegrator` written in Python (primal only), registered as the
+plugin ``vl_volpath``. With nothing imposed it computes what Mitsuba's C++ ``volpath``
+computes for the project's scenes (one ``heterogeneous`` medium inside a ``null``-BSDF
+``cube``; ``directional``, ``point`` or ``constant`` emitters):
+
+- free flights by delta tracking against the medium's majorant, one colour channel chosen
+  per path (as ``volpath``; σt must be achromatic: ``has_spectral_extinction=False``);
+- at every real scattering vertex, next-event estimation: one emitter sample, its
+  transmittance by ratio tracking, MIS (power heuristic) against phase sampling where the
+  emitter is not a delta light; then phase sampling for the continuation;
+- ``max_depth`` / ``rr_depth`` exactly as in ``volpath``: only real scattering events (and
+  non-null BSDFs) add depth; ``max_depth=1`` sees emitters directly (attenuated), ``2`` is
+  exactly single scattering, ``-1`` all orders; Russian roulette once ``depth > rr_depth``
+  with q = min(max throughput, 0.95).
+
+Switches that impose one of the paper's assumptions at a time (properties of the plugin):
+
+``eye_indirect_phase`` = ``"exact"`` (default) | ``"isotropic"``
+    At the first real scattering vertex seen from the camera (depth 1), light that has
+    already scattered — the radiance carried by every path that continues from that vertex
+    and scatters again — is weighted by the isotropic phase 1/4π instead of p(θ). Next-event
+    estimation at that vertex keeps p(θ), and so does the unscattered light that the
+    continuation ray reaches directly (an emitter hit at depth 1, the MIS partner of NEE, seen
+    only with a ``constant`` sky); deeper vertices keep the true phase.
+    Estimator (unbiased): at the depth-1 vertex the continuation direction is drawn
+    uniformly on the sphere (pdf 1/4π) instead of from the phase function, so the weight
+    (1/4π)/pdf of every indirect contribution is exactly 1 (no heavy weights for a peaked
+    HG lobe); an emitter hit at depth 1 gets p(θ)/(1/4π) and MIS with the pdf 1/4π actually
+    used. The sampler draws the same numbers in both settings, so with a delta light and
+    ``max_depth=2`` (single scattering: only NEE contributes) the image is bit-identical to
+    ``"exact"`` with the same seed.
+"""
+
+from __future__ import annotations
+
+import math
+
+from .variant import choose as _choose_variant
+
+NAME = "vl_volpath"
+OPTIONS = {"eye_indirect_phase": ("exact", "isotropic")}
+_registered: set[str] = set()
+_classes: dict[str, type] = {}
+
+
+def check_options(options: dict | None) -> dict:
+    """The switches with defaults filled in; raises ValueError on an unknown one."""
+    out = {name: values[0] for name, values in OPTIONS.items()}
+    for name, value in (options or {}).items():
+        if name not in OPTIONS:
+            raise ValueError(f"unknown {NAME} option {name!r} (known: {', '.join(OPTIONS)})")
+        if value not in OPTIONS[name]:
+            raise ValueError(f"{NAME} option {name} must be one of {', '.join(OPTIONS[name])}, "
+                             f"got {value!r}")
+        out[name] = value
+    return out
+
+
+INV_FOUR_PI = 1.0 / (4.0 * math.pi)
+dr = mi = None  # bound by _make_class(): @dr.syntax code reads module globals, not closures
+
+
+def mis_weight(pdf_a, pdf_b):
+    a2, b2 = dr.square(pdf_a), dr.square(pdf_b)
+    w = a2 / (a2 + b2)
+    return dr.select(dr.isfinite(w), w, 0.0)
+
+
+def index_spectrum(spec, idx):
+    m = mi.Float(spec[0])
+    m[idx == 1] = spec[1]
+    m[idx == 2] = spec[2]
+    return m
+
+
+def _make_class():
+    global dr, mi
+    import drjit as dr
+    import mitsuba as mi
+
+    class VolumePathTracer(mi.SamplingIntegrator):
+        def __init__(self, props):
+            super().__init__(props)
+            max_depth = props.get("max_depth", -1)
+            if max_depth < 0 and max_depth != -1:
+                raise ValueError('"max_depth" must be -1 (infinite) or >= 0')
+            self.max_depth = max_depth if max_depth != -1 else 0xFFFFFFFF
+            self.rr_depth = props.get("rr_depth", 5)
+            if self.rr_depth <= 0:
+                raise ValueError('"rr_depth" must be > 0')
+            self.hide_emitters = props.get("hide_emitters", False)
+            opts = check_options({k: props.get(k) for k in OPTIONS if props.has_property(k)})
+            self.options = opts
+            self.eye_isotropic = opts["eye_indirect_phase"] == "isotropic"
+            self._checked = False
+
+        def _check_scene(self, scene):
+            if self._checked:
+                return
+            for shape in scene.shapes():
+                for medium in (shape.interior_medium(), shape.exterior_medium()):
+                    if medium is None:
+                        continue
+                    if medium.is_homogeneous():
+                        raise NotImplementedError(f"{NAME} tracks heterogeneous media only")
+                    if medium.has_spectral_extinction():
+                        raise NotImplementedError(f"{NAME} needs an achromatic sigma_t "
+                                                  "(has_spectral_extinction=False)")
+            self._checked = True
+
+        @dr.syntax
+        def sample(self, scene, sampler, ray, medium=None, active=True):
+            self._check_scene(scene)
+            ray = mi.Ray3f(ray)
+            active = mi.Bool(active)
+            L = mi.Spectrum(0.0)
+            throughput = mi.Spectrum(1.0)
+            depth = mi.UInt32(0)
+            si = dr.zeros(mi.SurfaceInteraction3f)
+            needs_intersection = mi.Bool(True)
+            last_scatter_event = dr.zeros(mi.Interaction3f)
+            last_scatter_direction_pdf = mi.Float(1.0)
+            direct_scale = mi.Spectrum(1.0)    # p(θ)/(1/4π) of the depth-1 continuation (isotropic)
+            medium = dr.zeros(mi.MediumPtr)  # the camera is outside every medium
+            specular_chain = mi.Bool(active & (not self.hide_emitters))
+            valid_ray = mi.Bool((not self.hide_emitters) and scene.environment() is not None)
+            channel = mi.UInt32(dr.minimum(3 * sampler.next_1d(active), 2))
+            phase_ctx = mi.PhaseFunctionContext(sampler)
+            bsdf_ctx = mi.BSDFContext()
+            eye_iso = self.eye_isotropic
+
+            while active:
+                # --- Russian roulette and depth (volpath: depth > rr_depth, q <= 0.95) ---
+                active &= dr.any(throughput != 0.0)
+                q = dr.minimum(dr.max(throughput), 0.95)
+                perform_rr = depth > self.rr_depth
+                active &= (sampler.next_1d(active) < q) | ~perform_rr
+                throughput[perform_rr] = throughput * dr.rcp(q)
+                active &= depth < self.max_depth
+
+                # --- delta tracking: one tentative collision against the majorant ---
+                active_medium = active & (medium != None)  # noqa: E711
+                active_surface = active & ~active_medium
+                mei = medium.sample_interaction(ray, sampler.next_1d(active_medium), channel,
+                                                active_medium)
+                intersect = needs_intersection & active_medium
+                si[intersect] = scene.ray_intersect(ray, intersect)
+                needs_intersection &= ~active_medium
+                mei.t[active_medium & (si.t < mei.t)] = dr.inf
+                escaped_medium = active_medium & ~mei.is_valid()
+                active_medium &= mei.is_valid()
+
+                sigma_t_c = index_spectrum(mei.sigma_t, channel)
+                scatter_prob = sigma_t_c / index_spectrum(mei.combined_extinction, channel)
+                act_null = (sampler.next_1d(active_medium) >= scatter_prob) & active_medium
+                act_scatter = ~act_null & active_medium
+                # null collision: move on, weight σn/μ / (1 − σt/μ) = 1 for achromatic σt
+                ray.o[act_null] = mei.p
+                si.t[act_null] = si.t - mei.t
+
+                depth[act_scatter] += 1
+                last_scatter_event[act_scatter] = mei
+                active &= depth < self.max_depth
+                act_scatter &= active
+                # real collision, chosen with probability σt/μ: weight σs/σt (the albedo)
+                throughput[act_scatter] = throughput * dr.select(
+                    sigma_t_c > 0, mei.sigma_s / dr.maximum(sigma_t_c, 1e-30), 0.0)
+
+                phase = mei.medium.phase_function()
+                phase[~act_scatter] = dr.zeros(mi.PhaseFunctionPtr)
+
+                # --- next-event estimation with ratio tracking ---
+                valid_ray |= act_scatter
+                specular_chain &= ~act_scatter
+                emitted, ds = self._sample_emitter(scene, sampler, mei, medium, channel, act_scatter)
+                phase_val, phase_pdf = phase.eval_pdf(phase_ctx, mei, ds.d, act_scatter)
+                L[act_scatter] = L + throughput * phase_val * emitted * mis_weight(
+                    ds.pdf, dr.select(ds.delta, 0.0, phase_pdf))
+
+                # --- continuation: phase sampling (uniform at the eye vertex if isotropic) ---
+                s1 = sampler.next_1d(act_scatter)
+                s2 = sampler.next_2d(act_scatter)
+                wo, phase_weight, phase_pdf = phase.sample(phase_ctx, mei, s1, s2, act_scatter)
+                if dr.hint(eye_iso, mode="scalar"):
+                    first = act_scatter & (depth == 1)
+                    wo_u = mi.warp.square_to_uniform_sphere(s2)
+                    p_u, _ = phase.eval_pdf(phase_ctx, mei, wo_u, first)
+                    wo[first] = wo_u
+                    phase_weight[first] = 1.0
+                    phase_pdf[first] = INV_FOUR_PI
+                    direct_scale[first] = p_u / INV_FOUR_PI
+                act_scatter &= phase_pdf > 0.0
+                ray[act_scatter] = mei.spawn_ray(wo)
+                needs_intersection |= act_scatter
+                last_scatter_direction_pdf[act_scatter] = phase_pdf
+                throughput[act_scatter] = throughput * phase_weight
+
+                # --- surfaces: the cube's null boundary, emitters hit by the path ---
+                active_surface |= escaped_medium
+                intersect = active_surface & needs_intersection
+                si[intersect] = scene.ray_intersect(ray, intersect)
+
+                emitter = si.emitter(scene)
+                active_e = active_surface & (emitter != None)  # noqa: E711
+                if dr.hint(self.hide_emitters, mode="scalar"):
+                    active_e &= depth != 0
+                count_direct = (depth == 0) | specular_chain
+                ds_hit = mi.DirectionSample3f(scene, si, last_scatter_event)
+                emitter_pdf = scene.pdf_emitter_direction(last_scatter_event, ds_hit,
+                                                          active_e & ~count_direct)
+                weight = dr.select(count_direct, 1.0,
+                                   mis_weight(last_scatter_direction_pdf, emitter_pdf))
+                if dr.hint(eye_iso, mode="scalar"):
+                    weight *= dr.select(depth == 1, direct_scale, 1.0)
+                L[active_e] = L + throughput * weight * emitter.eval(si, active_e)
+
+                active_surface &= si.is_valid()
+                bsdf = si.bsdf(ray)
+                bs, bsdf_weight = bsdf.sample(bsdf_ctx, si, sampler.next_1d(active_surface),
+                                              sampler.next_2d(active_surface), active_surface)
+                throughput[active_surface] = throughput * bsdf_weight
+                ray[active_surface] = si.spawn_ray(si.to_world(bs.wo))
+                needs_intersection |= active_surface
+                non_null = active_surface & ~mi.has_flag(bs.sampled_type, mi.BSDFFlags.Null)
+                depth[non_null] += 1
+                last_scatter_event[non_null] = si
+                last_scatter_direction_pdf[non_null] = bs.pdf
+                valid_ray |= non_null
+                specular_chain |= non_null & mi.has_flag(bs.sampled_type, mi.BSDFFlags.Delta)
+                specular_chain &= ~(active_surface & mi.has_flag(bs.sampled_type, mi.BSDFFlags.Smooth))
+                transition = active_surface & si.is_medium_transition()
+                medium[transition] = si.target_medium(ray.d)
+                active &= active_surface | active_medium
+
+            return L, valid_ray, []
+
+        @dr.syntax
+        def _sample_emitter(self, scene, sampler, mei, medium, channel, active):
+            """One emitter sample from a medium vertex and its transmittance by ratio tracking."""
+            active = mi.Bool(active)
+            ds, emitter_val = scene.sample_emitter_direction(mei, sampler.next_2d(active), False,
+                                                             active)
+            emitter_val[ds.pdf == 0.0] = 0.0
+            active &= ds.pdf != 0.0
+            medium = dr.select(active, medium, dr.zeros(mi.MediumPtr))
+            ray = mei.spawn_ray_to(ds.p)
+            max_dist = mi.Float(ray.maxt)
+            total_dist = mi.Float(0.0)
+            si = dr.zeros(mi.SurfaceInteraction3f)
+            needs_intersection = mi.Bool(True)
+            transmittance = mi.Spectrum(1.0)
+
+            while active:
+                remaining = max_dist - total_dist
+                ray.maxt = remaining
+                active &= remaining > 0.0
+                needs_intersection &= active
+                si[needs_intersection] = scene.ray_intersect(ray, needs_intersection)
+                needs_intersection &= False
+
+                active_medium = active & (medium != None)  # noqa: E711
+                active_surface = active & ~active_medium
+                m = medium.sample_interaction(ray, sampler.next_1d(active_medium), channel,
+                                              active_medium)
+                m.t[active_medium & (si.t < m.t)] = dr.inf
+                escaped = active_medium & ~m.is_valid()
+                active_medium &= m.is_valid()
+                ray.o[active_medium] = m.p
+                si.t[active_medium] = si.t - m.t
+                transmittance[active_medium] = transmittance * m.sigma_n / m.combined_extinction
+
+                active_surface |= escaped
+                active_surface &= si.is_valid() & ~active_medium
+                bsdf = si.bsdf(ray)
+                transmittance[active_surface] = transmittance * bsdf.eval_null_transmission(
+                    si, active_surface)
+                ray[active_surface] = si.spawn_ray(mi.Vector3f(ray.d))
+                needs_intersection |= active_surface
+
+                active &= (active_medium | active_surface) & dr.any(transmittance != 0.0)
+                total_dist[active] = total_dist + dr.select(active_medium, m.t, si.t)
+                transition = active_surface & si.is_medium_transition()
+                medium[transition] = si.target_medium(ray.d)
+
+            return emitter_val * transmittance, ds
+
+        def to_string(self):
+            return (f"VolumePathTracer[max_depth={self.max_depth}, rr_depth={self.rr_depth}, "
+                    f"options={self.options}]")
+
+    return VolumePathTracer
+
+
+def register() -> type:
+    """Register ``vl_volpath`` for the current Mitsuba variant (choosing one if none is set);
+    returns the integrator class of that variant. Idempotent."""
+    _choose_variant()
+    import mitsuba as mi
+
+    variant = mi.variant()
+    if variant not in _classes:
+        _classes[variant] = _make_class()
+    if variant not in _registered:
+        cls = _classes[variant]
+        mi.register_integrator(NAME, lambda props: cls(props))
+        _registered.add(variant)
+    return _classes[variant]
+
+
+def integrator_dict(name: str, max_depth: int, rr_depth: int, options: dict | None = None) -> dict:
+    """The Mitsuba integrator dict for ``volpath`` or ``vl_volpath`` (with its switches)."""
+    if name == "volpath":
+        if options:
+            raise ValueError("integrator_options need integrator='vl_volpath'")
+        return {"type": "volpath", "max_depth": max_depth, "rr_depth": rr_depth,
+                "hide_emitters": False}
+    if name == NAME:
+        register()
+        return {"type": NAME, "max_depth": max_depth, "rr_depth": rr_depth,
+                "hide_emitters": False, **check_options(options)}
+    raise ValueError(f"integrator must be 'volpath' or '{NAME}', got {name!r}")
