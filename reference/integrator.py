@@ -27,10 +27,16 @@ Switches that impose one of the paper's assumptions at a time (properties of the
     Estimator (unbiased): at the depth-1 vertex the continuation direction is drawn
     uniformly on the sphere (pdf 1/4π) instead of from the phase function, so the weight
     (1/4π)/pdf of every indirect contribution is exactly 1 (no heavy weights for a peaked
-    HG lobe); an emitter hit at depth 1 gets p(θ)/(1/4π) and MIS with the pdf 1/4π actually
-    used. The sampler draws the same numbers in both settings, so with a delta light and
+    HG lobe); an emitter hit at depth 1 gets p(θ)/(1/4π), and both MIS weights at that vertex
+    (NEE and the emitter hit) use the pdf 1/4π actually used for the continuation. The sampler draws the same numbers in both settings, so with a delta light and
     ``max_depth=2`` (single scattering: only NEE contributes) the image is bit-identical to
     ``"exact"`` with the same seed.
+
+``eye_indirect_sampling`` = ``"uniform"`` (default) | ``"phase"``
+    Only with ``eye_indirect_phase="isotropic"``: how the depth-1 continuation is drawn.
+    ``"phase"`` samples the true phase function and weights indirect light by (1/4π)/pdf
+    (unbiased too, but with weights up to (1+g)³/(1−g²) for HG: noisy for a peaked lobe); it
+    exists to check the default estimator against a second one with the same expectation.
 """
 
 from __future__ import annotations
@@ -40,7 +46,8 @@ import math
 from .variant import choose as _choose_variant
 
 NAME = "vl_volpath"
-OPTIONS = {"eye_indirect_phase": ("exact", "isotropic")}
+OPTIONS = {"eye_indirect_phase": ("exact", "isotropic"),
+           "eye_indirect_sampling": ("uniform", "phase")}
 _registered: set[str] = set()
 _classes: dict[str, type] = {}
 
@@ -91,9 +98,10 @@ def _make_class():
             if self.rr_depth <= 0:
                 raise ValueError('"rr_depth" must be > 0')
             self.hide_emitters = props.get("hide_emitters", False)
-            opts = check_options({k: props.get(k) for k in OPTIONS if props.has_property(k)})
+            opts = check_options({k: props.get(k) for k in OPTIONS if k in props})
             self.options = opts
             self.eye_isotropic = opts["eye_indirect_phase"] == "isotropic"
+            self.eye_uniform = opts["eye_indirect_sampling"] == "uniform"
             self._checked = False
 
         def _check_scene(self, scene):
@@ -176,6 +184,9 @@ def _make_class():
                 specular_chain &= ~act_scatter
                 emitted, ds = self._sample_emitter(scene, sampler, mei, medium, channel, act_scatter)
                 phase_val, phase_pdf = phase.eval_pdf(phase_ctx, mei, ds.d, act_scatter)
+                if dr.hint(eye_iso and self.eye_uniform, mode="scalar"):
+                    # MIS against the strategy actually used: uniform continuation at depth 1
+                    phase_pdf[depth == 1] = INV_FOUR_PI
                 L[act_scatter] = L + throughput * phase_val * emitted * mis_weight(
                     ds.pdf, dr.select(ds.delta, 0.0, phase_pdf))
 
@@ -185,12 +196,13 @@ def _make_class():
                 wo, phase_weight, phase_pdf = phase.sample(phase_ctx, mei, s1, s2, act_scatter)
                 if dr.hint(eye_iso, mode="scalar"):
                     first = act_scatter & (depth == 1)
-                    wo_u = mi.warp.square_to_uniform_sphere(s2)
-                    p_u, _ = phase.eval_pdf(phase_ctx, mei, wo_u, first)
-                    wo[first] = wo_u
-                    phase_weight[first] = 1.0
-                    phase_pdf[first] = INV_FOUR_PI
-                    direct_scale[first] = p_u / INV_FOUR_PI
+                    if dr.hint(self.eye_uniform, mode="scalar"):
+                        wo[first] = mi.warp.square_to_uniform_sphere(s2)
+                        phase_pdf[first] = INV_FOUR_PI
+                    p_wo, _ = phase.eval_pdf(phase_ctx, mei, wo, first)
+                    # indirect: (1/4π)/pdf (exactly 1 when uniform); direct hit: p/(1/4π) on top
+                    phase_weight[first] = mi.Spectrum(INV_FOUR_PI / phase_pdf)
+                    direct_scale[first] = p_wo / INV_FOUR_PI
                 act_scatter &= phase_pdf > 0.0
                 ray[act_scatter] = mei.spawn_ray(wo)
                 needs_intersection |= act_scatter

@@ -1,0 +1,192 @@
+"""``vl_volpath`` (reference/integrator.py): the project's path tracer on Dr.Jit.
+
+Agreement tests are per-pixel Z-tests between two renders made with independent seeds,
+z = (a − b) / √(se_a² + se_b²), each se = std(ddof=1)/√K over K seeds. With estimated
+standard errors z is not normal; it is bounded in law by a Student t with K − 1 degrees of
+freedom (Welch's dof lies between K − 1 and 2K − 2), so the multiple-comparison threshold is
+Bonferroni on t_{K−1}: the largest |z| over the N (pixel, channel) values must stay below
+t_{K−1}.ppf(1 − α / 2N) with a family-wise false-alarm rate α = 1e-3 (≈ 6.3 for K = 32 and
+N = 1728). A small global bias hides from that bound, so the mean z of each channel must also
+stay within 5/√N (its standard deviation under the null is ≈ 1/√N). Pixels where neither
+render saw any spread (rays that miss the medium) carry no noise estimate; there the two
+must agree to float precision.
+"""
+
+import math
+
+import numpy as np
+import pytest
+from scipy import stats
+
+import reference
+import scenes
+from closed_forms import homogeneous
+from reference import integrator as vl
+from test_reference import assert_within_noise
+
+ALPHA = 1e-3          # family-wise false-alarm rate of each Z-test
+K = 32                # seeds per render (independent estimates per pixel)
+SMALL = {"camera.resolution": [24, 24], "volume.resolution": 32}
+
+
+def z_test(a, b, what="", same_estimator=True):
+    """Assert that images ``a`` and ``b`` (independent seeds) agree within their noise.
+
+    ``same_estimator``: a and b come from estimators with the same distribution (exchangeable),
+    so z is symmetric and its mean must be ≈ 0. Two different unbiased estimators (e.g. one with
+    heavier, rarer weights) make z skewed: a rare large sample raises both a − b and se_a, so
+    the mean z drifts below 0 without any bias. For those, the global check is on the means
+    instead: |mean(a) − mean(b)| < 5 standard errors of that difference.
+    """
+    pa, pb = a.pixels.astype(float), b.pixels.astype(float)
+    se2 = a.stderr.astype(float) ** 2 + b.stderr.astype(float) ** 2
+    silent = se2 == 0
+    assert np.allclose(pa[silent], pb[silent], rtol=1e-5, atol=1e-7), f"{what}: noiseless pixels differ"
+    z = (pa - pb)[~silent] / np.sqrt(se2[~silent])
+    n = z.size
+    assert n > 100, f"{what}: only {n} noisy pixels"
+    k = min(len(a.meta["seeds"]), len(b.meta["seeds"]))
+    bound = stats.t.ppf(1 - ALPHA / (2 * n), k - 1)
+    assert np.abs(z).max() < bound, f"{what}: max |z| = {np.abs(z).max():.2f} >= {bound:.2f} (N = {n})"
+    for c in range(pa.shape[-1]):
+        noisy = se2[..., c] > 0
+        d = (pa - pb)[..., c][noisy]
+        if same_estimator:
+            zc = d / np.sqrt(se2[..., c][noisy])
+            assert abs(zc.mean()) < 5 / math.sqrt(zc.size), \
+                f"{what}: channel {c} mean z = {zc.mean():+.3f} (bound {5 / math.sqrt(zc.size):.3f})"
+        se_mean = math.sqrt(se2[..., c][noisy].sum()) / d.size
+        assert abs(d.mean()) < 5 * se_mean, \
+            f"{what}: channel {c} mean difference {d.mean():+.3g} = {d.mean() / se_mean:+.1f} se"
+    return z
+
+
+def signal_to_noise(image):
+    """Mean pixel value over the standard error of that mean: a test with power needs it ≫ 1."""
+    return float(image.pixels.mean() / math.sqrt(np.mean(image.stderr.astype(float) ** 2) / image.stderr.size))
+
+
+@pytest.mark.parametrize("name", ["sphere-forward-hg", "point-light-outside", "cloud-procedural"])
+def test_vl_volpath_agrees_with_volpath(name):
+    """HG g = 0.9 back-lit; a point light; a heterogeneous cloud: single and multiple."""
+    scene = scenes.load(name).with_(SMALL)
+    kw = dict(spp=K * 8, seeds=K, cache=False)
+    mine = reference.render_modes(scene, ["single", "multiple"], integrator="vl_volpath", seed=1, **kw)
+    theirs = reference.render_modes(scene, ["single", "multiple"], integrator="volpath", seed=0, **kw)
+    for mode in ("single", "multiple"):
+        assert signal_to_noise(theirs[mode]) > 50
+        z_test(mine[mode], theirs[mode], f"{name} {mode}")
+
+
+def test_vl_volpath_transmittance_is_beer_lambert():
+    scene = homogeneous(density=0.5)
+    image = reference.render(scene, "transmittance", spp=2048, seeds=8, cache=False,
+                             integrator="vl_volpath")
+    exact = np.ones((40, 40))
+    exact[4:36, 4:36] = math.exp(-0.5 * 2.0)
+    assert_within_noise(image, exact)
+    assert image.pixels[4:36, 4:36, 0].mean() == pytest.approx(math.exp(-1.0), rel=0.005)
+    assert np.all(image.pixels[:4] == 1.0)
+
+
+def test_vl_volpath_white_furnace_returns_the_environment():
+    radiance = 0.7
+    scene = homogeneous("procedural:sphere", density=3.0, albedo=1.0, resolution=16,
+                        phase={"type": "hg", "g": 0.7},
+                        light={"type": "environment", "radiance": radiance},
+                        camera={"type": "perspective", "origin": [0, 0, 3], "target": [0, 0, 0],
+                                "fov": 45.0, "resolution": [24, 24]})
+    for options in ({}, {"eye_indirect_phase": "isotropic"}):
+        image = reference.render(scene, "multiple", spp=256, seeds=8, cache=False,
+                                 integrator="vl_volpath", integrator_options=options)
+        if not options:       # the exact transport conserves energy; the isotropic one need not
+            assert_within_noise(image, np.full((24, 24), radiance))
+            mean_se = math.sqrt(np.mean(image.stderr[..., 0] ** 2) / image.stderr[..., 0].size)
+            assert float(image.pixels.mean()) == pytest.approx(radiance, abs=4 * mean_se)
+
+
+def test_eye_isotropic_changes_nothing_when_the_phase_is_isotropic():
+    scene = homogeneous("procedural:sphere", density=3.0, albedo=0.9, resolution=16,
+                        camera={"type": "orthographic", "origin": [0, 0, 4], "target": [0, 0, 0],
+                                "height": 2.2, "resolution": [24, 24]},
+                        light={"type": "directional", "direction": [0.3, -1, 0.2], "irradiance": 3.0})
+    kw = dict(spp=K * 8, seeds=K, cache=False, integrator="vl_volpath")
+    exact = reference.render_modes(scene, ["multiple", "higher"], seed=0, **kw)
+    iso = reference.render_modes(scene, ["multiple", "higher"], seed=1,
+                                 integrator_options={"eye_indirect_phase": "isotropic"}, **kw)
+    assert signal_to_noise(exact["higher"]) > 50
+    for mode in ("multiple", "higher"):
+        z_test(iso[mode], exact[mode], f"isotropic phase, {mode}")
+
+
+def test_eye_isotropic_leaves_single_scattering_bit_identical():
+    """With a delta light, single scattering (max_depth 2) is NEE at the eye vertex only, which
+    keeps p(θ) and is drawn before the continuation; the sampler draws the same numbers in both
+    settings, so the same seed gives the same bits. Orders >= 2 do change."""
+    scene = scenes.load("sphere-forward-hg").with_(SMALL)
+    kw = dict(spp=32, seeds=2, cache=False, integrator="vl_volpath")
+    exact = reference.render_modes(scene, ["single", "multiple"], **kw)
+    iso = reference.render_modes(scene, ["single", "multiple"],
+                                 integrator_options={"eye_indirect_phase": "isotropic"}, **kw)
+    assert iso["single"].pixels.tobytes() == exact["single"].pixels.tobytes()
+    assert not np.allclose(iso["multiple"].pixels, exact["multiple"].pixels, rtol=0.05)
+
+
+def test_eye_isotropic_darkens_the_higher_orders_of_a_back_lit_forward_scatterer():
+    """HG g = 0.9, light 25° off the view axis from behind: the indirect light is forward-peaked
+    along the light and reaches the eye through p(θ) ≫ 1/4π; with the isotropic eye phase the
+    orders >= 2 lose most of it."""
+    scene = scenes.load("sphere-forward-hg").with_(SMALL)
+    kw = dict(spp=K * 4, seeds=K, cache=False, integrator="vl_volpath")
+    exact = reference.render(scene, "higher", seed=0, **kw)
+    iso = reference.render(scene, "higher", seed=1,
+                           integrator_options={"eye_indirect_phase": "isotropic"}, **kw)
+    m_exact, m_iso = exact.pixels.mean(), iso.pixels.mean()
+    se = math.sqrt((np.mean(exact.stderr.astype(float) ** 2) + np.mean(iso.stderr.astype(float) ** 2))
+                   / exact.stderr.size)
+    assert m_exact - m_iso > 20 * se
+    assert m_iso < 0.5 * m_exact, f"isotropic {m_iso:.4f} vs exact {m_exact:.4f}"
+    assert m_iso > 0
+
+
+def test_eye_isotropic_estimators_agree():
+    """Uniform continuation (weight 1) and phase-sampled continuation (weight (1/4π)/p) estimate
+    the same isotropic-eye transport; g = 0.6 keeps the phase-sampled weights bounded (≤ 6.4).
+    A constant sky exercises the depth-1 emitter hit (p/(1/4π), MIS with the pdf used)."""
+    base = dict(density=2.0, albedo=0.9, resolution=16, phase={"type": "hg", "g": 0.6},
+                camera={"type": "orthographic", "origin": [0, 0, 4], "target": [0, 0, 0],
+                        "height": 2.2, "resolution": [24, 24]})
+    kw = dict(spp=K * 8, seeds=K, cache=False, integrator="vl_volpath")
+    for light in ({"type": "directional", "direction": [0.2, 0.3, -1.0], "irradiance": 3.0},
+                  {"type": "environment", "radiance": 0.5}):
+        scene = homogeneous("procedural:sphere", light=light, **base)
+        uni = reference.render(scene, "multiple", seed=0, integrator_options={
+            "eye_indirect_phase": "isotropic"}, **kw)
+        phs = reference.render(scene, "multiple", seed=1, integrator_options={
+            "eye_indirect_phase": "isotropic", "eye_indirect_sampling": "phase"}, **kw)
+        z_test(uni, phs, f"isotropic estimators, {light['type']}", same_estimator=False)
+
+
+def test_integrator_choice_is_recorded_and_keys_the_cache():
+    scene = homogeneous(albedo=0.7).with_({"camera.resolution": [8, 8]})
+    a = reference.render(scene, "single", spp=4, seeds=2)
+    b = reference.render(scene, "single", spp=4, seeds=2, integrator="vl_volpath")
+    c = reference.render(scene, "single", spp=4, seeds=2, integrator="vl_volpath",
+                         integrator_options={"eye_indirect_phase": "isotropic"})
+    d = reference.render(scene, "single", spp=4, seeds=2, integrator="vl_volpath",
+                         integrator_options={"eye_indirect_phase": "exact"})
+    assert a.meta["integrator"] == "volpath" and a.meta["integrator_options"] == {}
+    assert b.meta["integrator"] == "vl_volpath"
+    assert b.meta["integrator_options"] == {"eye_indirect_phase": "exact",
+                                            "eye_indirect_sampling": "uniform"}
+    assert c.meta["integrator_options"]["eye_indirect_phase"] == "isotropic"
+    assert len({a.meta["cache_key"], b.meta["cache_key"], c.meta["cache_key"]}) == 3
+    assert d.meta["cache"] == "hit" and d.meta["cache_key"] == b.meta["cache_key"]   # defaults filled in
+    with pytest.raises(scenes.SettingsError, match="^integrator: "):
+        reference.render(scene, "single", integrator="pathtracer", cache=False)
+    with pytest.raises(scenes.SettingsError, match="eye_indirect_phase"):
+        reference.render(scene, "single", integrator="vl_volpath", cache=False,
+                         integrator_options={"eye_indirect_phase": "blurry"})
+    with pytest.raises(scenes.SettingsError, match="vl_volpath"):
+        reference.render(scene, "single", cache=False, integrator_options={"eye_indirect_phase": "isotropic"})
+    assert vl.NAME == "vl_volpath"
