@@ -140,6 +140,14 @@ def run(quick: bool = False, out: Path | None = None, progress=None) -> dict:
         "approx": approx_grid(grid, frames, progress),
         "reference": [reference_rate(grid["volume"][-1], grid["image"][0], 4 if quick else 64)],
     }
+    if quick:
+        result["integrators"] = [integrator_rates(bench_scene(grid["volume"][-1], 32), 32, 4, repeats=1)]
+    else:
+        result["integrators"] = [integrator_rates("cloud-procedural", 64, 64)]
+        try:
+            result["integrators"].append(integrator_rates(BENCH_SCENE, 64, 32))
+        except scenes.SceneError:
+            pass
     if not quick:
         from .report import SUITES
 
@@ -178,4 +186,51 @@ def table(result: dict) -> str:
             lines.append(f"| {e['scene']} | {e['approx_rmse']:.4f} | {e['approx_frame_s']:.3f} | "
                          f"{e['reference_spp_for_equal_error']:.2f} | {e['reference_time_for_equal_error_s']:.3f} | "
                          f"{e['speedup']:.1f}× |")
+    return "\n".join(lines) + "\n" + _integrator_table(result)
+
+
+def integrator_rates(scene_name, image: int, spp: int, repeats: int = 3) -> dict:
+    """Samples per second of Mitsuba's ``volpath`` and the project's ``vl_volpath`` on the same
+    scene (a library name or a Scene) at ``image``² pixels, primal, for ``single`` and
+    ``multiple``: a warm-up render of each first (JIT compile), then the median of ``repeats``
+    renders, the two integrators interleaved so that load from elsewhere hits both alike."""
+    import drjit as dr
+    import mitsuba as mi
+
+    from reference.translate import DEPTHS, scene_dict
+
+    variant, _ = reference.choose_variant()
+    scene = scenes.load(scene_name).with_({"camera.resolution": [image, image]})
+    grids = scene.optical()
+    out = {"scene": scene.name, "image": image, "spp": spp, "variant": variant}
+    for mode in ("single", "multiple"):
+        (depth,) = DEPTHS[mode]
+        loaded = {name: mi.load_dict(scene_dict(scene, grids, depth, spp, 64, "scene", name))
+                  for name in ("volpath", "vl_volpath")}
+        times = {name: [] for name in loaded}
+        for name, mi_scene in loaded.items():
+            mi.render(mi_scene, seed=1000, spp=spp)
+            dr.sync_thread()
+        for r in range(repeats):
+            for name, mi_scene in loaded.items():
+                start = time.perf_counter()
+                mi.render(mi_scene, seed=r, spp=spp)
+                dr.sync_thread()
+                times[name].append(time.perf_counter() - start)
+        rates = {name: image * image * spp / statistics.median(t) for name, t in times.items()}
+        out[mode] = {**{f"{name}_samples_per_s": rate for name, rate in rates.items()},
+                     "vl_over_volpath": rates["vl_volpath"] / rates["volpath"]}
+    return out
+
+
+def _integrator_table(result: dict) -> str:
+    if not result.get("integrators"):
+        return ""
+    lines = ["", "| scene | image | spp | mode | volpath samples/s | vl_volpath samples/s | vl / volpath |",
+             "|---|---|---|---|---|---|---|"]
+    for r in result["integrators"]:
+        for mode in ("single", "multiple"):
+            m = r[mode]
+            lines.append(f"| {r['scene']} | {r['image']}² | {r['spp']} | {mode} | {m['volpath_samples_per_s']:.3g} | "
+                         f"{m['vl_volpath_samples_per_s']:.3g} | {m['vl_over_volpath']:.2f} |")
     return "\n".join(lines) + "\n"

@@ -16,4 +16,5 @@ def test_bench_quick_runs_and_writes_valid_json(tmp_path, capsys):
     assert all(t > 0 for t in config["frame_s"].values())
     assert written["gl_renderer"] and written["threads"] >= 1
     assert written["reference"][0]["multiple"]["samples_per_s"] > 0
+    assert written["integrators"][0]["multiple"]["vl_volpath_samples_per_s"] > 0
     assert (tmp_path / "bench.md").read_text().count("|") > 20
