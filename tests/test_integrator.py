@@ -20,7 +20,7 @@ from scipy import stats
 
 import reference
 import scenes
-from closed_forms import homogeneous
+from closed_forms import hg, homogeneous
 from reference import integrator as vl
 from test_reference import assert_within_noise
 
@@ -147,6 +147,65 @@ def test_eye_isotropic_darkens_the_higher_orders_of_a_back_lit_forward_scatterer
     assert m_exact - m_iso > 20 * se
     assert m_iso < 0.5 * m_exact, f"isotropic {m_iso:.4f} vs exact {m_exact:.4f}"
     assert m_iso > 0
+
+
+def _exit_distance(p, d):
+    """Distance from points p inside the cube [−1, 1]³ along unit directions d to its boundary."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.where(d > 0, (1 - p) / d, np.where(d < 0, (-1 - p) / d, np.inf))
+    return t.min(axis=-1)
+
+
+def second_order_image_mean(sigma_t, albedo, g, light_dir, irradiance, height, eye_phase,
+                            n=2_000_000, seed=0):
+    """An independent oracle (numpy Monte Carlo, no Mitsuba): the image mean of the 2nd
+    scattering order of a homogeneous cube [−1, 1]³ seen by an orthographic camera along −z
+    (film height × height), lit by a directional light, with the eye-vertex phase either HG
+    (``"exact"``) or 1/4π (``"isotropic"``). Returns (mean, standard error).
+
+    L₂ = ∫ds σs e^{−σt s} ∫dω p_eye(ω·ẑ) ∫dt σs e^{−σt t} p(ω·l) E e^{−σt d_l(x₂)}, with the
+    eye vertex x₁ uniform along the camera chord, ω (propagation x₂ → x₁) uniform on the
+    sphere, x₂ = x₁ − ω t uniform on the chord to the boundary, d_l the distance from x₂
+    back toward the light."""
+    rng = np.random.default_rng(seed)
+    l = np.asarray(light_dir, float) / np.linalg.norm(light_dir)
+    xy = (rng.random((n, 2)) - 0.5) * height
+    inside = np.all(np.abs(xy) < 1, axis=1)
+    s = 2 * rng.random(n)
+    x1 = np.column_stack([xy, 1 - s])
+    u = rng.random((n, 2))
+    z = 1 - 2 * u[:, 0]
+    r = np.sqrt(np.maximum(0.0, 1 - z * z))
+    w = np.column_stack([r * np.cos(2 * math.pi * u[:, 1]), r * np.sin(2 * math.pi * u[:, 1]), z])
+    t_exit = _exit_distance(np.clip(x1, -1, 1), -w)
+    t = t_exit * rng.random(n)
+    d_l = _exit_distance(np.clip(x1 - w * t[:, None], -1, 1), -l)
+    sigma_s = albedo * sigma_t
+    p_eye = np.full(n, 1 / (4 * math.pi)) if eye_phase == "isotropic" else hg(g, w[:, 2])
+    value = (2 * sigma_s * np.exp(-sigma_t * s) * 4 * math.pi * p_eye * t_exit * sigma_s
+             * np.exp(-sigma_t * t) * hg(g, w @ l) * irradiance * np.exp(-sigma_t * d_l))
+    value = np.where(inside, value, 0.0)
+    return value.mean(), value.std() / math.sqrt(n)
+
+
+def test_second_order_with_the_isotropic_eye_phase_matches_an_independent_oracle():
+    """A back-lit HG g = 0.8 cube: order 2 (max_depth 3 − max_depth 2), exact and with the
+    isotropic eye phase, against the numpy oracle above; the isotropic one is ~8× darker."""
+    sigma_t, albedo, g, light, E = 1.0, 0.9, 0.8, [0.3, 0.0, 1.0], 2.0
+    scene = homogeneous(density=sigma_t, albedo=albedo, phase={"type": "hg", "g": g},
+                        light={"type": "directional", "direction": light, "irradiance": E}
+                        ).with_({"camera.resolution": [24, 24]})
+    means = {}
+    for eye_phase in ("exact", "isotropic"):
+        image = reference.render(scene, 2, spp=512, seeds=16, cache=False, integrator="vl_volpath",
+                                 integrator_options={"eye_indirect_phase": eye_phase})
+        x = image.pixels[..., 0].astype(float)
+        se = math.sqrt(np.sum(image.stderr[..., 0].astype(float) ** 2)) / x.size
+        oracle, oracle_se = second_order_image_mean(sigma_t, albedo, g, light, E, 2.5, eye_phase)
+        assert abs(x.mean() - oracle) < 4.5 * math.hypot(se, oracle_se), \
+            f"{eye_phase}: {x.mean():.5f} ± {se:.5f} vs oracle {oracle:.5f} ± {oracle_se:.5f}"
+        means[eye_phase] = x.mean()
+    assert means["isotropic"] < 0.25 * means["exact"]
 
 
 def test_eye_isotropic_estimators_agree():
