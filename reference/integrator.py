@@ -13,7 +13,11 @@ computes for the project's scenes (one ``heterogeneous`` medium inside a ``null`
 - ``max_depth`` / ``rr_depth`` exactly as in ``volpath``: only real scattering events (and
   non-null BSDFs) add depth; ``max_depth=1`` sees emitters directly (attenuated), ``2`` is
   exactly single scattering, ``-1`` all orders; Russian roulette once ``depth > rr_depth``
-  with q = min(max throughput, 0.95).
+  with q = min(max throughput, 0.95);
+- the sampler's numbers drawn in the same order as the 3.9.1 wheel's ``volpath`` (including
+  its compiled right-to-left evaluation of ``phase->sample(…, next_1d(), next_2d())``), so the
+  same seed traces the same paths: images agree to float rounding (~1e-7 relative), which
+  tests/test_integrator.py checks beside the per-pixel Z-tests on independent seeds.
 
 Switches that impose one of the paper's assumptions at a time (properties of the plugin):
 
@@ -160,11 +164,11 @@ def _make_class():
                 escaped_medium = active_medium & ~mei.is_valid()
                 active_medium &= mei.is_valid()
 
-                sigma_t_c = index_spectrum(mei.sigma_t, channel)
-                scatter_prob = sigma_t_c / index_spectrum(mei.combined_extinction, channel)
-                act_null = (sampler.next_1d(active_medium) >= scatter_prob) & active_medium
+                # null collision with probability mean(σn/μ), as volpath 3.9 draws it; its
+                # weight (σn/μ) / P(null) is 1 for an achromatic σt: move on unchanged
+                null_prob = dr.mean(mei.sigma_n / mei.combined_extinction)
+                act_null = (sampler.next_1d(active_medium) < null_prob) & active_medium
                 act_scatter = ~act_null & active_medium
-                # null collision: move on, weight σn/μ / (1 − σt/μ) = 1 for achromatic σt
                 ray.o[act_null] = mei.p
                 si.t[act_null] = si.t - mei.t
 
@@ -174,7 +178,7 @@ def _make_class():
                 act_scatter &= active
                 # real collision, chosen with probability σt/μ: weight σs/σt (the albedo)
                 throughput[act_scatter] = throughput * dr.select(
-                    sigma_t_c > 0, mei.sigma_s / dr.maximum(sigma_t_c, 1e-30), 0.0)
+                    mei.sigma_t > 0, mei.sigma_s / dr.maximum(mei.sigma_t, 1e-30), 0.0)
 
                 phase = mei.medium.phase_function()
                 phase[~act_scatter] = dr.zeros(mi.PhaseFunctionPtr)
@@ -191,8 +195,9 @@ def _make_class():
                     ds.pdf, dr.select(ds.delta, 0.0, phase_pdf))
 
                 # --- continuation: phase sampling (uniform at the eye vertex if isotropic) ---
-                s1 = sampler.next_1d(act_scatter)
+                # volpath's compiled C++ evaluates these two arguments right to left
                 s2 = sampler.next_2d(act_scatter)
+                s1 = sampler.next_1d(act_scatter)
                 wo, phase_weight, phase_pdf = phase.sample(phase_ctx, mei, s1, s2, act_scatter)
                 if dr.hint(eye_iso, mode="scalar"):
                     first = act_scatter & (depth == 1)

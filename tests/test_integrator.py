@@ -13,6 +13,7 @@ must agree to float precision.
 """
 
 import math
+import platform
 
 import numpy as np
 import pytest
@@ -78,6 +79,30 @@ def test_vl_volpath_agrees_with_volpath(name):
         z_test(mine[mode], theirs[mode], f"{name} {mode}")
 
 
+@pytest.mark.skipif(not (platform.system() == "Linux" and platform.machine() == "x86_64"),
+                    reason="relies on the evaluation order of C++ arguments in the Linux x86-64 wheel")
+def test_vl_volpath_replays_volpath_sample_for_sample():
+    """vl_volpath draws the sampler's numbers in volpath's order (3.9.1, whose compiled
+    ``phase->sample(ctx, mei, next_1d(), next_2d())`` evaluates the 2D sample first), so with
+    the same seed it traces the same paths: equal up to float rounding (≤ 1e-7 relative seen),
+    not merely within noise."""
+    for name in ("sphere-forward-hg", "point-light-outside", "cloud-procedural"):
+        scene = scenes.load(name).with_(SMALL)
+        kw = dict(spp=16, seeds=2, cache=False)
+        mine = reference.render_modes(scene, ["single", "multiple"], integrator="vl_volpath", **kw)
+        theirs = reference.render_modes(scene, ["single", "multiple"], integrator="volpath", **kw)
+        for mode in ("single", "multiple"):
+            a, b = mine[mode].pixels, theirs[mode].pixels
+            assert np.allclose(a, b, rtol=1e-5, atol=1e-6 * b.max()), \
+                f"{name} {mode}: max difference {np.abs(a - b).max():.3g}"
+    # max_depth 3 and 4 (orders 2, 3) and Russian roulette from depth 2 (volpath: depth > rr_depth)
+    scene = scenes.load("point-light-outside").with_(SMALL)
+    for mode, rr in ((2, 64), (3, 2), ("multiple", 1)):
+        a, b = (reference.render(scene, mode, spp=16, seeds=2, cache=False, rr_depth=rr,
+                                 integrator=i).pixels for i in ("vl_volpath", "volpath"))
+        assert np.allclose(a, b, rtol=1e-5, atol=1e-6 * b.max()), f"mode {mode}, rr_depth {rr}"
+
+
 def test_vl_volpath_transmittance_is_beer_lambert():
     scene = homogeneous(density=0.5)
     image = reference.render(scene, "transmittance", spp=2048, seeds=8, cache=False,
@@ -96,13 +121,10 @@ def test_vl_volpath_white_furnace_returns_the_environment():
                         light={"type": "environment", "radiance": radiance},
                         camera={"type": "perspective", "origin": [0, 0, 3], "target": [0, 0, 0],
                                 "fov": 45.0, "resolution": [24, 24]})
-    for options in ({}, {"eye_indirect_phase": "isotropic"}):
-        image = reference.render(scene, "multiple", spp=256, seeds=8, cache=False,
-                                 integrator="vl_volpath", integrator_options=options)
-        if not options:       # the exact transport conserves energy; the isotropic one need not
-            assert_within_noise(image, np.full((24, 24), radiance))
-            mean_se = math.sqrt(np.mean(image.stderr[..., 0] ** 2) / image.stderr[..., 0].size)
-            assert float(image.pixels.mean()) == pytest.approx(radiance, abs=4 * mean_se)
+    image = reference.render(scene, "multiple", spp=256, seeds=8, cache=False, integrator="vl_volpath")
+    assert_within_noise(image, np.full((24, 24), radiance))
+    mean_se = math.sqrt(np.mean(image.stderr[..., 0] ** 2) / image.stderr[..., 0].size)
+    assert float(image.pixels.mean()) == pytest.approx(radiance, abs=4 * mean_se)
 
 
 def test_eye_isotropic_changes_nothing_when_the_phase_is_isotropic():
