@@ -334,6 +334,11 @@ def integrator_dict(name: str, max_depth: int, rr_depth: int, options: dict | No
         return {"type": "volpath", "max_depth": max_depth, "rr_depth": rr_depth,
                 "hide_emitters": False}
     if name == NAME:
+        import mitsuba as mi
+
+        if mi.variant() is None or mi.variant().startswith("scalar"):
+            raise ValueError(f"{NAME} needs a JIT variant (llvm_ad_rgb or cuda_ad_rgb), "
+                             f"not {mi.variant()}")
         register()
         return {"type": NAME, "max_depth": max_depth, "rr_depth": rr_depth,
                 "hide_emitters": False, **check_options(options)}
