@@ -39,8 +39,10 @@ Switches that impose one of the paper's assumptions at a time (properties of the
 ``eye_indirect_sampling`` = ``"uniform"`` (default) | ``"phase"``
     Only with ``eye_indirect_phase="isotropic"``: how the depth-1 continuation is drawn.
     ``"phase"`` samples the true phase function and weights indirect light by (1/4π)/pdf
-    (unbiased too, but with weights up to (1+g)³/(1−g²) for HG: noisy for a peaked lobe); it
-    exists to check the default estimator against a second one with the same expectation.
+    (unbiased too; its weights reach (1+g)³/(1−g²) in the backward lobe). It exists to check
+    the default estimator against a second one with the same expectation, and it can be the
+    quieter of the two where the indirect light at the eye is itself forward-peaked (a
+    back-lit HG 0.8 cube: 2.5× lower standard error at equal samples).
 """
 
 from __future__ import annotations

@@ -101,6 +101,13 @@ def test_vl_volpath_replays_volpath_sample_for_sample():
         a, b = (reference.render(scene, mode, spp=16, seeds=2, cache=False, rr_depth=rr,
                                  integrator=i).pixels for i in ("vl_volpath", "volpath"))
         assert np.allclose(a, b, rtol=1e-5, atol=1e-6 * b.max()), f"mode {mode}, rr_depth {rr}"
+    # a constant sky: emitter hits after phase sampling, MIS against NEE
+    sky = homogeneous("procedural:sphere", density=3.0, albedo=0.8, resolution=16,
+                      phase={"type": "hg", "g": 0.5}, light={"type": "environment", "radiance": 0.7}
+                      ).with_({"camera.resolution": [16, 16]})
+    a, b = (reference.render(sky, "multiple", spp=16, seeds=2, cache=False, integrator=i).pixels
+            for i in ("vl_volpath", "volpath"))
+    assert np.allclose(a, b, rtol=1e-5, atol=1e-6 * b.max()), "constant sky"
 
 
 def test_vl_volpath_transmittance_is_beer_lambert():
@@ -178,56 +185,77 @@ def _exit_distance(p, d):
     return t.min(axis=-1)
 
 
-def second_order_image_mean(sigma_t, albedo, g, light_dir, irradiance, height, eye_phase,
-                            n=2_000_000, seed=0):
-    """An independent oracle (numpy Monte Carlo, no Mitsuba): the image mean of the 2nd
-    scattering order of a homogeneous cube [−1, 1]³ seen by an orthographic camera along −z
-    (film height × height), lit by a directional light, with the eye-vertex phase either HG
-    (``"exact"``) or 1/4π (``"isotropic"``). Returns (mean, standard error).
+def _sample_hg(g, axis, u):
+    """Unit directions w whose cosine to ``axis`` is HG(g)-distributed (pdf = hg(g, w·axis))."""
+    if abs(g) < 1e-4:
+        c = 1 - 2 * u[:, 0]
+    else:
+        c = (1 + g * g - ((1 - g * g) / (1 - g + 2 * g * u[:, 0])) ** 2) / (2 * g)
+    sn, phi = np.sqrt(np.maximum(0.0, 1 - c * c)), 2 * math.pi * u[:, 1]
+    helper = np.where(np.abs(axis[:, :1]) > 0.9, [[0.0, 1.0, 0.0]], [[1.0, 0.0, 0.0]])
+    b1 = np.cross(axis, helper)
+    b1 /= np.linalg.norm(b1, axis=1, keepdims=True)
+    b2 = np.cross(axis, b1)
+    return c[:, None] * axis + (sn * np.cos(phi))[:, None] * b1 + (sn * np.sin(phi))[:, None] * b2
 
-    L₂ = ∫ds σs e^{−σt s} ∫dω p_eye(ω·ẑ) ∫dt σs e^{−σt t} p(ω·l) E e^{−σt d_l(x₂)}, with the
-    eye vertex x₁ uniform along the camera chord, ω (propagation x₂ → x₁) uniform on the
-    sphere, x₂ = x₁ − ω t uniform on the chord to the boundary, d_l the distance from x₂
-    back toward the light."""
+
+def order_image_mean(order, sigma_t, albedo, g, light_dir, irradiance, height, eye_phase,
+                     deeper_phase="exact", n=1_000_000, seed=0):
+    """An independent oracle (numpy Monte Carlo, no Mitsuba): the image mean of scattering
+    order ``order`` (≥ 1) of a homogeneous cube [−1, 1]³ seen by an orthographic camera along
+    −z (film height × height), lit by a directional light; the phase at the eye vertex is HG
+    (``"exact"``) or 1/4π (``"isotropic"``), at deeper vertices ``deeper_phase``. Returns
+    (mean, standard error).
+
+    L_n = ∫ds σs e^{−σt s} ∏_{k<n} [∫dω_k p_k ∫dt_k σs e^{−σt t_k}] p(ω_last·l) E e^{−σt d_l}:
+    the eye vertex uniform on the camera chord, each incoming propagation direction ω_k drawn
+    from its own phase (uniform for 1/4π) so that p_k/pdf = 1, each next vertex uniform on the
+    chord back to the boundary, d_l the distance from the last vertex back toward the light."""
     rng = np.random.default_rng(seed)
-    l = np.asarray(light_dir, float) / np.linalg.norm(light_dir)
+    light = np.asarray(light_dir, float) / np.linalg.norm(light_dir)
     xy = (rng.random((n, 2)) - 0.5) * height
     inside = np.all(np.abs(xy) < 1, axis=1)
-    s = 2 * rng.random(n)
-    x1 = np.column_stack([xy, 1 - s])
-    u = rng.random((n, 2))
-    z = 1 - 2 * u[:, 0]
-    r = np.sqrt(np.maximum(0.0, 1 - z * z))
-    w = np.column_stack([r * np.cos(2 * math.pi * u[:, 1]), r * np.sin(2 * math.pi * u[:, 1]), z])
-    t_exit = _exit_distance(np.clip(x1, -1, 1), -w)
-    t = t_exit * rng.random(n)
-    d_l = _exit_distance(np.clip(x1 - w * t[:, None], -1, 1), -l)
     sigma_s = albedo * sigma_t
-    p_eye = np.full(n, 1 / (4 * math.pi)) if eye_phase == "isotropic" else hg(g, w[:, 2])
-    value = (2 * sigma_s * np.exp(-sigma_t * s) * 4 * math.pi * p_eye * t_exit * sigma_s
-             * np.exp(-sigma_t * t) * hg(g, w @ l) * irradiance * np.exp(-sigma_t * d_l))
+    s = 2 * rng.random(n)
+    x = np.column_stack([xy, 1 - s])
+    w_out = np.tile([0.0, 0.0, 1.0], (n, 1))      # propagation toward the eye (or next vertex)
+    value = 2 * sigma_s * np.exp(-sigma_t * s)
+    for k in range(order - 1):
+        isotropic = (eye_phase if k == 0 else deeper_phase) == "isotropic"
+        w = _sample_hg(0.0 if isotropic else g, w_out, rng.random((n, 2)))
+        t_exit = _exit_distance(np.clip(x, -1, 1), -w)
+        t = t_exit * rng.random(n)
+        value = value * t_exit * sigma_s * np.exp(-sigma_t * t)
+        x, w_out = x - w * t[:, None], w
+    d_l = _exit_distance(np.clip(x, -1, 1), -light)
+    value = value * hg(g, w_out @ light) * irradiance * np.exp(-sigma_t * d_l)
     value = np.where(inside, value, 0.0)
     return value.mean(), value.std() / math.sqrt(n)
 
 
-def test_second_order_with_the_isotropic_eye_phase_matches_an_independent_oracle():
-    """A back-lit HG g = 0.8 cube: order 2 (max_depth 3 − max_depth 2), exact and with the
-    isotropic eye phase, against the numpy oracle above; the isotropic one is ~8× darker."""
-    sigma_t, albedo, g, light, E = 1.0, 0.9, 0.8, [0.3, 0.0, 1.0], 2.0
+def test_orders_2_and_3_with_the_isotropic_eye_phase_match_an_independent_oracle():
+    """A back-lit HG g = 0.8 cube (σt = 2): orders 2 and 3 (max_depth n+1 − max_depth n), exact
+    and with the isotropic eye phase, against the numpy oracle above (4.5 combined standard
+    errors). Order 3 also shows that the vertex behind the eye keeps the true phase: the oracle
+    with 1/4π at every vertex lies outside that tolerance."""
+    sigma_t, albedo, g, light, E = 2.0, 0.9, 0.8, [0.3, 0.0, 1.0], 2.0
     scene = homogeneous(density=sigma_t, albedo=albedo, phase={"type": "hg", "g": g},
                         light={"type": "directional", "direction": light, "irradiance": E}
-                        ).with_({"camera.resolution": [24, 24]})
+                        ).with_({"camera.resolution": [16, 16]})
     means = {}
-    for eye_phase in ("exact", "isotropic"):
-        image = reference.render(scene, 2, spp=512, seeds=16, cache=False, integrator="vl_volpath",
+    for order, eye_phase, spp in ((2, "exact", 512), (2, "isotropic", 512), (3, "isotropic", 1024)):
+        image = reference.render(scene, order, spp=spp, seeds=16, cache=False, integrator="vl_volpath",
                                  integrator_options={"eye_indirect_phase": eye_phase})
         x = image.pixels[..., 0].astype(float)
         se = math.sqrt(np.sum(image.stderr[..., 0].astype(float) ** 2)) / x.size
-        oracle, oracle_se = second_order_image_mean(sigma_t, albedo, g, light, E, 2.5, eye_phase)
-        assert abs(x.mean() - oracle) < 4.5 * math.hypot(se, oracle_se), \
-            f"{eye_phase}: {x.mean():.5f} ± {se:.5f} vs oracle {oracle:.5f} ± {oracle_se:.5f}"
-        means[eye_phase] = x.mean()
-    assert means["isotropic"] < 0.25 * means["exact"]
+        oracle, oracle_se = order_image_mean(order, sigma_t, albedo, g, light, E, 2.5, eye_phase)
+        tol = 4.5 * math.hypot(se, oracle_se)
+        assert abs(x.mean() - oracle) < tol, \
+            f"order {order} {eye_phase}: {x.mean():.5f} ± {se:.5f} vs oracle {oracle:.5f} ± {oracle_se:.5f}"
+        means[order, eye_phase] = x.mean()
+    everywhere, _ = order_image_mean(3, sigma_t, albedo, g, light, E, 2.5, "isotropic", "isotropic", seed=1)
+    assert abs(means[3, "isotropic"] - everywhere) > tol
+    assert means[2, "isotropic"] < 0.25 * means[2, "exact"]
 
 
 def test_eye_isotropic_estimators_agree():
