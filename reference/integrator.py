@@ -81,13 +81,6 @@ def mis_weight(pdf_a, pdf_b):
     return dr.select(dr.isfinite(w), w, 0.0)
 
 
-def index_spectrum(spec, idx):
-    m = mi.Float(spec[0])
-    m[idx == 1] = spec[1]
-    m[idx == 2] = spec[2]
-    return m
-
-
 def _make_class():
     global dr, mi
     import drjit as dr
@@ -137,7 +130,8 @@ def _make_class():
             last_scatter_event = dr.zeros(mi.Interaction3f)
             last_scatter_direction_pdf = mi.Float(1.0)
             direct_scale = mi.Spectrum(1.0)    # p(θ)/(1/4π) of the depth-1 continuation (isotropic)
-            medium = dr.zeros(mi.MediumPtr)  # the camera is outside every medium
+            # the medium the camera sits in (none for the project's scenes)
+            medium = dr.zeros(mi.MediumPtr) if medium is None else mi.MediumPtr(medium)
             specular_chain = mi.Bool(active & (not self.hide_emitters))
             valid_ray = mi.Bool((not self.hide_emitters) and scene.environment() is not None)
             channel = mi.UInt32(dr.minimum(3 * sampler.next_1d(active), 2))
