@@ -28,6 +28,7 @@ def test_bench_quick_runs_and_its_table_shows_its_json(tmp_path, capsys):
     assert float(cells["full s"]) == round(config["frame_s"]["full"], 3)
     assert float(cells["unlit s"]) == round(config["frame_s"]["unlit"], 3)
     assert float(cells["full / unlit"]) == round(config["lit_unlit_ratio"], 2)
+    assert written["integrators"][0]["multiple"]["vl_volpath_samples_per_s"] > 0
 
 
 def test_bench_frames_are_the_renders_it_names():
