@@ -130,3 +130,23 @@ def budget_bars(budgets: dict, path: Path, title: str = "") -> None:
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=90, format="png")
     plt.close(fig)
+
+
+def budget_sweep_plot(sweep: dict, path: Path) -> None:
+    """Each budget line's signed energy error (left) and relMSE (right) along a sweep."""
+    plt = _pyplot()
+    x = np.asarray(sweep["values"], dtype=float)
+    fig, axes = plt.subplots(1, 2, figsize=(9.0, 3.4), constrained_layout=True)
+    for quantity, ax in zip(("energy", "relmse"), axes):
+        for part in (*BUDGET_PARTS, "total"):
+            y = [p["budget"][part][quantity] for p in sweep["points"]]
+            ax.plot(x, y, "o-", color=BUDGET_COLOURS.get(part, "k"), label=part,
+                    lw=2.2 if part == "total" else 1.4)
+        ax.axhline(0.0, color="0.6", lw=0.8)
+        ax.set_xlabel(sweep["label"])
+        ax.set_ylabel("signed energy error" if quantity == "energy" else "relMSE")
+        ax.set_title(f"{sweep['scene']}: error budget, {quantity}", fontsize=9)
+    axes[0].legend(fontsize=7)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=90, format="png")
+    plt.close(fig)

@@ -130,8 +130,17 @@ def sweep_section(sweep: dict) -> str:
             for r in rows)
         body.append(f"<tr><td>{escape(str(value))}</td>{cells}</tr>")
     extra = ""
+    if sweep.get("budget_plot"):
+        parts = ("slicing", "phase", "unscattered", "diffusion", "total")
+        head_b = "".join(f"<th>{p}</th>" for p in parts)
+        body_b = "".join(
+            f"<tr><td>{escape(str(v))}</td>" + "".join(f"<td>{fmt(pt['budget'][p]['energy'])}</td>" for p in parts)
+            + "</tr>" for v, pt in zip(sweep["values"], sweep["points"]))
+        extra += (f'<p>Every point split into the error budget (signed energy error per line):</p>'
+                  f'<img class="plot" src="{escape(sweep["budget_plot"])}" alt="budget along the sweep">'
+                  f"<table><tr><th>{escape(sweep['label'])}</th>{head_b}</tr>{body_b}</table>")
     if "order" in sweep:
-        extra = (f"<p>Measured convergence order (error ∝ slices<sup>−p</sup>): against the "
+        extra += (f"<p>Measured convergence order (error ∝ slices<sup>−p</sup>): against the "
                  f"reference p = {fmt(sweep['order']['vs_reference'])}; self-convergence "
                  f"(|I<sub>n</sub> − I<sub>2n</sub>|) p = {fmt(sweep['order']['self'])}.</p>")
     return (f'<h3 id="sweep-{escape(sweep["name"])}">{escape(sweep["title"])}</h3>'
@@ -221,6 +230,26 @@ def write_index(report: dict, path: Path):
         f'<td>{escape(sw["rows"][-1])}</td>'
         f'<td>{escape(", ".join(fmt(p["rows"][sw["rows"][-1]]["relmse"]["value"]) for p in sw["points"]))}</td></tr>'
         for sw in report["sweeps"])
+    sweep_plots = "".join(
+        f'<figure><a href="{escape(sw["link"])}"><img src="{escape(sw.get("folder", "") + sw["plot"])}" '
+        f'alt="sweep {escape(sw["name"])}"></a><figcaption>{escape(sw["title"])} ({escape(sw["scene"])})'
+        f'</figcaption></figure>'
+        + (f'<figure><img src="{escape(sw.get("folder", "") + sw["budget_plot"])}" alt="budget along '
+           f'{escape(sw["name"])}"><figcaption>{escape(sw["title"])}: every point split into the error '
+           f'budget</figcaption></figure>' if sw.get("budget_plot") else "")
+        for sw in report["sweeps"])
+    strips = "".join(
+        f'<figure class="strip"><a href="{escape(s["link"])}"><img src="{escape(s["strip"])}" '
+        f'alt="{escape(s["name"])}: approx, reference, signed error"></a><figcaption><b>{escape(s["name"])}</b>'
+        + (f' — relMSE {fmt(s["headline"]["relmse"])}, energy error {fmt(s["budget"]["total"]["energy"])}, '
+           f'largest budget line: {escape(s["budget"]["dominant"])}' if s.get("budget") else "")
+        + "</figcaption></figure>" for s in scenes_ if s.get("strip"))
+    budget = (f'<h2>Error budget: which approximation causes which error</h2>'
+              f'<img class="plot" src="{escape(report["budget_plot"])}" alt="error budget per scene">'
+              f'<p class="note">Signed energy error (Δ mean radiance / mean reference) of each of the '
+              f'paper\'s approximations, stacked; black tick: the total; hollow circle: what one '
+              f'sample per pixel would add. Each scene page has the table with noise floors and relMSE.</p>'
+              if report.get("budget_plot") else "")
     body = f"""<h1>volumelight: how wrong is Kniss et al. 2003?</h1>
 <p>Suite <b>{escape(report['suite'])}</b>, {escape(report['created'])}, on {escape(report['machine'])}
 (GL: {escape(report['versions'].get('gl_renderer') or '?')}; Mitsuba {escape(str(report['versions'].get('mitsuba')))}).
@@ -232,6 +261,8 @@ Wall time {fmt(report['wall_s'])} s.</p>
 <p class="note">relMSE = mean (x−y)²/(y²+0.01) on linear radiance; FLIP is HDR-FLIP; ΔE₀₀ on exposure-normalised
 Lab. "direct" compares approx direct light with single scattering, "indirect" the blurred indirect term with orders ≥ 2.
 Amber: the reference's own noise is not well below the error.</p>
-<h2>Sweeps</h2><table><tr><th>sweep</th><th>scene</th><th>values</th><th>row</th><th>relMSE at each value</th></tr>{sweeps}</table>
+<h2>At a glance: approx | reference | signed error</h2><div class="strips">{strips}</div>
+{budget}
+<h2>Sweeps</h2><div class="thumbs">{sweep_plots}</div><table><tr><th>sweep</th><th>scene</th><th>values</th><th>row</th><th>relMSE at each value</th></tr>{sweeps}</table>
 <h2>Versions</h2><pre>{escape(json.dumps(report['versions'], indent=1))}</pre>"""
     _write(path, _page("volumelight report", body))

@@ -21,7 +21,7 @@ import reference
 import scenes
 from scenes.image import atomic_path
 
-from . import compare, html, sweeps
+from . import compare, figures, html, sweeps
 
 
 @dataclass(frozen=True)
@@ -118,14 +118,15 @@ def build(suite: "str | Suite", out: Path, *, progress: bool | None = None, cach
             folder.mkdir(parents=True)
             try:
                 comp = compare.run(scene, suite.approx, spp=spp, seeds=suite.seeds, cache=cache,
-                                   progress=progress)
+                                   progress=progress, budget=True)
             except approx.UnsupportedGeometry as why:
                 image = reference.render(scene, "multiple", spp=spp, seeds=suite.seeds, cache=cache,
                                          progress=progress)
                 image.write_exr(folder / "reference.exr")
                 image.save_png(folder / "reference.png", exposure=compare.preview_exposure(image.pixels))
                 html.write_reference_only_page(name, scene.description, str(why), folder, "../../index.html")
-                report["scenes"].append({"name": name, "link": f"scenes/{name}/index.html", "reason": str(why)})
+                report["scenes"].append({"name": name, "link": f"scenes/{name}/index.html",
+                                         "reason": str(why)})
                 continue
             scene_sweeps = []
             for sweep_name in suite.sweeps.get(name, ()):
@@ -135,14 +136,21 @@ def build(suite: "str | Suite", out: Path, *, progress: bool | None = None, cach
                                     spp=sweep_spp, seeds=suite.seeds, progress=progress,
                                     out=folder, cache=cache)
                 scene_sweeps.append(result)
-                report["sweeps"].append({**result, "link": f"scenes/{name}/index.html#sweep-{sweep_name}"})
+                report["sweeps"].append({**result, "link": f"scenes/{name}/index.html#sweep-{sweep_name}",
+                                         "folder": f"scenes/{name}/"})
             summary = compare.write(comp, folder, sweeps=scene_sweeps, back_link="../../index.html")
             report["scenes"].append({"name": name, "link": f"scenes/{name}/index.html",
+                                     "strip": f"scenes/{name}/full_side_by_side.png",
+                                     "budget": summary["budget"],
                                      "headline": _headline(summary)})
             report["versions"] = summary["versions"]
         report["wall_s"] = time.perf_counter() - started
         report.setdefault("versions", compare.versions())
         with atomic_path(tmp / "report.json") as t:
             t.write_text(json.dumps(report, indent=1, default=float))
+        budgets = {s["name"]: s["budget"] for s in report["scenes"] if s.get("budget")}
+        if budgets:
+            figures.budget_bars(budgets, tmp / "budget.png", "Error budget per scene")
+            report["budget_plot"] = "budget.png"
         html.write_index(report, tmp / "index.html")
     return Path(out) / "index.html"

@@ -56,6 +56,7 @@ class Sweep:
     setting: str | None = None                      # an approx setting, or
     apply: Callable | None = None                   # a change to the scene
     log_x: bool = False
+    budget: bool = False                            # split every point into the error budget
 
 
 SWEEPS = {s.name: s for s in [
@@ -63,7 +64,7 @@ SWEEPS = {s.name: s for s in [
           "The paper applies the phase function to the direct term only and treats the blurred "
           "indirect light as isotropic; the sweep shows how that error grows with anisotropy.",
           ("direct", "indirect", "full"),
-          apply=lambda s, g: s.with_({"medium.phase": {"type": "hg", "g": g}})),
+          apply=lambda s, g: s.with_({"medium.phase": {"type": "hg", "g": g}}), budget=True),
     Sweep("blur_radius", "Indirect blur radius", "blur_radius (world units over the volume)",
           (0.0, 0.1, 0.25, 0.5, 1.0), "The spread of the blurred indirect light; 0 = no blur.",
           ("indirect", "full"), setting="blur_radius"),
@@ -110,13 +111,15 @@ def run(sweep: Sweep, scene, settings: dict, *, spp, seeds, progress=None, out: 
             else:
                 s = sweep.apply(scene, value)
             comp = compare.run(s, kw, spp=spp, seeds=seeds, rows=sweep.rows, cache=cache,
-                               progress=False, flip_ranges=flip_ranges, renderer=renderer)
+                               progress=False, flip_ranges=flip_ranges, renderer=renderer,
+                               budget=sweep.budget)
             if flip_ranges is None:
                 flip_ranges = {r: tuple(comp.rows[r].metrics["_context"]["flip_exposure"])
                                for r in sweep.rows}
             points.append({"value": value, "rows": {r: comp.rows[r].metrics for r in sweep.rows},
                            "approx_frame_s": {r: comp.rows[r].approx.meta["frame_s"] for r in sweep.rows},
-                           "reference_wall_s": {r: comp.rows[r].reference.meta["wall_s"] for r in sweep.rows}})
+                           "reference_wall_s": {r: comp.rows[r].reference.meta["wall_s"] for r in sweep.rows},
+                           "budget": comp.budget})
             if sweep.name == "slices":
                 direct_images.append(comp.rows["direct"].approx.pixels)
     result = {"name": sweep.name, "title": sweep.title, "label": sweep.label, "what": sweep.what,
@@ -134,6 +137,9 @@ def run(sweep: Sweep, scene, settings: dict, *, spp, seeds, progress=None, out: 
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
         figures.sweep_plot(result, out / result["plot"])
+        if sweep.budget:
+            result["budget_plot"] = f"sweep_{sweep.name}_budget.png"
+            figures.budget_sweep_plot(result, out / result["budget_plot"])
         with atomic_path(out / result["json"]) as tmp:
             tmp.write_text(json.dumps(result, indent=1, default=float))
     return result

@@ -33,7 +33,7 @@ class Chromium:
             [chromium_path(), "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
              "--no-first-run", "--disable-background-networking", "--disable-component-update",
              "--disable-sync", "--allow-file-access-from-files", f"--user-data-dir={user_data_dir}",
-             f"--remote-debugging-port={port}", "--remote-allow-origins=*", "--window-size=1200,1400",
+             f"--remote-debugging-port={port}", "--remote-allow-origins=*", "--window-size=1280,1400",
              "about:blank"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         deadline = time.time() + 60
         while True:

@@ -103,6 +103,18 @@ def test_report_in_headless_chromium(built_report, tmp_path):
     try:
         browser.open(index.as_uri())
         assert browser.evaluate("document.querySelectorAll('table tr').length") > 2
+        # at a glance: a loaded approx | reference | error strip per compared scene, the budget
+        # bars and the sweep plots; nothing wider than a 1280-px window
+        strips = browser.evaluate("Array.from(document.querySelectorAll('figure.strip img'))"
+                                  ".map(i => i.naturalWidth)")
+        assert len(strips) == 1 and all(w > 300 for w in strips)
+        assert browser.evaluate("Array.from(document.images).filter(i => i.src.endsWith('budget.png'))"
+                                ".every(i => i.naturalWidth > 0)")
+        assert browser.evaluate("Array.from(document.images).filter(i => i.src.includes('sweep_'))"
+                                ".filter(i => i.naturalWidth > 0).length") >= 1
+        assert browser.evaluate("document.documentElement.scrollWidth") <= 1280
+        browser.screenshot(tmp_path / "index.png")
+        assert (tmp_path / "index.png").stat().st_size > 20_000
         page = out / "scenes/cube-side-lit/index.html"
         browser.open(page.as_uri())
         broken = browser.evaluate(

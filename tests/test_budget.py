@@ -1,0 +1,57 @@
+"""The error budget: its lines add up, each isolates what its name says, noise floors are honest."""
+
+import numpy as np
+import pytest
+
+import scenes
+from reports import budget, compare
+
+SMALL = {"camera.resolution": [24, 24]}
+
+
+def _budget(name, changes=None, **kw):
+    scene = scenes.load(name).with_({**SMALL, **(changes or {})})
+    return compare.run(scene, {"slices": 32, "supersample": 2}, spp=64, seeds=8, budget=True,
+                       progress=False, **kw)
+
+
+@pytest.fixture(scope="module")
+def thin():
+    return _budget("sphere-thin")
+
+
+def test_the_lines_add_up_to_the_total_energy_error(thin):
+    b = thin.budget
+    parts = sum(b[p]["energy"] for p in ("slicing", "phase", "unscattered", "diffusion"))
+    assert parts == pytest.approx(b["total"]["energy"], abs=1e-9)
+    a, r = thin.rows["full"].approx.pixels, thin.rows["full"].reference.pixels
+    assert b["total"]["energy"] == pytest.approx((a.mean() - r.mean()) / r.mean(), rel=1e-5)
+    assert b["total"]["relmse"] == pytest.approx(thin.rows["full"].metrics["relmse"]["value"], rel=1e-5)
+
+
+def test_with_an_isotropic_phase_the_phase_line_vanishes_and_the_unscattered_line_is_the_direct_term(thin):
+    b = thin.budget
+    assert abs(b["phase"]["energy"]) <= 4 * b["phase"]["energy_noise"] + 1e-12
+    # sphere-thin is isotropic: the light counted twice is exactly the direct term's energy
+    direct = thin.rows["direct"].approx.pixels.mean() / thin.rows["full"].reference.pixels.mean()
+    assert b["unscattered"]["energy"] == pytest.approx(direct, rel=1e-5)
+    assert b["dominant"] == "unscattered"
+
+
+def test_forward_scattering_makes_the_phase_line_negative():
+    """HG g = 0.9, back-lit: forward-peaked indirect light reaches the eye far more than 1/4π
+    says, so the reference with the paper's phase assumption is darker than the exact one."""
+    b = _budget("sphere-forward-hg", {"volume.resolution": 32}).budget
+    assert b["phase"]["energy"] < -5 * b["phase"]["energy_noise"]
+    assert b["phase"]["energy"] < -0.05
+
+
+def test_a_line_of_pure_noise_scores_its_noise_floor():
+    rng = np.random.default_rng(1)
+    ref = rng.uniform(0.2, 1.0, (64, 64, 3))
+    se = np.full_like(ref, 0.05)
+    noisy = ref + rng.standard_normal(ref.shape) * 0.05
+    line = budget.line(noisy, ref, ref, se, None)
+    assert line["relmse"] == pytest.approx(line["relmse_noise"], rel=0.05)
+    assert abs(line["energy"]) < 4 * line["energy_noise"]
+    assert line["energy_noise"] == pytest.approx(0.05 / 64 / ref.mean() / np.sqrt(3), rel=1e-9)
