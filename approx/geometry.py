@@ -153,14 +153,19 @@ def check_eye_order(camera, extent, slicing: Slicing) -> None:
 def slice_polygons(extent, h, planes) -> list[np.ndarray]:
     """For every plane h·x = s in ``planes``: the vertices (n, 3), n ∈ {0, 3..6}, of its
     intersection with the box, in convex order."""
-    c = box_corners(extent)
-    a, b = np.array(_EDGES).T
+    return polytope_slices(box_corners(extent), _EDGES, h, planes)
+
+
+def polytope_slices(c: np.ndarray, edges, h, planes) -> list[np.ndarray]:
+    """For every plane h·x = s in ``planes``: its intersection with the convex polytope of
+    vertices ``c`` (n, 3) and ``edges`` (pairs of vertex indices), in convex order."""
+    a, b = np.asarray(edges).T
     d = (c @ h)[None, :] - np.asarray(planes, dtype=np.float64)[:, None]      # (slices, 8)
-    da, db = d[:, a], d[:, b]                                                 # (slices, 12)
+    da, db = d[:, a], d[:, b]                                                 # (slices, edges)
     crossing = (da < 0.0) != (db < 0.0)
     with np.errstate(divide="ignore", invalid="ignore"):
         t = np.where(crossing, da / (da - db), 0.0)
-    points = c[a] + t[..., None] * (c[b] - c[a])                              # (slices, 12, 3)
+    points = c[a] + t[..., None] * (c[b] - c[a])                              # (slices, edges, 3)
     count = crossing.sum(axis=1)
     centre = (points * crossing[..., None]).sum(axis=1) / np.maximum(count, 1)[:, None]
     e1, e2 = orthonormal_basis(h)
@@ -169,6 +174,47 @@ def slice_polygons(extent, h, planes) -> list[np.ndarray]:
     order = np.argsort(angle, axis=1)
     ordered = np.take_along_axis(points, order[..., None], axis=1)
     return [ordered[k, :n] if n >= 3 else np.zeros((0, 3)) for k, n in enumerate(count)]
+
+
+@dataclass(frozen=True)
+class Polytope:
+    """A convex polytope: vertices (n, 3) and edges (m, 2)."""
+
+    vertices: np.ndarray
+    edges: np.ndarray
+
+
+def occupied_hull(occupancy: np.ndarray, block: int, shape_zyx, extent) -> Polytope | None:
+    """The convex hull, in world space, of the bricks that empty-space skipping keeps
+    (``occupancy`` [bz, by, bx] > 0; bricks of ``block`` voxels of a ``shape_zyx`` grid):
+    outside it σt = 0, so an observer pass needs no fragment there. None: nothing occupied."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    bz, by, bx = np.nonzero(occupancy)
+    if len(bz) == 0:
+        return None
+    # per (y, x) column of bricks only the first and last occupied brick can be on the hull
+    key = by * occupancy.shape[2] + bx
+    order = np.lexsort((bz, key))
+    key_sorted = key[order]
+    first = order[np.r_[True, key_sorted[1:] != key_sorted[:-1]]]
+    last = order[np.r_[key_sorted[1:] != key_sorted[:-1], True]]
+    keep = np.unique(np.concatenate([first, last]))
+    lo = np.stack([bx[keep], by[keep], bz[keep]], axis=1) * block
+    n = np.array(shape_zyx[::-1])
+    corners = np.concatenate([np.minimum(lo + block * np.array([i & 1, (i >> 1) & 1, (i >> 2) & 1]), n)
+                              for i in range(8)])
+    world = (corners / n - 0.5) * np.asarray(extent, dtype=np.float64)
+    try:
+        hull = ConvexHull(world)
+    except QhullError:                       # flat or degenerate: the box itself
+        return Polytope(box_corners(extent), np.array(_EDGES))
+    tri = hull.simplices
+    edges = np.unique(np.sort(np.concatenate([tri[:, [0, 1]], tri[:, [1, 2]], tri[:, [0, 2]]]), axis=1), axis=0)
+    used = np.unique(edges)
+    remap = np.full(len(world), -1)
+    remap[used] = np.arange(len(used))
+    return Polytope(world[used], remap[edges])
 
 
 def expand_polygon(poly: np.ndarray, margin: float) -> np.ndarray:
@@ -318,8 +364,13 @@ class FramePlan:
 
 def plan_frame(camera, light, extent, *, slices: int, lit: bool, half_angle: str = "auto",
                blur_radius: float = 0.25, blur_taps: int = 4, light_resolution: int = 256,
-               ring: int = 17) -> FramePlan:
-    """The plan of one frame: slicing (§4), eye and light proxy geometry, blur taps."""
+               ring: int = 17, occupied: Polytope | None = None, tight: bool = False) -> FramePlan:
+    """The plan of one frame: slicing (§4), eye and light proxy geometry, blur taps.
+
+    ``tight``: the observer passes draw each slice clipped to ``occupied`` (the hull of the
+    non-empty bricks; None = nothing to draw) instead of the whole box — exact, since outside
+    it σt = 0 and a fragment would add nothing. The light passes always cover the box: the
+    blur spreads indirect light through empty space too."""
     v = view_direction(camera)
     l = light_direction(light) if light.type != "environment" else v
     slicing = choose_slicing(v, l, extent, slices, half_angle, lit)
@@ -330,7 +381,11 @@ def plan_frame(camera, light, extent, *, slices: int, lit: bool, half_angle: str
     planes = slicing.planes()
     polygons = slice_polygons(extent, slicing.h, planes)
     margin = 1e-3 * float(np.linalg.norm(extent))
-    eye_vertices, eye_ranges = pack([fan_triangles(expand_polygon(p, margin)) for p in polygons])
+    eye_polygons = polygons
+    if tight:
+        eye_polygons = ([np.zeros((0, 3))] * slices if occupied is None
+                        else polytope_slices(occupied.vertices, occupied.edges, slicing.h, planes))
+    eye_vertices, eye_ranges = pack([fan_triangles(expand_polygon(p, margin)) for p in eye_polygons])
     light_vertices, light_ranges, taps = None, (), np.zeros((slices, MAX_TAPS, 2), dtype="f4")
     if lit:
         tris = light_slab_triangles(extent, slicing, polygons, proj, ring, light_resolution)

@@ -66,6 +66,7 @@ class Renderer:
         self._gl: dict = {}            # name -> GL object (textures, framebuffers, programs, …)
         self._holds: dict = {}         # name -> identity of the content it holds
         self._brick_ranges: dict = {}  # volume key -> per-brick (min, max) values (one entry)
+        self._hull = None              # world-space hull of the occupied bricks (with "occupancy")
 
     # -- public ------------------------------------------------------------------------------
     def settings_for(self, scene, overrides: dict) -> "scenes.settings.ApproxSettings":
@@ -98,7 +99,8 @@ class Renderer:
         plan = geo.plan_frame(scene.camera, scene.light, scene.volume.extent, slices=opts.slices,
                               lit=state["lit"], half_angle=opts.half_angle,
                               blur_radius=opts.blur_radius, blur_taps=opts.blur_taps,
-                              light_resolution=opts.light_resolution, ring=state["ring"])
+                              light_resolution=opts.light_resolution, ring=state["ring"],
+                              occupied=state["occupied"], tight=state["tight"])
         programs = self._bind(plan, scene, opts, state)
         passes_s = self._run(plan, programs, passes)
         pixels = self._read(scene.camera, opts.mode, opts.supersample)
@@ -202,11 +204,13 @@ class Renderer:
             occupancy = self._occupancy(values, table, scene.volume.key)
             self._texture("occupancy", occupancy.shape[::-1], 1, occupancy.tobytes(), "f1",
                           nearest=True)
+            self._hull = geo.occupied_hull(occupancy, BLOCK, values.shape, scene.volume.extent)
         self._upload_small(scene.medium.phase, opts)
         width, height = scene.camera.resolution
         k = opts.supersample
         self._buffers((width * k, height * k), opts.light_resolution, dtype, ring)
-        return {"classification": classification, "lit": lit, "surface": surface, "ring": ring}
+        return {"classification": classification, "lit": lit, "surface": surface, "ring": ring,
+                "occupied": self._hull, "tight": opts.tight_geometry and opts.perturb == 0}
 
     def _upload_small(self, phase, opts):
         table = phase.gl_table()
