@@ -127,6 +127,12 @@ def equal_error(scene_name: str, spp_high: int, seeds: int, frames: int) -> dict
 
 
 def run(quick: bool = False, out: Path | None = None, progress=None) -> dict:
+    """Run the benchmark; with ``out``, write bench.json and bench.md into that folder
+    (:func:`reports.report.replace_dir`: checked before the first measurement)."""
+    if out is not None:
+        from .report import check_output_dir
+
+        out = check_output_dir(out)
     grid = QUICK_GRID if quick else FULL_GRID
     frames = 2 if quick else 5
     started = time.perf_counter()
@@ -146,13 +152,14 @@ def run(quick: bool = False, out: Path | None = None, progress=None) -> dict:
         result["equal_error"] = [equal_error(name, SUITES["quick"].spp, SUITES["quick"].seeds, frames)
                                  for name in SUITES["quick"].scenes]
     result["wall_s"] = time.perf_counter() - started
-    if out is not None:
-        out = Path(out)
-        out.mkdir(parents=True, exist_ok=True)
-        with atomic_path(out / "bench.json") as tmp:
-            tmp.write_text(json.dumps(result, indent=1))
-        with atomic_path(out / "bench.md") as tmp:
-            tmp.write_text(table(result))
+    if out is not None:        # a marked folder, replaced whole (never a folder we did not write)
+        from .report import replace_dir
+
+        with replace_dir(out, "bench --quick" if quick else "bench") as folder:
+            with atomic_path(folder / "bench.json") as tmp:
+                tmp.write_text(json.dumps(result, indent=1))
+            with atomic_path(folder / "bench.md") as tmp:
+                tmp.write_text(table(result))
     return result
 
 

@@ -1,19 +1,127 @@
 """The ``volumelight`` command line.
 
-Bad input (a scene file, a key, a setting) prints one line on stderr naming the file and the
-key or value at fault, and exits with code 2; outputs are written to temporary files and
-renamed, so an error or Ctrl-C never leaves a half-written file.
+Bad input (a scene file, a key, a setting, an output path that cannot or may not be written)
+prints one line on stderr naming the file and the key, value or path at fault, and exits with
+code 2 — every such path goes through :func:`fail`. Outputs are written to temporary files
+and folders and renamed, so an error, Ctrl-C (exit 130) or SIGTERM (exit 143) never leaves a
+half-written file or a temporary one. An output folder (``compare``/``report``/``bench -o``)
+replaces only an empty folder or a previous output of ours (it holds ``.volumelight-output``);
+``render -o`` names an ``.exr`` file and its PNG preview goes beside it.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import signal
 import sys
 import tomllib
 from pathlib import Path
 
 EXIT_BAD_INPUT = 2
+EXIT_INTERRUPTED = 130
+EXIT_TERMINATED = 143
+SEED_LIMIT = 2 ** 32          # Mitsuba's sample seeds are 32-bit unsigned
+
+
+class CLIError(Exception):
+    """Bad input found by the command line itself: one line, exit code 2."""
+
+
+class Terminated(BaseException):
+    """SIGTERM, raised in the main thread so that every ``with`` block unwinds (a BaseException,
+    like KeyboardInterrupt, so that no ``except Exception`` swallows it)."""
+
+
+def _on_sigterm(signum, frame):
+    raise Terminated()
+
+
+def fail(message) -> int:
+    """THE error exit: print ``volumelight: <message>`` as one line on stderr; return 2."""
+    text = " ".join(str(message).split())
+    print(f"volumelight: {text}", file=sys.stderr)
+    return EXIT_BAD_INPUT
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):                 # argparse's usage + error: one line too
+        raise CLIError(f"{self.prog}: {message}")
+
+
+@contextlib.contextmanager
+def _writing(path):
+    """An OSError while writing ``path`` becomes one line naming the path and why."""
+    try:
+        yield
+    except OSError as err:
+        where = f" ({err.filename})" if err.filename and str(err.filename) != str(path) else ""
+        raise CLIError(f"cannot write {path}: {err.strerror or err}{where}") from None
+
+
+def _first_existing(path: Path) -> Path:
+    while not path.exists() and path.parent != path:
+        path = path.parent
+    return path
+
+
+def exr_output(text: str) -> Path:
+    """``render -o``: an ``.exr`` file path (the PNG preview goes beside it, same stem)."""
+    if text == "":
+        raise CLIError("-o: the output path is empty")
+    path = Path(text)
+    if path.suffix.lower() != ".exr":
+        raise CLIError(f"{text}: render -o must name an .exr file (the PNG preview is written beside it)")
+    for target in (path, path.with_suffix(".png")):
+        if target.is_dir():
+            raise CLIError(f"{target}: is a folder; render -o names an .exr file")
+    ancestor = _first_existing(path.parent)
+    if not ancestor.is_dir():
+        raise CLIError(f"cannot write {path}: {ancestor} is not a folder")
+    return path
+
+
+def output_dir(text: str) -> Path:
+    """``compare``/``report``/``bench -o``: a folder we may (re)place, checked before any work."""
+    from .report import check_output_dir
+
+    return check_output_dir(text)
+
+
+def check_reference_settings(scene, spp, seeds, seed):
+    """spp, seeds and seed as the reference will resolve them (flag, else the scene's
+    ``[reference]`` table, else the defaults) — refused, never substituted: spp must be a
+    positive multiple of seeds (each seed renders spp / seeds), every seed value 32-bit."""
+    from scenes import SettingsError
+    from reference.render import DEFAULTS
+
+    def resolve(name, given):
+        if given is not None:
+            return given, f"--{name}"
+        return scene.reference.get(name, DEFAULTS[name]), (
+            f"reference.{name}" if name in scene.reference else f"{name} (default)")
+
+    (spp, spp_from), (seeds, seeds_from) = resolve("spp", spp), resolve("seeds", seeds)
+    source = scene.source
+    for value, where in ((spp, spp_from), (seeds, seeds_from)):
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise SettingsError(f"must be a positive integer, got {value!r}", where, source)
+    if spp % seeds:
+        raise SettingsError(f"must be a positive multiple of seeds ({seeds}), got {spp} "
+                            f"(each of the {seeds} seeds renders spp / seeds samples per pixel)",
+                            spp_from, source)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0 or \
+            seed * seeds + seeds - 1 >= SEED_LIMIT:
+        raise SettingsError(f"must be a non-negative integer with seed × seeds + seeds − 1 < 2^32 "
+                            f"(Mitsuba's seeds are 32-bit), got {seed} with {seeds} seeds", "--seed")
+
+
+def check_cache(args):
+    if not getattr(args, "no_cache", False):
+        from reference import cache
+
+        cache.check_dir()
 
 
 def _value(text: str):
@@ -69,17 +177,22 @@ def cmd_render(args):
     import reference
 
     scene = _load_scene(args)
-    out = Path(args.output)
+    out = exr_output(args.output)
     if args.renderer == "approx":
         mode = args.mode or "full"
         image = approx.render(scene, mode=mode, **approx_settings(args))
     else:
         mode = args.mode or "multiple"
         mode = int(mode) if str(mode).isdigit() else mode
+        check_reference_settings(scene, args.spp, args.seeds, args.seed)
+        check_cache(args)
         image = reference.render(scene, mode=mode, spp=args.spp, seeds=args.seeds, seed=args.seed,
                                  cache=not args.no_cache, progress=None)
-    image.write_exr(out)
-    png = image.save_png(out.with_suffix(".png"), exposure=args.exposure)
+    png = out.with_suffix(".png")
+    with _writing(out):
+        image.write_exr(out)
+    with _writing(png):
+        image.save_png(png, exposure=args.exposure)
     print(f"wrote {out}")
     print(f"wrote {png}")
     if image.stderr is not None:
@@ -87,42 +200,58 @@ def cmd_render(args):
               f"(relative {float(image.stderr.mean() / max(image.pixels.mean(), 1e-12)):.2%})")
 
 
+def _metric_text(row: dict, name: str, label: str, spec: str) -> str:
+    value = row[name]["value"]
+    if value is None:
+        return f"{label} n/a ({row[name].get('reason', 'not measured')})"
+    return f"{label} {value:{spec}}"
+
+
 def cmd_compare(args):
     from . import compare
     from .report import replace_dir
 
     scene = _load_scene(args)
+    check_reference_settings(scene, args.spp, args.seeds, args.seed)
+    out = output_dir(args.output)
+    check_cache(args)
     comp = compare.run(scene, approx_settings(args), spp=args.spp, seeds=args.seeds, seed=args.seed,
                        cache=not args.no_cache)
-    out = Path(args.output)
-    with replace_dir(out) as tmp:
+    with _writing(out), replace_dir(out, "compare") as tmp:
         compare.write(comp, tmp)
     summary = json.loads((out / "metrics.json").read_text())
     if args.json:
         print(json.dumps(summary, indent=1))
     else:
         full = summary["rows"]["full"]["metrics"]
-        print(f"{scene.name}: full vs multiple relMSE {full['relmse']['value']:.4g} "
-              f"FLIP {full['flip']['value']:.4g} ΔE00 {full['ciede2000']['value']:.3g}")
+        print(f"{scene.name}: full vs multiple {_metric_text(full, 'relmse', 'relMSE', '.4g')} "
+              f"{_metric_text(full, 'flip', 'FLIP', '.4g')} {_metric_text(full, 'ciede2000', 'ΔE00', '.3g')}")
         print(f"wrote {out / 'index.html'}")
 
 
 def cmd_report(args):
     from .report import build
 
-    index = build(args.suite, Path(args.output), cache=not args.no_cache, spp=args.spp)
+    out = output_dir(args.output)
+    check_cache(args)
+    with _writing(out):
+        index = build(args.suite, out, cache=not args.no_cache, spp=args.spp)
     print(f"report: {index.resolve()}")
 
 
 def cmd_bench(args):
     from . import bench
 
-    result = bench.run(quick=args.quick, out=Path(args.output))
+    out = output_dir(args.output)
+    if not args.quick:
+        check_cache(args)       # the equal-error part reads and fills the reference cache
+    with _writing(out):
+        result = bench.run(quick=args.quick, out=out)
     if args.json:
         print(json.dumps(result, indent=1))
     else:
         print(bench.table(result), end="")
-        print(f"wrote {Path(args.output) / 'bench.json'}")
+        print(f"wrote {out / 'bench.json'}")
 
 
 def _add_approx_flags(p):
@@ -140,7 +269,7 @@ def _add_scene_flags(p):
 
 
 def parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="volumelight", description=__doc__.splitlines()[0])
+    ap = _Parser(prog="volumelight", description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("scenes", help="list the built-in scenes")
@@ -186,19 +315,40 @@ def parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    """Run the command line; return the exit code (0, 2 for bad input, 130 Ctrl-C, 143 SIGTERM)."""
+    try:
+        previous = signal.signal(signal.SIGTERM, _on_sigterm)
+    except ValueError:                       # not the main thread: leave signals alone
+        previous = None
+    try:
+        return _run(argv)
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _run(argv) -> int:
     from scenes import SceneError, SettingsError
 
     import approx
+    from reference.cache import CacheError
 
-    args = parser().parse_args(argv)
+    from .report import OutputError
+
     try:
+        args = parser().parse_args(argv)
         args.func(args)
-    except (SceneError, SettingsError, approx.UnsupportedGeometry, approx.GLUnavailable) as err:
-        print(f"volumelight: {err}", file=sys.stderr)
-        return EXIT_BAD_INPUT
     except KeyboardInterrupt:
-        print("volumelight: interrupted; no output written", file=sys.stderr)
-        return 130
+        print("volumelight: interrupted; nothing half-written is left behind", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except Terminated:
+        print("volumelight: terminated (SIGTERM); nothing half-written is left behind", file=sys.stderr)
+        return EXIT_TERMINATED
+    except (CLIError, SceneError, SettingsError, OutputError, CacheError,
+            approx.UnsupportedGeometry, approx.GLUnavailable) as err:
+        return fail(err)
+    except OSError as err:                   # a path the commands did not wrap: still one line
+        return fail(f"{err.filename or 'I/O error'}: {err.strerror or err}")
     return 0
 
 

@@ -81,7 +81,8 @@ def metric_table(rows: dict) -> str:
         for key in SHOWN:
             v = m[key]
             cls = ' class="noisy"' if v.get("noisy") else ""
-            floor = f' title="noise floor {fmt(v.get("noise_floor"))}; masked {fmt(v.get("masked"))}"'
+            floor = (f' title="{escape(v["reason"])}"' if v.get("reason") else
+                     f' title="noise floor {fmt(v.get("noise_floor"))}; masked {fmt(v.get("masked"))}"')
             cells.append(f"<td{cls}{floor}>{fmt(v['value'])}</td>")
         lines.append(f"<tr><td>{name}: approx {escape(rows[name]['approx_mode'])} vs reference "
                      f"{escape(rows[name]['reference_mode'])}</td>{''.join(cells)}</tr>")
@@ -128,6 +129,11 @@ def write_scene_page(summary: dict, path: Path, sweeps: list, back_link: str | N
                  + escape("; ".join(f"{r}: {', '.join(ks)}" for r, ks in flagged.items())) + "</p>"
                  if flagged else
                  '<p class="note">The reference noise floor is below a quarter of every measured error.</p>')
+    unmeasured = [f"{r}: {k}: {v['reason']}" for r in ROW_ORDER if r in rows
+                  for k, v in rows[r]["metrics"].items() if isinstance(v, dict) and v.get("reason")]
+    if unmeasured:
+        flag_note += ('<p class="noisy">Not measured (shown as –): '
+                      + escape("; ".join(unmeasured)) + "</p>")
     thumbs = "".join(
         f'<figure><img src="{r}_side_by_side.png" alt="{r} comparison"><figcaption>{escape(rows[r]["title"])}'
         f' — relMSE {fmt(rows[r]["metrics"]["relmse"]["value"])}, FLIP {fmt(rows[r]["metrics"]["flip"]["value"])}'
@@ -171,7 +177,11 @@ def write_reference_only_page(name: str, description: str, reason: str, folder: 
 
 def write_index(report: dict, path: Path):
     _copy_assets(path.parent)
-    scenes_ = sorted(report["scenes"], key=lambda s: -s["headline"]["flip"] if s.get("headline") else 1)
+    def worst_first(s):      # FLIP may be None (a black reference): those after the measured
+        flip = (s.get("headline") or {}).get("flip")
+        return (0, -flip) if flip is not None else (1, 0)
+
+    scenes_ = sorted(report["scenes"], key=worst_first)
     lines = []
     for s in scenes_:
         h = s.get("headline")

@@ -110,7 +110,7 @@ def _flip_map(t, r, c):
     if ref.ndim != 3 or ref.shape[2] != 3 or not (np.isfinite(ref).all() and np.isfinite(test).all()):
         raise ValueError("FLIP needs finite, non-negative (H, W, 3) images")  # it would exit()
     start, stop = c["flip_exposure"]
-    if not start <= stop:
+    if not (np.isfinite(start) and np.isfinite(stop) and start <= stop):
         raise ValueError(f"FLIP exposure range must have start <= stop, got {start}, {stop}")
     error_map, _, _ = flip_evaluator.evaluate(ref, test, "HDR", applyMagma=False,
                                               parameters={"startExposure": float(start),
@@ -148,10 +148,46 @@ def exposure_scale(reference: np.ndarray) -> float:
     return 1.0 / top if top > 0 else 1.0
 
 
-def flip_exposure(reference: np.ndarray) -> tuple[float, float]:
-    """FLIP's own automatic exposure range for this reference (fix it once per sweep)."""
+# FLIP's automatic exposure range is [log2(x/Ymax), log2(x/max(Ymedian, 2^-23))] (luminance Y of
+# the reference; measured on flip-evaluator 1.x). When Ymax is below that floor the start
+# exceeds the stop and the C++ library aborts the whole process ("Start exposure must be
+# smaller than stop exposure!", SIGABRT): such a reference is black to FLIP. A margin of 4×
+# covers the library's float32 luminance.
+FLIP_LUMINANCE_FLOOR = 4 * 2.0 ** -23
+
+
+def _non_finite(image: np.ndarray) -> int:
+    return int(np.size(image) - np.count_nonzero(np.isfinite(image)))
+
+
+def flip_problem(reference: np.ndarray, test: np.ndarray | None = None,
+                 automatic_range: bool = True) -> str | None:
+    """Why FLIP cannot be evaluated on these images (None: it can). Checked before every call
+    into flip-evaluator, which exits or aborts the process on such input."""
+    for label, image in (("reference", reference), ("approximation", test)):
+        if image is None:
+            continue
+        image = np.asarray(image)
+        if image.ndim != 3 or image.shape[2] != 3 or image.shape[0] < 1 or image.shape[1] < 1:
+            return f"the {label} is not an (H, W, 3) image: shape {image.shape}"
+        bad = _non_finite(image)
+        if bad:
+            return f"the {label} has {bad} values that are not finite (NaN or inf)"
+    if automatic_range:
+        peak = float(np.max(np.maximum(np.asarray(reference, dtype=np.float64), 0.0) @ LUMINANCE))
+        if peak < FLIP_LUMINANCE_FLOOR:
+            return (f"the reference is black (peak luminance {peak:.3g}, below FLIP's floor "
+                    f"{FLIP_LUMINANCE_FLOOR:.2g}): FLIP's automatic exposure range is undefined")
+    return None
+
+
+def flip_exposure(reference: np.ndarray) -> tuple[float, float] | None:
+    """FLIP's own automatic exposure range for this reference (fix it once per sweep); None
+    where it has none (a black or non-finite reference: :func:`flip_problem` says why)."""
     import flip_evaluator
 
+    if flip_problem(reference) is not None:
+        return None
     ref = np.ascontiguousarray(np.maximum(reference, 0.0), dtype=np.float32)
     _, _, params = flip_evaluator.evaluate(ref, ref, "HDR", applyMagma=False)
     return float(params["startExposure"]), float(params["stopExposure"])
@@ -175,8 +211,14 @@ def compare(test: np.ndarray, reference: np.ndarray, stderr: np.ndarray | None =
     reference = np.asarray(reference, dtype=np.float64)
     if test.shape != reference.shape:
         raise ValueError(f"image shapes differ: {test.shape} vs {reference.shape}")
+    metrics = metrics or METRICS
+    flip_reason = None
+    if any(m.space == "flip" for m in metrics.values()):
+        flip_reason = flip_problem(reference, test, automatic_range=not flip_range)
+        if flip_reason is None and not flip_range:
+            flip_range = flip_exposure(reference)
     ctx = {"exposure": exposure if exposure is not None else exposure_scale(reference),
-           "flip_exposure": flip_range if flip_range is not None else flip_exposure(reference)}
+           "flip_exposure": tuple(flip_range) if flip_range else None}
     rng = np.random.default_rng(seed)
     draws = []
     if stderr is not None:
@@ -185,10 +227,16 @@ def compare(test: np.ndarray, reference: np.ndarray, stderr: np.ndarray | None =
     if mask is not None and not mask.any():
         mask = None
     out = {}
-    for name, metric in (metrics or METRICS).items():
+    for name, metric in metrics.items():
+        if metric.space == "flip" and flip_reason:
+            out[name] = {"value": None, "masked": None, "reason": flip_reason}
+            continue
         value, masked = metric.values(test, reference, mask, ctx)
         row = {"value": value, "masked": masked}
-        if draws:
+        if draws and metric.space == "flip" and not all(np.isfinite(d).all() for d in draws):
+            row["noise_floor"] = row["noise_floor_masked"] = row["noise_sd"] = None
+            row["noise_reason"] = "the reference's standard error is not finite"
+        elif draws:
             floors = [metric.values(d, reference, mask, ctx) for d in draws]
             spread = [metric.fn(test, d, None, ctx) for d in draws]
             row["noise_floor"] = float(np.mean([f[0] for f in floors]))
@@ -199,7 +247,10 @@ def compare(test: np.ndarray, reference: np.ndarray, stderr: np.ndarray | None =
             row["noisy"] = bool(metric.dissimilarity(row["noise_floor"])
                                 > NOISY_FRACTION * metric.dissimilarity(value))
         out[name] = row
-    out["_context"] = {"exposure": ctx["exposure"], "flip_exposure": list(ctx["flip_exposure"]),
+    problem = flip_problem(reference)      # a black or non-finite reference, said aloud
+    out["_context"] = {"exposure": ctx["exposure"],
+                       "flip_exposure": list(ctx["flip_exposure"]) if ctx["flip_exposure"] else None,
+                       "reference_problem": problem,
                        "mask_pixels": int(mask.sum()) if mask is not None else None,
                        "noise_draws": len(draws)}
     return out

@@ -10,7 +10,10 @@ import contextlib
 import json
 import os
 import platform
+import re
 import shutil
+import signal
+import tempfile
 import time
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
@@ -19,7 +22,8 @@ from pathlib import Path
 import approx
 import reference
 import scenes
-from scenes.image import atomic_path
+from scenes import SettingsError
+from scenes.image import atomic_path, current_umask
 
 from . import compare, html, sweeps
 
@@ -51,25 +55,124 @@ SUITES = {
 }
 
 
-@contextlib.contextmanager
-def replace_dir(out: Path):
-    """Yield a temporary folder beside ``out``; on success it replaces ``out`` (the previous
-    content survives any error or Ctrl-C until then)."""
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.parent / f".{out.name}.tmp-{os.getpid()}"
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir()
+MARKER = ".volumelight-output"     # in every output folder: "a previous output of ours"
+
+
+class OutputError(Exception):
+    """An output path that volumelight refuses to write (one line: the path and why)."""
+
+
+def _is_ours(folder: Path) -> bool:
     try:
+        data = json.loads((folder / MARKER).read_text())
+    except (OSError, ValueError):
+        return False
+    return isinstance(data, dict) and data.get("tool") == "volumelight"
+
+
+def check_output_dir(out) -> Path:
+    """The absolute path of ``out`` if an output folder may be written there — it does not
+    exist, or it is an empty folder, or a previous output of ours (it holds :data:`MARKER`);
+    else :class:`OutputError`. Nothing is ever deleted that volumelight did not write, and a
+    file is never replaced by a folder."""
+    if str(out) == "":
+        raise OutputError("-o: the output path is empty")
+    given = Path(out)
+    out = Path(os.path.abspath(given))
+    if out.parent == out:
+        raise OutputError(f"{out}: refusing to replace the root folder")
+    if out.is_symlink():
+        raise OutputError(f"{out}: is a symbolic link; refusing to replace it (name the folder itself)")
+    cwd = Path.cwd().resolve()
+    if out.exists() and (out.resolve() == cwd or out.resolve() in cwd.parents):
+        raise OutputError(f"{given}: is the working folder (or contains it); choose a new folder for -o")
+    if out.exists():
+        if not out.is_dir():
+            raise OutputError(f"{out}: exists and is not a folder; refusing to replace a file with a folder")
+        if os.listdir(out) and not _is_ours(out):
+            raise OutputError(f"{out}: folder exists and is not a volumelight output (it has no {MARKER}); "
+                              f"refusing to delete it: empty it or choose another -o")
+        return out
+    ancestor = out.parent
+    while not ancestor.exists() and ancestor.parent != ancestor:
+        ancestor = ancestor.parent
+    if not ancestor.is_dir():
+        raise OutputError(f"cannot write {out}: {ancestor} is not a folder")
+    return out
+
+
+def _marker(command: str) -> str:
+    import importlib.metadata as md
+
+    try:
+        version = md.version("volumelight")
+    except md.PackageNotFoundError:
+        version = None
+    return json.dumps({"tool": "volumelight", "command": command, "version": version,
+                       "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+                       "note": "written by volumelight; the next run with this -o replaces the "
+                               "whole folder (a folder without this file is never replaced)"},
+                      indent=1) + "\n"
+
+
+def _exchange(a: Path, b: Path) -> bool:
+    """Swap two paths in one step (Linux ``renameat2(RENAME_EXCHANGE)``); False if unsupported."""
+    import ctypes
+    import errno
+
+    try:
+        fn = ctypes.CDLL(None, use_errno=True).renameat2
+    except (OSError, AttributeError):
+        return False
+    fn.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
+    at_fdcwd, rename_exchange = -100, 2
+    if fn(at_fdcwd, os.fsencode(a), at_fdcwd, os.fsencode(b), rename_exchange) == 0:
+        return True
+    err = ctypes.get_errno()
+    if err in (errno.ENOSYS, errno.EINVAL, errno.EOPNOTSUPP):
+        return False
+    raise OSError(err, os.strerror(err), str(b))
+
+
+@contextlib.contextmanager
+def replace_dir(out: Path, command: str = "output"):
+    """Yield a new temporary folder beside ``out``, marked as ours; on success it replaces
+    ``out`` in one step. ``out`` must pass :func:`check_output_dir` (checked before and again
+    at the end). On any error, Ctrl-C or SIGTERM the temporary folder is removed and the
+    previous content of ``out`` is untouched. Folders get ``0o777 & ~umask``."""
+    out = check_output_dir(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
+    try:
+        os.chmod(tmp, 0o777 & ~current_umask())
+        (tmp / MARKER).write_text(_marker(command))
         yield tmp
+        check_output_dir(out)                      # it may have changed while we worked
+        _swap(tmp, out)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
-    old = out.parent / f".{out.name}.old-{os.getpid()}"
-    if out.exists():
-        os.replace(out, old)
-    os.replace(tmp, out)
-    shutil.rmtree(old, ignore_errors=True)
+
+
+def _swap(tmp: Path, out: Path):
+    signals = {signal.SIGINT, signal.SIGTERM}
+    blocked = signal.pthread_sigmask(signal.SIG_BLOCK, signals)   # no half-done swap
+    try:
+        if not out.exists():
+            os.rename(tmp, out)
+        elif _exchange(tmp, out):                 # tmp now holds the previous output
+            shutil.rmtree(tmp, ignore_errors=True)
+        else:
+            old = Path(tempfile.mkdtemp(prefix=f".{out.name}.old-", dir=out.parent))
+            os.replace(out, old)
+            try:
+                os.replace(tmp, out)
+            except BaseException:
+                os.replace(old, out)
+                raise
+            shutil.rmtree(old, ignore_errors=True)
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
 
 
 def _headline(summary: dict) -> dict:
@@ -86,6 +189,21 @@ def _headline(summary: dict) -> dict:
     }
 
 
+def _folder_name(name: str) -> str:
+    """A scene's folder inside the report (its name, made safe as one path component)."""
+    return re.sub(r"[^A-Za-z0-9._-]+", "-", name).strip(".-") or "scene"
+
+
+def check_spp(spp, seeds: int, flag: str = "spp") -> int:
+    """``spp`` if it is a positive multiple of ``seeds`` (each seed renders spp / seeds samples
+    per pixel), else :class:`SettingsError`: never a silent substitution."""
+    if isinstance(spp, bool) or not isinstance(spp, int) or spp < 1:
+        raise SettingsError(f"must be a positive integer, got {spp!r}", flag)
+    if spp % seeds:
+        raise SettingsError(f"must be a positive multiple of seeds ({seeds}), got {spp}", flag)
+    return spp
+
+
 def build(suite: "str | Suite", out: Path, *, progress: bool | None = None, cache: bool = True,
           spp: int | None = None) -> Path:
     """Build the report of a suite (a name in :data:`SUITES`, or a :class:`Suite`) into ``out``."""
@@ -93,16 +211,20 @@ def build(suite: "str | Suite", out: Path, *, progress: bool | None = None, cach
 
     suite = SUITES[suite] if isinstance(suite, str) else suite
     suite_name = suite.name
-    sweep_spp = spp or suite.sweep_spp or suite.spp   # --spp overrides both
-    spp = spp or suite.spp
+    if spp is not None:                              # --spp overrides both
+        spp = sweep_spp = check_spp(spp, suite.seeds, "--spp")
+    else:
+        spp = check_spp(suite.spp, suite.seeds, f"suite {suite_name}: spp")
+        sweep_spp = check_spp(suite.sweep_spp or suite.spp, suite.seeds, f"suite {suite_name}: sweep_spp")
     started = time.perf_counter()
     report = {"suite": suite_name, "created": datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
               "machine": f"{platform.node()} ({os.cpu_count()} CPUs, {platform.machine()})",
               "reference_settings": {"spp": spp, "seeds": suite.seeds}, "approx_settings": suite.approx,
               "scenes": [], "sweeps": []}
-    with replace_dir(out) as tmp:
-        for name in tqdm(suite.scenes, desc=f"report {suite_name}", unit="scene", disable=progress is False):
-            scene = scenes.load(name)
+    with replace_dir(out, f"report --suite {suite_name}") as tmp:
+        for entry in tqdm(suite.scenes, desc=f"report {suite_name}", unit="scene", disable=progress is False):
+            scene = scenes.load(entry)               # a library name or a scene file
+            name = _folder_name(scene.name)
             folder = tmp / "scenes" / name
             folder.mkdir(parents=True)
             try:

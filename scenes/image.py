@@ -87,24 +87,51 @@ def preview(pixels: np.ndarray, exposure: float = 0.0, tonemap: str = "reinhard"
     return np.clip(colour.cctf_encoding(TONEMAPS[tonemap](x), function="sRGB"), 0.0, 1.0)
 
 
+def current_umask() -> int:
+    """The process umask, read without changing it where Linux allows (``/proc``)."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("Umask:"):
+                return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
 class atomic_path:
     """``with atomic_path(p) as tmp``: write ``tmp`` (beside ``p``); renamed to ``p`` on success,
-    removed on error or Ctrl-C, so no half-written output is ever left behind."""
+    removed on error, Ctrl-C, SIGTERM (the CLI turns it into an exception) or a failed rename,
+    so no half-written output and no temporary file is ever left behind. The file gets the
+    mode an ordinary ``open`` would give it (``0o666 & ~umask``), not mkstemp's 0600."""
 
     def __init__(self, path: Path):
         self.path = Path(path)
 
     def __enter__(self) -> Path:
+        if self.path.name in ("", ".", ".."):
+            raise IsADirectoryError(21, "Is a directory", str(self.path))
         self.path.parent.mkdir(parents=True, exist_ok=True)
         fd, name = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=self.path.suffix,
                                     dir=self.path.parent)
-        os.close(fd)
         self.tmp = Path(name)
+        try:
+            os.fchmod(fd, 0o666 & ~current_umask())
+        except BaseException:
+            os.close(fd)
+            self.tmp.unlink(missing_ok=True)
+            raise
+        os.close(fd)
         return self.tmp
 
     def __exit__(self, exc_type, exc, tb):
         if exc_type is None:
-            os.replace(self.tmp, self.path)
+            try:
+                os.replace(self.tmp, self.path)
+            except BaseException:
+                self.tmp.unlink(missing_ok=True)
+                raise
         else:
             self.tmp.unlink(missing_ok=True)
         return False
