@@ -205,7 +205,11 @@ def compare(test: np.ndarray, reference: np.ndarray, stderr: np.ndarray | None =
     """Every metric, whole image and masked, with the reference's noise floor beside it.
 
     Returns ``{name: {value, masked, noise_floor, noise_floor_masked, noise_sd, noisy}}`` plus
-    ``"_context"`` with the exposure, FLIP range and mask size used.
+    ``"_context"`` with the exposure, FLIP range and mask size used. ``flip_range`` None or
+    empty: FLIP's automatic range. Where FLIP cannot be evaluated (a black reference without
+    a fixed range, non-finite pixels) its row is ``{"value": None, "reason": ...}`` — never a
+    call into the library that would abort the process — and ``_context["reference_problem"]``
+    says what is wrong with the reference.
     """
     test = np.asarray(test, dtype=np.float64)
     reference = np.asarray(reference, dtype=np.float64)
@@ -241,15 +245,17 @@ def compare(test: np.ndarray, reference: np.ndarray, stderr: np.ndarray | None =
             spread = [metric.fn(test, d, None, ctx) for d in draws]
             row["noise_floor"] = float(np.mean([f[0] for f in floors]))
             row["noise_floor_masked"] = float(np.mean([f[1] for f in floors]))
-            row["noise_sd"] = float(np.std(spread, ddof=1)) if len(spread) > 1 else 0.0
+            with np.errstate(invalid="ignore"):     # PSNR of identical images is inf
+                row["noise_sd"] = float(np.std(spread, ddof=1)) if len(spread) > 1 else 0.0
             if name == "bias":   # the standard error of a mean signed error
                 row["noise_floor"] = float(np.sqrt(np.sum(stderr ** 2)) / stderr.size)
             row["noisy"] = bool(metric.dissimilarity(row["noise_floor"])
                                 > NOISY_FRACTION * metric.dissimilarity(value))
         out[name] = row
     problem = flip_problem(reference)      # a black or non-finite reference, said aloud
+    # [] when FLIP had no range (sweeps pass tuple() of it back: then each point finds its own)
     out["_context"] = {"exposure": ctx["exposure"],
-                       "flip_exposure": list(ctx["flip_exposure"]) if ctx["flip_exposure"] else None,
+                       "flip_exposure": list(ctx["flip_exposure"]) if ctx["flip_exposure"] else [],
                        "reference_problem": problem,
                        "mask_pixels": int(mask.sum()) if mask is not None else None,
                        "noise_draws": len(draws)}

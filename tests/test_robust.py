@@ -155,7 +155,10 @@ def test_flip_of_a_black_reference_is_none_with_a_reason():
     assert metrics.flip_exposure(black) is None
     m = metrics.compare(test, black, stderr=np.zeros_like(test))
     assert m["flip"]["value"] is None and "black" in m["flip"]["reason"]
-    assert m["_context"]["flip_exposure"] is None
+    assert m["_context"]["flip_exposure"] == [] and "black" in m["_context"]["reference_problem"]
+    # a sweep fixes the first point's range for the rest: an empty one means "find your own"
+    later = metrics.compare(test, test + 0.5, flip_range=tuple(m["_context"]["flip_exposure"]))
+    assert later["flip"]["value"] > 0 and len(later["_context"]["flip_exposure"]) == 2
     assert np.isfinite(m["relmse"]["value"]) and m["rmse"]["value"] > 0
     tiny = np.full_like(test, 1e-9)               # below FLIP's luminance floor: also black
     assert metrics.compare(test, tiny)["flip"]["value"] is None
@@ -330,7 +333,7 @@ def test_corrupt_cache_entry_says_so_in_one_line(tmp_path, monkeypatch, capfd):
     monkeypatch.setenv("VOLUMELIGHT_CACHE", str(tmp_path))
     cache.put("a" * 64, _entry())
     path = cache.cache_dir() / f"{'a' * 64}.exr"
-    path.write_bytes(path.read_bytes()[:60])
+    path.write_bytes(path.read_bytes()[:-25])      # damaged pixel data: OpenEXR itself prints
     capfd.readouterr()
     assert cache.get("a" * 64) is None
     err = capfd.readouterr().err
@@ -420,3 +423,13 @@ def test_reference_settings_are_never_substituted(tmp_path, capsys, ok, argv, ne
     code, _, err = run(capsys, *argv)
     one_line_exit_2(code, err, needle)
     assert sorted(os.listdir(tmp_path)) == ["ok.toml"]
+
+
+def test_a_sweep_over_a_black_scene_is_measured(tmp_path, black):
+    from reports import sweeps
+
+    scene = scenes.load(str(black)).with_({"camera.resolution": [16, 16]})
+    result = sweeps.run(sweeps.SWEEPS["blur_radius"], scene, {"slices": 16}, spp=4, seeds=2,
+                        progress=False, out=tmp_path)
+    assert all(p["rows"]["full"]["flip"]["value"] is None for p in result["points"])
+    assert (tmp_path / "sweep_blur_radius.png").is_file()
