@@ -34,7 +34,11 @@ class Terminated(BaseException):
     like KeyboardInterrupt, so that no ``except Exception`` swallows it)."""
 
 
+_signalled = []                # SIGTERM received in this run (a library may wrap the exception)
+
+
 def _on_sigterm(signum, frame):
+    _signalled.append(signum)
     raise Terminated()
 
 
@@ -320,14 +324,30 @@ def main(argv=None) -> int:
         previous = signal.signal(signal.SIGTERM, _on_sigterm)
     except ValueError:                       # not the main thread: leave signals alone
         previous = None
+    _signalled.clear()
     try:
         return _run(argv)
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
+        _signalled.clear()
 
 
 def _run(argv) -> int:
+    try:
+        return _dispatch(argv)
+    except KeyboardInterrupt:
+        print("volumelight: interrupted; nothing half-written is left behind", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except Terminated:
+        return _terminated()
+    except Exception:
+        if _signalled:                       # e.g. Mitsuba's import turns it into an ImportError
+            return _terminated()
+        raise
+
+
+def _dispatch(argv) -> int:
     from scenes import SceneError, SettingsError
 
     import approx
@@ -338,18 +358,21 @@ def _run(argv) -> int:
     try:
         args = parser().parse_args(argv)
         args.func(args)
-    except KeyboardInterrupt:
-        print("volumelight: interrupted; nothing half-written is left behind", file=sys.stderr)
-        return EXIT_INTERRUPTED
-    except Terminated:
-        print("volumelight: terminated (SIGTERM); nothing half-written is left behind", file=sys.stderr)
-        return EXIT_TERMINATED
     except (CLIError, SceneError, SettingsError, OutputError, CacheError,
             approx.UnsupportedGeometry, approx.GLUnavailable) as err:
+        if _signalled:
+            raise
         return fail(err)
     except OSError as err:                   # a path the commands did not wrap: still one line
+        if _signalled:
+            raise
         return fail(f"{err.filename or 'I/O error'}: {err.strerror or err}")
     return 0
+
+
+def _terminated() -> int:
+    print("volumelight: terminated (SIGTERM); nothing half-written is left behind", file=sys.stderr)
+    return EXIT_TERMINATED
 
 
 if __name__ == "__main__":
