@@ -107,14 +107,17 @@ def check_reference_settings(scene, spp, seeds, seed):
             f"reference.{name}" if name in scene.reference else f"{name} (default)")
 
     (spp, spp_from), (seeds, seeds_from) = resolve("spp", spp), resolve("seeds", seeds)
-    source = scene.source
+
+    def source(where):           # the scene file, where the value came from its [reference]
+        return scene.source if where.startswith("reference.") else None
+
     for value, where in ((spp, spp_from), (seeds, seeds_from)):
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-            raise SettingsError(f"must be a positive integer, got {value!r}", where, source)
+            raise SettingsError(f"must be a positive integer, got {value!r}", where, source(where))
     if spp % seeds:
         raise SettingsError(f"must be a positive multiple of seeds ({seeds}), got {spp} "
                             f"(each of the {seeds} seeds renders spp / seeds samples per pixel)",
-                            spp_from, source)
+                            spp_from, source(spp_from))
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0 or \
             seed * seeds + seeds - 1 >= SEED_LIMIT:
         raise SettingsError(f"must be a non-negative integer with seed × seeds + seeds − 1 < 2^32 "
