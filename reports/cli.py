@@ -293,7 +293,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="reference: base seed")
     p.add_argument("--no-cache", action="store_true", help="reference: bypass the render cache")
     p.add_argument("--exposure", type=float, default=0.0, help="PNG preview exposure (stops)")
-    p.add_argument("-o", "--output", required=True, help="output .exr")
+    p.add_argument("-o", "--output", required=True,
+                   help="output .exr file (the PNG preview is written beside it, same name)")
     p.set_defaults(func=cmd_render)
     p = sub.add_parser("compare", help="approx vs reference for one scene: images, metrics, page")
     _add_scene_flags(p)
@@ -303,20 +304,20 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--no-cache", action="store_true", help="re-render the reference")
     p.add_argument("--json", action="store_true", help="print metrics.json to stdout")
-    p.add_argument("-o", "--output", required=True, help="output folder")
+    p.add_argument("-o", "--output", required=True, help="output folder: new, empty, or a previous volumelight output (it is replaced whole)")
     p.set_defaults(func=cmd_compare)
 
     p = sub.add_parser("report", help="the comparison report: every scene and sweep of a suite")
     p.add_argument("--suite", choices=["quick", "full"], default="quick")
     p.add_argument("--spp", type=int, help="override the suite's reference samples per pixel (scenes and sweeps)")
     p.add_argument("--no-cache", action="store_true", help="re-render every reference")
-    p.add_argument("-o", "--output", default="build/report", help="output folder")
+    p.add_argument("-o", "--output", default="build/report", help="output folder: new, empty, or a previous volumelight output (it is replaced whole)")
     p.set_defaults(func=cmd_report)
 
     p = sub.add_parser("bench", help="frame times, lit/unlit ratios, reference rates, equal-error speed-up")
     p.add_argument("--quick", action="store_true", help="one small configuration (seconds)")
     p.add_argument("--json", action="store_true", help="print the JSON to stdout")
-    p.add_argument("-o", "--output", default="build/bench", help="output folder")
+    p.add_argument("-o", "--output", default="build/bench", help="output folder: new, empty, or a previous volumelight output (it is replaced whole)")
     p.set_defaults(func=cmd_bench)
     return ap
 

@@ -2,6 +2,9 @@
 
 ``volumelight report --suite quick|full -o DIR``. The report is built in a temporary folder
 beside DIR and swapped in at the end, so an interrupted run leaves the previous report intact.
+:func:`replace_dir` (used by ``compare``, ``report`` and ``bench``) only ever replaces an empty
+folder or one that a previous run marked as ours (:data:`MARKER`); a folder it did not write,
+or a file, is refused with :class:`OutputError`.
 """
 
 from __future__ import annotations
