@@ -433,3 +433,16 @@ def test_a_sweep_over_a_black_scene_is_measured(tmp_path, black):
                         progress=False, out=tmp_path)
     assert all(p["rows"]["full"]["flip"]["value"] is None for p in result["points"])
     assert (tmp_path / "sweep_blur_radius.png").is_file()
+
+
+def test_replace_dir_without_an_atomic_exchange_still_replaces_cleanly(tmp_path, monkeypatch):
+    from reports import report
+
+    out = tmp_path / "out"
+    with report.replace_dir(out, "test") as tmp:
+        (tmp / "a.txt").write_text("1")
+    monkeypatch.setattr(report, "_exchange", lambda a, b: False)   # e.g. not Linux: two renames
+    with report.replace_dir(out, "test") as tmp:
+        (tmp / "b.txt").write_text("2")
+    assert sorted(os.listdir(out)) == sorted([report.MARKER, "b.txt"])
+    assert hidden(tmp_path) == []
