@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import os
 import signal
 import sys
 import tomllib
@@ -83,6 +84,8 @@ def exr_output(text: str) -> Path:
     ancestor = _first_existing(path.parent)
     if not ancestor.is_dir():
         raise CLIError(f"cannot write {path}: {ancestor} is not a folder")
+    if not os.access(ancestor, os.W_OK | os.X_OK):
+        raise CLIError(f"cannot write {path}: {ancestor} is not writable")
     return path
 
 
@@ -241,8 +244,7 @@ def cmd_report(args):
 
     out = output_dir(args.output)
     check_cache(args)
-    with _writing(out):
-        index = build(args.suite, out, cache=not args.no_cache, spp=args.spp)
+    index = build(args.suite, out, cache=not args.no_cache, spp=args.spp)
     print(f"report: {index.resolve()}")
 
 
@@ -252,8 +254,7 @@ def cmd_bench(args):
     out = output_dir(args.output)
     if not args.quick:
         check_cache(args)       # the equal-error part reads and fills the reference cache
-    with _writing(out):
-        result = bench.run(quick=args.quick, out=out)
+    result = bench.run(quick=args.quick, out=out)
     if args.json:
         print(json.dumps(result, indent=1))
     else:
@@ -370,7 +371,8 @@ def _dispatch(argv) -> int:
     except OSError as err:                   # a path the commands did not wrap: still one line
         if _signalled:
             raise
-        return fail(f"{err.filename or 'I/O error'}: {err.strerror or err}")
+        where = f"{err.filename} -> {err.filename2}" if err.filename2 else err.filename
+        return fail(f"{where or 'I/O error'}: {err.strerror or err}")
     return 0
 
 

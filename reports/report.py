@@ -95,12 +95,13 @@ def check_output_dir(out) -> Path:
         if os.listdir(out) and not _is_ours(out):
             raise OutputError(f"{out}: folder exists and is not a volumelight output (it has no {MARKER}); "
                               f"refusing to delete it: empty it or choose another -o")
-        return out
-    ancestor = out.parent
+    ancestor = out.parent                          # where the temporary folder goes
     while not ancestor.exists() and ancestor.parent != ancestor:
         ancestor = ancestor.parent
     if not ancestor.is_dir():
         raise OutputError(f"cannot write {out}: {ancestor} is not a folder")
+    if not os.access(ancestor, os.W_OK | os.X_OK):
+        raise OutputError(f"cannot write {out}: {ancestor} is not writable")
     return out
 
 

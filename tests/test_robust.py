@@ -446,3 +446,14 @@ def test_replace_dir_without_an_atomic_exchange_still_replaces_cleanly(tmp_path,
         (tmp / "b.txt").write_text("2")
     assert sorted(os.listdir(out)) == sorted([report.MARKER, "b.txt"])
     assert hidden(tmp_path) == []
+
+
+@pytest.mark.parametrize("command", ["render", "compare"])
+def test_an_unwritable_place_is_refused_before_any_work(tmp_path, capsys, ok, monkeypatch, command):
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    real = os.access
+    monkeypatch.setattr(os, "access", lambda p, mode, **k: False if Path(p) == ro else real(p, mode, **k))
+    target = ro / ("a.exr" if command == "render" else "c")
+    code, _, err = run(capsys, command, ok, "-o", target)
+    one_line_exit_2(code, err, f"{ro} is not writable")
