@@ -221,7 +221,8 @@ def test_render_writes_the_exr_and_a_png_beside_it_once(tmp_path, capsys, ok):
     (["render", "{ok}", "-o", ""], "empty"),
     (["render", "{ok}", "--spp", "x", "-o", "{tmp}/a.exr"], "--spp"),      # argparse, one line too
 ])
-def test_bad_paths_and_values_are_one_line(tmp_path, capsys, ok, argv, needle):
+def test_bad_paths_and_values_are_one_line(tmp_path, capsys, ok, argv, needle, monkeypatch):
+    monkeypatch.chdir(tmp_path)               # "-o ''" used to leave "..XXXX" temp files here
     (tmp_path / "file").write_text("keep")
     (tmp_path / "dir.exr").mkdir()
     argv = [a.format(ok=ok, tmp=tmp_path) for a in argv]
