@@ -108,6 +108,9 @@ def render_modes(scene, modes, spp: int | None = None, seeds: int | None = None,
     except ValueError as err:
         raise SettingsError(str(err), "integrator", scene.source) from None
     grids = scene.optical()
+    request = {"scene": scene.describe(), "scene_hash": scene.hash(),
+               "classification": scene.transfer.classification
+               + (f" (reference grid supersampled x{grids.supersample})" if grids.supersample > 1 else "")}
     out, keys = {}, {}
     for mode in modes:
         identity = {"mode": mode, "spp_per_seed": opts["spp_per_seed"],
@@ -115,9 +118,8 @@ def render_modes(scene, modes, spp: int | None = None, seeds: int | None = None,
                     "variant": variant_name, "mitsuba": mi.__version__,
                     "integrator": integrator, "integrator_options": int_opts}
         keys[mode] = cache_mod.key(grids, scene, identity)
-        hit = cache_mod.get(keys[mode]) if cache else None
+        hit = cache_mod.get(keys[mode], {**request, "mode": mode, "cache_key": keys[mode]}) if cache else None
         if hit is not None:
-            hit.meta["cache"] = "hit"
             out[mode] = hit
     missing = [m for m in modes if m not in out]
     if not missing or cache_only:
@@ -173,12 +175,9 @@ def render_modes(scene, modes, spp: int | None = None, seeds: int | None = None,
             "drjit": dr.__version__,
             "stderr_method": (f"std(ddof=1)/sqrt(K) over K={k} independent seeds" if k > 1
                               else "none (one seed)"),
-            "classification": scene.transfer.classification
-            + (f" (reference grid supersampled x{grids.supersample})" if grids.supersample > 1 else ""),
             "wall_s": wall,
             "samples_per_s": float(width * height * opts["spp_per_seed"] * k * len(parts) / wall),
-            "scene": scene.describe(),
-            "scene_hash": scene.hash(),
+            **request,
             "cache_key": keys[mode],
             "cache": "miss" if cache else "off",
         }

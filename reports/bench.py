@@ -162,6 +162,10 @@ def run(quick: bool = False, out: Path | None = None, progress=None, config: dic
     measurement, so an interruption or a failing phase keeps what was measured."""
     from tqdm import tqdm
 
+    if out is not None:
+        from .report import check_output_dir
+
+        out = check_output_dir(out)       # refused before the first measurement
     grid = select(QUICK_GRID if quick else FULL_GRID, config)
     frames = 2 if quick else 5
     started = time.perf_counter()
@@ -209,7 +213,12 @@ def run(quick: bool = False, out: Path | None = None, progress=None, config: dic
 
 
 def write(result: dict, out: Path) -> None:
+    """bench.json and bench.md into ``out`` (checked by ``check_output_dir``), marked as ours."""
+    from .report import MARKER, _marker
+
     out.mkdir(parents=True, exist_ok=True)
+    if not (out / MARKER).exists():
+        (out / MARKER).write_text(_marker("bench"))
     with atomic_path(out / "bench.json") as tmp:
         tmp.write_text(json.dumps(result, indent=1))
     with atomic_path(out / "bench.md") as tmp:

@@ -111,8 +111,8 @@ def reference(*tables: dict, source: str | None = None) -> "ReferenceSettings":
         merged.update(table)
     out = ReferenceSettings(**merged)
     if out.spp % out.seeds:
-        raise SettingsError(f"must be a multiple of seeds = {out.seeds} (each seed renders spp/seeds "
-                            f"samples), got {out.spp}", "spp", source)
+        raise SettingsError(f"must be a positive multiple of seeds ({out.seeds}), got {out.spp} (each of "
+                            f"the {out.seeds} seeds renders spp / seeds samples per pixel)", "spp", source)
     if (out.seed + 1) * out.seeds - 1 > UINT32:
         raise SettingsError(f"seed · seeds + seeds − 1 must fit in 32 bits, got seed {out.seed} with "
                             f"{out.seeds} seeds", "seed", source)
