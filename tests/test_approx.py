@@ -324,3 +324,21 @@ def test_chunked_schedule_is_the_interleaved_algorithm(scene_name):
     for chunk in (3, 32, 40):
         chunked = approx.render(scene, slices=40, chunk=chunk).pixels
         assert np.abs(chunked - interleaved).max() <= 2e-6 * interleaved.max()
+
+
+@pytest.mark.parametrize("scene_name", ["cloud-procedural", "smoke-procedural", "sphere-thin"])
+def test_tight_proxy_geometry_changes_the_image_only_by_rounding(scene_name):
+    """Observer passes clipped to the hull of the non-empty bricks: outside it σt = 0, so the
+    image is the whole-box image to float32 rounding, while fewer vertices cover less area."""
+    scene = scenes.load(scene_name).with_({"camera.resolution": [48, 48]})
+    with approx.Renderer(scene) as r:
+        box = r.frame(slices=64, tight_geometry=False)
+        tight = r.frame(slices=64, tight_geometry=True)
+        hull = r._hull
+    assert np.abs(tight["pixels"] - box["pixels"]).max() <= 1e-5 * box["pixels"].max()
+    assert box["pixels"].max() > 0.01
+    half = 0.5 * np.asarray(scene.volume.extent)
+    assert np.all(np.abs(hull.vertices) <= half + 1e-9)          # inside the box
+    if scene_name == "smoke-procedural":                          # a plume: much less than the box
+        from scipy.spatial import ConvexHull
+        assert ConvexHull(hull.vertices).volume < 0.6 * np.prod(2 * half)
