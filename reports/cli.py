@@ -64,12 +64,6 @@ def _writing(path):
         raise CLIError(f"cannot write {path}: {err.strerror or err}{where}") from None
 
 
-def _first_existing(path: Path) -> Path:
-    while not path.exists() and path.parent != path:
-        path = path.parent
-    return path
-
-
 def exr_output(text: str) -> Path:
     """``render -o``: an ``.exr`` file path (the PNG preview goes beside it, same stem)."""
     if text == "":
@@ -80,11 +74,9 @@ def exr_output(text: str) -> Path:
     for target in (path, path.with_suffix(".png")):
         if target.is_dir():
             raise CLIError(f"{target}: is a folder; render -o names an .exr file")
-    ancestor = _first_existing(path.parent)
-    if not ancestor.is_dir():
-        raise CLIError(f"cannot write {path}: {ancestor} is not a folder")
-    if not os.access(ancestor, os.W_OK | os.X_OK):
-        raise CLIError(f"cannot write {path}: {ancestor} is not writable")
+    from .report import check_writable
+
+    check_writable(path, CLIError)
     return path
 
 

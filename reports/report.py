@@ -96,14 +96,21 @@ def check_output_dir(out) -> Path:
         if os.listdir(out) and not _is_ours(out):
             raise OutputError(f"{out}: folder exists and is not a volumelight output (it has no {MARKER}); "
                               f"refusing to delete it: empty it or choose another -o")
-    ancestor = out.parent                          # where the temporary folder goes
+    check_writable(out, OutputError)               # where the temporary folder goes
+    return out
+
+
+def check_writable(path: Path, error=None) -> None:
+    """Raise ``error`` (default :class:`OutputError`) unless ``path`` can be created: its
+    nearest existing ancestor is a writable folder."""
+    error = error or OutputError
+    ancestor = Path(path).parent
     while not ancestor.exists() and ancestor.parent != ancestor:
         ancestor = ancestor.parent
     if not ancestor.is_dir():
-        raise OutputError(f"cannot write {out}: {ancestor} is not a folder")
+        raise error(f"cannot write {path}: {ancestor} is not a folder")
     if not os.access(ancestor, os.W_OK | os.X_OK):
-        raise OutputError(f"cannot write {out}: {ancestor} is not writable")
-    return out
+        raise error(f"cannot write {path}: {ancestor} is not writable")
 
 
 def _marker(command: str) -> str:
