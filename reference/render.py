@@ -97,7 +97,6 @@ def render_modes(scene, modes, spp: int | None = None, seeds: int | None = None,
     opts = _settings(scene, spp, seeds, seed, rr_depth)
     _check_memory(scene, opts)
     variant_name, why = variant_mod.choose(variant)
-    import drjit as dr
     import mitsuba as mi
 
     from .integrator import integrator_dict
@@ -111,29 +110,43 @@ def render_modes(scene, modes, spp: int | None = None, seeds: int | None = None,
     request = {"scene": scene.describe(), "scene_hash": scene.hash(),
                "classification": scene.transfer.classification
                + (f" (reference grid supersampled x{grids.supersample})" if grids.supersample > 1 else "")}
-    out, keys = {}, {}
+    keys = {mode: cache_mod.key(grids, scene, {
+        "mode": mode, "spp_per_seed": opts["spp_per_seed"], "seeds": opts["seed_values"],
+        "rr_depth": opts["rr_depth"], "variant": variant_name, "mitsuba": mi.__version__,
+        "integrator": integrator, "integrator_options": int_opts}) for mode in modes}
+    out = {}
     for mode in modes:
-        identity = {"mode": mode, "spp_per_seed": opts["spp_per_seed"],
-                    "seeds": opts["seed_values"], "rr_depth": opts["rr_depth"],
-                    "variant": variant_name, "mitsuba": mi.__version__,
-                    "integrator": integrator, "integrator_options": int_opts}
-        keys[mode] = cache_mod.key(grids, scene, identity)
         hit = cache_mod.get(keys[mode], {**request, "mode": mode, "cache_key": keys[mode]}) if cache else None
         if hit is not None:
             out[mode] = hit
     missing = [m for m in modes if m not in out]
     if not missing or cache_only:
         return out
-
     needed = sorted({p for m in missing for p in passes_of(m)}, key=lambda p: (p[0] < 0, p))
+    stacks, walls = _render_passes(scene, grids, needed, opts, integrator, int_opts, progress)
+    for mode in missing:
+        meta = {"variant": variant_name, "variant_reason": why, "integrator": integrator,
+                "integrator_options": int_opts, **request, "cache_key": keys[mode],
+                "cache": "miss" if cache else "off"}
+        out[mode] = _image(scene, mode, stacks, walls, opts, meta)
+        if cache:
+            cache_mod.put(keys[mode], out[mode])
+    return out
+
+
+def _render_passes(scene, grids, needed, opts, integrator, int_opts, progress) -> tuple[dict, dict]:
+    """Each (max_depth, unit-sky) render of ``needed`` for every seed: per-seed images stacked
+    (K, H, W, 3) float64, and the wall time of each."""
+    import drjit as dr
+    import mitsuba as mi
+    from tqdm import tqdm
+
     stacks, walls = {}, {}
     report = progress if callable(progress) else None
     done, total = 0, len(needed) * len(opts["seed_values"])
     show = bool(progress) and not report if progress is not None else sys.stderr.isatty()
     if report:
         report(done, total)
-    from tqdm import tqdm
-
     with tqdm(total=total, disable=not show, leave=False,
               desc=f"reference {scene.name}", unit="pass") as bar:
         for depth, sky in needed:
@@ -151,41 +164,33 @@ def render_modes(scene, modes, spp: int | None = None, seeds: int | None = None,
                     report(done, total)
             dr.sync_thread()
             stacks[depth, sky], walls[depth, sky] = np.stack(passes), time.perf_counter() - start
+    return stacks, walls
 
+
+def _image(scene, mode, stacks, walls, opts, meta) -> Image:
+    """A mode's image from its renders: the mean over seeds and its standard error."""
+    import drjit as dr
+    import mitsuba as mi
+
+    parts = passes_of(mode)
+    samples = stacks[parts[0]] - stacks[parts[1]] if len(parts) == 2 else stacks[parts[0]]
+    k = samples.shape[0]
+    layers = {"stderr": samples.std(axis=0, ddof=1) / math.sqrt(k)} if k > 1 else {}
+    wall = sum(walls[p] for p in parts)
     width, height = scene.camera.resolution
-    for mode in missing:
-        parts = passes_of(mode)
-        samples = stacks[parts[0]] - stacks[parts[1]] if len(parts) == 2 else stacks[parts[0]]
-        k = samples.shape[0]
-        layers = {"stderr": samples.std(axis=0, ddof=1) / math.sqrt(k)} if k > 1 else {}
-        wall = sum(walls[p] for p in parts)
-        meta = {
-            "renderer": "reference",
-            "mode": mode,
-            "max_depth": [d for d, _ in parts],
-            "spp": opts["spp_per_seed"] * k,
-            "spp_per_seed": opts["spp_per_seed"],
-            "seeds": opts["seed_values"],
-            "rr_depth": opts["rr_depth"],
-            "integrator": integrator,
-            "integrator_options": int_opts,
-            "variant": variant_name,
-            "variant_reason": why,
-            "mitsuba": mi.__version__,
-            "drjit": dr.__version__,
-            "stderr_method": (f"std(ddof=1)/sqrt(K) over K={k} independent seeds" if k > 1
-                              else "none (one seed)"),
-            "wall_s": wall,
-            "samples_per_s": float(width * height * opts["spp_per_seed"] * k * len(parts) / wall),
-            **request,
-            "cache_key": keys[mode],
-            "cache": "miss" if cache else "off",
-        }
-        image = Image(samples.mean(axis=0).astype(np.float32), meta, layers)
-        if not (np.isfinite(image.pixels).all() and all(np.isfinite(v).all() for v in layers.values())):
-            raise RenderError(f"the {mode} reference render is not finite (float32 overflow: "
-                              "lower medium.density_scale or the light's power)", "scene", scene.source)
-        if cache:
-            cache_mod.put(keys[mode], image)
-        out[mode] = image
-    return out
+    meta = {
+        "renderer": "reference", "mode": mode, "max_depth": [d for d, _ in parts],
+        "spp": opts["spp_per_seed"] * k, "spp_per_seed": opts["spp_per_seed"],
+        "seeds": opts["seed_values"], "rr_depth": opts["rr_depth"],
+        "mitsuba": mi.__version__, "drjit": dr.__version__,
+        "stderr_method": (f"std(ddof=1)/sqrt(K) over K={k} independent seeds" if k > 1
+                          else "none (one seed)"),
+        "wall_s": wall,
+        "samples_per_s": float(width * height * opts["spp_per_seed"] * k * len(parts) / wall),
+        **meta,
+    }
+    image = Image(samples.mean(axis=0).astype(np.float32), meta, layers)
+    if not (np.isfinite(image.pixels).all() and all(np.isfinite(v).all() for v in layers.values())):
+        raise RenderError(f"the {mode} reference render is not finite (float32 overflow: "
+                          "lower medium.density_scale or the light's power)", "scene", scene.source)
+    return image

@@ -31,7 +31,7 @@ def screenshot(page: Path, out: Path, height: int):
     with tempfile.TemporaryDirectory() as profile:
         subprocess.run(["chromium", "--headless", "--no-sandbox", "--disable-gpu", "--no-first-run",
                         "--disable-background-networking", "--disable-component-update", "--disable-sync",
-                        f"--user-data-dir={profile}", f"--window-size=1200,{height}",
+                        f"--user-data-dir={profile}", f"--window-size=1280,{height}",
                         f"--screenshot={out}", page.resolve().as_uri()],
                        check=True, capture_output=True, timeout=120)
 
@@ -41,5 +41,5 @@ if __name__ == "__main__":
     bonsai()
     report = Path(sys.argv[1] if len(sys.argv) > 1 else "build/report")
     if (report / "index.html").is_file():
-        screenshot(report / "index.html", DOCS / "report-index.png", 900)
-        screenshot(report / "scenes" / "smoke-backlit" / "index.html", DOCS / "report-scene.png", 1300)
+        screenshot(report / "index.html", DOCS / "report-index.png", 1500)
+        screenshot(report / "scenes" / "smoke-procedural" / "index.html", DOCS / "report-scene.png", 1300)
