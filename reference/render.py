@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 import sys
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -65,6 +66,121 @@ def _settings(scene, spp, seeds, seed, rr_depth) -> dict:
             "seed_values": [s.seed * s.seeds + i for i in range(s.seeds)]}
 
 
+@dataclass
+class Plan:
+    """A render request resolved without rendering: the scene, its sampling settings, the
+    variant and integrator options, and the cache key of every mode (:func:`prepare`)."""
+    scene: object
+    modes: tuple
+    opts: dict
+    grids: object
+    variant: str
+    variant_reason: str
+    integrator: str
+    integrator_options: dict
+    request: dict
+    keys: dict
+
+    def passes(self) -> list:
+        """The (max_depth, unit-sky) renders the modes need, in the order they are rendered."""
+        return sorted({p for m in self.modes for p in passes_of(m)}, key=lambda p: (p[0] < 0, p))
+
+
+def prepare(scene, modes, spp: int | None = None, seeds: int | None = None, seed: int | None = None,
+            variant: str | None = None, *, rr_depth: int | None = None, integrator: str = "volpath",
+            integrator_options: dict | None = None) -> Plan:
+    """Validate a request as :func:`render_modes` would and resolve it into a :class:`Plan`
+    (loads Mitsuba to name the variant, renders nothing)."""
+    scene = scenes.load(scene)
+    for mode in modes:
+        _check_mode(scene, mode)
+    opts = _settings(scene, spp, seeds, seed, rr_depth)
+    _check_memory(scene, opts)
+    variant_name, why = variant_mod.choose(variant)
+    import mitsuba as mi
+
+    from .integrator import integrator_dict
+
+    try:  # validates the name and the switches; the options with their defaults filled in
+        int_opts = {k: v for k, v in integrator_dict(integrator, -1, 1, integrator_options).items()
+                    if k not in ("type", "max_depth", "rr_depth", "hide_emitters")}
+    except ValueError as err:
+        raise SettingsError(str(err), "integrator", scene.source) from None
+    grids = scene.optical()
+    request = {"scene": scene.describe(), "scene_hash": scene.hash(),
+               "classification": scene.transfer.classification
+               + (f" (reference grid supersampled x{grids.supersample})" if grids.supersample > 1 else "")}
+    keys = {}
+    for mode in modes:
+        identity = {"mode": mode, "spp_per_seed": opts["spp_per_seed"],
+                    "seeds": opts["seed_values"], "rr_depth": opts["rr_depth"],
+                    "variant": variant_name, "mitsuba": mi.__version__,
+                    "integrator": integrator, "integrator_options": int_opts}
+        keys[mode] = cache_mod.key(grids, scene, identity)
+    return Plan(scene, tuple(modes), opts, grids, variant_name, why, integrator, int_opts, request, keys)
+
+
+# Per-seed entries: one seed of one pass (max_depth, unit sky), as Mitsuba rendered it
+# (float32, stored exactly). Written by distributed runs (reports/distributed.py); a mode's
+# image is then the same mean and std(ddof=1)/sqrt(K) over them that a serial render computes.
+SEED_RENDERER = "reference-seed"
+
+#: Per-seed passes :func:`render_modes` rendered itself in this process rather than finding
+#: them cached (a distributed run checks that it enumerated every one).
+STATS = {"local_renders": 0}
+
+
+def seed_key(plan: Plan, depth: int, sky: bool, seed_value: int) -> str:
+    import mitsuba as mi
+
+    identity = {"pass": [depth, bool(sky)], "seed": seed_value, "spp_per_seed": plan.opts["spp_per_seed"],
+                "rr_depth": plan.opts["rr_depth"], "variant": plan.variant, "mitsuba": mi.__version__,
+                "integrator": plan.integrator, "integrator_options": plan.integrator_options}
+    return cache_mod.key(plan.grids, plan.scene, identity)
+
+
+def _seed_expected(plan, depth, sky, seed_value) -> dict:
+    return {"renderer": SEED_RENDERER, "max_depth": [depth], "seeds": [seed_value],
+            "spp_per_seed": plan.opts["spp_per_seed"], "rr_depth": plan.opts["rr_depth"],
+            "variant": plan.variant, "cache_key": seed_key(plan, depth, sky, seed_value)}
+
+
+def get_seed(plan: Plan, depth: int, sky: bool, seed_value: int) -> Image | None:
+    """The cached per-seed image of one pass, or None (absent, or corrupt and removed)."""
+    expected = _seed_expected(plan, depth, sky, seed_value)
+    return cache_mod.get(expected["cache_key"], expected)
+
+
+def render_seeds(plan: Plan, depth: int, sky: bool, seed_values) -> list:
+    """Render one pass for each of ``seed_values`` (the same calls :func:`render_modes`
+    makes), storing each as a per-seed cache entry as soon as it is done (atomically); seeds
+    already cached are skipped. Returns their cache keys."""
+    import drjit as dr
+    import mitsuba as mi
+
+    scene, opts, mi_scene, done = plan.scene, plan.opts, None, []
+    for s in seed_values:
+        expected = _seed_expected(plan, depth, sky, s)
+        if cache_mod.get(expected["cache_key"], expected) is None:
+            start = time.perf_counter()
+            if mi_scene is None:
+                mi_scene = mi.load_dict(scene_dict(scene, plan.grids, depth, opts["spp_per_seed"],
+                                                   opts["rr_depth"], "transmittance" if sky else "scene",
+                                                   plan.integrator, plan.integrator_options))
+            raw = np.array(mi.render(mi_scene, seed=s, spp=opts["spp_per_seed"]))[..., :3]
+            dr.sync_thread()
+            if raw.dtype != np.float32:
+                raise RenderError(f"per-seed cache entries hold float32; variant {plan.variant} "
+                                  f"renders {raw.dtype}", "variant", scene.source)
+            meta = {**plan.request, **expected, "sky": bool(sky), "integrator": plan.integrator,
+                    "integrator_options": plan.integrator_options, "mitsuba": mi.__version__,
+                    "drjit": dr.__version__, "drjit_threads": dr.thread_count(),
+                    "wall_s": time.perf_counter() - start}
+            cache_mod.put(expected["cache_key"], Image(raw, meta))
+        done.append(expected["cache_key"])
+    return done
+
+
 def render(scene, mode="multiple", spp: int | None = None, seeds: int | None = None,
            seed: int | None = None, variant: str | None = None, *, rr_depth: int | None = None,
            cache: bool = True, progress=None, cache_only: bool = False, integrator: str = "volpath",
@@ -91,33 +207,15 @@ def render_modes(scene, modes, spp: int | None = None, seeds: int | None = None,
                  integrator_options: dict | None = None) -> dict:
     """Several modes of one scene, rendering each max_depth they need once (``single``,
     ``multiple`` and ``higher`` together cost two renders, not four)."""
-    scene = scenes.load(scene)
-    for mode in modes:
-        _check_mode(scene, mode)
-    opts = _settings(scene, spp, seeds, seed, rr_depth)
-    _check_memory(scene, opts)
-    variant_name, why = variant_mod.choose(variant)
+    plan = prepare(scene, modes, spp, seeds, seed, variant, rr_depth=rr_depth,
+                   integrator=integrator, integrator_options=integrator_options)
+    scene, opts, grids, request, keys = plan.scene, plan.opts, plan.grids, plan.request, plan.keys
+    variant_name, why, int_opts = plan.variant, plan.variant_reason, plan.integrator_options
     import drjit as dr
     import mitsuba as mi
 
-    from .integrator import integrator_dict
-
-    try:  # validates the name and the switches; the options with their defaults filled in
-        int_opts = {k: v for k, v in integrator_dict(integrator, -1, 1, integrator_options).items()
-                    if k not in ("type", "max_depth", "rr_depth", "hide_emitters")}
-    except ValueError as err:
-        raise SettingsError(str(err), "integrator", scene.source) from None
-    grids = scene.optical()
-    request = {"scene": scene.describe(), "scene_hash": scene.hash(),
-               "classification": scene.transfer.classification
-               + (f" (reference grid supersampled x{grids.supersample})" if grids.supersample > 1 else "")}
-    out, keys = {}, {}
+    out = {}
     for mode in modes:
-        identity = {"mode": mode, "spp_per_seed": opts["spp_per_seed"],
-                    "seeds": opts["seed_values"], "rr_depth": opts["rr_depth"],
-                    "variant": variant_name, "mitsuba": mi.__version__,
-                    "integrator": integrator, "integrator_options": int_opts}
-        keys[mode] = cache_mod.key(grids, scene, identity)
         hit = cache_mod.get(keys[mode], {**request, "mode": mode, "cache_key": keys[mode]}) if cache else None
         if hit is not None:
             out[mode] = hit
@@ -137,20 +235,26 @@ def render_modes(scene, modes, spp: int | None = None, seeds: int | None = None,
     with tqdm(total=total, disable=not show, leave=False,
               desc=f"reference {scene.name}", unit="pass") as bar:
         for depth, sky in needed:
-            start = time.perf_counter()
-            mi_scene = mi.load_dict(scene_dict(scene, grids, depth, opts["spp_per_seed"],
-                                               opts["rr_depth"], "transmittance" if sky else "scene",
-                                               integrator, int_opts))
-            passes = []
+            start, stored, mi_scene, passes = time.perf_counter(), 0.0, None, []
             for s in opts["seed_values"]:
-                passes.append(np.array(mi.render(mi_scene, seed=s, spp=opts["spp_per_seed"]),
-                                       dtype=np.float64)[..., :3])
+                hit = get_seed(plan, depth, sky, s) if cache else None   # from a distributed run
+                if hit is not None:
+                    passes.append(hit.pixels.astype(np.float64))
+                    stored += float(hit.meta.get("wall_s", 0.0))
+                else:
+                    if mi_scene is None:
+                        mi_scene = mi.load_dict(scene_dict(scene, grids, depth, opts["spp_per_seed"],
+                                                           opts["rr_depth"], "transmittance" if sky else "scene",
+                                                           integrator, int_opts))
+                    passes.append(np.array(mi.render(mi_scene, seed=s, spp=opts["spp_per_seed"]),
+                                           dtype=np.float64)[..., :3])
+                    STATS["local_renders"] += 1
                 bar.update()
                 if report:
                     done += 1
                     report(done, total)
             dr.sync_thread()
-            stacks[depth, sky], walls[depth, sky] = np.stack(passes), time.perf_counter() - start
+            stacks[depth, sky], walls[depth, sky] = np.stack(passes), time.perf_counter() - start + stored
 
     width, height = scene.camera.resolution
     for mode in missing:

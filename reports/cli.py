@@ -216,11 +216,13 @@ def cmd_compare(args):
 
 
 def cmd_report(args):
-    from .report import build
+    from . import distributed
 
     out = output_dir(args.output)
     check_cache(args)
-    index = build(args.suite, out, cache=not args.no_cache, spp=args.spp)
+    index = distributed.build(args.suite, out, cache=not args.no_cache, spp=args.spp,
+                              workers=args.workers, scheduler=args.scheduler,
+                              threads=args.worker_threads, seeds_per_task=args.seeds_per_task)
     print(f"report: {index.resolve()}")
 
 
@@ -330,6 +332,14 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--suite", choices=["quick", "full"], default="quick")
     p.add_argument("--spp", type=int, help="override the suite's reference samples per pixel (scenes and sweeps)")
     p.add_argument("--no-cache", action="store_true", help="re-render every reference")
+    p.add_argument("--workers", type=int, help="render the references on a local Dask cluster of N "
+                   "worker processes ($VOLUMELIGHT_WORKERS; default: in this process)")
+    p.add_argument("--scheduler", metavar="ADDRESS", help="render the references on an existing Dask "
+                   "cluster whose workers share $VOLUMELIGHT_CACHE ($VOLUMELIGHT_SCHEDULER)")
+    p.add_argument("--worker-threads", type=int, help="Dr.Jit threads per worker "
+                   "($VOLUMELIGHT_WORKER_THREADS; default: cores / workers, at least 2)")
+    p.add_argument("--seeds-per-task", type=int, help="seeds each task renders "
+                   "($VOLUMELIGHT_SEEDS_PER_TASK; default 1)")
     p.add_argument("-o", "--output", default="build/report", help="output folder: new, empty, or a previous volumelight output (it is replaced whole)")
     p.set_defaults(func=cmd_report)
 

@@ -1,0 +1,275 @@
+"""A suite's reference renders on a Dask cluster; the report is then assembled as ever.
+
+``volumelight report --workers N`` (a local cluster of N worker processes) or ``--scheduler
+ADDRESS`` (an existing cluster whose workers see the same ``$VOLUMELIGHT_CACHE``):
+
+1. :func:`suite_requests` enumerates, without rendering, every reference call the serial build
+   will make (scene × modes × integrator, for the scenes and every sweep point) — it mirrors
+   ``report.build``, ``compare.run`` and ``sweeps.run``.
+2. :func:`tasks` resolves each into its passes (max_depth, unit sky) and splits each pass's K
+   seeds into blocks of ``seeds_per_task``; passes already cached are left out, and a pass
+   shared by two requests is rendered once.
+3. Each task (:func:`render_task`) renders its seed block on a worker and writes one per-seed
+   cache entry per seed (``reference.render.render_seeds``: atomic, checksummed), exactly the
+   float32 image Mitsuba returned.
+4. The client runs the ordinary serial ``report.build``; ``reference.render_modes`` finds every
+   per-seed entry and combines them with the same code a serial render uses (the mean and
+   ``std(ddof=1)/√K`` in float64), so the report's numbers and images are bit-identical.
+
+Granularity is per seed (not per whole request) so that one scene's K seeds spread over the
+workers and a dead worker costs one block. A worker killed mid-task leaves only complete
+entries (each is renamed into place whole); the task is re-run elsewhere and skips the seeds
+already stored.
+
+Settings (flag, else environment variable): ``--scheduler`` / ``$VOLUMELIGHT_SCHEDULER``,
+``--workers`` / ``$VOLUMELIGHT_WORKERS``, ``--worker-threads`` / ``$VOLUMELIGHT_WORKER_THREADS``
+(Dr.Jit threads per worker; default the host's cores ÷ its workers, at least 2: measured here,
+Dr.Jit's LLVM backend with one thread renders a few pixels differently from two or more, and
+the serial run uses every core), ``--seeds-per-task`` / ``$VOLUMELIGHT_SEEDS_PER_TASK``.
+"""
+
+from __future__ import annotations
+
+import importlib
+import os
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import scenes
+from reference import cache as cache_mod
+render_mod = importlib.import_module("reference.render")   # the package exports the function
+from scenes import SettingsError
+
+from . import compare, report as report_mod, sweeps
+
+ENV = {"scheduler": "VOLUMELIGHT_SCHEDULER", "workers": "VOLUMELIGHT_WORKERS",
+       "threads": "VOLUMELIGHT_WORKER_THREADS", "seeds_per_task": "VOLUMELIGHT_SEEDS_PER_TASK"}
+RETRIES = 3          # a task that raised; a worker that died is re-run by the scheduler too
+MIN_THREADS = 2      # see the module docstring
+
+
+@dataclass(frozen=True)
+class Request:
+    """One reference call of a suite, as compare/report/sweeps make it."""
+    scene: scenes.Scene
+    modes: tuple
+    spp: int
+    seeds: int
+    integrator: str = "volpath"
+    integrator_options: dict | None = None
+
+    def plan(self, variant=None) -> "render_mod.Plan":
+        return render_mod.prepare(self.scene, self.modes, self.spp, self.seeds, None, variant,
+                                  integrator=self.integrator, integrator_options=self.integrator_options)
+
+
+@dataclass(frozen=True)
+class Task:
+    """One pass of one request over a block of seeds."""
+    request: Request
+    depth: int
+    sky: bool
+    seeds: tuple           # seed values
+    keys: tuple            # their per-seed cache keys (as the client computed them)
+    variant: str
+
+    def describe(self) -> str:
+        return f"{self.request.scene.name} depth {self.depth} seeds {self.seeds[0]}..{self.seeds[-1]}"
+
+
+def _approx_supported(scene, settings: dict) -> bool:
+    """Whether ``compare.run`` will get past the approximation (no GL needed): the checks
+    ``approx.Renderer.frame`` makes before drawing. In doubt, True (extra tasks, never wrong)."""
+    from approx import geometry as geo
+    from scenes.settings import APPROX, approx as approx_settings, validate
+
+    if scene.light.type == "environment":
+        return False
+    try:
+        opts = approx_settings(scene.approx, validate(APPROX, {}),
+                               validate(APPROX, {"supersample": compare.COMPARE_SUPERSAMPLE, **settings}))
+        geo.plan_frame(scene.camera, scene.light, scene.volume.extent, slices=opts.slices, lit=True,
+                       half_angle=opts.half_angle, blur_radius=opts.blur_radius,
+                       blur_taps=opts.blur_taps, light_resolution=opts.light_resolution)
+    except geo.UnsupportedGeometry:
+        return False
+    except Exception:                               # noqa: BLE001 - the build will say what
+        return True
+    return True
+
+
+def _compare_requests(scene, spp, seeds, rows, budget) -> list:
+    out = [Request(scene, tuple(compare.ROWS[r][1] for r in rows), spp, seeds)]
+    if budget:
+        out.append(Request(scene, ("multiple",), spp, seeds, **compare.ISOTROPIC_EYE))
+    return out
+
+
+def suite_requests(suite, spp: int | None = None) -> list:
+    """Every reference call :func:`reports.report.build` makes for ``suite``, in its order."""
+    suite = report_mod.SUITES[suite] if isinstance(suite, str) else suite
+    if spp is not None:
+        spp = sweep_spp = report_mod.check_spp(spp, suite.seeds, "--spp")
+    else:
+        spp = report_mod.check_spp(suite.spp, suite.seeds, f"suite {suite.name}: spp")
+        sweep_spp = report_mod.check_spp(suite.sweep_spp or suite.spp, suite.seeds,
+                                         f"suite {suite.name}: sweep_spp")
+    out = []
+    for scene in report_mod.load_suite(suite).values():
+        if not _approx_supported(scene, suite.approx):
+            out.append(Request(scene, ("multiple",), spp, suite.seeds))
+            continue
+        out += _compare_requests(scene, spp, suite.seeds, tuple(compare.ROWS), True)
+        for sweep_name in suite.sweeps.get(report_mod._folder_name(scene.name), ()):
+            sweep = sweeps.SWEEPS[sweep_name]
+            small = (scene.with_({"camera.resolution": list(suite.sweep_resolution)})
+                     if suite.sweep_resolution else scene)
+            for value in sweep.values:
+                point = small if sweep.setting else sweep.apply(small, value)
+                out += _compare_requests(point, sweep_spp, suite.seeds, sweep.rows, sweep.budget)
+    return out
+
+
+def tasks(requests, seeds_per_task: int = 1, variant: str | None = None) -> list:
+    """The seed-block tasks of ``requests`` whose images are not cached yet (deduplicated)."""
+    out, seen = [], set()
+    for req in requests:
+        plan = req.plan(variant)
+        missing = [m for m in plan.modes
+                   if cache_mod.get(plan.keys[m], {**plan.request, "mode": m, "cache_key": plan.keys[m]}) is None]
+        passes = sorted({p for m in missing for p in render_mod.passes_of(m)}, key=lambda p: (p[0] < 0, p))
+        for depth, sky in passes:
+            todo = []
+            for s in plan.opts["seed_values"]:
+                k = render_mod.seed_key(plan, depth, sky, s)
+                if k not in seen and render_mod.get_seed(plan, depth, sky, s) is None:
+                    todo.append((s, k))
+                seen.add(k)
+            for i in range(0, len(todo), seeds_per_task):
+                block = todo[i:i + seeds_per_task]
+                out.append(Task(req, depth, sky, tuple(s for s, _ in block), tuple(k for _, k in block),
+                                plan.variant))
+    return out
+
+
+def default_threads(cores: int, workers_here: int) -> int:
+    return max(MIN_THREADS, (cores or 1) // max(1, workers_here))
+
+
+def render_task(task: Task, cache_root: str, threads: int | None, host_workers: dict) -> tuple:
+    """Run on a worker: render the block, store each seed; return the keys written."""
+    os.environ[cache_mod.CACHE_ENV] = cache_root
+    plan = task.request.plan(task.variant)           # chooses the variant before Mitsuba loads
+    import drjit as dr
+
+    if threads is None:
+        from distributed import get_worker
+
+        host = get_worker().address.rsplit(":", 1)[0]
+        threads = default_threads(os.cpu_count(), host_workers.get(host, 1))
+    if dr.thread_count() != threads:
+        dr.set_thread_count(threads)
+    keys = tuple(render_mod.render_seeds(plan, task.depth, task.sky, task.seeds))
+    if keys != task.keys:
+        raise RuntimeError(f"{task.describe()}: this worker's cache keys differ from the client's "
+                           "(another Mitsuba version or variant?)")
+    return keys
+
+
+def _setting(value, name, kind=int):
+    if value is None and os.environ.get(ENV[name]):
+        text = os.environ[ENV[name]]
+        try:
+            value = kind(text)
+        except ValueError:
+            raise SettingsError(f"must be {'an integer' if kind is int else 'text'}, got {text!r}",
+                                ENV[name]) from None
+    if kind is int and value is not None and (isinstance(value, bool) or value < 1):
+        raise SettingsError(f"must be a positive integer, got {value!r}", name.replace("_", "-"))
+    return value
+
+
+def settings(workers=None, scheduler=None, threads=None, seeds_per_task=None) -> dict:
+    """The four settings, each from its argument, else its environment variable (:data:`ENV`)."""
+    return {"workers": _setting(workers, "workers"), "scheduler": _setting(scheduler, "scheduler", str),
+            "threads": _setting(threads, "threads"),
+            "seeds_per_task": _setting(seeds_per_task, "seeds_per_task") or 1}
+
+
+def enabled(**kw) -> bool:
+    s = settings(**kw)
+    return bool(s["workers"] or s["scheduler"])
+
+
+def run_tasks(todo, client, *, threads=None, progress=None, func=render_task) -> dict:
+    """Submit ``todo`` to ``client``; progress over tasks as they complete. Returns timings."""
+    from distributed import as_completed
+    from tqdm import tqdm
+
+    root = str(cache_mod.check_dir().parent)
+    host_workers = {}
+    for info in client.scheduler_info(n_workers=-1)["workers"].values():
+        host_workers[info["host"]] = host_workers.get(info["host"], 0) + 1
+    futures = [client.submit(func, t, root, threads, host_workers, retries=RETRIES, pure=False,
+                             key=f"vl-{t.keys[0][:16]}-{len(t.keys)}") for t in todo]
+    show = sys.stderr.isatty() if progress is None else bool(progress)
+    start = time.perf_counter()
+    try:
+        for future in tqdm(as_completed(futures), total=len(futures), desc="reference renders",
+                           unit="task", disable=not show):
+            future.result()                          # re-raises a task's error (after retries)
+    except BaseException:
+        client.cancel(futures)
+        raise
+    return {"tasks": len(todo), "wall_s": time.perf_counter() - start}
+
+
+def _client(workers, scheduler):
+    import dask
+    from distributed import Client, LocalCluster
+
+    if scheduler:
+        return Client(scheduler), None
+    with dask.config.set({"distributed.scheduler.allowed-failures": RETRIES}):
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                               dashboard_address=None)
+    return Client(cluster), cluster
+
+
+def build(suite, out: Path, *, workers=None, scheduler=None, threads=None, seeds_per_task=None,
+          progress: bool | None = None, cache: bool = True, spp: int | None = None,
+          func=render_task) -> Path:
+    """:func:`reports.report.build`, its reference renders first run as tasks on a Dask
+    cluster (``workers`` local processes, or the one at ``scheduler``)."""
+    s = settings(workers, scheduler, threads, seeds_per_task)
+    if not (s["workers"] or s["scheduler"]):
+        return report_mod.build(suite, out, progress=progress, cache=cache, spp=spp)
+    if not cache:
+        raise SettingsError("the workers hand their renders back through the reference cache; "
+                            "drop --no-cache (or clear the cache) to run distributed", "--no-cache")
+    report_mod.check_output_dir(out)
+    cache_mod.check_dir()
+    requests = suite_requests(suite, spp)
+    todo = tasks(requests, s["seeds_per_task"])
+    if todo:
+        client, cluster = _client(s["workers"], s["scheduler"])
+        try:
+            run_tasks(todo, client, threads=s["threads"], progress=progress, func=func)
+        finally:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+        lost = [t.describe() for t in todo if any(cache_mod.get(k) is None for k in t.keys)]
+        if lost:
+            raise cache_mod.CacheError(f"{len(lost)} task(s) finished but their renders are not in "
+                                       f"{cache_mod.cache_dir()} (do the workers share $VOLUMELIGHT_CACHE?): "
+                                       f"{lost[0]}")
+    before = render_mod.STATS["local_renders"]
+    index = report_mod.build(suite, out, progress=progress, cache=True, spp=spp)
+    local = render_mod.STATS["local_renders"] - before
+    if local:
+        print(f"volumelight: {local} reference pass(es) were not enumerated for the cluster and "
+              "rendered here (reports/distributed.py:suite_requests is behind the build)", file=sys.stderr)
+    return index

@@ -1,0 +1,125 @@
+"""Suites on a Dask cluster (reports/distributed.py): the same report, bit for bit, as the
+serial build — with a worker that dies mid-task on the way."""
+
+import dataclasses
+import importlib
+import json
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("distributed")
+
+import cloudpickle  # noqa: E402
+
+import scenes  # noqa: E402
+from reference import cache as cache_mod  # noqa: E402
+render_mod = importlib.import_module("reference.render")
+from reports import distributed as dist  # noqa: E402
+from reports import report  # noqa: E402
+from reports.report import Suite  # noqa: E402
+
+SMALL = {"cube-side-lit": [24, 24], "point-light-inside": [16, 16]}
+SUITE = Suite("dist", scenes=tuple(SMALL), spp=16, seeds=2, sweeps={"cube-side-lit": ("blur_radius",)},
+              sweep_spp=16, sweep_resolution=(16, 16), approx={"slices": 32})
+
+
+def dies_once(task, root, threads, host_workers):
+    """The first task with two seeds stores one and kills its worker process."""
+    try:
+        fd = os.open(Path(root) / "killed-once", os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+    except FileExistsError:
+        return dist.render_task(task, root, threads, host_workers)
+    os.write(fd, str(os.getpid()).encode())
+    os.close(fd)
+    dist.render_task(dataclasses.replace(task, seeds=task.seeds[:1], keys=task.keys[:1]),
+                     root, threads, host_workers)
+    os._exit(13)
+
+
+cloudpickle.register_pickle_by_value(sys.modules[__name__])
+
+
+def _untimed(data):
+    """JSON without what differs run to run: times, dates, the machine."""
+    if isinstance(data, dict):
+        return {k: _untimed(v) for k, v in data.items()
+                if not (k.endswith("_s") or k in ("timings", "created", "machine"))}
+    if isinstance(data, list):
+        return [_untimed(v) for v in data]
+    return data
+
+
+@pytest.fixture()
+def small_scenes(monkeypatch):
+    small = {name: scenes.load(name).with_({"camera.resolution": res}) for name, res in SMALL.items()}
+    load = scenes.load
+    monkeypatch.setattr(scenes, "load", lambda x: small[x] if isinstance(x, str) and x in small else load(x))
+    return small
+
+
+def test_two_workers_give_the_serial_report_bit_for_bit_despite_a_dead_worker(
+        small_scenes, tmp_path, monkeypatch):
+    monkeypatch.setenv(cache_mod.CACHE_ENV, str(tmp_path / "cache-serial"))
+    report.build(SUITE, tmp_path / "serial", progress=False)
+
+    monkeypatch.setenv(cache_mod.CACHE_ENV, str(tmp_path / "cache-dist"))
+    requests = dist.suite_requests(SUITE)
+    todo = dist.tasks(requests, seeds_per_task=2)
+    assert {r.scene.name for r in requests} == set(SMALL)
+    assert len(todo) == 7          # cube 4 passes, its sweep 2 (shared by 5 points), point light 1
+    before = render_mod.STATS["local_renders"]
+    dist.build(SUITE, tmp_path / "dist", workers=2, seeds_per_task=2, progress=False, func=dies_once)
+    assert render_mod.STATS["local_renders"] == before        # every pass came from the workers
+    assert (tmp_path / "cache-dist" / "killed-once").is_file()  # a worker did die
+
+    serial, par = tmp_path / "serial", tmp_path / "dist"
+    names = sorted(p.relative_to(serial) for p in serial.rglob("*") if p.suffix in (".json", ".exr"))
+    assert names == sorted(p.relative_to(par) for p in par.rglob("*") if p.suffix in (".json", ".exr"))
+    assert any(n.name == "full_reference.exr" for n in names) and any(n.name == "reference.exr" for n in names)
+    for name in names:
+        if name.suffix == ".json":
+            assert _untimed(json.loads((serial / name).read_text())) == \
+                _untimed(json.loads((par / name).read_text())), name
+        else:
+            a, b = scenes.read_exr(serial / name), scenes.read_exr(par / name)
+            assert a.pixels.tobytes() == b.pixels.tobytes(), name
+            assert sorted(a.layers) == sorted(b.layers), name
+            for layer in a.layers:
+                assert a.layers[layer].tobytes() == b.layers[layer].tobytes(), (name, layer)
+
+    # every entry in the cache is whole and verified; nothing half-written is left
+    folder = tmp_path / "cache-dist" / "reference"
+    entries = list(folder.iterdir())
+    assert entries and all(p.suffix == ".exr" and not p.name.startswith(".") for p in entries)
+    assert all(cache_mod.get(p.stem) is not None for p in entries)
+
+    # a per-seed entry is exactly the serial one-seed render of that seed
+    cube = small_scenes["cube-side-lit"]
+    plan = render_mod.prepare(cube, ["single"], 16, 2)
+    stored = render_mod.get_seed(plan, 2, False, 1)
+    monkeypatch.setenv(cache_mod.CACHE_ENV, str(tmp_path / "cache-serial"))
+    alone = render_mod.render(cube, "single", spp=8, seeds=1, seed=1, progress=False)
+    assert stored.pixels.tobytes() == alone.pixels.tobytes()
+
+
+def test_settings_come_from_flags_else_the_environment(monkeypatch):
+    monkeypatch.setenv("VOLUMELIGHT_WORKERS", "3")
+    monkeypatch.setenv("VOLUMELIGHT_WORKER_THREADS", "4")
+    s = dist.settings()
+    assert (s["workers"], s["threads"], s["scheduler"], s["seeds_per_task"]) == (3, 4, None, 1)
+    assert dist.settings(workers=2)["workers"] == 2
+    monkeypatch.setenv("VOLUMELIGHT_WORKERS", "two")
+    with pytest.raises(scenes.SettingsError):
+        dist.settings()
+    with pytest.raises(scenes.SettingsError):
+        dist.settings(workers=0)
+    assert dist.default_threads(16, 4) == 4 and dist.default_threads(2, 2) == 2
+
+
+def test_distributed_needs_the_cache(tmp_path):
+    with pytest.raises(scenes.SettingsError):
+        dist.build(SUITE, tmp_path / "r", workers=2, cache=False)
