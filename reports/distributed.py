@@ -227,11 +227,18 @@ def run_tasks(todo, client, *, threads=None, progress=None, func=render_task) ->
 
 
 def _client(workers, scheduler):
-    import dask
-    from distributed import Client, LocalCluster
-
+    try:
+        import dask
+        from distributed import Client, LocalCluster
+    except ImportError as err:
+        raise SettingsError(f"needs Dask ({err}): pip install 'dask[distributed]'",
+                            "--scheduler" if scheduler else "--workers") from None
     if scheduler:
-        return Client(scheduler), None
+        try:
+            return Client(scheduler, timeout=30), None
+        except (OSError, ValueError) as err:
+            raise SettingsError(f"cannot reach the Dask scheduler at {scheduler!r}: {err}",
+                                "--scheduler") from None
     with dask.config.set({"distributed.scheduler.allowed-failures": RETRIES}):
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                                dashboard_address=None)

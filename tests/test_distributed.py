@@ -19,11 +19,11 @@ import scenes  # noqa: E402
 from reference import cache as cache_mod  # noqa: E402
 render_mod = importlib.import_module("reference.render")
 from reports import distributed as dist  # noqa: E402
-from reports import report  # noqa: E402
+from reports import cli, report, sweeps  # noqa: E402
 from reports.report import Suite  # noqa: E402
 
 SMALL = {"cube-side-lit": [24, 24], "point-light-inside": [16, 16]}
-SUITE = Suite("dist", scenes=tuple(SMALL), spp=16, seeds=2, sweeps={"cube-side-lit": ("blur_radius",)},
+SUITE = Suite("dist", scenes=tuple(SMALL), spp=16, seeds=2, sweeps={"cube-side-lit": ("light_angle",)},
               sweep_spp=16, sweep_resolution=(16, 16), approx={"slices": 32})
 
 
@@ -55,6 +55,9 @@ def _untimed(data):
 
 @pytest.fixture()
 def small_scenes(monkeypatch):
+    # a scene-parameter sweep (a reference per point) at two points, for time
+    monkeypatch.setitem(sweeps.SWEEPS, "light_angle",
+                        dataclasses.replace(sweeps.SWEEPS["light_angle"], values=(45, 135)))
     small = {name: scenes.load(name).with_({"camera.resolution": res}) for name, res in SMALL.items()}
     load = scenes.load
     monkeypatch.setattr(scenes, "load", lambda x: small[x] if isinstance(x, str) and x in small else load(x))
@@ -70,7 +73,7 @@ def test_two_workers_give_the_serial_report_bit_for_bit_despite_a_dead_worker(
     requests = dist.suite_requests(SUITE)
     todo = dist.tasks(requests, seeds_per_task=2)
     assert {r.scene.name for r in requests} == set(SMALL)
-    assert len(todo) == 7          # cube 4 passes, its sweep 2 (shared by 5 points), point light 1
+    assert len(todo) == 9          # cube 4 passes, its sweep 2 × 2 points, the point light 1
     before = render_mod.STATS["local_renders"]
     dist.build(SUITE, tmp_path / "dist", workers=2, seeds_per_task=2, progress=False, func=dies_once)
     assert render_mod.STATS["local_renders"] == before        # every pass came from the workers
@@ -123,3 +126,11 @@ def test_settings_come_from_flags_else_the_environment(monkeypatch):
 def test_distributed_needs_the_cache(tmp_path):
     with pytest.raises(scenes.SettingsError):
         dist.build(SUITE, tmp_path / "r", workers=2, cache=False)
+
+
+def test_cli_refuses_bad_distributed_settings(tmp_path, capsys):
+    assert cli.main(["report", "--workers", "0", "-o", str(tmp_path / "r")]) == 2
+    assert "workers" in capsys.readouterr().err
+    assert cli.main(["report", "--workers", "2", "--no-cache", "-o", str(tmp_path / "r")]) == 2
+    assert "--no-cache" in capsys.readouterr().err
+    assert not (tmp_path / "r").exists()
