@@ -81,10 +81,6 @@ class Plan:
     request: dict
     keys: dict
 
-    def passes(self) -> list:
-        """The (max_depth, unit-sky) renders the modes need, in the order they are rendered."""
-        return sorted({p for m in self.modes for p in passes_of(m)}, key=lambda p: (p[0] < 0, p))
-
 
 def prepare(scene, modes, spp: int | None = None, seeds: int | None = None, seed: int | None = None,
             variant: str | None = None, *, rr_depth: int | None = None, integrator: str = "volpath",

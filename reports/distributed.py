@@ -31,6 +31,7 @@ the serial run uses every core), ``--seeds-per-task`` / ``$VOLUMELIGHT_SEEDS_PER
 from __future__ import annotations
 
 import importlib
+import json
 import os
 import sys
 import time
@@ -61,8 +62,20 @@ class Request:
     integrator_options: dict | None = None
 
     def plan(self, variant=None) -> "render_mod.Plan":
-        return render_mod.prepare(self.scene, self.modes, self.spp, self.seeds, None, variant,
-                                  integrator=self.integrator, integrator_options=self.integrator_options)
+        """Its :class:`reference.render.Plan`, remembered for the last two requests of this
+        process (a worker renders many seed blocks of one request; the grids are classified once)."""
+        memo = (self.scene.hash(), self.modes, self.spp, self.seeds, self.integrator,
+                json.dumps(self.integrator_options, sort_keys=True), variant)
+        if memo not in _PLANS:
+            while len(_PLANS) >= 2:          # each holds its classified grids
+                _PLANS.pop(next(iter(_PLANS)))
+            _PLANS[memo] = render_mod.prepare(self.scene, self.modes, self.spp, self.seeds, None, variant,
+                                              integrator=self.integrator,
+                                              integrator_options=self.integrator_options)
+        return _PLANS[memo]
+
+
+_PLANS: dict = {}
 
 
 @dataclass(frozen=True)

@@ -134,3 +134,17 @@ def test_cli_refuses_bad_distributed_settings(tmp_path, capsys):
     assert cli.main(["report", "--workers", "2", "--no-cache", "-o", str(tmp_path / "r")]) == 2
     assert "--no-cache" in capsys.readouterr().err
     assert not (tmp_path / "r").exists()
+
+
+def test_cli_passes_the_distributed_settings_through(tmp_path, monkeypatch, capsys):
+    seen = {}
+
+    def fake_build(suite, out, **kw):
+        seen.update(kw, suite=suite)
+        return Path(out) / "index.html"
+
+    monkeypatch.setattr(dist, "build", fake_build)
+    assert cli.main(["report", "--suite", "quick", "--workers", "2", "--worker-threads", "3",
+                     "--seeds-per-task", "4", "--scheduler", "tcp://h:8786", "-o", str(tmp_path / "r")]) == 0
+    assert (seen["suite"], seen["workers"], seen["threads"], seen["seeds_per_task"], seen["scheduler"]) == \
+        ("quick", 2, 3, 4, "tcp://h:8786")
