@@ -258,12 +258,26 @@ def _client(workers, scheduler):
     return Client(cluster), cluster
 
 
+def _restore_environ(saved: dict):
+    """Undo what starting the cluster changed in this process's environment (Dask's nanny
+    writes ``distributed.nanny.pre-spawn-environ`` into ``os.environ`` before each spawn), so
+    the assembly runs as a serial build would."""
+    for name in set(os.environ) | set(saved):
+        if name not in saved:
+            del os.environ[name]
+        elif os.environ.get(name) != saved[name]:
+            os.environ[name] = saved[name]
+
+
 def build(suite, out: Path, *, workers=None, scheduler=None, threads=None, seeds_per_task=None,
           progress: bool | None = None, cache: bool = True, spp: int | None = None,
           func=render_task) -> Path:
     """:func:`reports.report.build`, its reference renders first run as tasks on a Dask
     cluster (``workers`` local processes, or the one at ``scheduler``)."""
     s = settings(workers, scheduler, threads, seeds_per_task)
+    if s["workers"] and s["scheduler"]:
+        raise SettingsError("give --workers (a local cluster) or --scheduler (an existing one), "
+                            "not both", "--workers")
     if not (s["workers"] or s["scheduler"]):
         return report_mod.build(suite, out, progress=progress, cache=cache, spp=spp)
     if not cache:
@@ -274,13 +288,17 @@ def build(suite, out: Path, *, workers=None, scheduler=None, threads=None, seeds
     requests = suite_requests(suite, spp)
     todo = tasks(requests, s["seeds_per_task"])
     if todo:
-        client, cluster = _client(s["workers"], s["scheduler"])
+        saved = dict(os.environ)     # a local cluster's nannies set OMP_NUM_THREADS=1 … in ours
         try:
-            run_tasks(todo, client, threads=s["threads"], progress=progress, func=func)
+            client, cluster = _client(s["workers"], s["scheduler"])
+            try:
+                run_tasks(todo, client, threads=s["threads"], progress=progress, func=func)
+            finally:
+                client.close()
+                if cluster is not None:
+                    cluster.close()
         finally:
-            client.close()
-            if cluster is not None:
-                cluster.close()
+            _restore_environ(saved)
         lost = [t.describe() for t in todo if any(cache_mod.get(k) is None for k in t.keys)]
         if lost:
             raise cache_mod.CacheError(f"{len(lost)} task(s) finished but their renders are not in "

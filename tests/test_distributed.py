@@ -74,10 +74,11 @@ def test_two_workers_give_the_serial_report_bit_for_bit_despite_a_dead_worker(
     todo = dist.tasks(requests, seeds_per_task=2)
     assert {r.scene.name for r in requests} == set(SMALL)
     assert len(todo) == 9          # cube 4 passes, its sweep 2 × 2 points, the point light 1
-    before = render_mod.STATS["local_renders"]
+    before, omp = render_mod.STATS["local_renders"], os.environ.get("OMP_NUM_THREADS")
     dist.build(SUITE, tmp_path / "dist", workers=2, seeds_per_task=2, progress=False, func=dies_once)
     assert render_mod.STATS["local_renders"] == before        # every pass came from the workers
     assert (tmp_path / "cache-dist" / "killed-once").is_file()  # a worker did die
+    assert os.environ.get("OMP_NUM_THREADS") == omp            # the nannies' settings undone
 
     serial, par = tmp_path / "serial", tmp_path / "dist"
     names = sorted(p.relative_to(serial) for p in serial.rglob("*") if p.suffix in (".json", ".exr"))
@@ -133,6 +134,8 @@ def test_cli_refuses_bad_distributed_settings(tmp_path, capsys):
     assert "workers" in capsys.readouterr().err
     assert cli.main(["report", "--workers", "2", "--no-cache", "-o", str(tmp_path / "r")]) == 2
     assert "--no-cache" in capsys.readouterr().err
+    assert cli.main(["report", "--workers", "2", "--scheduler", "tcp://h:8786", "-o", str(tmp_path / "r")]) == 2
+    assert "not both" in capsys.readouterr().err
     assert not (tmp_path / "r").exists()
 
 
@@ -145,6 +148,8 @@ def test_cli_passes_the_distributed_settings_through(tmp_path, monkeypatch, caps
 
     monkeypatch.setattr(dist, "build", fake_build)
     assert cli.main(["report", "--suite", "quick", "--workers", "2", "--worker-threads", "3",
-                     "--seeds-per-task", "4", "--scheduler", "tcp://h:8786", "-o", str(tmp_path / "r")]) == 0
+                     "--seeds-per-task", "4", "-o", str(tmp_path / "r")]) == 0
     assert (seen["suite"], seen["workers"], seen["threads"], seen["seeds_per_task"], seen["scheduler"]) == \
-        ("quick", 2, 3, 4, "tcp://h:8786")
+        ("quick", 2, 3, 4, None)
+    assert cli.main(["report", "--scheduler", "tcp://h:8786", "-o", str(tmp_path / "r")]) == 0
+    assert seen["scheduler"] == "tcp://h:8786"
