@@ -227,11 +227,10 @@ def run_tasks(todo, client, *, threads=None, progress=None, func=render_task) ->
         host_workers[info["host"]] = host_workers.get(info["host"], 0) + 1
     futures = [client.submit(func, t, root, threads, host_workers, retries=RETRIES, pure=False,
                              key=f"vl-{t.keys[0][:16]}-{len(t.keys)}") for t in todo]
-    show = sys.stderr.isatty() if progress is None else bool(progress)
     start = time.perf_counter()
-    try:
+    try:                                             # shown unless False, as report.build's
         for future in tqdm(as_completed(futures), total=len(futures), desc="reference renders",
-                           unit="task", disable=not show):
+                           unit="task", disable=progress is False):
             future.result()                          # re-raises a task's error (after retries)
     except BaseException:
         client.cancel(futures)
