@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 import sys
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -65,6 +66,117 @@ def _settings(scene, spp, seeds, seed, rr_depth) -> dict:
             "seed_values": [s.seed * s.seeds + i for i in range(s.seeds)]}
 
 
+@dataclass
+class Plan:
+    """A render request resolved without rendering: the scene, its sampling settings, the
+    variant and integrator options, and the cache key of every mode (:func:`prepare`)."""
+    scene: object
+    modes: tuple
+    opts: dict
+    grids: object
+    variant: str
+    variant_reason: str
+    integrator: str
+    integrator_options: dict
+    request: dict
+    keys: dict
+
+
+def prepare(scene, modes, spp: int | None = None, seeds: int | None = None, seed: int | None = None,
+            variant: str | None = None, *, rr_depth: int | None = None, integrator: str = "volpath",
+            integrator_options: dict | None = None) -> Plan:
+    """Validate a request as :func:`render_modes` would and resolve it into a :class:`Plan`
+    (loads Mitsuba to name the variant, renders nothing)."""
+    scene = scenes.load(scene)
+    for mode in modes:
+        _check_mode(scene, mode)
+    opts = _settings(scene, spp, seeds, seed, rr_depth)
+    _check_memory(scene, opts)
+    variant_name, why = variant_mod.choose(variant)
+    import mitsuba as mi
+
+    from .integrator import integrator_dict
+
+    try:  # validates the name and the switches; the options with their defaults filled in
+        int_opts = {k: v for k, v in integrator_dict(integrator, -1, 1, integrator_options).items()
+                    if k not in ("type", "max_depth", "rr_depth", "hide_emitters")}
+    except ValueError as err:
+        raise SettingsError(str(err), "integrator", scene.source) from None
+    grids = scene.optical()
+    request = {"scene": scene.describe(), "scene_hash": scene.hash(),
+               "classification": scene.transfer.classification
+               + (f" (reference grid supersampled x{grids.supersample})" if grids.supersample > 1 else "")}
+    keys = {}
+    for mode in modes:
+        identity = {"mode": mode, "spp_per_seed": opts["spp_per_seed"],
+                    "seeds": opts["seed_values"], "rr_depth": opts["rr_depth"],
+                    "variant": variant_name, "mitsuba": mi.__version__,
+                    "integrator": integrator, "integrator_options": int_opts}
+        keys[mode] = cache_mod.key(grids, scene, identity)
+    return Plan(scene, tuple(modes), opts, grids, variant_name, why, integrator, int_opts, request, keys)
+
+
+# Per-seed entries: one seed of one pass (max_depth, unit sky), as Mitsuba rendered it
+# (float32, stored exactly). Written by distributed runs (reports/distributed.py); a mode's
+# image is then the same mean and std(ddof=1)/sqrt(K) over them that a serial render computes.
+SEED_RENDERER = "reference-seed"
+
+#: Per-seed passes :func:`render_modes` rendered itself in this process rather than finding
+#: them cached (a distributed run checks that it enumerated every one).
+STATS = {"local_renders": 0}
+
+
+def seed_key(plan: Plan, depth: int, sky: bool, seed_value: int) -> str:
+    import mitsuba as mi
+
+    identity = {"pass": [depth, bool(sky)], "seed": seed_value, "spp_per_seed": plan.opts["spp_per_seed"],
+                "rr_depth": plan.opts["rr_depth"], "variant": plan.variant, "mitsuba": mi.__version__,
+                "integrator": plan.integrator, "integrator_options": plan.integrator_options}
+    return cache_mod.key(plan.grids, plan.scene, identity)
+
+
+def _seed_expected(plan, depth, sky, seed_value) -> dict:
+    return {"renderer": SEED_RENDERER, "max_depth": [depth], "seeds": [seed_value],
+            "spp_per_seed": plan.opts["spp_per_seed"], "rr_depth": plan.opts["rr_depth"],
+            "variant": plan.variant, "cache_key": seed_key(plan, depth, sky, seed_value)}
+
+
+def get_seed(plan: Plan, depth: int, sky: bool, seed_value: int) -> Image | None:
+    """The cached per-seed image of one pass, or None (absent, or corrupt and removed)."""
+    expected = _seed_expected(plan, depth, sky, seed_value)
+    return cache_mod.get(expected["cache_key"], expected)
+
+
+def render_seeds(plan: Plan, depth: int, sky: bool, seed_values) -> list:
+    """Render one pass for each of ``seed_values`` (the same calls :func:`render_modes`
+    makes), storing each as a per-seed cache entry as soon as it is done (atomically); seeds
+    already cached are skipped. Returns their cache keys."""
+    import drjit as dr
+    import mitsuba as mi
+
+    scene, opts, mi_scene, done = plan.scene, plan.opts, None, []
+    for s in seed_values:
+        expected = _seed_expected(plan, depth, sky, s)
+        if cache_mod.get(expected["cache_key"], expected) is None:
+            start = time.perf_counter()
+            if mi_scene is None:
+                mi_scene = mi.load_dict(scene_dict(scene, plan.grids, depth, opts["spp_per_seed"],
+                                                   opts["rr_depth"], "transmittance" if sky else "scene",
+                                                   plan.integrator, plan.integrator_options))
+            raw = np.array(mi.render(mi_scene, seed=s, spp=opts["spp_per_seed"]))[..., :3]
+            dr.sync_thread()
+            if raw.dtype != np.float32:
+                raise RenderError(f"per-seed cache entries hold float32; variant {plan.variant} "
+                                  f"renders {raw.dtype}", "variant", scene.source)
+            meta = {**plan.request, **expected, "sky": bool(sky), "integrator": plan.integrator,
+                    "integrator_options": plan.integrator_options, "mitsuba": mi.__version__,
+                    "drjit": dr.__version__, "drjit_threads": dr.thread_count(),
+                    "wall_s": time.perf_counter() - start}
+            cache_mod.put(expected["cache_key"], Image(raw, meta))
+        done.append(expected["cache_key"])
+    return done
+
+
 def render(scene, mode="multiple", spp: int | None = None, seeds: int | None = None,
            seed: int | None = None, variant: str | None = None, *, rr_depth: int | None = None,
            cache: bool = True, progress=None, cache_only: bool = False, integrator: str = "volpath",
@@ -91,29 +203,13 @@ def render_modes(scene, modes, spp: int | None = None, seeds: int | None = None,
                  integrator_options: dict | None = None) -> dict:
     """Several modes of one scene, rendering each max_depth they need once (``single``,
     ``multiple`` and ``higher`` together cost two renders, not four)."""
-    scene = scenes.load(scene)
-    for mode in modes:
-        _check_mode(scene, mode)
-    opts = _settings(scene, spp, seeds, seed, rr_depth)
-    _check_memory(scene, opts)
-    variant_name, why = variant_mod.choose(variant)
+    plan = prepare(scene, modes, spp, seeds, seed, variant, rr_depth=rr_depth,
+                   integrator=integrator, integrator_options=integrator_options)
+    scene, opts, grids, request, keys = plan.scene, plan.opts, plan.grids, plan.request, plan.keys
+    variant_name, why, int_opts = plan.variant, plan.variant_reason, plan.integrator_options
+    import drjit as dr
     import mitsuba as mi
 
-    from .integrator import integrator_dict
-
-    try:  # validates the name and the switches; the options with their defaults filled in
-        int_opts = {k: v for k, v in integrator_dict(integrator, -1, 1, integrator_options).items()
-                    if k not in ("type", "max_depth", "rr_depth", "hide_emitters")}
-    except ValueError as err:
-        raise SettingsError(str(err), "integrator", scene.source) from None
-    grids = scene.optical()
-    request = {"scene": scene.describe(), "scene_hash": scene.hash(),
-               "classification": scene.transfer.classification
-               + (f" (reference grid supersampled x{grids.supersample})" if grids.supersample > 1 else "")}
-    keys = {mode: cache_mod.key(grids, scene, {
-        "mode": mode, "spp_per_seed": opts["spp_per_seed"], "seeds": opts["seed_values"],
-        "rr_depth": opts["rr_depth"], "variant": variant_name, "mitsuba": mi.__version__,
-        "integrator": integrator, "integrator_options": int_opts}) for mode in modes}
     out = {}
     for mode in modes:
         hit = cache_mod.get(keys[mode], {**request, "mode": mode, "cache_key": keys[mode]}) if cache else None
@@ -122,75 +218,74 @@ def render_modes(scene, modes, spp: int | None = None, seeds: int | None = None,
     missing = [m for m in modes if m not in out]
     if not missing or cache_only:
         return out
+
     needed = sorted({p for m in missing for p in passes_of(m)}, key=lambda p: (p[0] < 0, p))
-    stacks, walls = _render_passes(scene, grids, needed, opts, integrator, int_opts, progress)
-    for mode in missing:
-        meta = {"variant": variant_name, "variant_reason": why, "integrator": integrator,
-                "integrator_options": int_opts, **request, "cache_key": keys[mode],
-                "cache": "miss" if cache else "off"}
-        out[mode] = _image(scene, mode, stacks, walls, opts, meta)
-        if cache:
-            cache_mod.put(keys[mode], out[mode])
-    return out
-
-
-def _render_passes(scene, grids, needed, opts, integrator, int_opts, progress) -> tuple[dict, dict]:
-    """Each (max_depth, unit-sky) render of ``needed`` for every seed: per-seed images stacked
-    (K, H, W, 3) float64, and the wall time of each."""
-    import drjit as dr
-    import mitsuba as mi
-    from tqdm import tqdm
-
     stacks, walls = {}, {}
     report = progress if callable(progress) else None
     done, total = 0, len(needed) * len(opts["seed_values"])
     show = bool(progress) and not report if progress is not None else sys.stderr.isatty()
     if report:
         report(done, total)
+    from tqdm import tqdm
+
     with tqdm(total=total, disable=not show, leave=False,
               desc=f"reference {scene.name}", unit="pass") as bar:
         for depth, sky in needed:
-            start = time.perf_counter()
-            mi_scene = mi.load_dict(scene_dict(scene, grids, depth, opts["spp_per_seed"],
-                                               opts["rr_depth"], "transmittance" if sky else "scene",
-                                               integrator, int_opts))
-            passes = []
+            start, stored, mi_scene, passes = time.perf_counter(), 0.0, None, []
             for s in opts["seed_values"]:
-                passes.append(np.array(mi.render(mi_scene, seed=s, spp=opts["spp_per_seed"]),
-                                       dtype=np.float64)[..., :3])
+                hit = get_seed(plan, depth, sky, s) if cache else None   # from a distributed run
+                if hit is not None:
+                    passes.append(hit.pixels.astype(np.float64))
+                    stored += float(hit.meta.get("wall_s", 0.0))
+                else:
+                    if mi_scene is None:
+                        mi_scene = mi.load_dict(scene_dict(scene, grids, depth, opts["spp_per_seed"],
+                                                           opts["rr_depth"], "transmittance" if sky else "scene",
+                                                           integrator, int_opts))
+                    passes.append(np.array(mi.render(mi_scene, seed=s, spp=opts["spp_per_seed"]),
+                                           dtype=np.float64)[..., :3])
+                    STATS["local_renders"] += 1
                 bar.update()
                 if report:
                     done += 1
                     report(done, total)
             dr.sync_thread()
-            stacks[depth, sky], walls[depth, sky] = np.stack(passes), time.perf_counter() - start
-    return stacks, walls
+            stacks[depth, sky], walls[depth, sky] = np.stack(passes), time.perf_counter() - start + stored
 
-
-def _image(scene, mode, stacks, walls, opts, meta) -> Image:
-    """A mode's image from its renders: the mean over seeds and its standard error."""
-    import drjit as dr
-    import mitsuba as mi
-
-    parts = passes_of(mode)
-    samples = stacks[parts[0]] - stacks[parts[1]] if len(parts) == 2 else stacks[parts[0]]
-    k = samples.shape[0]
-    layers = {"stderr": samples.std(axis=0, ddof=1) / math.sqrt(k)} if k > 1 else {}
-    wall = sum(walls[p] for p in parts)
     width, height = scene.camera.resolution
-    meta = {
-        "renderer": "reference", "mode": mode, "max_depth": [d for d, _ in parts],
-        "spp": opts["spp_per_seed"] * k, "spp_per_seed": opts["spp_per_seed"],
-        "seeds": opts["seed_values"], "rr_depth": opts["rr_depth"],
-        "mitsuba": mi.__version__, "drjit": dr.__version__,
-        "stderr_method": (f"std(ddof=1)/sqrt(K) over K={k} independent seeds" if k > 1
-                          else "none (one seed)"),
-        "wall_s": wall,
-        "samples_per_s": float(width * height * opts["spp_per_seed"] * k * len(parts) / wall),
-        **meta,
-    }
-    image = Image(samples.mean(axis=0).astype(np.float32), meta, layers)
-    if not (np.isfinite(image.pixels).all() and all(np.isfinite(v).all() for v in layers.values())):
-        raise RenderError(f"the {mode} reference render is not finite (float32 overflow: "
-                          "lower medium.density_scale or the light's power)", "scene", scene.source)
-    return image
+    for mode in missing:
+        parts = passes_of(mode)
+        samples = stacks[parts[0]] - stacks[parts[1]] if len(parts) == 2 else stacks[parts[0]]
+        k = samples.shape[0]
+        layers = {"stderr": samples.std(axis=0, ddof=1) / math.sqrt(k)} if k > 1 else {}
+        wall = sum(walls[p] for p in parts)
+        meta = {
+            "renderer": "reference",
+            "mode": mode,
+            "max_depth": [d for d, _ in parts],
+            "spp": opts["spp_per_seed"] * k,
+            "spp_per_seed": opts["spp_per_seed"],
+            "seeds": opts["seed_values"],
+            "rr_depth": opts["rr_depth"],
+            "integrator": integrator,
+            "integrator_options": int_opts,
+            "variant": variant_name,
+            "variant_reason": why,
+            "mitsuba": mi.__version__,
+            "drjit": dr.__version__,
+            "stderr_method": (f"std(ddof=1)/sqrt(K) over K={k} independent seeds" if k > 1
+                              else "none (one seed)"),
+            "wall_s": wall,
+            "samples_per_s": float(width * height * opts["spp_per_seed"] * k * len(parts) / wall),
+            **request,
+            "cache_key": keys[mode],
+            "cache": "miss" if cache else "off",
+        }
+        image = Image(samples.mean(axis=0).astype(np.float32), meta, layers)
+        if not (np.isfinite(image.pixels).all() and all(np.isfinite(v).all() for v in layers.values())):
+            raise RenderError(f"the {mode} reference render is not finite (float32 overflow: "
+                              "lower medium.density_scale or the light's power)", "scene", scene.source)
+        if cache:
+            cache_mod.put(keys[mode], image)
+        out[mode] = image
+    return out
