@@ -36,6 +36,7 @@ TABLE_SIZE = 4096
 TABLE_ROWS = (("albedo_r", "albedo_g", "albedo_b", "extinction"),
               ("indirect_r", "indirect_g", "indirect_b", "surface"))
 MODE_IDS = {"full": 0, "direct": 1, "indirect": 2, "transmittance": 3, "unlit": 4}
+INDIRECT_IDS = {"paper": 0, "scattered": 1, "octaves": 2}
 PASSES = ("eye", "light")
 BLOCK = 8   # empty-space skipping brick, voxels per side
 
@@ -287,7 +288,9 @@ class Renderer:
     def _bind(self, plan: geo.FramePlan, scene, opts, state) -> dict:
         """Programs, vertex arrays, textures and uniforms for ``plan``."""
         defines = {"MODE": MODE_IDS[opts.mode], "MAX_TAPS": geo.MAX_TAPS,
-                   **{f"MODE_{m.upper()}": i for m, i in MODE_IDS.items()}}
+                   **{f"MODE_{m.upper()}": i for m, i in MODE_IDS.items()},
+                   "INDIRECT_MODEL": INDIRECT_IDS[opts.indirect_model],
+                   **{f"INDIRECT_{m.upper()}": i for m, i in INDIRECT_IDS.items()}}
         if state["classification"] == "post":
             defines["CLASSIFY_POST"] = 1
         if opts.perturb > 0:
@@ -309,11 +312,16 @@ class Renderer:
         _set(eye, "u_use_phase", opts.phase)
         _set(eye, "u_blinn_phong", tuple(opts.blinn_phong))
         _set(eye, "u_phase_params", tuple(phase.gl_params()))
+        powers = (1, 2, 3)   # octaves 1..3 (octave 0 is the direct term)
+        _set(eye, "u_octave_weight", tuple(opts.octave_a ** i if i < opts.octaves else 0.0
+                                           for i in powers))
+        _set(eye, "u_octave_phase", tuple(opts.octave_c ** i for i in powers))
         vaos = {"eye": self._vertex_array("eye", eye, plan.eye_vertices)}
         if state["lit"]:
             _set(progs["light"], "u_mvp", plan.light.matrix)
             _set(progs["light"], "u_tap_count", opts.blur_taps)
             _set(progs["light"], "u_indirect_scale", float(opts.indirect_scale))
+            _set(progs["light"], "u_octave_extinction", tuple(opts.octave_b ** i for i in (1, 2, 3)))
             vaos["light"] = self._vertex_array("light", progs["light"], plan.light_vertices)
         return {"programs": progs, "vaos": vaos, "back_lit": plan.slicing.back_lit}
 

@@ -14,6 +14,7 @@ from typing import Any
 from .errors import Checker, Field, SettingsError, defaults
 
 MODES = ("full", "direct", "indirect", "transmittance", "unlit")
+INDIRECT_MODELS = ("paper", "scattered", "octaves")
 MAX_TAPS = 64          # the shaders' u_taps array
 UINT32 = 2 ** 32 - 1
 
@@ -38,6 +39,18 @@ APPROX = {
                          "depth; each slice blurs with radius/√slices", lo=0.0, hi=1e6),
     "indirect_scale": Field("number", 1.0, "multiplier on the indirect attenuation τᵢ", lo=0.0,
                             hi=1e6),
+    "indirect_model": Field("choice", "paper", "paper = the paper's blurred, τᵢ-attenuated "
+                            "transmittance seen isotropically; scattered = only light that has "
+                            "scattered at least once (what the direct beam loses to σs, blurred and "
+                            "τᵢ-attenuated, seen isotropically); octaves = Wrenninge's multiple-"
+                            "scattering octaves (extinction ×bⁱ, weight aⁱ, phase eccentricity ×cⁱ)",
+                            choices=INDIRECT_MODELS),
+    "octaves": Field("int", 3, "indirect_model = octaves: octaves including octave 0 (the direct "
+                     "term); 1 = no indirect light", lo=1, hi=4),
+    "octave_a": Field("number", 0.5, "octave i's weight aⁱ at the eye", lo=0.0, hi=1.0),
+    "octave_b": Field("number", 0.5, "octave i's extinction scale bⁱ", lo=0.0, hi=1.0),
+    "octave_c": Field("number", 0.5, "octave i's phase eccentricity (mean cosine) scale cⁱ",
+                      lo=0.0, hi=1.0),
     "phase": Field("bool", True, "the phase function on the direct term (false: isotropic 1/4π)"),
     "surface": Field("bool", True, "Blinn-Phong surface shading blended in by the transfer "
                      "function's surface weight S"),

@@ -7,6 +7,13 @@ phase functions, trilinear sampling). Everything else is recomputed here per pix
 texel from first principles: eye rays from the camera parameters, ray–plane intersections,
 the light-buffer texel ↔ plane mapping, bilinear light-buffer lookups, the blur's Vogel taps,
 opacities, and compositing. Tiny volumes and images only.
+
+The indirect models (``indirect_model``) are written here from their definitions (the
+README, "Indirect models"): ``paper`` carries a blurred transmittance T_i (starting at 1)
+attenuated by τᵢσt; ``scattered`` carries the scattered light S (starting at 0) to which each
+slice adds what the direct beam lost to scattering, T_d (1 − e^{−σt Δ}) ϖ; ``octaves`` carries
+transmittances T_1..T_3 (starting at 1) attenuated by bⁱσt, seen at the eye with weight aⁱ
+and a phase whose mean cosine is scaled by cⁱ (HG: g cⁱ; others: cⁱ p + (1 − cⁱ)/4π).
 """
 
 from __future__ import annotations
@@ -63,7 +70,8 @@ def bilinear(buffer, uv):
 def render(scene, mode="full", slices=8, opacity="physical", light_resolution=16, blur_taps=4,
            blur_radius=0.25, indirect_scale=1.0, phase=True, classification=None, perturb=0.0,
            perturb_frequency=4.0, perturb_seed=0, half_angle="auto", surface=True,
-           blinn_phong=(0.1, 0.9, 0.3, 32.0)):
+           blinn_phong=(0.1, 0.9, 0.3, 32.0), indirect_model="paper", octaves=3, octave_a=0.5,
+           octave_b=0.5, octave_c=0.5):
     extent = np.asarray(scene.volume.extent, dtype=np.float64)
     half_extent = 0.5 * extent
     values = scene.values
@@ -150,7 +158,11 @@ def render(scene, mode="full", slices=8, opacity="physical", light_resolution=16
         proj = light_projection(light, extent, Slicing(h, back, s_min, d, slices),
                                 blur_radius / math.sqrt(slices), n)
         m = proj.matrix
-        buffer = np.ones((n, n, 4))  # (T_i.rgb, T_d), row = texel y
+        # (indirect channels, T_d), row = texel y. paper: T_i.rgb; scattered: S.rgb;
+        # octaves: (T_1, T_2, T_3)
+        buffer = np.ones((n, n, 4))
+        if indirect_model == "scattered":
+            buffer[..., :3] = 0.0   # nothing has scattered before the first slice
         ty, tx = np.meshgrid((np.arange(n) + 0.5) / n * 2 - 1, (np.arange(n) + 0.5) / n * 2 - 1,
                              indexing="ij")
 
@@ -181,7 +193,18 @@ def render(scene, mode="full", slices=8, opacity="physical", light_resolution=16
                 transport = np.zeros((H, W, 3))
                 if mode in ("full", "direct"):
                     transport += (pv * lb[..., 3])[..., None]
-                if mode in ("full", "indirect"):
+                if mode in ("full", "indirect") and indirect_model == "octaves":
+                    for i in range(1, octaves):
+                        c_i = octave_c ** i
+                        if not phase:
+                            p_i = np.full((H, W), INV_4PI)
+                        elif phase_fn.type == "hg":
+                            gi = phase_fn.g * c_i
+                            p_i = (1 - gi * gi) * INV_4PI / (1 + gi * gi - 2 * gi * cos_theta) ** 1.5
+                        else:
+                            p_i = c_i * phase_fn(cos_theta) + (1 - c_i) * INV_4PI
+                        transport += (octave_a ** i * p_i * lb[..., i - 1])[..., None]
+                elif mode in ("full", "indirect"):   # paper: T_i, scattered: S, both isotropic
                     transport += lb[..., :3] * INV_4PI
                 c = alpha[..., None] * albedo * E * transport
                 if shaded:
@@ -206,7 +229,7 @@ def render(scene, mode="full", slices=8, opacity="physical", light_resolution=16
         b[..., 2] = s
         q = np.linalg.solve(A, b[..., None])[..., 0]
         upd = inside(q)
-        _, ext, indirect = properties(volume_coord(q))
+        albedo_q, ext, indirect = properties(volume_coord(q))
         sigma_t = density * ext
         dl = d / np.sum(light_dir(q) * h, axis=-1) if opacity == "physical" else d
         new = buffer.copy()
@@ -220,7 +243,14 @@ def render(scene, mode="full", slices=8, opacity="physical", light_resolution=16
             uv0 = np.stack([(tx + 1) / 2, (ty + 1) / 2], -1)
             blurred = sum(bilinear(buffer, uv0 + off / w[..., None])[..., :3] for off in offsets)
             blurred /= blur_taps
-            new[..., :3] = blurred * np.exp(-indirect_scale * indirect * (sigma_t * dl)[..., None])
+            if indirect_model == "octaves":
+                b_i = octave_b ** np.arange(1, 4)
+                new[..., :3] = blurred * np.exp(-b_i * (sigma_t * dl)[..., None])
+            else:
+                new[..., :3] = blurred * np.exp(-indirect_scale * indirect * (sigma_t * dl)[..., None])
+            if indirect_model == "scattered":   # what the direct beam lost to scattering, σs/σt of it
+                lost = buffer[..., 3] * (1 - np.exp(-sigma_t * dl))
+                new[..., :3] += lost[..., None] * albedo_q
         buffer = np.where(upd[..., None], new, buffer)
 
     if mode == "transmittance":

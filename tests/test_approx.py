@@ -43,6 +43,11 @@ SETTINGS = {
     "unlit": dict(mode="unlit"),
     "paper-opacity": dict(mode="full", opacity="paper", indirect_scale=2.0, phase=False),
     "perturbed": dict(mode="full", perturb=0.05, perturb_frequency=3.0, perturb_seed=2),
+    "scattered": dict(mode="full", indirect_model="scattered", indirect_scale=1.5),
+    "scattered-indirect-post": dict(mode="indirect", indirect_model="scattered", classification="post"),
+    "octaves": dict(mode="full", indirect_model="octaves", octaves=4, octave_a=0.6, octave_b=0.4,
+                    octave_c=0.7),
+    "octaves-indirect": dict(mode="indirect", indirect_model="octaves", octaves=3, phase=False),
 }
 SURFACE_TF = {"transfer": {"points": [
     {"value": 0.0, "extinction": 0.2, "albedo": [0.9, 0.6, 0.3], "surface": 0.0},

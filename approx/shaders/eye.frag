@@ -1,7 +1,11 @@
 // Observer update (Kniss et al. 2003, pass 1): the slice's contribution to the eye buffer,
 //   alpha_eye * albedo * E * (p(theta) T_direct + T_indirect / 4pi) * ((1 - S) + S f_s),
 // premultiplied; the blend state composites it front to back ("under") or back to front
-// ("over"). The light buffer holds (T_indirect.rgb, T_direct) for this slice.
+// ("over"). The light buffer holds (indirect channels, T_direct) for this slice; the
+// indirect term by INDIRECT_MODEL (light.frag says what the channels hold):
+//   paper:     T_indirect / 4pi;   scattered: (1 - stored) / 4pi (S, stored as 1 - S);
+//   octaves:   sum_{i=1}^{N-1} a^i p_i(theta) T_i, p_i the phase with its mean cosine scaled by
+//              c^i (phase_octave: HG with g c^i; otherwise c^i p + (1 - c^i) / 4pi).
 in vec3 v_world;
 out vec4 f_color;
 
@@ -10,6 +14,16 @@ uniform vec3 u_eye;               // perspective: eye position
 uniform vec3 u_forward;           // orthographic: view direction
 uniform sampler2D u_light_buffer;
 uniform bool u_use_phase;
+uniform vec3 u_octave_weight;     // (a, a^2, a^3), 0 beyond the octave count
+uniform vec3 u_octave_phase;      // (c, c^2, c^3)
+
+#ifndef PHASE_OCTAVE
+// The phase of an octave whose mean cosine is c times the phase's: a mixture with isotropic
+// (phase/hg.glsl defines its own: HG with g c).
+float phase_octave(float cos_theta, float c) {
+    return c * phase(cos_theta) + (1.0 - c) * INV_4PI;
+}
+#endif
 
 #ifdef SURFACE
 uniform sampler3D u_surface;      // (gradient of the scalar, world units; S for pre)
@@ -48,7 +62,17 @@ void main() {
     transport = direct_phase * light.a;
 #endif
 #if MODE == MODE_FULL || MODE == MODE_INDIRECT
+#if INDIRECT_MODEL == INDIRECT_OCTAVES
+    float cos_theta = dot(-to_light, -ray);
+    for (int i = 0; i < 3; ++i) {
+        float p = u_use_phase ? phase_octave(cos_theta, u_octave_phase[i]) : INV_4PI;
+        indirect += vec3(u_octave_weight[i] * p * light[i]);
+    }
+#elif INDIRECT_MODEL == INDIRECT_SCATTERED
+    indirect = (1.0 - light.rgb) * INV_4PI;
+#else
     indirect = light.rgb * INV_4PI;
+#endif
 #endif
     radiance *= transport + indirect;
 #endif
