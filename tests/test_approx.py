@@ -311,3 +311,57 @@ def test_chunked_schedule_is_the_interleaved_algorithm(scene_name):
     for chunk in (3, 32, 40):
         chunked = approx.render(scene, slices=40, chunk=chunk).pixels
         assert np.abs(chunked - interleaved).max() <= 2e-6 * interleaved.max()
+
+
+def _indirect_over_direct(scene, **kw):
+    kw = dict(kw, slices=9, light_resolution=16)
+    indirect = approx.render(scene, mode="indirect", **kw).pixels
+    direct = approx.render(scene, mode="direct", **kw).pixels
+    return float(indirect.sum() / direct.sum()), indirect
+
+
+def _scaled_albedo(factor):
+    points = [dict(p, albedo=[factor * a for a in p["albedo"]]) for p in TINY["transfer"]["points"]]
+    return scenes.load(TINY).with_({"transfer.points": points})
+
+
+def test_scattered_indirect_light_vanishes_with_the_albedo():
+    """indirect_model = scattered carries only light that has scattered (source ∝ ϖ): the
+    indirect image is ∝ ϖ² (source and eye) while the direct one is ∝ ϖ, so indirect/direct
+    halves with ϖ, exactly but for float32 rounding (1e-5). The paper's unscattered
+    transmittance keeps the ratio fixed (the check can fail). At ϖ = 0: exactly 0."""
+    for model, expected in (("scattered", 2.0), ("paper", 1.0)):
+        full, _ = _indirect_over_direct(_scaled_albedo(1.0), indirect_model=model)
+        half, _ = _indirect_over_direct(_scaled_albedo(0.5), indirect_model=model)
+        assert full / half == pytest.approx(expected, rel=1e-5), model
+    zero = approx.render(_scaled_albedo(0.0), mode="indirect", indirect_model="scattered",
+                         slices=9, light_resolution=16).pixels
+    assert np.all(zero == 0.0)
+
+
+def test_scattered_indirect_light_is_first_order_in_the_optical_depth():
+    """As τ → 0 the scattered light is O(τ) against the direct term, so indirect/direct halves
+    with the density: ratio(ρ)/ratio(ρ/2) = 2 (1 + O(τ)). At ρ = 0.02 × TINY's the largest
+    optical depth across the box is ≈ 0.06 (σt ≤ 2.5 · 1.5 · 0.02 per unit over ≤ 2.5 units), so
+    the second-order terms move the ratio by ≲ τ ≈ 6 %: tolerance 8 %. The paper's model,
+    whose T_i ≈ 1 does not vanish, gives ≈ 1 (the check can fail)."""
+    ratios = {}
+    for model in ("scattered", "paper"):
+        r = [_indirect_over_direct(scenes.load(TINY).with_({"medium.density_scale": 1.5 * f}),
+                                   indirect_model=model)[0] for f in (0.02, 0.01)]
+        ratios[model] = r[0] / r[1]
+    assert ratios["scattered"] == pytest.approx(2.0, rel=0.08)
+    assert ratios["paper"] == pytest.approx(1.0, rel=0.08)
+
+
+def test_octave_zero_is_the_direct_term():
+    """octaves = 1 leaves only octave 0, which is exactly the direct term (same channel, same
+    arithmetic; the compiler may order the sum differently: 1e-6 of the peak, ~10 float32
+    ulps); more octaves add light (a > 0)."""
+    scene = scenes.load(TINY)
+    kw = dict(slices=9, light_resolution=16, indirect_model="octaves")
+    one = approx.render(scene, octaves=1, **kw).pixels
+    direct = approx.render(scene, mode="direct", **kw).pixels
+    assert np.abs(one - direct).max() <= 1e-6 * direct.max()
+    four = approx.render(scene, octaves=4, **kw).pixels
+    assert (four - one).min() >= 0 and (four - one).sum() > 0.05 * one.sum()
