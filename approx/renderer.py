@@ -36,7 +36,7 @@ TABLE_SIZE = 4096
 TABLE_ROWS = (("albedo_r", "albedo_g", "albedo_b", "extinction"),
               ("indirect_r", "indirect_g", "indirect_b", "surface"))
 MODE_IDS = {"full": 0, "direct": 1, "indirect": 2, "transmittance": 3, "unlit": 4}
-INDIRECT_IDS = {"paper": 0, "scattered": 1, "octaves": 2}
+INDIRECT_IDS = {"paper": 0, "scattered": 1, "octaves": 2, "forward": 3}
 PASSES = ("eye", "light")
 BLOCK = 8   # empty-space skipping brick, voxels per side
 
@@ -322,6 +322,7 @@ class Renderer:
             _set(progs["light"], "u_tap_count", opts.blur_taps)
             _set(progs["light"], "u_indirect_scale", float(opts.indirect_scale))
             _set(progs["light"], "u_octave_extinction", tuple(opts.octave_b ** i for i in (1, 2, 3)))
+            _set(progs["light"], "u_mean_cosine", float(phase.mean_cosine()))
             vaos["light"] = self._vertex_array("light", progs["light"], plan.light_vertices)
         return {"programs": progs, "vaos": vaos, "back_lit": plan.slicing.back_lit}
 

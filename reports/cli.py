@@ -47,7 +47,7 @@ def _load_scene(args):
 def approx_settings(args) -> dict:
     """Approx settings from the shared flags (``--slices`` …) and ``--set NAME=VALUE``."""
     out = {}
-    for name in ("slices", "opacity", "precision"):
+    for name in ("slices", "opacity", "precision", "preset"):
         if getattr(args, name, None) is not None:
             out[name] = getattr(args, name)
     out.update(_pairs(getattr(args, "set", None), "--set"))
@@ -125,6 +125,19 @@ def cmd_bench(args):
         print(f"wrote {Path(args.output) / 'bench.json'}")
 
 
+def cmd_fit(args):
+    from . import fit
+
+    result = fit.fit(args.model, args.train or fit.TRAIN, args.test or fit.TEST,
+                     max_evaluations=args.evaluations, size=args.size, spp=args.spp, seeds=args.seeds,
+                     progress=None if args.json else
+                     lambda n, s, v: print(f"  {n:3d} {fit.params_text(s)} mean relMSE {v:.5f}"))
+    summary = result.summary()
+    if args.save:
+        summary["preset"] = str(fit.save_preset(args.save, result))
+    print(json.dumps(summary, indent=1) if args.json else fit.fit_text(summary))
+
+
 def cmd_data_list(args):
     from scenes import data
 
@@ -159,6 +172,7 @@ def _add_approx_flags(p):
     p.add_argument("--slices", type=int, help="approx: slices across the volume")
     p.add_argument("--opacity", choices=["physical", "paper"], help="approx: opacity model")
     p.add_argument("--precision", choices=["f32", "f16"], help="approx: buffer precision")
+    p.add_argument("--preset", help="approx: a named set of settings, e.g. recommended")
     p.add_argument("--set", action="append", metavar="NAME=VALUE",
                    help="approx: any other setting, e.g. --set blur_radius=0.3 (repeatable)")
 
@@ -226,6 +240,19 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print the JSON to stdout")
     p.add_argument("-o", "--output", default="build/bench", help="output folder")
     p.set_defaults(func=cmd_bench)
+
+    p = sub.add_parser("fit", help="fit an indirect model's free parameters to cached references "
+                       "(mean relMSE on training scenes, reported on disjoint test scenes)")
+    p.add_argument("model", choices=["paper", "scattered", "forward", "octaves"])
+    p.add_argument("--train", nargs="+", metavar="SCENE", help="training scenes (default: reports.fit.TRAIN)")
+    p.add_argument("--test", nargs="+", metavar="SCENE", help="test scenes (default: reports.fit.TEST)")
+    p.add_argument("--evaluations", type=int, default=40, help="Nelder–Mead evaluations at most")
+    p.add_argument("--size", type=int, default=64, help="camera pixels per side")
+    p.add_argument("--spp", type=int, default=256, help="reference samples per pixel")
+    p.add_argument("--seeds", type=int, default=8, help="reference seeds")
+    p.add_argument("--save", metavar="NAME", help="save the fitted settings as preset NAME")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.set_defaults(func=cmd_fit)
 
     p = sub.add_parser("data", help="the real datasets: list them, fetch them into the cache")
     data_sub = p.add_subparsers(dest="data_command", required=True)

@@ -9,16 +9,25 @@ made. Layering: defaults < the scene's table < the renderer's own defaults < the
 from __future__ import annotations
 
 import dataclasses
+import tomllib
+from pathlib import Path
 from typing import Any
 
 from .errors import Checker, Field, SettingsError, defaults
 
 MODES = ("full", "direct", "indirect", "transmittance", "unlit")
-INDIRECT_MODELS = ("paper", "scattered", "octaves")
+INDIRECT_MODELS = ("paper", "scattered", "octaves", "forward")
+#: Named sets of approx settings (``presets/NAME.toml``: a description and an ``[approx]``
+#: table), e.g. the parameters ``volumelight fit`` found; ``recommended`` is the README's.
+PRESET_DIR = Path(__file__).parent / "presets"
+PRESET_NAMES = tuple(sorted(p.stem for p in PRESET_DIR.glob("*.toml")))
 MAX_TAPS = 64          # the shaders' u_taps array
 UINT32 = 2 ** 32 - 1
 
 APPROX = {
+    "preset": Field("choice", None, "a named set of settings (scenes/presets/NAME.toml, e.g. "
+                    "'recommended'); it fills in the settings that no layer sets explicitly",
+                    choices=(None, *PRESET_NAMES)),
     "mode": Field("choice", "full", "full = the paper's model (direct + indirect); direct = shadows "
                   "and phase, no indirect; indirect = the indirect term alone (full − direct); "
                   "transmittance = pixel is T along the eye ray; unlit = emission–absorption slicing "
@@ -42,14 +51,17 @@ APPROX = {
     "indirect_model": Field("choice", "paper", "paper = the paper's blurred, τᵢ-attenuated "
                             "transmittance seen isotropically; scattered = only light that has "
                             "scattered at least once (what the direct beam loses to σs, blurred and "
-                            "τᵢ-attenuated, seen isotropically); octaves = Wrenninge's multiple-"
+                            "τᵢ-attenuated, seen isotropically); forward = scattered, attenuated by the "
+                            "similarity-reduced τᵢσt(1 − ϖḡ) and seen through the phase with its "
+                            "mean cosine ×octave_c; octaves = Wrenninge's multiple-"
                             "scattering octaves (extinction ×bⁱ, weight aⁱ, phase eccentricity ×cⁱ)",
                             choices=INDIRECT_MODELS),
     "octaves": Field("int", 3, "indirect_model = octaves: octaves including octave 0 (the direct "
                      "term); 1 = no indirect light", lo=1, hi=4),
     "octave_a": Field("number", 0.5, "octave i's weight aⁱ at the eye", lo=0.0, hi=1.0),
     "octave_b": Field("number", 0.5, "octave i's extinction scale bⁱ", lo=0.0, hi=1.0),
-    "octave_c": Field("number", 0.5, "octave i's phase eccentricity (mean cosine) scale cⁱ",
+    "octave_c": Field("number", 0.5, "octave i's phase eccentricity (mean cosine) scale cⁱ "
+                      "(indirect_model = forward: c¹ for its scattered light)",
                       lo=0.0, hi=1.0),
     "phase": Field("bool", True, "the phase function on the direct term (false: isotropic 1/4π)"),
     "surface": Field("bool", True, "Blinn-Phong surface shading blended in by the transfer "
@@ -104,11 +116,29 @@ ReferenceSettings = _settings_class("ReferenceSettings", REFERENCE, "The referen
                                     "settings.")
 
 
+def preset(name: str) -> dict:
+    """The settings of preset ``name`` (validated; a preset does not name another)."""
+    if name not in PRESET_NAMES:
+        raise SettingsError(f"unknown preset {name!r} (known: {', '.join(PRESET_NAMES) or 'none'})",
+                            "preset")
+    path = PRESET_DIR / f"{name}.toml"
+    table = tomllib.loads(path.read_text()).get("approx", {})
+    out = validate(APPROX, table, str(path), "approx.")
+    if "preset" in out:
+        raise SettingsError("a preset cannot name another preset", "approx.preset", str(path))
+    return out
+
+
 def approx(*tables: dict) -> "ApproxSettings":
-    """Settings from already validated partial tables, later ones winning."""
+    """Settings from already validated partial tables, later ones winning. A ``preset`` (the
+    last one named) sits between the defaults and the tables: it fills in what no table sets."""
     merged = defaults(APPROX)
+    name = next((t["preset"] for t in reversed(tables) if t.get("preset") is not None), None)
+    if name is not None:
+        merged.update(preset(name))
     for table in tables:
-        merged.update(table)
+        merged.update({k: v for k, v in table.items() if not (k == "preset" and v is None)})
+    merged["preset"] = name
     return ApproxSettings(**merged)
 
 

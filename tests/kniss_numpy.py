@@ -13,7 +13,9 @@ README, "Indirect models"): ``paper`` carries a blurred transmittance T_i (start
 attenuated by τᵢσt; ``scattered`` carries the scattered light S (starting at 0) to which each
 slice adds what the direct beam lost to scattering, T_d (1 − e^{−σt Δ}) ϖ; ``octaves`` carries
 transmittances T_1..T_3 (starting at 1) attenuated by bⁱσt, seen at the eye with weight aⁱ
-and a phase whose mean cosine is scaled by cⁱ (HG: g cⁱ; others: cⁱ p + (1 − cⁱ)/4π).
+and a phase whose mean cosine is scaled by cⁱ (HG: g cⁱ; others: cⁱ p + (1 − cⁱ)/4π);
+``forward`` is ``scattered`` whose S is attenuated by τᵢσt(1 − ϖḡ) (ḡ the phase's mean
+cosine: the similarity-reduced extinction) and seen with the phase of mean cosine c¹ḡ.
 """
 
 from __future__ import annotations
@@ -161,10 +163,19 @@ def render(scene, mode="full", slices=8, opacity="physical", light_resolution=16
         # (indirect channels, T_d), row = texel y. paper: T_i.rgb; scattered: S.rgb;
         # octaves: (T_1, T_2, T_3)
         buffer = np.ones((n, n, 4))
-        if indirect_model == "scattered":
+        if indirect_model in ("scattered", "forward"):
             buffer[..., :3] = 0.0   # nothing has scattered before the first slice
         ty, tx = np.meshgrid((np.arange(n) + 0.5) / n * 2 - 1, (np.arange(n) + 0.5) / n * 2 - 1,
                              indexing="ij")
+
+    def scaled_phase(cos_theta, c):
+        """The phase with its mean cosine scaled by c (HG: eccentricity g c)."""
+        if not phase:
+            return np.full(cos_theta.shape, INV_4PI)
+        if phase_fn.type == "hg":
+            gc = phase_fn.g * c
+            return (1 - gc * gc) * INV_4PI / (1 + gc * gc - 2 * gc * cos_theta) ** 1.5
+        return c * phase_fn(cos_theta) + (1 - c) * INV_4PI
 
     for k in range(slices):
         s = s_min + (k + 0.5) * d
@@ -195,15 +206,10 @@ def render(scene, mode="full", slices=8, opacity="physical", light_resolution=16
                     transport += (pv * lb[..., 3])[..., None]
                 if mode in ("full", "indirect") and indirect_model == "octaves":
                     for i in range(1, octaves):
-                        c_i = octave_c ** i
-                        if not phase:
-                            p_i = np.full((H, W), INV_4PI)
-                        elif phase_fn.type == "hg":
-                            gi = phase_fn.g * c_i
-                            p_i = (1 - gi * gi) * INV_4PI / (1 + gi * gi - 2 * gi * cos_theta) ** 1.5
-                        else:
-                            p_i = c_i * phase_fn(cos_theta) + (1 - c_i) * INV_4PI
+                        p_i = scaled_phase(cos_theta, octave_c ** i)
                         transport += (octave_a ** i * p_i * lb[..., i - 1])[..., None]
+                elif mode in ("full", "indirect") and indirect_model == "forward":
+                    transport += lb[..., :3] * scaled_phase(cos_theta, octave_c)[..., None]
                 elif mode in ("full", "indirect"):   # paper: T_i, scattered: S, both isotropic
                     transport += lb[..., :3] * INV_4PI
                 c = alpha[..., None] * albedo * E * transport
@@ -246,9 +252,12 @@ def render(scene, mode="full", slices=8, opacity="physical", light_resolution=16
             if indirect_model == "octaves":
                 b_i = octave_b ** np.arange(1, 4)
                 new[..., :3] = blurred * np.exp(-b_i * (sigma_t * dl)[..., None])
+            elif indirect_model == "forward":
+                tau = indirect_scale * indirect * (1 - albedo_q * phase_fn.mean_cosine())
+                new[..., :3] = blurred * np.exp(-tau * (sigma_t * dl)[..., None])
             else:
                 new[..., :3] = blurred * np.exp(-indirect_scale * indirect * (sigma_t * dl)[..., None])
-            if indirect_model == "scattered":   # what the direct beam lost to scattering, σs/σt of it
+            if indirect_model in ("scattered", "forward"):   # what the direct beam lost to scattering, σs/σt of it
                 lost = buffer[..., 3] * (1 - np.exp(-sigma_t * dl))
                 new[..., :3] += lost[..., None] * albedo_q
         buffer = np.where(upd[..., None], new, buffer)

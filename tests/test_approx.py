@@ -47,6 +47,7 @@ SETTINGS = {
     "scattered-indirect-post": dict(mode="indirect", indirect_model="scattered", classification="post"),
     "octaves": dict(mode="full", indirect_model="octaves", octaves=4, octave_a=0.6, octave_b=0.4,
                     octave_c=0.7),
+    "forward": dict(mode="full", indirect_model="forward", octave_c=0.6, indirect_scale=1.3),
     "octaves-indirect": dict(mode="indirect", indirect_model="octaves", octaves=3, phase=False),
 }
 SURFACE_TF = {"transfer": {"points": [

@@ -4,6 +4,7 @@
 // ("over"). The light buffer holds (indirect channels, T_direct) for this slice; the
 // indirect term by INDIRECT_MODEL (light.frag says what the channels hold):
 //   paper:     T_indirect / 4pi;   scattered: (1 - stored) / 4pi (S, stored as 1 - S);
+//   forward:   (1 - stored) p_1(theta), p_1 the phase with its mean cosine scaled by c;
 //   octaves:   sum_{i=1}^{N-1} a^i p_i(theta) T_i, p_i the phase with its mean cosine scaled by
 //              c^i (phase_octave: HG with g c^i; otherwise c^i p + (1 - c^i) / 4pi).
 in vec3 v_world;
@@ -70,6 +71,9 @@ void main() {
     }
 #elif INDIRECT_MODEL == INDIRECT_SCATTERED
     indirect = (1.0 - light.rgb) * INV_4PI;
+#elif INDIRECT_MODEL == INDIRECT_FORWARD
+    indirect = (1.0 - light.rgb)
+             * (u_use_phase ? phase_octave(dot(-to_light, -ray), u_octave_phase.x) : INV_4PI);
 #else
     indirect = light.rgb * INV_4PI;
 #endif

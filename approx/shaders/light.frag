@@ -6,6 +6,8 @@
 //   scattered: the scattered light S.rgb, stored as 1 - S (the buffers are cleared to 1, so a
 //              cleared buffer holds no scattered light; the blur, a mean, commutes with 1 - x):
 //              S' = blur(S) * exp(-tau_i * sigma_t * dl) + T_direct * (1 - exp(-sigma_t dl)) * albedo;
+//   forward:   as scattered, S attenuated by the similarity-reduced extinction
+//              tau_i * sigma_t * (1 - albedo * gbar) (gbar: the phase's mean cosine);
 //   octaves:   achromatic transmittances T_1..T_3 of octaves 1..3 (r, g, b; alpha = octave 0
 //              = the direct term): T_i' = blur(T_i) * exp(-b^i * sigma_t * dl).
 // Texels whose light ray meets this slice outside the box carry the current value forward.
@@ -17,6 +19,7 @@ uniform vec2 u_taps[MAX_TAPS];     // uv offsets at clip.w = 1
 uniform int u_tap_count;
 uniform float u_indirect_scale;
 uniform vec3 u_octave_extinction;  // (b, b^2, b^3): octave i's extinction scale
+uniform float u_mean_cosine;       // the phase function's mean cosine gbar
 
 void main() {
     ivec2 texel = ivec2(gl_FragCoord.xy);
@@ -40,9 +43,14 @@ void main() {
     blurred /= float(u_tap_count);
 #if INDIRECT_MODEL == INDIRECT_OCTAVES
     f_light = vec4(blurred * exp(-u_octave_extinction * sigma_t * dl), direct);
-#elif INDIRECT_MODEL == INDIRECT_SCATTERED
+#elif INDIRECT_MODEL == INDIRECT_SCATTERED || INDIRECT_MODEL == INDIRECT_FORWARD
     vec3 albedo = occupied(tc) ? eye_properties(tc).rgb : vec3(0.0);
-    vec3 scattered = (1.0 - blurred) * exp(-u_indirect_scale * props.rgb * sigma_t * dl)
+#if INDIRECT_MODEL == INDIRECT_FORWARD
+    vec3 tau = u_indirect_scale * props.rgb * (1.0 - albedo * u_mean_cosine);
+#else
+    vec3 tau = u_indirect_scale * props.rgb;
+#endif
+    vec3 scattered = (1.0 - blurred) * exp(-tau * sigma_t * dl)
                    + current.a * (1.0 - exp(-sigma_t * dl)) * albedo;
     f_light = vec4(1.0 - scattered, direct);
 #else

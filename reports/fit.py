@@ -1,0 +1,237 @@
+"""Measuring the indirect models against the reference, and fitting their free parameters.
+
+:func:`evaluate` renders one scene with some approx settings at a small size and measures it
+against the cached Mitsuba reference of all orders (``relmse``, relative bias, frame time);
+:func:`measure` tabulates scenes × models; :func:`fit` minimises the mean relMSE over a
+*training* set of scenes with Nelder–Mead on log-parameters and reports the mean relMSE of
+the fitted set on a disjoint *test* set. ``volumelight fit`` is the command; a fitted set
+is saved as a preset (``approx/presets/NAME.toml``, ``scenes.settings.PRESETS``).
+
+The approximation is rendered ``ss``×``ss`` supersampled and box-averaged to the reference's
+pixels (the reference's pixels are box-filtered; one sample per pixel adds error that is not
+the model's).
+"""
+
+from __future__ import annotations
+
+import math
+import statistics
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+#: The library scenes of issue 13's measurement.
+SCENES = ("sphere-thin", "cloud-procedural", "sphere-forward-hg", "smoke-procedural",
+          "sphere-thick", "sphere-low-albedo", "cube-back-lit", "point-light-outside")
+#: Disjoint training and test sets for fitting (real data in the test set when available).
+TRAIN = ("sphere-thin", "sphere-forward-hg", "smoke-procedural", "sphere-thick")
+TEST = ("cloud-procedural", "sphere-low-albedo", "cube-back-lit", "point-light-outside", "bonsai")
+
+#: Free parameters per model: (setting, initial value, lower, upper). Fitted on log scale.
+PARAMETERS = {
+    "paper": (("indirect_scale", 1.0, 1e-3, 1e3), ("blur_radius", 0.25, 1e-3, 10.0)),
+    "scattered": (("indirect_scale", 1.0, 1e-3, 1e3), ("blur_radius", 0.25, 1e-3, 10.0)),
+    "forward": (("indirect_scale", 1.0, 1e-3, 1e3), ("octave_c", 0.5, 1e-3, 1.0)),
+    "octaves": (("octave_a", 0.5, 1e-3, 1.0), ("octave_b", 0.5, 1e-3, 1.0),
+                ("octave_c", 0.5, 1e-3, 1.0)),
+}
+
+
+@dataclass
+class Case:
+    """One scene at the measuring size: the reference image and a live approx renderer."""
+    name: str
+    scene: object
+    reference: object
+    renderer: object = None
+    ss: int = 2
+
+    def render(self, settings: dict, frames: int = 1):
+        """(pixels box-averaged to the reference's size, median frame_s over ``frames``)."""
+        times, pixels = [], None
+        for _ in range(frames):
+            image = self.renderer.render(self.big, **settings)
+            times.append(image.meta["frame_s"])
+            pixels = image.pixels
+        h, w = self.reference.pixels.shape[:2]
+        pixels = pixels.reshape(h, self.ss, w, self.ss, 3).mean(axis=(1, 3))
+        return pixels, statistics.median(times)
+
+    @property
+    def big(self):
+        w, h = self.scene.camera.resolution
+        return self.scene.with_({"camera.resolution": [w * self.ss, h * self.ss]})
+
+
+def case(name: str, size: int = 64, spp: int = 256, seeds: int = 8, ss: int = 2,
+         cache: bool = True) -> Case:
+    import approx
+    import reference
+    import scenes
+
+    scene = scenes.load(name).with_({"camera.resolution": [size, size]})
+    ref = reference.render(scene, "multiple", spp=spp, seeds=seeds, cache=cache)
+    c = Case(name, scene, ref, ss=ss)
+    c.renderer = approx.Renderer(c.big)
+    return c
+
+
+def score(c: Case, settings: dict, frames: int = 1) -> dict:
+    """relMSE (and its noise floor), relative bias (mean signed error / mean reference) and
+    frame time of ``settings`` on case ``c``."""
+    from . import metrics
+
+    pixels, frame_s = c.render(settings, frames)
+    ref = c.reference
+    m = metrics.compare(pixels, ref.pixels, ref.stderr, metrics={"relmse": metrics.METRICS["relmse"],
+                                                                "bias": metrics.METRICS["bias"]})
+    return {"relmse": m["relmse"]["value"], "relmse_noise": m["relmse"].get("noise_floor"),
+            "bias": float(pixels.mean() / ref.pixels.mean() - 1.0), "frame_s": frame_s}
+
+
+def measure(names=SCENES, models: dict | None = None, frames: int = 5, **kw) -> dict:
+    """{scene: {model label: score}}; ``models``: label → approx settings. Frame times are the
+    median of ``frames`` frames per model, the models taking turns frame by frame (a shared
+    machine's load then hits every model alike)."""
+    models = models or {m: {"indirect_model": m} for m in PARAMETERS}
+    out = {}
+    for name in names:
+        c = case(name, **kw)
+        try:
+            for s in models.values():
+                c.render(s, 1)   # compile + upload outside the timings
+            times = {label: [] for label in models}
+            for _ in range(frames):
+                for label, s in models.items():
+                    times[label].append(c.render(s, 1)[1])
+            out[name] = {label: {**score(c, s), "frame_s": statistics.median(times[label])}
+                         for label, s in models.items()}
+        finally:
+            c.renderer.release()
+    return out
+
+
+def table(results: dict, baseline: str = "paper") -> str:
+    """A markdown table: scene × model → relMSE / relative bias / frame-time ratio."""
+    labels = list(next(iter(results.values())))
+    lines = ["| scene | " + " | ".join(labels) + " |", "|---" * (len(labels) + 1) + "|"]
+    for name, row in results.items():
+        base = row[baseline]["frame_s"] if baseline in row else None
+        cells = [f"{r['relmse']:.4f} / {r['bias']:+.3f} / "
+                 f"{r['frame_s'] / base if base else float('nan'):.2f}×" for r in row.values()]
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    means = [statistics.mean(row[l]["relmse"] for row in results.values()) for l in labels]
+    lines.append("| **mean relMSE** | " + " | ".join(f"**{m:.4f}**" for m in means) + " |")
+    return "\n".join(lines)
+
+
+@dataclass
+class Fit:
+    model: str
+    params: dict
+    train: dict = field(default_factory=dict)     # scene -> relMSE
+    test: dict = field(default_factory=dict)
+    initial_train: dict = field(default_factory=dict)
+    initial_test: dict = field(default_factory=dict)
+    evaluations: int = 0
+    seconds: float = 0.0
+
+    def summary(self) -> dict:
+        mean = lambda d: float(np.mean(list(d.values()))) if d else float("nan")
+        return {"model": self.model, "params": self.params, "evaluations": self.evaluations,
+                "seconds": self.seconds, "train": self.train, "test": self.test,
+                "mean_train": mean(self.train), "mean_test": mean(self.test),
+                "initial_mean_train": mean(self.initial_train),
+                "initial_mean_test": mean(self.initial_test)}
+
+
+def fit(model: str, train=TRAIN, test=TEST, *, fixed: dict | None = None, max_evaluations: int = 40,
+        progress=None, **kw) -> Fit:
+    """Nelder–Mead on the log of ``model``'s free parameters (clipped to their ranges),
+    minimising the mean relMSE over ``train``; then the same numbers on ``test``."""
+    from scipy.optimize import minimize
+
+    if set(train) & set(test):
+        raise ValueError(f"train and test share {sorted(set(train) & set(test))}")
+    spec = PARAMETERS[model]
+    base = {"indirect_model": model, **(fixed or {})}
+    start = time.perf_counter()
+    cases = {n: case(n, **kw) for n in train}
+    count = [0]
+
+    def settings_of(x):
+        return {**base, **{name: float(np.clip(math.exp(v), lo, hi))
+                           for v, (name, _, lo, hi) in zip(x, spec)}}
+
+    def objective(x):
+        count[0] += 1
+        scores = [score(c, settings_of(x))["relmse"] for c in cases.values()]
+        value = float(np.mean(scores))
+        if progress:
+            progress(count[0], settings_of(x), value)
+        return value
+
+    try:
+        x0 = np.log([init for _, init, _, _ in spec])
+        # first simplex: each parameter ×2 (÷2 where ×2 leaves its range)
+        steps = [math.log(2.0) if 2 * init <= hi else -math.log(2.0) for _, init, _, hi in spec]
+        initial_train = {n: score(c, settings_of(x0))["relmse"] for n, c in cases.items()}
+        res = minimize(objective, x0, method="Nelder-Mead",
+                       options={"maxfev": max_evaluations, "xatol": 0.02, "fatol": 1e-5,
+                                "initial_simplex": x0 + np.vstack([np.zeros(len(x0)),
+                                                                   np.diag(steps)])})
+        best = settings_of(res.x)
+        trained = {n: score(c, best)["relmse"] for n, c in cases.items()}
+    finally:
+        for c in cases.values():
+            c.renderer.release()
+    tested, initial_test = {}, {}
+    for n in test:
+        c = case(n, **kw)
+        try:
+            tested[n] = score(c, best)["relmse"]
+            initial_test[n] = score(c, settings_of(x0))["relmse"]
+        finally:
+            c.renderer.release()
+    return Fit(model, best, trained, tested, initial_train, initial_test, count[0],
+               time.perf_counter() - start)
+
+
+def params_text(settings: dict) -> str:
+    return " ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
+                    for k, v in settings.items())
+
+
+def fit_text(summary: dict) -> str:
+    lines = [f"{summary['model']}: {params_text(summary['params'])} "
+             f"({summary['evaluations']} evaluations, {summary['seconds']:.0f} s)",
+             f"  mean relMSE train {summary['mean_train']:.5f} (start {summary['initial_mean_train']:.5f}), "
+             f"test {summary['mean_test']:.5f} (start {summary['initial_mean_test']:.5f})"]
+    for split in ("train", "test"):
+        lines += [f"  {split:5s} {n:22s} {v:.5f}" for n, v in summary[split].items()]
+    if "preset" in summary:
+        lines.append(f"  wrote {summary['preset']}")
+    return "\n".join(lines)
+
+
+def save_preset(name: str, result: Fit, directory=None):
+    """Write ``result``'s settings as preset ``name`` (``scenes/presets/NAME.toml``)."""
+    from pathlib import Path
+
+    from scenes.image import atomic_path
+    from scenes.settings import PRESET_DIR
+
+    summary = result.summary()
+    path = Path(directory or PRESET_DIR) / f"{name}.toml"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    lines = [f'description = "indirect_model = {result.model}, fitted by volumelight fit: mean relMSE '
+             f'{summary["mean_train"]:.4f} on {len(result.train)} training scenes, '
+             f'{summary["mean_test"]:.4f} on {len(result.test)} test scenes"',
+             f"train = {list(result.train)!r}".replace("'", '"'),
+             f"test = {list(result.test)!r}".replace("'", '"'), "", "[approx]"]
+    for key, value in result.params.items():
+        lines.append(f'{key} = "{value}"' if isinstance(value, str) else f"{key} = {value!r}")
+    with atomic_path(path) as tmp:
+        tmp.write_text("\n".join(lines) + "\n")
+    return path
