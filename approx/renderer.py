@@ -316,6 +316,7 @@ class Renderer:
         _set(eye, "u_octave_weight", tuple(opts.octave_a ** i if i < opts.octaves else 0.0
                                            for i in powers))
         _set(eye, "u_octave_phase", tuple(opts.octave_c ** i for i in powers))
+        _set(eye, "u_octave_albedo", bool(opts.octave_albedo))
         vaos = {"eye": self._vertex_array("eye", eye, plan.eye_vertices)}
         if state["lit"]:
             _set(progs["light"], "u_mvp", plan.light.matrix)

@@ -129,7 +129,7 @@ def cmd_fit(args):
     from . import fit
 
     result = fit.fit(args.model, args.train or fit.TRAIN, args.test or fit.TEST,
-                     max_evaluations=args.evaluations, size=args.size, spp=args.spp, seeds=args.seeds,
+                     fixed=_pairs(args.set, "--set"), max_evaluations=args.evaluations, size=args.size, spp=args.spp, seeds=args.seeds,
                      progress=None if args.json else
                      lambda n, s, v: print(f"  {n:3d} {fit.params_text(s)} mean relMSE {v:.5f}"))
     summary = result.summary()
@@ -250,6 +250,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--size", type=int, default=64, help="camera pixels per side")
     p.add_argument("--spp", type=int, default=256, help="reference samples per pixel")
     p.add_argument("--seeds", type=int, default=8, help="reference seeds")
+    p.add_argument("--set", action="append", metavar="NAME=VALUE",
+                   help="an approx setting held fixed while fitting, e.g. --set octaves=4 (repeatable)")
     p.add_argument("--save", metavar="NAME", help="save the fitted settings as preset NAME")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=cmd_fit)

@@ -63,6 +63,9 @@ APPROX = {
     "octave_c": Field("number", 0.5, "octave i's phase eccentricity (mean cosine) scale cⁱ "
                       "(indirect_model = forward: c¹ for its scattered light)",
                       lo=0.0, hi=1.0),
+    "octave_albedo": Field("bool", False, "octave i also weighted by ϖⁱ (the sample's RGB albedo: "
+                           "light that scattered i more times kept ϖ of itself each time); "
+                           "false = Wrenninge's octaves"),
     "phase": Field("bool", True, "the phase function on the direct term (false: isotropic 1/4π)"),
     "surface": Field("bool", True, "Blinn-Phong surface shading blended in by the transfer "
                      "function's surface weight S"),

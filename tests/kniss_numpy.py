@@ -13,6 +13,7 @@ README, "Indirect models"): ``paper`` carries a blurred transmittance T_i (start
 attenuated by τᵢσt; ``scattered`` carries the scattered light S (starting at 0) to which each
 slice adds what the direct beam lost to scattering, T_d (1 − e^{−σt Δ}) ϖ; ``octaves`` carries
 transmittances T_1..T_3 (starting at 1) attenuated by bⁱσt, seen at the eye with weight aⁱ
+(times ϖⁱ with ``octave_albedo``)
 and a phase whose mean cosine is scaled by cⁱ (HG: g cⁱ; others: cⁱ p + (1 − cⁱ)/4π);
 ``forward`` is ``scattered`` whose S is attenuated by τᵢσt(1 − ϖḡ) (ḡ the phase's mean
 cosine: the similarity-reduced extinction) and seen with the phase of mean cosine c¹ḡ.
@@ -73,7 +74,7 @@ def render(scene, mode="full", slices=8, opacity="physical", light_resolution=16
            blur_radius=0.25, indirect_scale=1.0, phase=True, classification=None, perturb=0.0,
            perturb_frequency=4.0, perturb_seed=0, half_angle="auto", surface=True,
            blinn_phong=(0.1, 0.9, 0.3, 32.0), indirect_model="paper", octaves=3, octave_a=0.5,
-           octave_b=0.5, octave_c=0.5):
+           octave_b=0.5, octave_c=0.5, octave_albedo=False):
     extent = np.asarray(scene.volume.extent, dtype=np.float64)
     half_extent = 0.5 * extent
     values = scene.values
@@ -207,7 +208,8 @@ def render(scene, mode="full", slices=8, opacity="physical", light_resolution=16
                 if mode in ("full", "indirect") and indirect_model == "octaves":
                     for i in range(1, octaves):
                         p_i = scaled_phase(cos_theta, octave_c ** i)
-                        transport += (octave_a ** i * p_i * lb[..., i - 1])[..., None]
+                        weight = (octave_a ** i * p_i * lb[..., i - 1])[..., None]
+                        transport += weight * (albedo ** i if octave_albedo else 1.0)
                 elif mode in ("full", "indirect") and indirect_model == "forward":
                     transport += lb[..., :3] * scaled_phase(cos_theta, octave_c)[..., None]
                 elif mode in ("full", "indirect"):   # paper: T_i, scattered: S, both isotropic

@@ -48,7 +48,8 @@ SETTINGS = {
     "octaves": dict(mode="full", indirect_model="octaves", octaves=4, octave_a=0.6, octave_b=0.4,
                     octave_c=0.7),
     "forward": dict(mode="full", indirect_model="forward", octave_c=0.6, indirect_scale=1.3),
-    "octaves-indirect": dict(mode="indirect", indirect_model="octaves", octaves=3, phase=False),
+    "octaves-indirect": dict(mode="indirect", indirect_model="octaves", octaves=3, phase=False,
+                             octave_albedo=True),
 }
 SURFACE_TF = {"transfer": {"points": [
     {"value": 0.0, "extinction": 0.2, "albedo": [0.9, 0.6, 0.3], "surface": 0.0},
@@ -366,3 +367,24 @@ def test_octave_zero_is_the_direct_term():
     assert np.abs(one - direct).max() <= 1e-6 * direct.max()
     four = approx.render(scene, octaves=4, **kw).pixels
     assert (four - one).min() >= 0 and (four - one).sum() > 0.05 * one.sum()
+
+
+def test_a_preset_fills_in_what_no_layer_sets():
+    """preset = NAME: the preset's settings sit between the defaults and every explicit table
+    (scene, renderer, call); an explicit setting wins; an unknown name is one clear error."""
+    from scenes.settings import PRESET_NAMES, approx as merge, preset
+
+    assert "recommended" in PRESET_NAMES
+    values = preset("recommended")
+    assert values and "preset" not in values
+    merged = merge({}, {"preset": "recommended"})
+    assert all(getattr(merged, k) == v for k, v in values.items()) and merged.preset == "recommended"
+    key = next(iter(values))
+    mine = {"indirect_model": "paper", "indirect_scale": 7.0, "octave_a": 0.11, "blur_radius": 0.9}
+    explicit = merge({key: mine.get(key, values[key])}, {"preset": "recommended"})
+    assert getattr(explicit, key) == mine.get(key, values[key])
+    scene = scenes.load(TINY).with_({"approx": {"preset": "recommended", "slices": 7}})
+    opts = approx.Renderer(scene).settings_for(scene, {})
+    assert opts.slices == 7 and all(getattr(opts, k) == v for k, v in values.items())
+    with pytest.raises(SettingsError, match="preset"):
+        approx.render(scene, preset="no-such-preset")

@@ -6,7 +6,8 @@
 //   paper:     T_indirect / 4pi;   scattered: (1 - stored) / 4pi (S, stored as 1 - S);
 //   forward:   (1 - stored) p_1(theta), p_1 the phase with its mean cosine scaled by c;
 //   octaves:   sum_{i=1}^{N-1} a^i p_i(theta) T_i, p_i the phase with its mean cosine scaled by
-//              c^i (phase_octave: HG with g c^i; otherwise c^i p + (1 - c^i) / 4pi).
+//              c^i (phase_octave: HG with g c^i; otherwise c^i p + (1 - c^i) / 4pi), times
+//              albedo^i (RGB, the sample's) when u_octave_albedo (octave_albedo).
 in vec3 v_world;
 out vec4 f_color;
 
@@ -17,6 +18,7 @@ uniform sampler2D u_light_buffer;
 uniform bool u_use_phase;
 uniform vec3 u_octave_weight;     // (a, a^2, a^3), 0 beyond the octave count
 uniform vec3 u_octave_phase;      // (c, c^2, c^3)
+uniform bool u_octave_albedo;     // octave i also weighted by albedo^i
 
 #ifndef PHASE_OCTAVE
 // The phase of an octave whose mean cosine is c times the phase's: a mixture with isotropic
@@ -65,9 +67,11 @@ void main() {
 #if MODE == MODE_FULL || MODE == MODE_INDIRECT
 #if INDIRECT_MODEL == INDIRECT_OCTAVES
     float cos_theta = dot(-to_light, -ray);
+    vec3 albedo_power = vec3(1.0);
     for (int i = 0; i < 3; ++i) {
         float p = u_use_phase ? phase_octave(cos_theta, u_octave_phase[i]) : INV_4PI;
-        indirect += vec3(u_octave_weight[i] * p * light[i]);
+        if (u_octave_albedo) albedo_power *= props.rgb;
+        indirect += albedo_power * (u_octave_weight[i] * p * light[i]);
     }
 #elif INDIRECT_MODEL == INDIRECT_SCATTERED
     indirect = (1.0 - light.rgb) * INV_4PI;
