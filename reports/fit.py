@@ -215,6 +215,16 @@ def fit_text(summary: dict) -> str:
     return "\n".join(lines)
 
 
+def _toml(value) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_toml(v) for v in value) + "]"
+    return repr(float(value)) if isinstance(value, float) else repr(value)
+
+
 def save_preset(name: str, result: Fit, directory=None):
     """Write ``result``'s settings as preset ``name`` (``scenes/presets/NAME.toml``)."""
     from pathlib import Path
@@ -231,7 +241,7 @@ def save_preset(name: str, result: Fit, directory=None):
              f"train = {list(result.train)!r}".replace("'", '"'),
              f"test = {list(result.test)!r}".replace("'", '"'), "", "[approx]"]
     for key, value in result.params.items():
-        lines.append(f'{key} = "{value}"' if isinstance(value, str) else f"{key} = {value!r}")
+        lines.append(f"{key} = {_toml(value)}")
     with atomic_path(path) as tmp:
         tmp.write_text("\n".join(lines) + "\n")
     return path

@@ -22,7 +22,7 @@ def test_fit_improves_on_its_start_and_saves_a_valid_preset(tmp_path):
     assert s["evaluations"] <= 6 + 2   # scipy may overshoot maxfev by a simplex step
     path = fit.save_preset("unit-test", result, tmp_path)
     table = tomllib.loads(path.read_text())["approx"]
-    assert validate(APPROX, table)["indirect_model"] == "paper"
+    assert validate(APPROX, table)["indirect_model"] == "paper" and table["slices"] == 32
     assert table["indirect_scale"] == pytest.approx(result.params["indirect_scale"])
 
 
