@@ -150,3 +150,26 @@ def budget_sweep_plot(sweep: dict, path: Path) -> None:
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=90, format="png")
     plt.close(fig)
+
+
+def pareto(models: dict, path: Path) -> None:
+    """Error against cost: each model's relMSE and frame time, one marker per scene (small)
+    and the mean over scenes (large, labelled). ``models``: scene → label → scores."""
+    plt = _pyplot()
+    labels = list(next(iter(models.values())))
+    fig, ax = plt.subplots(figsize=(7.0, 4.2), constrained_layout=True)
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for i, label in enumerate(labels):
+        err = np.array([m[label]["relmse"] for m in models.values()])
+        t = np.array([m[label]["frame_s"] for m in models.values()])
+        c = colours[i % len(colours)]
+        ax.scatter(t, err, s=14, color=c, alpha=0.45)
+        ax.scatter([t.mean()], [err.mean()], s=70, color=c, edgecolor="k", label=label, zorder=3)
+    ax.set_xlabel("frame time (s, this machine)")
+    ax.set_ylabel("relMSE against all scattering orders")
+    ax.set_yscale("log")
+    ax.set_title("Lighting models: error against cost (small: per scene; large: mean)", fontsize=9)
+    ax.legend(fontsize=7)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=90, format="png")
+    plt.close(fig)

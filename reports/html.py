@@ -212,6 +212,29 @@ def write_reference_only_page(name: str, description: str, reason: str, folder: 
     _write(folder / "index.html", _page(f"volumelight — {name}", body))
 
 
+def models_section(report: dict) -> str:
+    """The lighting models on every scene: the table (relMSE, FLIP, energy error, frame time)
+    and the error-against-cost plot."""
+    models = report.get("models")
+    if not models:
+        return ""
+    labels = list(next(iter(models.values())))
+    head = "".join(f"<th>{escape(l)}</th>" for l in labels)
+    rows = []
+    for scene, m in models.items():
+        rows.append(f"<tr><td>{escape(scene)}</td>" + "".join(
+            f"<td>{fmt(m[l]['relmse'])} <span class=note>FLIP {fmt(m[l]['flip'])}, "
+            f"{fmt(m[l]['energy'])}, {fmt(m[l]['frame_s'])} s</span></td>" for l in labels) + "</tr>")
+    mean = "".join(f"<td><b>{fmt(float(np.mean([m[l]['relmse'] for m in models.values()])))}</b></td>"
+                   for l in labels)
+    return (f"<h2>Lighting models: the paper's and better ones</h2>"
+            f'<img class="plot" src="{escape(report["models_plot"])}" alt="error against frame time">'
+            f"<table><tr><th>scene</th>{head}</tr>{''.join(rows)}<tr><td>mean relMSE</td>{mean}</tr></table>"
+            f"<p class=note>Each cell: relMSE of the model's full image against all orders (FLIP, signed "
+            f"energy error, frame time). Fitted presets were fitted on sphere-thin, sphere-forward-hg, "
+            f"smoke-procedural and sphere-thick (volumelight fit); see docs/indirect-models.md.</p>")
+
+
 def write_index(report: dict, path: Path):
     _copy_assets(path.parent)
     def worst_first(s):      # FLIP may be None (a black reference): those after the measured
@@ -273,6 +296,7 @@ Lab. "direct" compares approx direct light with single scattering, "indirect" th
 Amber: the reference's own noise is not well below the error.</p>
 <h2>At a glance: approx | reference | signed error</h2><div class="strips">{strips}</div>
 {budget}
+{models_section(report)}
 <h2>Sweeps</h2><div class="thumbs">{sweep_plots}</div><table><tr><th>sweep</th><th>scene</th><th>values</th><th>row</th><th>relMSE at each value</th></tr>{sweeps}</table>
 <h2>Versions</h2><pre>{escape(json.dumps(report['versions'], indent=1))}</pre>"""
     _write(path, _page("volumelight report", body))

@@ -11,7 +11,8 @@ noise floor is not well below the measured value is flagged ``noisy``.
 Display encoding (PSNR, SSIM): both images × the exposure that puts the reference's 99.5th
 luminance percentile at 1, clipped, sRGB-encoded. CIEDE2000: linear sRGB (same exposure) →
 XYZ → CIELAB (D65), colour-science. FLIP: flip-evaluator, HDR mode, linear input, with an
-exposure range fixed per sweep (:func:`flip_exposure`).
+exposure range fixed per sweep (:func:`flip_exposure`, FLIP's automatic range of the
+reference's pixels inside the volume's coverage).
 """
 
 from __future__ import annotations
@@ -193,6 +194,15 @@ def flip_exposure(reference: np.ndarray) -> tuple[float, float] | None:
     return float(params["startExposure"]), float(params["stopExposure"])
 
 
+def _covered(reference: np.ndarray, mask: np.ndarray | None) -> np.ndarray:
+    """The reference's pixels inside the coverage mask, as an (N, 1, 3) image — FLIP's
+    automatic exposure range from the volume, not from the black background (whose median
+    would stretch the range to 24 stops: 22 exposures, 10× the work, for nothing)."""
+    if mask is None or not mask.any() or flip_problem(reference[mask][:, None, :]) is not None:
+        return reference
+    return np.ascontiguousarray(reference[mask][:, None, :])
+
+
 def coverage_mask(transmittance: np.ndarray, threshold: float = 1e-3) -> np.ndarray:
     """Pixels whose eye ray is attenuated by more than ``threshold``: where the volume is."""
     return transmittance[..., 0] < 1.0 - threshold
@@ -220,7 +230,7 @@ def compare(test: np.ndarray, reference: np.ndarray, stderr: np.ndarray | None =
     if any(m.space == "flip" for m in metrics.values()):
         flip_reason = flip_problem(reference, test, automatic_range=not flip_range)
         if flip_reason is None and not flip_range:
-            flip_range = flip_exposure(reference)
+            flip_range = flip_exposure(_covered(reference, mask))
     ctx = {"exposure": exposure if exposure is not None else exposure_scale(reference),
            "flip_exposure": tuple(flip_range) if flip_range else None}
     rng = np.random.default_rng(seed)

@@ -196,6 +196,37 @@ def load_suite(suite: Suite) -> dict:
     return loaded
 
 
+#: The lighting models the report compares on every scene (label → approx settings).
+MODELS = {
+    "paper (default)": {},
+    "paper, fitted": {"preset": "fit-paper"},
+    "scattered": {"indirect_model": "scattered"},
+    "forward": {"indirect_model": "forward"},
+    "octaves": {"indirect_model": "octaves"},
+    "recommended": {"preset": "recommended"},
+}
+
+
+def models_of(scene, settings: dict, spp, seeds, cache, progress) -> dict:
+    """Each of :data:`MODELS` against the scene's reference (all orders, the suite's spp — a
+    cache hit after the scene's comparison): relMSE, FLIP, signed energy error, frame time."""
+    out = {}
+    with approx.Renderer(scene) as renderer:
+        for label, model in MODELS.items():
+            comp = compare.run(scene, {**settings, **model}, spp=spp, seeds=seeds, rows=("full",),
+                               cache=cache, progress=progress, renderer=renderer)
+            row = comp.rows["full"]
+            frame = renderer.frame(scene, **{**comp.settings, "mode": "full"})["frame_s"]
+            ref = row.reference.pixels
+            out[label] = {"relmse": row.metrics["relmse"]["value"],
+                          "relmse_noise_floor": row.metrics["relmse"].get("noise_floor"),
+                          "flip": row.metrics["flip"]["value"],
+                          "energy": float((row.approx.pixels.mean() - ref.mean()) / ref.mean()),
+                          "frame_s": frame, "settings": {k: v for k, v in comp.settings.items()
+                                                         if k in model or k.startswith(("octave", "indirect"))}}
+    return out
+
+
 def _headline(summary: dict) -> dict:
     full = summary["rows"]["full"]["metrics"]
     rows = summary["rows"]
@@ -272,6 +303,8 @@ def build(suite: "str | Suite", out: Path, *, progress: bool | None = None, cach
                 report["sweeps"].append({**result, "link": f"scenes/{name}/index.html#sweep-{sweep_name}",
                                          "folder": f"scenes/{name}/"})
             summary = compare.write(comp, folder, sweeps=scene_sweeps, back_link="../../index.html")
+            report.setdefault("models", {})[name] = models_of(scene, suite.approx, spp, suite.seeds,
+                                                              cache, progress)
             report["scenes"].append({"name": name, "link": f"scenes/{name}/index.html",
                                      "strip": f"scenes/{name}/full_side_by_side.png",
                                      "budget": summary["budget"],
@@ -281,6 +314,9 @@ def build(suite: "str | Suite", out: Path, *, progress: bool | None = None, cach
         report.setdefault("versions", compare.versions())
         with atomic_path(tmp / "report.json") as t:
             t.write_text(json.dumps(report, indent=1, default=float))
+        if report.get("models"):
+            figures.pareto(report["models"], tmp / "models.png")
+            report["models_plot"] = "models.png"
         budgets = {s["name"]: s["budget"] for s in report["scenes"] if s.get("budget")}
         if budgets:
             figures.budget_bars(budgets, tmp / "budget.png", "Error budget per scene")
