@@ -54,21 +54,59 @@ from .variant import choose as _choose_variant
 NAME = "vl_volpath"
 OPTIONS = {"eye_indirect_phase": ("exact", "isotropic"),
            "eye_indirect_sampling": ("uniform", "phase")}
+# integer switches: name -> default (the default is left out of the filled-in options, so
+# renders made before the switch existed keep their cache keys)
+INT_OPTIONS = {"majorant_brick": 0}
+MAX_BRICK = 256
 _registered: set[str] = set()
 _classes: dict[str, type] = {}
 
 
 def check_options(options: dict | None) -> dict:
-    """The switches with defaults filled in; raises ValueError on an unknown one."""
+    """The switches with defaults filled in; raises ValueError on an unknown one.
+    ``majorant_brick`` appears only where it is not 0 (0 = the medium's global majorant)."""
     out = {name: values[0] for name, values in OPTIONS.items()}
     for name, value in (options or {}).items():
+        if name in INT_OPTIONS:
+            if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= MAX_BRICK:
+                raise ValueError(f"{NAME} option {name} must be an integer in [0, {MAX_BRICK}], "
+                                 f"got {value!r}")
+            if value != INT_OPTIONS[name]:
+                out[name] = value
+            continue
         if name not in OPTIONS:
-            raise ValueError(f"unknown {NAME} option {name!r} (known: {', '.join(OPTIONS)})")
+            known = ", ".join([*OPTIONS, *INT_OPTIONS])
+            raise ValueError(f"unknown {NAME} option {name!r} (known: {known})")
         if value not in OPTIONS[name]:
             raise ValueError(f"{NAME} option {name} must be one of {', '.join(OPTIONS[name])}, "
                              f"got {value!r}")
         out[name] = value
     return out
+
+
+def brick_majorants(sigma_t, brick: int, scale: float = 1.0, minimum: bool = False):
+    """The majorant grid of a σt grid ``sigma_t`` (``[z, y, x]``, values at voxel centres,
+    trilinear + clamp): for each brick of ``brick``³ voxels, the maximum (``minimum``: the
+    minimum) over the brick's voxels dilated by one voxel on each side (clamped at the grid's
+    edges), times ``scale``. The trilinear field anywhere in a brick's region is a convex
+    combination of those voxels, so it lies between the brick's minimum and maximum.
+    Shape ``ceil(N / brick)`` per axis, float64."""
+    import numpy as np
+
+    d = np.asarray(sigma_t, dtype=np.float64)
+    if d.ndim == 4:
+        d = d[..., 0]
+    op = np.minimum if minimum else np.maximum
+    for axis in range(3):
+        n = d.shape[axis]
+        p = np.take(d, np.clip(np.arange(-1, n + 1), 0, n - 1), axis=axis)   # clamp-dilate
+        d = op(op(np.take(p, range(0, n), axis=axis), np.take(p, range(1, n + 1), axis=axis)),
+               np.take(p, range(2, n + 2), axis=axis))
+        nb = -(-n // brick)
+        d = np.take(d, np.minimum(np.arange(nb * brick), n - 1), axis=axis)   # pad with edge
+        shape = d.shape[:axis] + (nb, brick) + d.shape[axis + 1:]
+        d = (d.reshape(shape).min if minimum else d.reshape(shape).max)(axis=axis + 1)
+    return d * scale
 
 
 INV_FOUR_PI = 1.0 / (4.0 * math.pi)
@@ -97,10 +135,11 @@ def _make_class():
             if self.rr_depth <= 0:
                 raise ValueError('"rr_depth" must be > 0')
             self.hide_emitters = props.get("hide_emitters", False)
-            opts = check_options({k: props.get(k) for k in OPTIONS if k in props})
+            opts = check_options({k: props.get(k) for k in (*OPTIONS, *INT_OPTIONS) if k in props})
             self.options = opts
             self.eye_isotropic = opts["eye_indirect_phase"] == "isotropic"
             self.eye_uniform = opts["eye_indirect_sampling"] == "uniform"
+            self.brick = int(opts.get("majorant_brick", 0))
             self._checked = False
 
         def _check_scene(self, scene):
@@ -115,7 +154,182 @@ def _make_class():
                     if medium.has_spectral_extinction():
                         raise NotImplementedError(f"{NAME} needs an achromatic sigma_t "
                                                   "(has_spectral_extinction=False)")
+            if self.brick:
+                self._build_majorants(scene)
             self._checked = True
+
+        def _build_majorants(self, scene):
+            """The brick majorant grid of the scene's one heterogeneous medium, read from its
+            ``sigma_t`` grid (``mi.traverse``: ``sigma_t.data`` [z, y, x, 1], ``scale``) and
+            placed in the medium's own box, probed with ``intersect_aabb`` from the centre of
+            the shape that holds the medium (six axis rays)."""
+            import numpy as np
+
+            found = {}
+            for shape in scene.shapes():
+                for medium in (shape.interior_medium(), shape.exterior_medium()):
+                    if medium is not None:
+                        found.setdefault(id(medium), (medium, shape))
+            if len(found) != 1:
+                raise NotImplementedError(f"{NAME} majorant_brick needs exactly one medium, "
+                                          f"found {len(found)}")
+            (medium, shape), = found.values()
+            params = mi.traverse(medium)
+            sigma = np.array(params["sigma_t.data"], dtype=np.float64)
+            scale = float(params["scale"]) if "scale" in params else 1.0
+            bbox = shape.bbox()
+            c = [0.5 * (bbox.min[i] + bbox.max[i]) for i in range(3)]
+            dirs = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]],
+                            dtype=np.float32)
+            probe = mi.Ray3f(mi.Point3f(*[np.full(6, v, np.float32) for v in c]),
+                             mi.Vector3f(*dirs.T))
+            ok, _, maxt = medium.intersect_aabb(probe)
+            maxt = np.array(maxt, dtype=np.float64)
+            if not np.all(np.array(ok)) or not np.all(np.isfinite(maxt)):
+                raise NotImplementedError(f"{NAME} majorant_brick: cannot find the medium's box")
+            lo = np.array([c[0] - maxt[1], c[1] - maxt[3], c[2] - maxt[5]])
+            hi = np.array([c[0] + maxt[0], c[1] + maxt[2], c[2] + maxt[4]])
+            maj = brick_majorants(sigma, self.brick, scale)
+            # float32 trilinear weights may overshoot a maximum by an ulp or so
+            maj = np.where(maj > 0, maj * (1 + 1e-5), 0.0)
+            nz, ny, nx = sigma.shape[:3]
+            bz, by, bx = maj.shape
+            self._maj = mi.Float(maj.astype(np.float32).ravel())
+            self._nb = (bx, by, bz)
+            self._lo = mi.ScalarPoint3f(*lo.tolist())
+            self._hi = mi.ScalarPoint3f(*hi.tolist())
+            # brick units per unit length along each axis
+            self._to_brick = mi.ScalarVector3f(*(np.array([nx, ny, nz]) / (self.brick * (hi - lo))).tolist())
+            self._medium = medium
+            self._medium_ptr = mi.MediumPtr(medium)
+            self.majorant_stats = {"bricks": [bx, by, bz], "empty": float(np.mean(maj == 0)),
+                                   "global": float(maj.max()), "mean": float(maj.mean()),
+                                   "box": [lo.tolist(), hi.tolist()]}
+
+        def _dda_start(self, ray, tmax):
+            """Amanatides & Woo set-up in brick units: (brick index, next crossing t per axis,
+            t per brick per axis, step per axis, end of the walk). The walk ends at ``tmax``
+            or where the ray leaves the medium's box, whichever comes first."""
+            inv_d = dr.rcp(ray.d)
+            t_lo, t_hi = (self._lo - ray.o) * inv_d, (self._hi - ray.o) * inv_d
+            t_box = dr.min(dr.maximum(t_lo, t_hi))
+            t_end = dr.minimum(tmax, t_box)
+            t_end = dr.select(dr.isnan(t_end), 0.0, t_end)
+            q0 = (ray.o - self._lo) * self._to_brick
+            dq = ray.d * self._to_brick
+            nb = mi.ScalarVector3i(*self._nb)
+            idx = dr.clip(mi.Vector3i(dr.floor(q0)), 0, nb - 1)
+            pos = dq > 0
+            step = dr.select(pos, mi.Vector3i(1), mi.Vector3i(-1))
+            inv = dr.rcp(dq)
+            boundary = mi.Vector3f(idx) + dr.select(pos, mi.Vector3f(1.0), mi.Vector3f(0.0))
+            nonzero = dq != 0
+            t_next = dr.select(nonzero, (boundary - q0) * inv, mi.Vector3f(dr.inf))
+            t_delta = dr.select(nonzero, dr.abs(inv), mi.Vector3f(dr.inf))
+            return idx, t_next, t_delta, step, t_end
+
+        def _majorant_at(self, idx, active):
+            nbx, nby, nbz = self._nb
+            c = dr.clip(idx, 0, mi.ScalarVector3i(nbx - 1, nby - 1, nbz - 1))
+            return dr.gather(mi.Float, self._maj, c.x + nbx * (c.y + nby * c.z), active)
+
+        def _sigma_t_at(self, ray, t, active):
+            """σt of the medium at ray(t) (its heterogeneous medium's own evaluation)."""
+            mei = dr.zeros(mi.MediumInteraction3f)
+            mei.t = t
+            mei.p = ray(t)
+            mei.wi = -ray.d
+            mei.sh_frame = mi.Frame3f(mei.wi)
+            mei.time = ray.time
+            mei.wavelengths = ray.wavelengths
+            _, _, sigma_t = self._medium.get_scattering_coefficients(mei, active)
+            return sigma_t[0]
+
+        @staticmethod
+        def _dda_advance(idx, t_next, t_delta, step, adv):
+            """One DDA step across the nearest brick face on the lanes ``adv``."""
+            ax = adv & (t_next.x <= t_next.y) & (t_next.x <= t_next.z)
+            ay = adv & ~ax & (t_next.y <= t_next.z)
+            az = adv & ~ax & ~ay
+            idx = mi.Vector3i(dr.select(ax, idx.x + step.x, idx.x), dr.select(ay, idx.y + step.y, idx.y),
+                              dr.select(az, idx.z + step.z, idx.z))
+            t_next = mi.Vector3f(dr.select(ax, t_next.x + t_delta.x, t_next.x),
+                                 dr.select(ay, t_next.y + t_delta.y, t_next.y),
+                                 dr.select(az, t_next.z + t_delta.z, t_next.z))
+            return idx, t_next
+
+        @dr.syntax
+        def _delta_track(self, ray, tmax, sampler, active):
+            """Delta tracking over the brick majorants from ray(0) to ``tmax``: the distance to
+            the first real collision, or inf where the ray gets through. In each brick the
+            tentative collisions follow an exponential at the brick's majorant μ; crossing a
+            face restarts it (memoryless); a tentative collision is real with probability
+            σt(x)/μ (σt achromatic). Empty bricks (μ = 0) cost one step and no random number."""
+            active = mi.Bool(active)
+            idx, t_next, t_delta, step, t_end = self._dda_start(ray, tmax)
+            t = mi.Float(0.0)
+            t_hit = mi.Float(dr.inf)
+            active &= t_end > 0.0
+            while active:
+                t_exit = dr.maximum(dr.minimum(dr.min(t_next), t_end), t)
+                mu = self._majorant_at(idx, active)
+                has = active & (mu > 0.0)
+                t_c = t - dr.log(1.0 - sampler.next_1d(has)) / mu
+                cand = has & (t_c < t_exit)
+                sigma = self._sigma_t_at(ray, t_c, cand)
+                real = cand & (sampler.next_1d(cand) * mu < sigma)
+                t_hit[real] = t_c
+                t[cand] = t_c
+                active &= ~real
+                adv = active & ~cand
+                t[adv] = t_exit
+                active &= ~(adv & (t_exit >= t_end))
+                adv &= active
+                idx, t_next = self._dda_advance(idx, t_next, t_delta, step, adv)
+            return t_hit
+
+        @dr.syntax
+        def _ratio_track(self, ray, tmax, sampler, active):
+            """Ratio tracking over the brick majorants from ray(0) to ``tmax``: the
+            transmittance estimate ∏(1 − σt(x)/μ) over the tentative collisions."""
+            active = mi.Bool(active)
+            idx, t_next, t_delta, step, t_end = self._dda_start(ray, tmax)
+            t = mi.Float(0.0)
+            tr = mi.Float(1.0)
+            active &= t_end > 0.0
+            while active:
+                t_exit = dr.maximum(dr.minimum(dr.min(t_next), t_end), t)
+                mu = self._majorant_at(idx, active)
+                has = active & (mu > 0.0)
+                t_c = t - dr.log(1.0 - sampler.next_1d(has)) / mu
+                cand = has & (t_c < t_exit)
+                sigma = self._sigma_t_at(ray, t_c, cand)
+                tr[cand] = tr * dr.maximum(1.0 - sigma / mu, 0.0)
+                t[cand] = t_c
+                active &= ~(cand & (tr <= 0.0))
+                adv = active & ~cand
+                t[adv] = t_exit
+                active &= ~(adv & (t_exit >= t_end))
+                adv &= active
+                idx, t_next = self._dda_advance(idx, t_next, t_delta, step, adv)
+            return tr
+
+        def _grid_interaction(self, ray, t, active):
+            """The medium interaction at ray(t), as the medium's sample_interaction fills it."""
+            mei = dr.zeros(mi.MediumInteraction3f)
+            valid = active & dr.isfinite(t)
+            mei.t = dr.select(valid, t, dr.inf)
+            mei.p = ray(t)
+            mei.wi = -ray.d
+            mei.sh_frame = mi.Frame3f(mei.wi)
+            mei.time = ray.time
+            mei.wavelengths = ray.wavelengths
+            mei.medium = dr.select(valid, self._medium_ptr, dr.zeros(mi.MediumPtr))
+            sigma_s, sigma_n, sigma_t = self._medium.get_scattering_coefficients(mei, valid)
+            mei.sigma_s, mei.sigma_t = sigma_s, sigma_t
+            mei.sigma_n = mi.Spectrum(0.0)
+            mei.combined_extinction = sigma_t
+            return mei
 
         @dr.syntax
         def sample(self, scene, sampler, ray, medium=None, active=True):
@@ -151,22 +365,33 @@ def _make_class():
                 # --- delta tracking: one tentative collision against the majorant ---
                 active_medium = active & (medium != None)  # noqa: E711
                 active_surface = active & ~active_medium
-                mei = medium.sample_interaction(ray, sampler.next_1d(active_medium), channel,
-                                                active_medium)
-                intersect = needs_intersection & active_medium
-                si[intersect] = scene.ray_intersect(ray, intersect)
-                needs_intersection &= ~active_medium
-                mei.t[active_medium & (si.t < mei.t)] = dr.inf
-                escaped_medium = active_medium & ~mei.is_valid()
-                active_medium &= mei.is_valid()
+                if dr.hint(self.brick > 0, mode="scalar"):
+                    # the whole free flight at once: delta tracking over the brick majorants
+                    intersect = needs_intersection & active_medium
+                    si[intersect] = scene.ray_intersect(ray, intersect)
+                    needs_intersection &= ~active_medium
+                    t_hit = self._delta_track(ray, si.t, sampler, active_medium)
+                    mei = self._grid_interaction(ray, t_hit, active_medium)
+                    escaped_medium = active_medium & ~mei.is_valid()
+                    active_medium &= mei.is_valid()
+                    act_scatter = mi.Bool(active_medium)
+                else:
+                    mei = medium.sample_interaction(ray, sampler.next_1d(active_medium), channel,
+                                                    active_medium)
+                    intersect = needs_intersection & active_medium
+                    si[intersect] = scene.ray_intersect(ray, intersect)
+                    needs_intersection &= ~active_medium
+                    mei.t[active_medium & (si.t < mei.t)] = dr.inf
+                    escaped_medium = active_medium & ~mei.is_valid()
+                    active_medium &= mei.is_valid()
 
-                # null collision with probability mean(σn/μ), as volpath 3.9 draws it; its
-                # weight (σn/μ) / P(null) is 1 for an achromatic σt: move on unchanged
-                null_prob = dr.mean(mei.sigma_n / mei.combined_extinction)
-                act_null = (sampler.next_1d(active_medium) < null_prob) & active_medium
-                act_scatter = ~act_null & active_medium
-                ray.o[act_null] = mei.p
-                si.t[act_null] = si.t - mei.t
+                    # null collision with probability mean(σn/μ), as volpath 3.9 draws it; its
+                    # weight (σn/μ) / P(null) is 1 for an achromatic σt: move on unchanged
+                    null_prob = dr.mean(mei.sigma_n / mei.combined_extinction)
+                    act_null = (sampler.next_1d(active_medium) < null_prob) & active_medium
+                    act_scatter = ~act_null & active_medium
+                    ray.o[act_null] = mei.p
+                    si.t[act_null] = si.t - mei.t
 
                 depth[act_scatter] += 1
                 last_scatter_event[act_scatter] = mei
@@ -275,14 +500,23 @@ def _make_class():
 
                 active_medium = active & (medium != None)  # noqa: E711
                 active_surface = active & ~active_medium
-                m = medium.sample_interaction(ray, sampler.next_1d(active_medium), channel,
-                                              active_medium)
-                m.t[active_medium & (si.t < m.t)] = dr.inf
-                escaped = active_medium & ~m.is_valid()
-                active_medium &= m.is_valid()
-                ray.o[active_medium] = m.p
-                si.t[active_medium] = si.t - m.t
-                transmittance[active_medium] = transmittance * m.sigma_n / m.combined_extinction
+                if dr.hint(self.brick > 0, mode="scalar"):
+                    # the whole segment in the medium at once: ratio tracking over the bricks
+                    transmittance[active_medium] = transmittance * self._ratio_track(
+                        ray, dr.minimum(si.t, remaining), sampler, active_medium)
+                    escaped = mi.Bool(active_medium)
+                    active_medium &= False
+                    step_t = mi.Float(si.t)
+                else:
+                    m = medium.sample_interaction(ray, sampler.next_1d(active_medium), channel,
+                                                  active_medium)
+                    m.t[active_medium & (si.t < m.t)] = dr.inf
+                    escaped = active_medium & ~m.is_valid()
+                    active_medium &= m.is_valid()
+                    ray.o[active_medium] = m.p
+                    si.t[active_medium] = si.t - m.t
+                    transmittance[active_medium] = transmittance * m.sigma_n / m.combined_extinction
+                    step_t = dr.select(active_medium, m.t, si.t)
 
                 active_surface |= escaped
                 active_surface &= si.is_valid() & ~active_medium
@@ -293,7 +527,7 @@ def _make_class():
                 needs_intersection |= active_surface
 
                 active &= (active_medium | active_surface) & dr.any(transmittance != 0.0)
-                total_dist[active] = total_dist + dr.select(active_medium, m.t, si.t)
+                total_dist[active] = total_dist + step_t
                 transition = active_surface & si.is_medium_transition()
                 medium[transition] = si.target_medium(ray.d)
 
