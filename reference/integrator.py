@@ -57,6 +57,8 @@ OPTIONS = {"eye_indirect_phase": ("exact", "isotropic"),
 # integer switches: name -> default (the default is left out of the filled-in options, so
 # renders made before the switch existed keep their cache keys)
 INT_OPTIONS = {"majorant_brick": 0}
+# switches recorded only where they are not their default (the first value), likewise
+SPARSE_OPTIONS = {"majorant_transmittance": ("ratio", "residual")}
 MAX_BRICK = 256
 _registered: set[str] = set()
 _classes: dict[str, type] = {}
@@ -74,13 +76,15 @@ def check_options(options: dict | None) -> dict:
             if value != INT_OPTIONS[name]:
                 out[name] = value
             continue
-        if name not in OPTIONS:
-            known = ", ".join([*OPTIONS, *INT_OPTIONS])
+        values = OPTIONS.get(name) or SPARSE_OPTIONS.get(name)
+        if values is None:
+            known = ", ".join([*OPTIONS, *INT_OPTIONS, *SPARSE_OPTIONS])
             raise ValueError(f"unknown {NAME} option {name!r} (known: {known})")
-        if value not in OPTIONS[name]:
-            raise ValueError(f"{NAME} option {name} must be one of {', '.join(OPTIONS[name])}, "
+        if value not in values:
+            raise ValueError(f"{NAME} option {name} must be one of {', '.join(values)}, "
                              f"got {value!r}")
-        out[name] = value
+        if name in OPTIONS or value != values[0]:
+            out[name] = value
     return out
 
 
@@ -110,6 +114,7 @@ def brick_majorants(sigma_t, brick: int, scale: float = 1.0, minimum: bool = Fal
 
 
 INV_FOUR_PI = 1.0 / (4.0 * math.pi)
+RR_TRANSMITTANCE = 0.05   # ratio tracking with majorant_brick: roulette below this estimate
 dr = mi = None  # bound by _make_class(): @dr.syntax code reads module globals, not closures
 
 
@@ -135,11 +140,13 @@ def _make_class():
             if self.rr_depth <= 0:
                 raise ValueError('"rr_depth" must be > 0')
             self.hide_emitters = props.get("hide_emitters", False)
-            opts = check_options({k: props.get(k) for k in (*OPTIONS, *INT_OPTIONS) if k in props})
+            opts = check_options({k: props.get(k) for k in (*OPTIONS, *INT_OPTIONS, *SPARSE_OPTIONS)
+                                  if k in props})
             self.options = opts
             self.eye_isotropic = opts["eye_indirect_phase"] == "isotropic"
             self.eye_uniform = opts["eye_indirect_sampling"] == "uniform"
             self.brick = int(opts.get("majorant_brick", 0))
+            self.residual = opts.get("majorant_transmittance", "ratio") == "residual"
             self._checked = False
 
         def _check_scene(self, scene):
@@ -192,6 +199,10 @@ def _make_class():
             maj = brick_majorants(sigma, self.brick, scale)
             # float32 trilinear weights may overshoot a maximum by an ulp or so
             maj = np.where(maj > 0, maj * (1 + 1e-5), 0.0)
+            # the residual ratio tracker's control: the brick minimum (a lower bound), shrunk
+            # the same way so that σt − σc stays ≥ 0 and μ − σc bounds it
+            ctl = brick_majorants(sigma, self.brick, scale, minimum=True) * (1 - 1e-5)
+            self._ctl = mi.Float(ctl.astype(np.float32).ravel())
             nz, ny, nx = sigma.shape[:3]
             bz, by, bx = maj.shape
             self._maj = mi.Float(maj.astype(np.float32).ravel())
@@ -228,10 +239,11 @@ def _make_class():
             t_delta = dr.select(nonzero, dr.abs(inv), mi.Vector3f(dr.inf))
             return idx, t_next, t_delta, step, t_end
 
-        def _majorant_at(self, idx, active):
+        def _majorant_at(self, idx, active, grid=None):
             nbx, nby, nbz = self._nb
             c = dr.clip(idx, 0, mi.ScalarVector3i(nbx - 1, nby - 1, nbz - 1))
-            return dr.gather(mi.Float, self._maj, c.x + nbx * (c.y + nby * c.z), active)
+            return dr.gather(mi.Float, self._maj if grid is None else grid,
+                             c.x + nbx * (c.y + nby * c.z), active)
 
         def _sigma_t_at(self, ray, t, active):
             """σt of the medium at ray(t) (its heterogeneous medium's own evaluation)."""
@@ -291,24 +303,41 @@ def _make_class():
         @dr.syntax
         def _ratio_track(self, ray, tmax, sampler, active):
             """Ratio tracking over the brick majorants from ray(0) to ``tmax``: the
-            transmittance estimate ∏(1 − σt(x)/μ) over the tentative collisions."""
+            transmittance estimate ∏(1 − σt(x)/μ) over the tentative collisions.
+
+            Residual (Novák et al. 2014, default): in each brick a constant control σc (the
+            brick's lower bound) is taken out analytically, e^{−σc ℓ} over the brick's
+            chord ℓ, and only the residual σt − σc is ratio-tracked against μ − σc; a brick
+            of uniform density then costs no look-up at all."""
             active = mi.Bool(active)
             idx, t_next, t_delta, step, t_end = self._dda_start(ray, tmax)
             t = mi.Float(0.0)
             tr = mi.Float(1.0)
             active &= t_end > 0.0
+            residual = self.residual
             while active:
                 t_exit = dr.maximum(dr.minimum(dr.min(t_next), t_end), t)
                 mu = self._majorant_at(idx, active)
-                has = active & (mu > 0.0)
-                t_c = t - dr.log(1.0 - sampler.next_1d(has)) / mu
+                ctl = mi.Float(0.0)
+                if dr.hint(residual, mode="scalar"):
+                    ctl = dr.minimum(self._majorant_at(idx, active, self._ctl), mu)
+                mu_r = mu - ctl
+                has = active & (mu_r > 0.0)
+                t_c = t - dr.log(1.0 - sampler.next_1d(has)) / mu_r
                 cand = has & (t_c < t_exit)
                 sigma = self._sigma_t_at(ray, t_c, cand)
-                tr[cand] = tr * dr.maximum(1.0 - sigma / mu, 0.0)
-                t[cand] = t_c
+                tr[cand] = tr * dr.maximum(1.0 - (sigma - ctl) / mu_r, 0.0)
+                t_new = dr.select(cand, t_c, t_exit)
+                if dr.hint(residual, mode="scalar"):
+                    # the control's share of the stretch just travelled: e^{−σc Δt}
+                    tr[active] = tr * dr.exp(-ctl * (t_new - t))
+                t[active] = t_new
+                # Russian roulette on small estimates: go on with probability tr/τ at weight τ
+                roulette = cand & (tr < RR_TRANSMITTANCE)
+                survive = sampler.next_1d(roulette) * RR_TRANSMITTANCE < tr
+                tr[roulette] = dr.select(survive, RR_TRANSMITTANCE, 0.0)
                 active &= ~(cand & (tr <= 0.0))
                 adv = active & ~cand
-                t[adv] = t_exit
                 active &= ~(adv & (t_exit >= t_end))
                 adv &= active
                 idx, t_next = self._dda_advance(idx, t_next, t_delta, step, adv)

@@ -1,0 +1,109 @@
+"""``vl_volpath`` with local majorants (``majorant_brick``, issue 14): delta tracking and ratio
+tracking over a grid of per-brick maximum σt, walked with a 3D DDA.
+
+The grid must bound the trilinear field (checked against an independent numpy trilinear
+sampler), and the images must agree with Mitsuba's ``volpath`` (global majorant) within noise:
+per-pixel Z-tests as in tests/test_integrator.py (independent seeds, Bonferroni on t_{K−1}
+with α = 1e-3, |mean z| < 5/√N), on the procedural cloud and, where the datasets are present,
+on the two dense CT scenes.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+import reference
+import scenes
+from closed_forms import homogeneous
+from reference import integrator as vl
+from scenes.volumes import sample_trilinear
+from test_integrator import K, SMALL, signal_to_noise, z_test
+from test_reference import assert_within_noise
+
+
+def test_brick_majorants_bound_the_trilinear_field():
+    rng = np.random.default_rng(3)
+    grid = rng.random((13, 9, 20)) ** 4 * (rng.random((13, 9, 20)) < 0.3)
+    grid[:, :, :4] = 0.0                                  # empty bricks
+    p = rng.random((200_000, 3))
+    field = sample_trilinear(grid, p)
+    n = np.array([20, 9, 13])                             # x, y, z
+    for brick in (1, 2, 4, 5, 16, 64):
+        hi = vl.brick_majorants(grid, brick)
+        lo = vl.brick_majorants(grid, brick, minimum=True)
+        assert hi.shape == tuple(-(-np.array([13, 9, 20]) // brick))
+        b = np.minimum((p * n // brick).astype(int), np.array(hi.shape[::-1]) - 1)
+        at_hi, at_lo = hi[b[:, 2], b[:, 1], b[:, 0]], lo[b[:, 2], b[:, 1], b[:, 0]]
+        assert np.all(field <= at_hi * (1 + 1e-12))
+        assert np.all(field >= at_lo * (1 - 1e-12))
+        if brick <= 2:                                    # tight enough to see the empty bricks
+            assert np.any(hi == 0.0)
+    assert vl.brick_majorants(grid, 64).item() == grid.max()
+    assert np.allclose(vl.brick_majorants(grid, 1, scale=2.0)[1:-1, 1:-1, 1:-1],
+                       2 * np.max([grid[1 + dz:12 + dz, 1 + dy:8 + dy, 1 + dx:19 + dx]
+                                   for dz in (-1, 0, 1) for dy in (-1, 0, 1) for dx in (-1, 0, 1)],
+                                  axis=0))
+
+
+def test_majorant_brick_option():
+    assert vl.check_options({"majorant_brick": 8})["majorant_brick"] == 8
+    assert "majorant_brick" not in vl.check_options({"majorant_brick": 0})   # = absent
+    for bad in (-1, 2.5, True, "8", 10_000):
+        with pytest.raises(ValueError, match="majorant_brick"):
+            vl.check_options({"majorant_brick": bad})
+    scene = homogeneous(albedo=0.7).with_({"camera.resolution": [8, 8]})
+    a = reference.render(scene, "single", spp=4, seeds=2, integrator="vl_volpath")
+    b = reference.render(scene, "single", spp=4, seeds=2, integrator="vl_volpath",
+                         integrator_options={"majorant_brick": 4})
+    assert b.meta["integrator_options"]["majorant_brick"] == 4
+    assert "majorant_brick" not in a.meta["integrator_options"]
+    assert a.meta["cache_key"] != b.meta["cache_key"]
+
+
+@pytest.mark.parametrize("brick", [1, 64])
+def test_majorant_transmittance_is_beer_lambert(brick):
+    """A homogeneous cube: one brick per voxel (many DDA steps) and one brick for all."""
+    scene = homogeneous(density=0.5)
+    image = reference.render(scene, "transmittance", spp=512, seeds=8, cache=False,
+                             integrator="vl_volpath", integrator_options={"majorant_brick": brick})
+    exact = np.ones((40, 40))
+    exact[4:36, 4:36] = math.exp(-0.5 * 2.0)
+    assert_within_noise(image, exact)
+    assert np.all(image.pixels[:4] == 1.0)
+
+
+@pytest.mark.parametrize("brick", [2, 8])
+def test_majorants_agree_with_volpath_on_the_cloud(brick):
+    scene = scenes.load("cloud-procedural").with_(SMALL)
+    kw = dict(spp=K * 8, seeds=K, cache=False)
+    mine = reference.render_modes(scene, ["transmittance", "single", "multiple"], integrator="vl_volpath",
+                                  integrator_options={"majorant_brick": brick}, seed=1, **kw)
+    theirs = reference.render_modes(scene, ["transmittance", "single", "multiple"], integrator="volpath",
+                                    seed=0, **kw)
+    for mode in ("transmittance", "single", "multiple"):
+        if mode != "transmittance":
+            assert signal_to_noise(theirs[mode]) > 50
+        z_test(mine[mode], theirs[mode], f"cloud brick {brick} {mode}")
+
+
+def _dataset_scene(name):
+    try:
+        scene = scenes.load(name)
+        scene.optical()
+    except Exception as err:  # noqa: BLE001 - a missing dataset, however it is reported
+        pytest.skip(f"{name}: dataset not available ({type(err).__name__}: {err})")
+    return scene
+
+
+@pytest.mark.parametrize("name", ["bonsai", "chest-ct"])
+def test_majorants_agree_with_volpath_on_dense_ct(name):
+    """The dense CT scenes at 24² (their full-resolution grids): single and multiple."""
+    scene = _dataset_scene(name).with_({"camera.resolution": [24, 24]})
+    kw = dict(spp=16 * 16, seeds=16, cache=False)
+    mine = reference.render_modes(scene, ["single", "multiple"], integrator="vl_volpath",
+                                  integrator_options={"majorant_brick": 16}, seed=1, **kw)
+    theirs = reference.render_modes(scene, ["single", "multiple"], integrator="volpath", seed=0, **kw)
+    for mode in ("single", "multiple"):
+        assert signal_to_noise(theirs[mode]) > 50
+        z_test(mine[mode], theirs[mode], f"{name} {mode}")
