@@ -251,6 +251,9 @@ def table(result: dict) -> str:
     return "\n".join(lines) + "\n" + _integrator_table(result)
 
 
+MAJORANTS = {"majorant_brick": 16}   # vl_volpath with local majorants (not the default)
+
+
 def integrator_rates(scene_name, image: int, spp: int, repeats: int = 3) -> dict:
     """Samples per second of Mitsuba's ``volpath`` and the project's ``vl_volpath`` on the same
     scene (a library name or a Scene) at ``image``² pixels, primal, for ``single`` and
@@ -267,11 +270,14 @@ def integrator_rates(scene_name, image: int, spp: int, repeats: int = 3) -> dict
     out = {"scene": scene.name, "image": image, "spp": spp, "variant": variant}
     for mode in ("single", "multiple"):
         (depth,) = DEPTHS[mode]
-        loaded = {name: mi.load_dict(scene_dict(scene, grids, depth, spp, 64, "scene", name))
-                  for name in ("volpath", "vl_volpath")}
+        configs = {"volpath": ("volpath", None), "vl_volpath": ("vl_volpath", None),
+                   "vl_volpath_majorants": ("vl_volpath", MAJORANTS)}   # issue 14
+        loaded = {name: mi.load_dict(scene_dict(scene, grids, depth, spp, 64, "scene", i, o))
+                  for name, (i, o) in configs.items()}
         times = {name: [] for name in loaded}
-        for name, mi_scene in loaded.items():
-            mi.render(mi_scene, seed=1000, spp=spp)
+        for name, mi_scene in loaded.items():   # twice: vl_volpath's first trace differs
+            for warm in range(2):
+                mi.render(mi_scene, seed=1000 + warm, spp=spp)
             dr.sync_thread()
         for r in range(repeats):
             for name, mi_scene in loaded.items():
@@ -281,7 +287,9 @@ def integrator_rates(scene_name, image: int, spp: int, repeats: int = 3) -> dict
                 times[name].append(time.perf_counter() - start)
         rates = {name: image * image * spp / statistics.median(t) for name, t in times.items()}
         out[mode] = {**{f"{name}_samples_per_s": rate for name, rate in rates.items()},
-                     "vl_over_volpath": rates["vl_volpath"] / rates["volpath"]}
+                     "vl_over_volpath": rates["vl_volpath"] / rates["volpath"],
+                     "majorants_over_volpath": rates["vl_volpath_majorants"] / rates["volpath"]}
+    out["majorant_options"] = MAJORANTS
     return out
 
 
