@@ -43,6 +43,37 @@ Switches that impose one of the paper's assumptions at a time (properties of the
     the default estimator against a second one with the same expectation, and it can be the
     quieter of the two where the indirect light at the eye is itself forward-peaked (a
     back-lit HG 0.8 cube: 2.5× lower standard error at equal samples).
+
+``majorant_brick`` = 0 (default: the medium's one global majorant, as ``volpath``) | B ≥ 1
+    Local majorants (issue 14). At the scene's first render the integrator reads the σt grid
+    of the scene's one ``heterogeneous`` medium (``mi.traverse``: ``sigma_t.data`` times
+    ``scale``) and builds a grid of ⌈N/B⌉ bricks per axis holding, per brick of B³ voxels,
+    the maximum σt over the brick's voxels dilated by one voxel (clamped at the edges), which
+    bounds the trilinear + clamp field anywhere in the brick (:func:`brick_majorants`); the
+    grid spans the medium's own box, probed with ``Medium.intersect_aabb`` (for the project's
+    scenes the cube [−extent/2, extent/2]). Nothing goes through the scene dict, so any scene
+    with one heterogeneous medium works; the grid is not rebuilt if the σt grid is changed
+    through ``mi.traverse`` afterwards. Both trackers walk the bricks along the ray with a 3D
+    DDA (Amanatides & Woo) from the ray origin to the nearer of the next surface and the box
+    exit: in each brick the tentative collisions follow an exponential at that brick's
+    majorant μ, and crossing a face restarts it (memoryless); an empty brick (μ = 0) costs one
+    DDA step and no random number.
+    - free flights: delta tracking, the whole flight in one call — a tentative collision is
+      real with probability σt(x)/μ (σt achromatic), so the path loop sees only real
+      collisions and escapes (no null-collision iterations, and no per-iteration Russian
+      roulette at null collisions as ``volpath`` does past ``rr_depth``);
+    - next-event transmittance: ratio tracking, ∏(1 − σt/μ) over the tentative collisions, with
+      Russian roulette once the estimate falls below 0.05 (go on with probability T/0.05 at
+      weight 0.05: unbiased);
+    The sampler's numbers are then drawn in another order than ``volpath``'s: images agree
+    within noise (tests/test_majorants.py), not sample for sample.
+
+``majorant_transmittance`` = ``"ratio"`` (default) | ``"residual"``
+    Only with ``majorant_brick``: ``"residual"`` is residual ratio tracking (Novák et al.
+    2014) with a constant control per brick, σc = the brick's minimum over the same dilated
+    voxels (a lower bound of σt there): e^{−σc ℓ} analytically over each stretch ℓ, and ratio
+    tracking of σt − σc against μ − σc; a uniform brick costs no look-up. On the CT scenes it
+    was no faster than ``"ratio"`` at equal noise (their bricks are rarely uniform).
 """
 
 from __future__ import annotations

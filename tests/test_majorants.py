@@ -52,6 +52,10 @@ def test_majorant_brick_option():
     for bad in (-1, 2.5, True, "8", 10_000):
         with pytest.raises(ValueError, match="majorant_brick"):
             vl.check_options({"majorant_brick": bad})
+    assert "majorant_transmittance" not in vl.check_options({"majorant_transmittance": "ratio"})
+    assert vl.check_options({"majorant_transmittance": "residual"})["majorant_transmittance"] == "residual"
+    with pytest.raises(ValueError, match="majorant_transmittance"):
+        vl.check_options({"majorant_transmittance": "delta"})
     scene = homogeneous(albedo=0.7).with_({"camera.resolution": [8, 8]})
     a = reference.render(scene, "single", spp=4, seeds=2, integrator="vl_volpath")
     b = reference.render(scene, "single", spp=4, seeds=2, integrator="vl_volpath",
@@ -73,18 +77,37 @@ def test_majorant_transmittance_is_beer_lambert(brick):
     assert np.all(image.pixels[:4] == 1.0)
 
 
-@pytest.mark.parametrize("brick", [2, 8])
-def test_majorants_agree_with_volpath_on_the_cloud(brick):
+@pytest.mark.parametrize("tracking", ["ratio", "residual"])
+def test_majorant_single_scattering_matches_the_closed_form(tracking):
+    """Cube side-lit along −y, seen along −z (90°): next-event transmittance through a
+    homogeneous medium, where the residual tracker's control is exact (no look-ups at all)."""
+    from closed_forms import cube_side_lit_rows, pixel_edges
+
+    sigma_t, albedo, E = 1.5, 0.8, 2.0
+    scene = homogeneous(density=sigma_t, albedo=albedo,
+                        light={"type": "directional", "direction": [0, -1, 0], "irradiance": E})
+    image = reference.render(scene, "single", spp=512, seeds=8, cache=False, integrator="vl_volpath",
+                             integrator_options={"majorant_brick": 4, "majorant_transmittance": tracking})
+    rows = cube_side_lit_rows(sigma_t, albedo, 1 / (4 * math.pi), E, pixel_edges(2.5, 40))
+    exact = np.repeat(rows[:, None], 40, axis=1)
+    mask = np.zeros((40, 40), bool)
+    mask[4:36, 4:36] = True
+    assert_within_noise(image, exact, mask)
+
+
+@pytest.mark.parametrize("brick,tracking", [(2, "ratio"), (8, "ratio"), (8, "residual")])
+def test_majorants_agree_with_volpath_on_the_cloud(brick, tracking):
     scene = scenes.load("cloud-procedural").with_(SMALL)
     kw = dict(spp=K * 8, seeds=K, cache=False)
+    options = {"majorant_brick": brick, "majorant_transmittance": tracking}
     mine = reference.render_modes(scene, ["transmittance", "single", "multiple"], integrator="vl_volpath",
-                                  integrator_options={"majorant_brick": brick}, seed=1, **kw)
+                                  integrator_options=options, seed=1, **kw)
     theirs = reference.render_modes(scene, ["transmittance", "single", "multiple"], integrator="volpath",
                                     seed=0, **kw)
     for mode in ("transmittance", "single", "multiple"):
         if mode != "transmittance":
             assert signal_to_noise(theirs[mode]) > 50
-        z_test(mine[mode], theirs[mode], f"cloud brick {brick} {mode}")
+        z_test(mine[mode], theirs[mode], f"cloud brick {brick} {tracking} {mode}")
 
 
 def _dataset_scene(name):
