@@ -251,7 +251,7 @@ def table(result: dict) -> str:
     return "\n".join(lines) + "\n" + _integrator_table(result)
 
 
-MAJORANTS = {"majorant_brick": 16}   # vl_volpath with local majorants (not the default)
+MAJORANTS = {"majorant_brick": 8}   # vl_volpath with local majorants (not the default; issue 14)
 
 
 def integrator_rates(scene_name, image: int, spp: int, repeats: int = 3) -> dict:
