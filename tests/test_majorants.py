@@ -130,3 +130,15 @@ def test_majorants_agree_with_volpath_on_dense_ct(name):
     for mode in ("single", "multiple"):
         assert signal_to_noise(theirs[mode]) > 50
         z_test(mine[mode], theirs[mode], f"{name} {mode}")
+
+
+def test_majorants_compose_with_the_isotropic_eye_phase():
+    """The paper's isotropic-eye switch and local majorants are independent: same expectation
+    with and without the bricks."""
+    scene = scenes.load("cloud-procedural").with_(SMALL)
+    kw = dict(spp=16 * 8, seeds=16, cache=False, integrator="vl_volpath")
+    iso = {"eye_indirect_phase": "isotropic"}
+    mine = reference.render(scene, "multiple", seed=1, integrator_options={**iso, "majorant_brick": 4}, **kw)
+    theirs = reference.render(scene, "multiple", seed=0, integrator_options=iso, **kw)
+    assert mine.meta["integrator_options"] == {**vl.check_options(iso), "majorant_brick": 4}
+    z_test(mine, theirs, "isotropic eye with majorants")
