@@ -232,8 +232,9 @@ def _make_class():
             maj = np.where(maj > 0, maj * (1 + 1e-5), 0.0)
             # the residual ratio tracker's control: the brick minimum (a lower bound), shrunk
             # the same way so that σt − σc stays ≥ 0 and μ − σc bounds it
-            ctl = brick_majorants(sigma, self.brick, scale, minimum=True) * (1 - 1e-5)
-            self._ctl = mi.Float(ctl.astype(np.float32).ravel())
+            if self.residual:
+                ctl = brick_majorants(sigma, self.brick, scale, minimum=True) * (1 - 1e-5)
+                self._ctl = mi.Float(ctl.astype(np.float32).ravel())
             nz, ny, nx = sigma.shape[:3]
             bz, by, bx = maj.shape
             self._maj = mi.Float(maj.astype(np.float32).ravel())
