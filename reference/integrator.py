@@ -64,8 +64,9 @@ Switches that impose one of the paper's assumptions at a time (properties of the
       roulette at null collisions as ``volpath`` does past ``rr_depth``);
     - next-event transmittance: ratio tracking, ∏(1 − σt/μ) over the tentative collisions, with
       Russian roulette once the estimate falls below 0.05 (go on with probability T/0.05 at
-      weight 0.05: unbiased);
-    The sampler's numbers are then drawn in another order than ``volpath``'s: images agree
+      weight 0.05: unbiased).
+    Non-zero majorants are raised by 1e-5 (relative) against float32 rounding of the
+    trilinear weights. The sampler's numbers are then drawn in another order than ``volpath``'s: images agree
     within noise (tests/test_majorants.py), not sample for sample.
 
 ``majorant_transmittance`` = ``"ratio"`` (default) | ``"residual"``
