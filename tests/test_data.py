@@ -23,8 +23,6 @@ from scenes.volumes import read
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared" / "datasets"
-if not (SHARED / "README.md").is_file():
-    SHARED = Path("/work/shared/datasets")
 needs_shared = pytest.mark.skipif(not (SHARED / "README.md").is_file(),
                                   reason=f"the shared datasets are not here ({SHARED}); CI has them")
 

@@ -166,6 +166,8 @@ def test_library_has_exactly_the_scenes_the_readme_promises_and_all_load():
 @pytest.mark.parametrize("name", ["bonsai", "engine", "chest_ct", "smoke1", "cumulus"])
 def test_dataset_loaders_shape_dtype_and_orientation(name):
     """Each dataset reads as [z, y, x]; a known voxel agrees with the library's own reader."""
+    if scenes.data.locate(name) is None:
+        pytest.skip(f"dataset {name} absent here (volumelight data fetch {name}); CI has them")
     import nibabel
     import nrrd
 
