@@ -167,7 +167,8 @@ def pareto(models: dict, path: Path) -> None:
         ax.scatter([t.mean()], [err.mean()], s=70, color=c, edgecolor="k", label=label, zorder=3)
     ax.set_xlabel("frame time (s, this machine)")
     ax.set_ylabel("relMSE against all scattering orders")
-    ax.set_yscale("log")
+    if all(m[label]["relmse"] > 0 for m in models.values() for label in labels):
+        ax.set_yscale("log")
     ax.set_title("Lighting models: error against cost (small: per scene; large: mean)", fontsize=9)
     ax.legend(fontsize=7)
     with atomic_path(path) as tmp:

@@ -221,7 +221,8 @@ def models_of(scene, settings: dict, spp, seeds, cache, progress) -> dict:
             out[label] = {"relmse": row.metrics["relmse"]["value"],
                           "relmse_noise_floor": row.metrics["relmse"].get("noise_floor"),
                           "flip": row.metrics["flip"]["value"],
-                          "energy": float((row.approx.pixels.mean() - ref.mean()) / ref.mean()),
+                          "energy": (float((row.approx.pixels.mean() - ref.mean()) / ref.mean())
+                                     if ref.mean() > 0 else None),
                           "frame_s": frame, "settings": {k: v for k, v in comp.settings.items()
                                                          if k in model or k.startswith(("octave", "indirect"))}}
     return out
