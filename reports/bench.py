@@ -296,11 +296,13 @@ def integrator_rates(scene_name, image: int, spp: int, repeats: int = 3) -> dict
 def _integrator_table(result: dict) -> str:
     if not result.get("integrators"):
         return ""
-    lines = ["", "| scene | image | spp | mode | volpath samples/s | vl_volpath samples/s | vl / volpath |",
-             "|---|---|---|---|---|---|---|"]
+    lines = ["", "| scene | image | spp | mode | volpath samples/s | vl_volpath samples/s | vl / volpath "
+             "| vl_volpath + majorants samples/s | majorants / volpath |", "|---|---|---|---|---|---|---|---|---|"]
     for r in result["integrators"]:
         for mode in ("single", "multiple"):
             m = r[mode]
+            maj = (f"{m['vl_volpath_majorants_samples_per_s']:.3g} | {m['majorants_over_volpath']:.2f}"
+                   if "majorants_over_volpath" in m else "– | –")
             lines.append(f"| {r['scene']} | {r['image']}² | {r['spp']} | {mode} | {m['volpath_samples_per_s']:.3g} | "
-                         f"{m['vl_volpath_samples_per_s']:.3g} | {m['vl_over_volpath']:.2f} |")
+                         f"{m['vl_volpath_samples_per_s']:.3g} | {m['vl_over_volpath']:.2f} | {maj} |")
     return "\n".join(lines) + "\n"
