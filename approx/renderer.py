@@ -67,7 +67,8 @@ class Renderer:
         self._gl: dict = {}            # name -> GL object (textures, framebuffers, programs, …)
         self._holds: dict = {}         # name -> identity of the content it holds
         self._brick_ranges: dict = {}  # volume key -> per-brick (min, max) values (one entry)
-        self._hull = None              # world-space hull of the occupied bricks (with "occupancy")
+        self._occupied = None          # (occupancy, grid shape, extent) of the last classification
+        self._hull = None              # (its world-space hull,), built when tight_geometry asks
 
     # -- public ------------------------------------------------------------------------------
     def settings_for(self, scene, overrides: dict) -> "scenes.settings.ApproxSettings":
@@ -205,13 +206,17 @@ class Renderer:
             occupancy = self._occupancy(values, table, scene.volume.key)
             self._texture("occupancy", occupancy.shape[::-1], 1, occupancy.tobytes(), "f1",
                           nearest=True)
-            self._hull = geo.occupied_hull(occupancy, BLOCK, values.shape, scene.volume.extent)
+            self._occupied = (occupancy, values.shape, scene.volume.extent)
+            self._hull = None
         self._upload_small(scene.medium.phase, opts)
         width, height = scene.camera.resolution
         k = opts.supersample
         self._buffers((width * k, height * k), opts.light_resolution, dtype, ring)
+        tight = opts.tight_geometry and opts.perturb == 0
+        if tight and self._hull is None:          # only when asked for: a 3D hull per TF change
+            self._hull = (geo.occupied_hull(self._occupied[0], BLOCK, *self._occupied[1:]),)
         return {"classification": classification, "lit": lit, "surface": surface, "ring": ring,
-                "occupied": self._hull, "tight": opts.tight_geometry and opts.perturb == 0}
+                "occupied": self._hull[0] if tight else None, "tight": tight}
 
     def _upload_small(self, phase, opts):
         table = phase.gl_table()

@@ -341,7 +341,7 @@ def test_tight_proxy_geometry_changes_the_image_only_by_rounding(scene_name):
     with approx.Renderer(scene) as r:
         box = r.frame(slices=64, tight_geometry=False)
         tight = r.frame(slices=64, tight_geometry=True)
-        hull = r._hull
+        hull = r._hull[0]
     assert np.abs(tight["pixels"] - box["pixels"]).max() <= 1e-5 * box["pixels"].max()
     assert box["pixels"].max() > 0.01
     half = 0.5 * np.asarray(scene.volume.extent)
