@@ -207,24 +207,27 @@ MODELS = {
 }
 
 
-def models_of(scene, settings: dict, spp, seeds, cache, progress) -> dict:
+def models_of(scene, settings: dict, spp, seeds, cache, progress, baseline=None) -> dict:
     """Each of :data:`MODELS` against the scene's reference (all orders, the suite's spp — a
-    cache hit after the scene's comparison): relMSE, FLIP, signed energy error, frame time."""
+    cache hit after the scene's comparison): relMSE, FLIP, signed energy error, frame time.
+    ``baseline``: the scene's comparison, which already is the paper's default."""
     out = {}
     with approx.Renderer(scene) as renderer:
         for label, model in MODELS.items():
-            comp = compare.run(scene, {**settings, **model}, spp=spp, seeds=seeds, rows=("full",),
-                               cache=cache, progress=progress, renderer=renderer)
+            comp = baseline if (baseline is not None and not model) else compare.run(
+                scene, {**settings, **model}, spp=spp, seeds=seeds, rows=("full",), cache=cache,
+                progress=progress, renderer=renderer)
             row = comp.rows["full"]
-            frame = renderer.frame(scene, **{**comp.settings, "mode": "full"})["frame_s"]
             ref = row.reference.pixels
             out[label] = {"relmse": row.metrics["relmse"]["value"],
                           "relmse_noise_floor": row.metrics["relmse"].get("noise_floor"),
                           "flip": row.metrics["flip"]["value"],
                           "energy": (float((row.approx.pixels.mean() - ref.mean()) / ref.mean())
                                      if ref.mean() > 0 else None),
-                          "frame_s": frame, "settings": {k: v for k, v in comp.settings.items()
-                                                         if k in model or k.startswith(("octave", "indirect"))}}
+                          # a warm frame: the comparison's own first frame compiled its shaders
+                          "frame_s": renderer.frame(scene, **{**comp.settings, "mode": "full"})["frame_s"],
+                          "settings": {k: v for k, v in comp.settings.items()
+                                       if k in model or k.startswith(("octave", "indirect"))}}
     return out
 
 
@@ -305,7 +308,7 @@ def build(suite: "str | Suite", out: Path, *, progress: bool | None = None, cach
                                          "folder": f"scenes/{name}/"})
             summary = compare.write(comp, folder, sweeps=scene_sweeps, back_link="../../index.html")
             report.setdefault("models", {})[name] = models_of(scene, suite.approx, spp, suite.seeds,
-                                                              cache, progress)
+                                                              cache, progress, baseline=comp)
             report["scenes"].append({"name": name, "link": f"scenes/{name}/index.html",
                                      "strip": f"scenes/{name}/full_side_by_side.png",
                                      "budget": summary["budget"],
