@@ -92,6 +92,10 @@ INT_OPTIONS = {"majorant_brick": 0}
 # switches recorded only where they are not their default (the first value), likewise
 SPARSE_OPTIONS = {"majorant_transmittance": ("ratio", "residual")}
 MAX_BRICK = 256
+#: The default reference integrator (``integrator="auto"``): ``vl_volpath`` tracking against
+#: 8³-voxel brick majorants, on a JIT variant; Mitsuba's ``volpath`` on the scalar one.
+DEFAULT_MAJORANT_BRICK = 8
+INTEGRATORS = ("auto", "volpath", NAME)
 _registered: set[str] = set()
 _classes: dict[str, type] = {}
 
@@ -616,6 +620,22 @@ def register() -> type:
         mi.register_integrator(NAME, lambda props: cls(props))
         _registered.add(variant)
     return _classes[variant]
+
+
+def resolve(name: str, options: dict | None, variant: str) -> tuple[str, dict | None, str]:
+    """``(integrator, options, why)`` that will run for a requested ``name``: ``"auto"`` is
+    ``vl_volpath`` with ``majorant_brick`` = :data:`DEFAULT_MAJORANT_BRICK` (unless the
+    options set it) on a JIT variant, and ``volpath`` on a scalar one; other names as given."""
+    if name not in INTEGRATORS:
+        raise ValueError(f"integrator must be one of {', '.join(INTEGRATORS)}, got {name!r}")
+    if name != "auto":
+        return name, options, "requested"
+    if variant.startswith("scalar"):
+        if options:
+            raise ValueError(f"integrator_options need {NAME}, which needs a JIT variant (not {variant})")
+        return "volpath", None, f"auto: {variant} cannot run {NAME}"
+    return NAME, {"majorant_brick": DEFAULT_MAJORANT_BRICK, **(options or {})}, \
+        f"auto: {NAME} with {DEFAULT_MAJORANT_BRICK}³ brick majorants on {variant}"
 
 
 def integrator_dict(name: str, max_depth: int, rr_depth: int, options: dict | None = None) -> dict:

@@ -56,12 +56,12 @@ def _check_memory(scene, opts):
                             "available (fewer pixels or seeds)", "camera.resolution", scene.source)
 
 
-def _settings(scene, spp, seeds, seed, rr_depth) -> dict:
+def _settings(scene, spp, seeds, seed, rr_depth, integrator=None) -> dict:
     """The sampling settings: defaults < the scene's [reference] table < the call's arguments."""
-    given = {k: v for k, v in (("spp", spp), ("seeds", seeds), ("seed", seed), ("rr_depth", rr_depth))
-             if v is not None}
+    given = {k: v for k, v in (("spp", spp), ("seeds", seeds), ("seed", seed), ("rr_depth", rr_depth),
+                               ("integrator", integrator)) if v is not None}
     s = settings_mod.reference(scene.reference, validate(REFERENCE, given), source=scene.source)
-    return {"spp": s.spp, "seeds": s.seeds, "rr_depth": s.rr_depth,
+    return {"spp": s.spp, "seeds": s.seeds, "rr_depth": s.rr_depth, "integrator": s.integrator,
             "spp_per_seed": s.spp // s.seeds,
             "seed_values": [s.seed * s.seeds + i for i in range(s.seeds)]}
 
@@ -76,28 +76,30 @@ class Plan:
     grids: object
     variant: str
     variant_reason: str
-    integrator: str
+    integrator: str            # the one that runs ("auto" resolved)
     integrator_options: dict
+    integrator_reason: str
     request: dict
     keys: dict
 
 
 def prepare(scene, modes, spp: int | None = None, seeds: int | None = None, seed: int | None = None,
-            variant: str | None = None, *, rr_depth: int | None = None, integrator: str = "volpath",
+            variant: str | None = None, *, rr_depth: int | None = None, integrator: str | None = None,
             integrator_options: dict | None = None) -> Plan:
     """Validate a request as :func:`render_modes` would and resolve it into a :class:`Plan`
     (loads Mitsuba to name the variant, renders nothing)."""
     scene = scenes.load(scene)
     for mode in modes:
         _check_mode(scene, mode)
-    opts = _settings(scene, spp, seeds, seed, rr_depth)
+    opts = _settings(scene, spp, seeds, seed, rr_depth, integrator)
     _check_memory(scene, opts)
     variant_name, why = variant_mod.choose(variant)
     import mitsuba as mi
 
-    from .integrator import integrator_dict
+    from .integrator import integrator_dict, resolve
 
     try:  # validates the name and the switches; the options with their defaults filled in
+        integrator, integrator_options, int_why = resolve(opts["integrator"], integrator_options, variant_name)
         int_opts = {k: v for k, v in integrator_dict(integrator, -1, 1, integrator_options).items()
                     if k not in ("type", "max_depth", "rr_depth", "hide_emitters")}
     except ValueError as err:
@@ -113,7 +115,8 @@ def prepare(scene, modes, spp: int | None = None, seeds: int | None = None, seed
                     "variant": variant_name, "mitsuba": mi.__version__,
                     "integrator": integrator, "integrator_options": int_opts}
         keys[mode] = cache_mod.key(grids, scene, identity)
-    return Plan(scene, tuple(modes), opts, grids, variant_name, why, integrator, int_opts, request, keys)
+    return Plan(scene, tuple(modes), opts, grids, variant_name, why, integrator, int_opts, int_why,
+                request, keys)
 
 
 # Per-seed entries: one seed of one pass (max_depth, unit sky), as Mitsuba rendered it
@@ -179,7 +182,7 @@ def render_seeds(plan: Plan, depth: int, sky: bool, seed_values) -> list:
 
 def render(scene, mode="multiple", spp: int | None = None, seeds: int | None = None,
            seed: int | None = None, variant: str | None = None, *, rr_depth: int | None = None,
-           cache: bool = True, progress=None, cache_only: bool = False, integrator: str = "volpath",
+           cache: bool = True, progress=None, cache_only: bool = False, integrator: str | None = None,
            integrator_options: dict | None = None) -> Image | None:
     """Render ``scene`` (anything :func:`scenes.load` takes) as ground truth.
 
@@ -187,9 +190,12 @@ def render(scene, mode="multiple", spp: int | None = None, seeds: int | None = N
     defaults come from the scene's ``[reference]`` table, then 64 spp over 4 seeds.
     ``progress``: True/False for a progress bar on stderr (None: when it is a terminal), or a
     callable ``progress(done, total)`` called after each pass. ``cache_only``: return the
-    cached image, or None without rendering. ``integrator``: ``"volpath"`` (Mitsuba's C++
-    plugin) or ``"vl_volpath"`` (the project's, reference/integrator.py) with its switches in
-    ``integrator_options``, e.g. ``{"eye_indirect_phase": "isotropic"}``.
+    cached image, or None without rendering. ``integrator`` (default: the scene's
+    ``[reference]`` table, else ``"auto"``): ``"auto"`` = ``vl_volpath`` with 8³ brick majorants
+    on a JIT variant (``volpath`` on the scalar one), ``"volpath"`` (Mitsuba's C++ plugin, one
+    global majorant) or ``"vl_volpath"`` (the project's, reference/integrator.py) with its
+    switches in ``integrator_options``, e.g. ``{"eye_indirect_phase": "isotropic"}``.
+    ``meta["integrator"]``, ``["integrator_options"]`` and ``["integrator_reason"]`` say what ran.
     """
     return render_modes(scene, [mode], spp, seeds, seed, variant, rr_depth=rr_depth,
                         cache=cache, progress=progress, cache_only=cache_only, integrator=integrator,
@@ -199,7 +205,7 @@ def render(scene, mode="multiple", spp: int | None = None, seeds: int | None = N
 def render_modes(scene, modes, spp: int | None = None, seeds: int | None = None,
                  seed: int | None = None,
                  variant: str | None = None, *, rr_depth: int | None = None, cache: bool = True,
-                 progress=None, cache_only: bool = False, integrator: str = "volpath",
+                 progress=None, cache_only: bool = False, integrator: str | None = None,
                  integrator_options: dict | None = None) -> dict:
     """Several modes of one scene, rendering each max_depth they need once (``single``,
     ``multiple`` and ``higher`` together cost two renders, not four)."""
@@ -207,6 +213,7 @@ def render_modes(scene, modes, spp: int | None = None, seeds: int | None = None,
                    integrator=integrator, integrator_options=integrator_options)
     scene, opts, grids, request, keys = plan.scene, plan.opts, plan.grids, plan.request, plan.keys
     variant_name, why, int_opts = plan.variant, plan.variant_reason, plan.integrator_options
+    integrator = plan.integrator
     import drjit as dr
     import mitsuba as mi
 
@@ -269,6 +276,7 @@ def render_modes(scene, modes, spp: int | None = None, seeds: int | None = None,
             "rr_depth": opts["rr_depth"],
             "integrator": integrator,
             "integrator_options": int_opts,
+            "integrator_reason": plan.integrator_reason,
             "variant": variant_name,
             "variant_reason": why,
             "mitsuba": mi.__version__,

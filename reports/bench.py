@@ -31,6 +31,7 @@ import numpy as np
 import approx
 import reference
 import scenes
+from reference.integrator import DEFAULT_MAJORANT_BRICK
 from scenes import SettingsError
 from scenes.image import atomic_path
 
@@ -102,7 +103,8 @@ def reference_rate(volume: int, image: int, spp: int) -> dict:
     for mode in ("single", "multiple"):
         img = reference.render(scene, mode, spp=spp, seeds=2, cache=False, progress=False)
         out[mode] = {"samples_per_s": img.meta["samples_per_s"], "wall_s": img.meta["wall_s"],
-                     "spp": img.meta["spp"], "variant": img.meta["variant"]}
+                     "spp": img.meta["spp"], "variant": img.meta["variant"],
+                     "integrator": img.meta["integrator"], "integrator_options": img.meta["integrator_options"]}
     return {"volume": volume, "image": image, **out}
 
 
@@ -192,7 +194,7 @@ def run(quick: bool = False, out: Path | None = None, progress=None, config: dic
     save()
     with tqdm(total=1, desc="bench integrators", disable=progress is False) as bar:
         if quick:
-            result["integrators"] = [integrator_rates(bench_scene(grid["volume"][-1], 32), 32, 4, repeats=1)]
+            result["integrators"] = [integrator_rates(bench_scene(grid["volume"][-1], 32), 32, 4, repeats=2)]
         else:
             result["integrators"] = [integrator_rates("cloud-procedural", 64, 64)]
             base = bench_base()
@@ -237,10 +239,13 @@ def table(result: dict) -> str:
         lines.append(f"| {c['volume']}³ | {c['image']}² | {c['slices']} | {c['precision']} | {t['unlit']:.3f} | "
                      f"{t['direct']:.3f} | {t['full']:.3f} | {c['full_interleaved_s']:.3f} | {c['full_observer_pass_s']:.3f} | "
                      f"{c['full_light_pass_s']:.3f} | {c['lit_unlit_ratio']:.2f} |")
-    lines += ["", "| reference | image | mode | samples/s | variant |", "|---|---|---|---|---|"]
+    lines += ["", "| reference | image | mode | samples/s | variant | integrator |", "|---|---|---|---|---|---|"]
     for r in result["reference"]:
         for mode in ("single", "multiple"):
-            lines.append(f"| {r['volume']}³ | {r['image']}² | {mode} | {r[mode]['samples_per_s']:.3g} | {r[mode]['variant']} |")
+            m = r[mode]
+            brick = m.get("integrator_options", {}).get("majorant_brick")
+            lines.append(f"| {r['volume']}³ | {r['image']}² | {mode} | {m['samples_per_s']:.3g} | {m['variant']} | "
+                         f"{m.get('integrator', '?')}{f' ({brick}³ majorants)' if brick else ''} |")
     if result.get("equal_error"):
         lines += ["", "| scene | approx RMSE | approx frame s | reference spp for that error | reference s | speed-up |",
                   "|---|---|---|---|---|---|"]
@@ -251,14 +256,21 @@ def table(result: dict) -> str:
     return "\n".join(lines) + "\n" + _integrator_table(result)
 
 
-MAJORANTS = {"majorant_brick": 8}   # vl_volpath with local majorants (not the default; issue 14)
+MAJORANTS = {"majorant_brick": DEFAULT_MAJORANT_BRICK}   # what integrator="auto" runs
 
 
-def integrator_rates(scene_name, image: int, spp: int, repeats: int = 3) -> dict:
-    """Samples per second of Mitsuba's ``volpath`` and the project's ``vl_volpath`` on the same
-    scene (a library name or a Scene) at ``image``² pixels, primal, for ``single`` and
-    ``multiple``: a warm-up render of each first (JIT compile), then the median of ``repeats``
-    renders, the two integrators interleaved so that load from elsewhere hits both alike."""
+def integrator_rates(scene_name, image: int, spp: int, repeats: int = 4) -> dict:
+    """Samples per second of Mitsuba's ``volpath`` and the project's ``vl_volpath`` (without
+    and with brick majorants, the default) on the same scene (a library name or a Scene) at
+    ``image``² pixels, primal, for ``single`` and ``multiple``: a warm-up render of each first
+    (JIT compile), then ``repeats`` renders with seeds 0…repeats−1, the integrators interleaved
+    so that load from elsewhere hits them alike. Rate: from the median time. Variance per
+    sample: the per-pixel variance over the repeats (ddof 1) × spp, averaged over pixels and
+    channels — the variance of a one-sample estimate. ``*_efficiency_over_volpath``: equal-noise
+    speed-up, (variance × time per sample) of volpath over that of the integrator. At least
+    two repeats (a variance needs two)."""
+    if repeats < 2:
+        raise ValueError("integrator_rates needs repeats >= 2 for the variance per sample")
     import drjit as dr
     import mitsuba as mi
 
@@ -275,6 +287,7 @@ def integrator_rates(scene_name, image: int, spp: int, repeats: int = 3) -> dict
         loaded = {name: mi.load_dict(scene_dict(scene, grids, depth, spp, 64, "scene", i, o))
                   for name, (i, o) in configs.items()}
         times = {name: [] for name in loaded}
+        images = {name: [] for name in loaded}
         for name, mi_scene in loaded.items():   # twice: vl_volpath's first trace differs
             for warm in range(2):
                 mi.render(mi_scene, seed=1000 + warm, spp=spp)
@@ -282,13 +295,21 @@ def integrator_rates(scene_name, image: int, spp: int, repeats: int = 3) -> dict
         for r in range(repeats):
             for name, mi_scene in loaded.items():
                 start = time.perf_counter()
-                mi.render(mi_scene, seed=r, spp=spp)
+                pixels = mi.render(mi_scene, seed=r, spp=spp)
                 dr.sync_thread()
                 times[name].append(time.perf_counter() - start)
+                images[name].append(np.array(pixels, dtype=np.float64)[..., :3])
         rates = {name: image * image * spp / statistics.median(t) for name, t in times.items()}
+        variance = {name: float(np.var(np.stack(im), axis=0, ddof=1).mean() * spp)
+                    for name, im in images.items()}
+        cost = {name: variance[name] / rates[name] for name in loaded}    # variance × s per sample
         out[mode] = {**{f"{name}_samples_per_s": rate for name, rate in rates.items()},
+                     **{f"{name}_variance_per_sample": v for name, v in variance.items()},
                      "vl_over_volpath": rates["vl_volpath"] / rates["volpath"],
-                     "majorants_over_volpath": rates["vl_volpath_majorants"] / rates["volpath"]}
+                     "majorants_over_volpath": rates["vl_volpath_majorants"] / rates["volpath"],
+                     **{f"{name}_efficiency_over_volpath": (cost["volpath"] / cost[name] if cost[name] > 0
+                                                            else None)
+                        for name in ("vl_volpath", "vl_volpath_majorants")}}
     out["majorant_options"] = MAJORANTS
     return out
 
@@ -296,13 +317,16 @@ def integrator_rates(scene_name, image: int, spp: int, repeats: int = 3) -> dict
 def _integrator_table(result: dict) -> str:
     if not result.get("integrators"):
         return ""
-    lines = ["", "| scene | image | spp | mode | volpath samples/s | vl_volpath samples/s | vl / volpath "
-             "| vl_volpath + majorants samples/s | majorants / volpath |", "|---|---|---|---|---|---|---|---|---|"]
+    lines = ["", "| scene | image | spp | mode | volpath samples/s | variance/sample | vl_volpath samples/s "
+             "| vl / volpath | vl_volpath + majorants (default) samples/s | variance/sample | majorants / volpath "
+             "| at equal noise |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in result["integrators"]:
         for mode in ("single", "multiple"):
             m = r[mode]
-            maj = (f"{m['vl_volpath_majorants_samples_per_s']:.3g} | {m['majorants_over_volpath']:.2f}"
-                   if "majorants_over_volpath" in m else "– | –")
+            eff = m.get("vl_volpath_majorants_efficiency_over_volpath")
             lines.append(f"| {r['scene']} | {r['image']}² | {r['spp']} | {mode} | {m['volpath_samples_per_s']:.3g} | "
-                         f"{m['vl_volpath_samples_per_s']:.3g} | {m['vl_over_volpath']:.2f} | {maj} |")
+                         f"{m['volpath_variance_per_sample']:.3g} | {m['vl_volpath_samples_per_s']:.3g} | "
+                         f"{m['vl_over_volpath']:.2f} | {m['vl_volpath_majorants_samples_per_s']:.3g} | "
+                         f"{m['vl_volpath_majorants_variance_per_sample']:.3g} | {m['majorants_over_volpath']:.2f} | "
+                         + (f"{eff:.2f}× |" if eff is not None else "– |"))
     return "\n".join(lines) + "\n"

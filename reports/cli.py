@@ -214,7 +214,8 @@ def cmd_report(args):
     check_cache(args)
     index = distributed.build(args.suite, out, cache=not args.no_cache, spp=args.spp,
                               workers=args.workers, scheduler=args.scheduler,
-                              threads=args.worker_threads, seeds_per_task=args.seeds_per_task)
+                              threads=args.worker_threads, seeds_per_task=args.seeds_per_task,
+                              integrator=args.integrator)
     print(f"report: {index.resolve()}")
 
 
@@ -338,6 +339,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--suite", choices=["quick", "full"], default="quick")
     p.add_argument("--spp", type=int, help="override the suite's reference samples per pixel (scenes and sweeps)")
     p.add_argument("--no-cache", action="store_true", help="re-render every reference")
+    p.add_argument("--integrator", choices=["auto", "volpath", "vl_volpath"],
+                   help="the reference integrator for every scene (default: each scene's "
+                   "[reference] integrator, else auto = vl_volpath with brick majorants)")
     p.add_argument("--workers", type=int, help="render the references on a local Dask cluster of N "
                    "worker processes ($VOLUMELIGHT_WORKERS; default: in this process)")
     p.add_argument("--scheduler", metavar="ADDRESS", help="render the references on an existing Dask "

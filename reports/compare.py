@@ -26,6 +26,7 @@ import numpy as np
 import approx
 import reference
 import scenes
+from reference.integrator import DEFAULT_MAJORANT_BRICK
 from scenes import Image
 from scenes.image import atomic_path
 
@@ -155,11 +156,15 @@ def run(scene, settings: dict | None = None, *, spp: int | None = None, seeds: i
     any_ref = next(iter(ref_images.values())).meta
     return Comparison(scene, resolved, out, mask, timings,
                       {"spp": any_ref["spp"], "seeds": any_ref["seeds"], "variant": any_ref["variant"],
-                       "rr_depth": any_ref["rr_depth"]}, versions(), the_budget)
+                       "rr_depth": any_ref["rr_depth"], "integrator": any_ref["integrator"],
+                       "integrator_options": any_ref["integrator_options"]}, versions(), the_budget)
 
 
 #: The reference with the paper's phase assumption imposed (reports.budget, "phase").
-ISOTROPIC_EYE = {"integrator": "vl_volpath", "integrator_options": {"eye_indirect_phase": "isotropic"}}
+#: The same tracking as the default reference (``integrator="auto"``: brick majorants).
+ISOTROPIC_EYE = {"integrator": "vl_volpath",
+                 "integrator_options": {"eye_indirect_phase": "isotropic",
+                                        "majorant_brick": DEFAULT_MAJORANT_BRICK}}
 
 
 def _budget_approx(renderer, scene, settings, resolved) -> dict:

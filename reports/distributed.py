@@ -58,7 +58,7 @@ class Request:
     modes: tuple
     spp: int
     seeds: int
-    integrator: str = "volpath"
+    integrator: str | None = None          # None: the scene's [reference] setting, else "auto"
     integrator_options: dict | None = None
 
     def plan(self, variant=None) -> "render_mod.Plan":
@@ -122,7 +122,7 @@ def _compare_requests(scene, spp, seeds, rows, budget) -> list:
 
 def suite_requests(suite, spp: int | None = None) -> list:
     """Every reference call :func:`reports.report.build` makes for ``suite``, in its order."""
-    suite = report_mod.SUITES[suite] if isinstance(suite, str) else suite
+    suite = report_mod.resolve_suite(suite)
     if spp is not None:
         spp = sweep_spp = report_mod.check_spp(spp, suite.seeds, "--spp")
     else:
@@ -270,10 +270,11 @@ def _restore_environ(saved: dict):
 
 def build(suite, out: Path, *, workers=None, scheduler=None, threads=None, seeds_per_task=None,
           progress: bool | None = None, cache: bool = True, spp: int | None = None,
-          func=render_task) -> Path:
+          integrator: str | None = None, func=render_task) -> Path:
     """:func:`reports.report.build`, its reference renders first run as tasks on a Dask
     cluster (``workers`` local processes, or the one at ``scheduler``)."""
     s = settings(workers, scheduler, threads, seeds_per_task)
+    suite = report_mod.resolve_suite(suite, integrator)
     if s["workers"] and s["scheduler"]:
         raise SettingsError("give --workers (a local cluster) or --scheduler (an existing one), "
                             "not both", "--workers")

@@ -18,7 +18,7 @@ import shutil
 import signal
 import tempfile
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from datetime import datetime, timezone
 from pathlib import Path
 
@@ -41,6 +41,7 @@ class Suite:
     sweep_spp: int | None = None
     sweep_resolution: tuple | None = None        # sweeps at a smaller image, for time
     approx: dict = field(default_factory=dict)
+    reference: dict = field(default_factory=dict)  # [reference] keys set on every scene
 
 
 SUITES = {
@@ -190,7 +191,8 @@ def _swap(tmp: Path, out: Path):
 def load_suite(suite: Suite) -> dict:
     """Every scene of the suite, validated and its data found, before the first render: a
     missing dataset fails in a second, not after minutes of rendering."""
-    loaded = {name: scenes.load(name) for name in suite.scenes}
+    loaded = {name: scenes.load(name).with_({f"reference.{k}": v for k, v in suite.reference.items()})
+              for name in suite.scenes}
     for scene in loaded.values():
         scene.volume.verify()
     return loaded
@@ -260,12 +262,19 @@ def check_spp(spp, seeds: int, flag: str = "spp") -> int:
     return spp
 
 
+def resolve_suite(suite: "str | Suite", integrator: str | None = None) -> Suite:
+    """A :class:`Suite` from its name; ``integrator`` (``--integrator``) set on every scene."""
+    suite = SUITES[suite] if isinstance(suite, str) else suite
+    return suite if integrator is None else replace(suite, reference={**suite.reference,
+                                                                      "integrator": integrator})
+
+
 def build(suite: "str | Suite", out: Path, *, progress: bool | None = None, cache: bool = True,
-          spp: int | None = None) -> Path:
+          spp: int | None = None, integrator: str | None = None) -> Path:
     """Build the report of a suite (a name in :data:`SUITES`, or a :class:`Suite`) into ``out``."""
     from tqdm import tqdm
 
-    suite = SUITES[suite] if isinstance(suite, str) else suite
+    suite = resolve_suite(suite, integrator)
     suite_name = suite.name
     if spp is not None:                              # --spp overrides both
         spp = sweep_spp = check_spp(spp, suite.seeds, "--spp")
@@ -276,7 +285,7 @@ def build(suite: "str | Suite", out: Path, *, progress: bool | None = None, cach
     loaded = load_suite(suite)
     report = {"suite": suite_name, "created": datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
               "machine": f"{platform.node()} ({os.cpu_count()} CPUs, {platform.machine()})",
-              "reference_settings": {"spp": spp, "seeds": suite.seeds}, "approx_settings": suite.approx,
+              "reference_settings": {"spp": spp, "seeds": suite.seeds, **suite.reference}, "approx_settings": suite.approx,
               "scenes": [], "sweeps": []}
     with replace_dir(out, f"report --suite {suite_name}") as tmp:
         for entry, scene in tqdm(loaded.items(), desc=f"report {suite_name}", unit="scene",

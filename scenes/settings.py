@@ -92,6 +92,9 @@ REFERENCE = {
     "rr_depth": Field("int", 64, "depth at which Russian roulette starts", lo=1, hi=2 ** 16),
     "seed": Field("int", 0, "base seed: the renders use seeds seed·K … seed·K + K − 1", lo=0,
                   hi=UINT32),
+    "integrator": Field("choice", "auto", "auto = vl_volpath with 8³ brick majorants (volpath on "
+                        "the scalar variant) | volpath (Mitsuba's, one global majorant) | vl_volpath",
+                        choices=("auto", "volpath", "vl_volpath")),
 }
 
 

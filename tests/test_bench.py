@@ -28,7 +28,15 @@ def test_bench_quick_runs_and_its_table_shows_its_json(tmp_path, capsys):
     assert float(cells["full s"]) == round(config["frame_s"]["full"], 3)
     assert float(cells["unlit s"]) == round(config["frame_s"]["unlit"], 3)
     assert float(cells["full / unlit"]) == round(config["lit_unlit_ratio"], 2)
-    assert written["integrators"][0]["multiple"]["vl_volpath_samples_per_s"] > 0
+    rates = written["integrators"][0]["multiple"]
+    assert rates["vl_volpath_samples_per_s"] > 0
+    assert written["reference"][0]["multiple"]["integrator"] == "vl_volpath"     # the default
+    # equal noise: (variance × seconds per sample) of volpath over the majorants'
+    assert rates["volpath_variance_per_sample"] > 0 and rates["vl_volpath_majorants_variance_per_sample"] > 0
+    assert np.isclose(rates["vl_volpath_majorants_efficiency_over_volpath"],
+                      rates["volpath_variance_per_sample"] / rates["volpath_samples_per_s"]
+                      / (rates["vl_volpath_majorants_variance_per_sample"]
+                         / rates["vl_volpath_majorants_samples_per_s"]))
 
 
 def test_bench_frames_are_the_renders_it_names():

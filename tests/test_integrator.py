@@ -278,7 +278,7 @@ def test_eye_isotropic_estimators_agree():
 
 def test_integrator_choice_is_recorded_and_keys_the_cache():
     scene = homogeneous(albedo=0.7).with_({"camera.resolution": [8, 8]})
-    a = reference.render(scene, "single", spp=4, seeds=2)
+    a = reference.render(scene, "single", spp=4, seeds=2, integrator="volpath")
     b = reference.render(scene, "single", spp=4, seeds=2, integrator="vl_volpath")
     c = reference.render(scene, "single", spp=4, seeds=2, integrator="vl_volpath",
                          integrator_options={"eye_indirect_phase": "isotropic"})
@@ -297,5 +297,30 @@ def test_integrator_choice_is_recorded_and_keys_the_cache():
         reference.render(scene, "single", integrator="vl_volpath", cache=False,
                          integrator_options={"eye_indirect_phase": "blurry"})
     with pytest.raises(scenes.SettingsError, match="vl_volpath"):
-        reference.render(scene, "single", cache=False, integrator_options={"eye_indirect_phase": "isotropic"})
+        reference.render(scene, "single", cache=False, integrator="volpath",
+                         integrator_options={"eye_indirect_phase": "isotropic"})
+
+
+def test_the_default_integrator_is_vl_volpath_with_brick_majorants():
+    """``auto`` (the default, or the scene's ``[reference] integrator``) resolves by variant;
+    what ran is recorded and keys the cache exactly as the explicit request would."""
+    scene = homogeneous(albedo=0.7).with_({"camera.resolution": [8, 8]})
+    auto = reference.render(scene, "single", spp=4, seeds=2)
+    brick = {"majorant_brick": vl.DEFAULT_MAJORANT_BRICK}
+    explicit = reference.render(scene, "single", spp=4, seeds=2, integrator="vl_volpath",
+                                integrator_options=brick)
+    assert auto.meta["integrator"] == "vl_volpath"
+    assert auto.meta["integrator_options"]["majorant_brick"] == 8
+    assert auto.meta["integrator_reason"].startswith("auto: vl_volpath with 8³ brick majorants on llvm")
+    assert explicit.meta["cache"] == "hit" and explicit.meta["cache_key"] == auto.meta["cache_key"]
+    pinned = reference.render(scene.with_({"reference.integrator": "volpath"}), "single", spp=4, seeds=2)
+    assert pinned.meta["integrator"] == "volpath" and pinned.meta["integrator_reason"] == "requested"
+    iso = reference.render(scene, "single", spp=4, seeds=2, integrator_options={"eye_indirect_phase": "isotropic"})
+    assert iso.meta["integrator_options"] == {**explicit.meta["integrator_options"], "eye_indirect_phase": "isotropic"}
+    assert vl.resolve("auto", None, "scalar_rgb")[:2] == ("volpath", None)
+    assert vl.resolve("auto", {"majorant_brick": 2}, "llvm_ad_rgb")[:2] == ("vl_volpath", {"majorant_brick": 2})
+    with pytest.raises(ValueError, match="JIT variant"):
+        vl.resolve("auto", {"eye_indirect_phase": "isotropic"}, "scalar_rgb")
+    with pytest.raises(scenes.SettingsError, match="reference.integrator"):
+        scene.with_({"reference.integrator": "pathtracer"})
     assert vl.NAME == "vl_volpath"

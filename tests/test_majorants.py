@@ -110,6 +110,22 @@ def test_majorants_agree_with_volpath_on_the_cloud(brick, tracking):
         z_test(mine[mode], theirs[mode], f"cloud brick {brick} {tracking} {mode}")
 
 
+@pytest.mark.parametrize("name", ["point-light-inside", "sphere-forward-hg", "smoke-procedural"])
+def test_the_default_integrator_agrees_with_volpath(name):
+    """The default (``auto``: 8³ brick majorants) where the cloud does not reach: a point light
+    inside the medium, HG g = 0.9 back-lit, the plume; transmittance, single and multiple."""
+    scene = scenes.load(name).with_(SMALL)
+    kw = dict(spp=K * 8, seeds=K, cache=False)
+    modes = ["transmittance", "single", "multiple"] if scene.light.type != "point" else ["single", "multiple"]
+    mine = reference.render_modes(scene, modes, seed=1, **kw)
+    theirs = reference.render_modes(scene, modes, integrator="volpath", seed=0, **kw)
+    for mode in modes:
+        assert mine[mode].meta["integrator_options"]["majorant_brick"] == vl.DEFAULT_MAJORANT_BRICK
+        if mode != "transmittance":
+            assert signal_to_noise(theirs[mode]) > 50
+        z_test(mine[mode], theirs[mode], f"{name} default {mode}")
+
+
 def _dataset_scene(name):
     try:
         scene = scenes.load(name)

@@ -13,6 +13,7 @@ import sys
 
 import numpy as np
 import pytest
+from scipy import stats
 
 import reference
 import scenes
@@ -37,10 +38,12 @@ def assert_within_noise(image, exact, mask=None, frac=0.05):
     n, k = len(z), len(image.meta["seeds"])
     assert np.mean(np.abs(z) > 3) <= frac, f"{np.mean(np.abs(z) > 3):.1%} of pixels beyond 3σ"
     t2 = (k - 1) / (k - 3)
-    t4 = 3 * (k - 1) ** 2 / ((k - 3) * (k - 5))
     assert abs(np.mean(z)) < 5 * math.sqrt(t2 / n), f"mean z = {np.mean(z):.3f} over {n} pixels"
-    assert abs(np.mean(z * z) - t2) < 5 * math.sqrt((t4 - t2 * t2) / n), \
-        f"mean z² = {np.mean(z * z):.3f}, expected {t2:.3f} ± {math.sqrt((t4 - t2 * t2) / n):.3f}"
+    # The whole distribution (spread included) against Student's t_{K−1}: a Kolmogorov–Smirnov
+    # test, not the mean of z², whose heavy tail (z² ~ F(1, K−1)) lets one pixel whose K
+    # seeds happen to agree (p ≈ 1e-4 per pixel) fail a 5σ normal bound.
+    p = stats.kstest(z, stats.t(k - 1).cdf).pvalue
+    assert p > 1e-3, f"z over {n} pixels is not t_{k - 1} (KS p = {p:.2g}; mean z² = {np.mean(z * z):.3f}, t: {t2:.3f})"
 
 
 def test_transmittance_through_a_homogeneous_box_is_beer_lambert():
