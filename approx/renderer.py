@@ -35,7 +35,9 @@ TABLE_SIZE = 4096
 #: The two rows of the transfer-function texture, as common.glsl's ``table_row`` reads them.
 TABLE_ROWS = (("albedo_r", "albedo_g", "albedo_b", "extinction"),
               ("indirect_r", "indirect_g", "indirect_b", "surface"))
-MODE_IDS = {"full": 0, "direct": 1, "indirect": 2, "transmittance": 3, "unlit": 4}
+MODE_IDS = {"full": 0, "direct": 1, "indirect": 2, "transmittance": 3, "unlit": 4, "gradient": 5}
+#: Modes without a light buffer (slices along the view direction, observer passes only).
+UNLIT_MODES = ("transmittance", "unlit", "gradient")
 INDIRECT_IDS = {"paper": 0, "scattered": 1, "octaves": 2, "forward": 3}
 PASSES = ("eye", "light")
 BLOCK = 8   # empty-space skipping brick, voxels per side
@@ -187,8 +189,9 @@ class Renderer:
     # -- uploads: only what changed since the last frame --------------------------------------
     def _upload(self, scene, opts) -> dict:
         classification = opts.classification or scene.transfer.classification
-        lit = opts.mode not in ("transmittance", "unlit")
-        surface = opts.surface and lit and any(p.surface > 0 for p in scene.transfer.points)
+        lit = opts.mode not in UNLIT_MODES
+        surface = (opts.mode == "gradient"
+                   or opts.surface and lit and any(p.surface > 0 for p in scene.transfer.points))
         dtype = "f4" if opts.precision == "f32" else "f2"
         ring = min(opts.chunk, opts.slices) + 1
         self._check_limits(scene, opts, surface, ring)

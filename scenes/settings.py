@@ -15,7 +15,7 @@ from typing import Any
 
 from .errors import Checker, Field, SettingsError, defaults
 
-MODES = ("full", "direct", "indirect", "transmittance", "unlit")
+MODES = ("full", "direct", "indirect", "transmittance", "unlit", "gradient")
 INDIRECT_MODELS = ("paper", "scattered", "octaves", "forward")
 #: Named sets of approx settings (``presets/NAME.toml``: a description and an ``[approx]``
 #: table), e.g. the parameters ``volumelight fit`` found; ``recommended`` is the README's.
@@ -31,7 +31,10 @@ APPROX = {
     "mode": Field("choice", "full", "full = the paper's model (direct + indirect); direct = shadows "
                   "and phase, no indirect; indirect = the indirect term alone (full − direct); "
                   "transmittance = pixel is T along the eye ray; unlit = emission–absorption slicing "
-                  "without a light buffer (the speed baseline)", choices=MODES),
+                  "without a light buffer (the speed baseline): each sample emits ϖ E p(θ), the "
+                  "direct term without shadows; gradient = unlit × Blinn-Phong from the scalar "
+                  "gradient everywhere (surface shading with S = 1: a gradient-only peer)",
+                  choices=MODES),
     "slices": Field("int", 256, "slices across the box along the slice axis", lo=1, hi=16384),
     "opacity": Field("choice", "physical", "physical: α = 1 − exp(−σt Δs), Δs the distance the eye "
                      "(light) ray travels between slices, d/|cos|; paper: one α = 1 − exp(−σt d)",

@@ -17,6 +17,8 @@ transmittances T_1..T_3 (starting at 1) attenuated by bⁱσt, seen at the eye w
 and a phase whose mean cosine is scaled by cⁱ (HG: g cⁱ; others: cⁱ p + (1 − cⁱ)/4π);
 ``forward`` is ``scattered`` whose S is attenuated by τᵢσt(1 − ϖḡ) (ḡ the phase's mean
 cosine: the similarity-reduced extinction) and seen with the phase of mean cosine c¹ḡ.
+Without a light buffer, ``unlit`` emits ϖ E p(θ) per sample (the direct term without shadows)
+and ``gradient`` multiplies that by Blinn-Phong on the gradient with S = 1.
 """
 
 from __future__ import annotations
@@ -96,8 +98,9 @@ def render(scene, mode="full", slices=8, opacity="physical", light_resolution=16
         props = scene.transfer.evaluate(sample_trilinear(values, tc))
         return props["albedo"], props["extinction"], props["indirect"]
 
-    shaded = (surface and any(p.surface > 0 for p in scene.transfer.points)
-              and mode not in ("transmittance", "unlit"))
+    unlit = ("transmittance", "unlit", "gradient")    # no light buffer
+    shaded = mode == "gradient" or (surface and any(p.surface > 0 for p in scene.transfer.points)
+                                    and mode not in unlit)
     if shaded:
         # central differences with clamped neighbours, per world unit (as classify.comp)
         voxel = extent / np.array(values.shape[::-1], dtype=np.float64)   # (x, y, z) sizes
@@ -109,8 +112,10 @@ def render(scene, mode="full", slices=8, opacity="physical", light_resolution=16
             gradient[..., c] = (up - down) / (2 * voxel[c])
 
     def shading(tc, to_light, to_eye):
-        """(1 − S) + S · Blinn-Phong(gradient)."""
-        if classification == "pre":
+        """(1 − S) + S · Blinn-Phong(gradient); gradient mode: S = 1."""
+        if mode == "gradient":
+            S = 1.0
+        elif classification == "pre":
             S = sample_trilinear(grids.surface, tc)
         else:
             S = scene.transfer.evaluate(sample_trilinear(values, tc))["surface"]
@@ -143,7 +148,7 @@ def render(scene, mode="full", slices=8, opacity="physical", light_resolution=16
     cam = scene.camera
     centre_view = _unit(np.subtract(cam.target, cam.origin)) if cam.type == "orthographic" \
         else _unit(-np.asarray(cam.origin, dtype=float))
-    lit = mode not in ("transmittance", "unlit")
+    lit = mode not in unlit
     lc = _unit(light.direction) if light.type == "directional" else _unit(-np.asarray(light.position, float))
     back = lit and (float(centre_view @ lc) < 0 if half_angle == "auto" else half_angle == "back")
     h = centre_view if not lit else _unit(lc - centre_view if back else lc + centre_view)
@@ -194,14 +199,14 @@ def render(scene, mode="full", slices=8, opacity="physical", light_resolution=16
             c = np.zeros((H, W, 3))
         else:
             E = irradiance(p)
-            if mode == "unlit":
-                c = alpha[..., None] * albedo * E
+            cos_theta = np.sum(light_dir(p) * -dirs, axis=-1)
+            pv = phase_fn(cos_theta) if phase else np.full((H, W), INV_4PI)
+            if mode in ("unlit", "gradient"):   # the direct term without shadows
+                c = alpha[..., None] * albedo * E * pv[..., None]
             else:
                 clip = np.c_[p.reshape(-1, 3), np.ones(H * W)] @ m.T
                 uv = (clip[:, :2] / clip[:, 3:4]) * 0.5 + 0.5
                 lb = bilinear(buffer, uv).reshape(H, W, 4)
-                cos_theta = np.sum(light_dir(p) * -dirs, axis=-1)
-                pv = phase_fn(cos_theta) if phase else np.full((H, W), INV_4PI)
                 transport = np.zeros((H, W, 3))
                 if mode in ("full", "direct"):
                     transport += (pv * lb[..., 3])[..., None]
@@ -215,8 +220,8 @@ def render(scene, mode="full", slices=8, opacity="physical", light_resolution=16
                 elif mode in ("full", "indirect"):   # paper: T_i, scattered: S, both isotropic
                     transport += lb[..., :3] * INV_4PI
                 c = alpha[..., None] * albedo * E * transport
-                if shaded:
-                    c = c * shading(tc, -light_dir(p), -dirs)[..., None]
+            if shaded:
+                c = c * shading(tc, -light_dir(p), -dirs)[..., None]
         c[~ok], alpha[~ok] = 0, 0
         if back:   # over: src + dst (1 − src.a)
             colour = c + colour * (1 - alpha[..., None])

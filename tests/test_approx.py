@@ -41,6 +41,7 @@ SETTINGS = {
     "indirect-post": dict(mode="indirect", classification="post"),
     "transmittance": dict(mode="transmittance"),
     "unlit": dict(mode="unlit"),
+    "gradient": dict(mode="gradient", blinn_phong=(0.05, 0.8, 0.5, 12.0)),
     "paper-opacity": dict(mode="full", opacity="paper", indirect_scale=2.0, phase=False),
     "perturbed": dict(mode="full", perturb=0.05, perturb_frequency=3.0, perturb_seed=2),
     "scattered": dict(mode="full", indirect_model="scattered", indirect_scale=1.5),
@@ -96,6 +97,45 @@ def test_post_classification_differs_from_pre_as_the_oracle_says():
     assert np.abs(expected).max() > 0.05 * np.abs(oracle["pre"]).max()   # a real difference
     assert np.abs((post.pixels - pre.pixels) - expected).max() <= 4e-5 * np.abs(oracle["pre"]).max()
     assert post.meta["classification"] == "post" and pre.meta["classification"] == "pre"
+
+
+def _depth_ramp_box(sigma_t, albedo, g, direction, n=8):
+    """Cube [−1,1]³ of constant σt and albedo whose scalar grows with depth along −z (its
+    gradient points away from an eye on +z: the normal n = −∇v/|∇v| = +z), HG phase g,
+    irradiance 3, seen orthographically along −z."""
+    ramp = 1.0 - (np.arange(n) + 0.5) / n                  # v[z]: z index 0 at world z = −1
+    values = np.broadcast_to(ramp[:, None, None], (n, n, n)).astype(np.float32)
+    point = {"extinction": sigma_t, "albedo": [albedo] * 3, "surface": 0.0}
+    return scenes.load({
+        "name": "ramp", "volume": {"source": values, "extent": [2.0, 2.0, 2.0], "normalize": "none"},
+        "transfer": {"points": [{"value": 0.0, **point}, {"value": 1.0, **point}]},
+        "medium": {"density_scale": 1.0, "phase": {"type": "hg", "g": g}},
+        "light": {"type": "directional", "direction": list(direction), "irradiance": [3.0] * 3},
+        "camera": {"type": "orthographic", "origin": [0, 0, 4], "target": [0, 0, 0], "height": 2.4,
+                   "resolution": [12, 12]}})
+
+
+def test_unlit_and_gradient_modes_are_the_closed_form_of_a_shaded_emitting_slab():
+    """Without shadows every sample emits ϖ E p(θ): along a chord ℓ = 2 the slices sum to
+    ϖ p E (1 − e^{−σt ℓ}) exactly (each slice's α = 1 − e^{−σt d}); gradient-only shading
+    multiplies it by Blinn-Phong with the ramp's normal n = +z, light l, half vector h:
+    k_a + k_d (n·l) + k_s (n·h)^m."""
+    sigma_t, albedo, g, E = 0.7, 0.8, 0.3, 3.0
+    to_light = np.array([0.0, 1.0, 1.0]) / math.sqrt(2)
+    scene = _depth_ramp_box(sigma_t, albedo, g, -to_light)
+    ka, kd, ks, m = 0.05, 0.8, 0.5, 12.0
+    normal, to_eye = np.array([0.0, 0.0, 1.0]), np.array([0.0, 0.0, 1.0])
+    half = (to_light + to_eye) / np.linalg.norm(to_light + to_eye)
+    shading = ka + kd * normal @ to_light + ks * (normal @ half) ** m
+    unlit = albedo * hg(g, -to_light @ to_eye) * E * (1 - math.exp(-2 * sigma_t))
+    inside = (slice(2, 10), slice(2, 10))
+    got = {mode: approx.render(scene, mode=mode, slices=16, blinn_phong=(ka, kd, ks, m)).pixels
+           for mode in ("unlit", "gradient")}
+    assert shading == pytest.approx(0.05 + 0.8 / math.sqrt(2) + 0.5 * math.cos(math.pi / 8) ** 12)
+    # float32 over 16 slices: a few ulps of the sum
+    assert np.allclose(got["unlit"][inside], unlit, rtol=1e-5)
+    assert np.allclose(got["gradient"][inside], shading * unlit, rtol=1e-5)
+    assert np.all(got["gradient"][0] == 0.0)                  # rays that miss the box
 
 
 def test_transmittance_of_a_homogeneous_box_is_beer_lambert():

@@ -8,6 +8,8 @@
 //   octaves:   sum_{i=1}^{N-1} a^i p_i(theta) T_i, p_i the phase with its mean cosine scaled by
 //              c^i (phase_octave: HG with g c^i; otherwise c^i p + (1 - c^i) / 4pi), times
 //              albedo^i (RGB, the sample's) when u_octave_albedo (octave_albedo).
+// Without a light buffer: unlit = alpha_eye * albedo * E * p(theta), the direct term without
+// shadows (emission-absorption); gradient = unlit * f_s, surface shading with S = 1 everywhere.
 in vec3 v_world;
 out vec4 f_color;
 
@@ -55,7 +57,9 @@ void main() {
 #else
     vec3 to_light = -light_direction_at(v_world);
     vec3 radiance = light_irradiance_at(v_world);
-#if MODE != MODE_UNLIT
+#if MODE == MODE_UNLIT || MODE == MODE_GRADIENT
+    radiance *= u_use_phase ? phase(dot(-to_light, -ray)) : INV_4PI;
+#else
     vec4 clip = u_light_matrix * vec4(v_world, 1.0);
     vec4 light = textureLod(u_light_buffer, clip.xy / clip.w * 0.5 + 0.5, 0.0);
     float direct_phase = u_use_phase ? phase(dot(-to_light, -ray)) : INV_4PI;
@@ -86,7 +90,9 @@ void main() {
 #endif
 #ifdef SURFACE
     vec4 surface = textureLod(u_surface, tc, 0.0);
-#ifdef CLASSIFY_POST
+#if MODE == MODE_GRADIENT
+    float S = 1.0;
+#elif defined(CLASSIFY_POST)
     float S = surface_weight(tc);
 #else
     float S = surface.a;
