@@ -55,23 +55,50 @@ def line(x: np.ndarray, y: np.ndarray, ref: np.ndarray, se_x=None, se_y=None) ->
     }
 
 
-def compute(images: dict) -> dict:
-    """The budget from the images it needs (``scenes.Image`` each): ``approx`` (full, k×k),
-    ``approx_1spp``, ``approx_fine`` (4× slices), ``unscattered`` (direct, isotropic phase),
-    ``reference`` and ``reference_iso`` (with their ``stderr`` layers)."""
-    a, a1, fine, u = (images[n].pixels for n in ("approx", "approx_1spp", "approx_fine", "unscattered"))
-    r, r_iso = images["reference"], images["reference_iso"]
+#: The lines that apply to each kind of model (:mod:`reports.models`); a model is measured on
+#: these only. Models whose indirect light reaches the eye through a phase of their own
+#: (forward, octaves) have no separate phase line, and no unscattered line (the light they
+#: count twice is not the isotropic direct term): their diffusion line is their whole indirect
+#: error, A(4× slices) − R. ``scattered`` carries no unscattered light. Without a light buffer
+#: (unlit, gradient) no lighting line applies; VTK has only its total.
+APPLIES = {
+    "paper": LINES,
+    "scattered": ("reconstruction", "slicing", "phase", "diffusion", "total"),
+    "forward": ("reconstruction", "slicing", "diffusion", "total"),
+    "octaves": ("reconstruction", "slicing", "diffusion", "total"),
+    "unlit": ("reconstruction", "slicing", "total"),
+    "gradient": ("reconstruction", "slicing", "total"),
+    "vtk": ("total",),
+}
+
+
+def compute(images: dict, lines=LINES) -> dict:
+    """The budget's ``lines`` from the images they need (``scenes.Image`` each): ``approx``
+    (full, k×k) and ``reference`` (with its ``stderr`` layer) always; ``approx_1spp``
+    (reconstruction), ``approx_fine`` (4× slices: slicing, diffusion), ``unscattered``
+    (direct, isotropic phase) and ``reference_iso`` (phase) where those lines are asked for.
+    Without the phase (unscattered) line, diffusion is measured against R (from zero), so that
+    the lines present still telescope to the total."""
+    a = images["approx"].pixels
+    r = images["reference"]
     ref = r.pixels
-    out = {
-        "reconstruction": line(a1, a, ref),
-        "slicing": line(a, fine, ref),
-        "phase": line(r_iso.pixels, ref, ref, r_iso.stderr, r.stderr),
-        "unscattered": line(u, np.zeros_like(u), ref),
-        "diffusion": line(fine - u, r_iso.pixels, ref, None, r_iso.stderr),
-        "total": line(a, ref, ref, None, r.stderr),
-    }
-    parts = ("slicing", "phase", "unscattered", "diffusion")
-    out["sum_of_lines"] = {"energy": sum(out[p]["energy"] for p in parts),
-                           "relmse": sum(out[p]["relmse"] for p in parts)}
-    out["dominant"] = max(parts, key=lambda p: abs(out[p]["energy"]))
+    out = {}
+    if "reconstruction" in lines:
+        out["reconstruction"] = line(images["approx_1spp"].pixels, a, ref)
+    if "slicing" in lines:
+        out["slicing"] = line(a, images["approx_fine"].pixels, ref)
+    base = images["reference_iso"] if "phase" in lines else r
+    if "phase" in lines:
+        out["phase"] = line(base.pixels, ref, ref, base.stderr, r.stderr)
+    u = images["unscattered"].pixels if "unscattered" in lines else np.zeros_like(a)
+    if "unscattered" in lines:
+        out["unscattered"] = line(u, np.zeros_like(u), ref)
+    if "diffusion" in lines:
+        out["diffusion"] = line(images["approx_fine"].pixels - u, base.pixels, ref, None, base.stderr)
+    out["total"] = line(a, ref, ref, None, r.stderr)
+    parts = [p for p in ("slicing", "phase", "unscattered", "diffusion") if p in out]
+    if "diffusion" in out:                     # the lines present telescope to the total
+        out["sum_of_lines"] = {"energy": sum(out[p]["energy"] for p in parts),
+                               "relmse": sum(out[p]["relmse"] for p in parts)}
+    out["dominant"] = max(parts, key=lambda p: abs(out[p]["energy"])) if parts else None
     return out

@@ -152,24 +152,29 @@ def budget_sweep_plot(sweep: dict, path: Path) -> None:
     plt.close(fig)
 
 
-def pareto(models: dict, path: Path) -> None:
+def pareto(models: dict, path: Path, peers=()) -> None:
     """Error against cost: each model's relMSE and frame time, one marker per scene (small)
-    and the mean over scenes (large, labelled). ``models``: scene → label → scores."""
+    and the mean over scenes (large, labelled); ``peers`` (labels) drawn as squares. Entries
+    that were not measured (``unavailable``) are left out. ``models``: scene → label → scores."""
     plt = _pyplot()
-    labels = list(next(iter(models.values())))
-    fig, ax = plt.subplots(figsize=(7.0, 4.2), constrained_layout=True)
+    labels = [l for l in next(iter(models.values()))
+              if all("relmse" in m.get(l, {}) for m in models.values())]
+    fig, ax = plt.subplots(figsize=(7.5, 4.6), constrained_layout=True)
     colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     for i, label in enumerate(labels):
         err = np.array([m[label]["relmse"] for m in models.values()])
         t = np.array([m[label]["frame_s"] for m in models.values()])
         c = colours[i % len(colours)]
-        ax.scatter(t, err, s=14, color=c, alpha=0.45)
-        ax.scatter([t.mean()], [err.mean()], s=70, color=c, edgecolor="k", label=label, zorder=3)
+        marker = "s" if label in peers else "o"
+        ax.scatter(t, err, s=14, color=c, alpha=0.45, marker=marker)
+        ax.scatter([t.mean()], [err.mean()], s=70, color=c, edgecolor="k", label=label, zorder=3,
+                   marker=marker)
     ax.set_xlabel("frame time (s, this machine)")
     ax.set_ylabel("relMSE against all scattering orders")
     if all(m[label]["relmse"] > 0 for m in models.values() for label in labels):
         ax.set_yscale("log")
-    ax.set_title("Lighting models: error against cost (small: per scene; large: mean)", fontsize=9)
+    ax.set_title("Lighting models (circles) and peers (squares): error against cost\n"
+                 "small: per scene; large: mean", fontsize=9)
     ax.legend(fontsize=7)
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=90, format="png")

@@ -28,7 +28,7 @@ import scenes
 from scenes import SettingsError
 from scenes.image import atomic_path, current_umask
 
-from . import compare, figures, html, sweeps
+from . import compare, figures, html, models, sweeps
 
 
 @dataclass(frozen=True)
@@ -196,41 +196,6 @@ def load_suite(suite: Suite) -> dict:
     return loaded
 
 
-#: The lighting models the report compares on every scene (label → approx settings).
-MODELS = {
-    "paper (default)": {},
-    "paper, fitted": {"preset": "fit-paper"},
-    "scattered": {"indirect_model": "scattered"},
-    "forward": {"indirect_model": "forward"},
-    "octaves": {"indirect_model": "octaves"},
-    "recommended": {"preset": "recommended"},
-}
-
-
-def models_of(scene, settings: dict, spp, seeds, cache, progress, baseline=None) -> dict:
-    """Each of :data:`MODELS` against the scene's reference (all orders, the suite's spp — a
-    cache hit after the scene's comparison): relMSE, FLIP, signed energy error, frame time.
-    ``baseline``: the scene's comparison, which already is the paper's default."""
-    out = {}
-    with approx.Renderer(scene) as renderer:
-        for label, model in MODELS.items():
-            comp = baseline if (baseline is not None and not model) else compare.run(
-                scene, {**settings, **model}, spp=spp, seeds=seeds, rows=("full",), cache=cache,
-                progress=progress, renderer=renderer)
-            row = comp.rows["full"]
-            ref = row.reference.pixels
-            out[label] = {"relmse": row.metrics["relmse"]["value"],
-                          "relmse_noise_floor": row.metrics["relmse"].get("noise_floor"),
-                          "flip": row.metrics["flip"]["value"],
-                          "energy": (float((row.approx.pixels.mean() - ref.mean()) / ref.mean())
-                                     if ref.mean() > 0 else None),
-                          # a warm frame: the comparison's own first frame compiled its shaders
-                          "frame_s": renderer.frame(scene, **{**comp.settings, "mode": "full"})["frame_s"],
-                          "settings": {k: v for k, v in comp.settings.items()
-                                       if k in model or k.startswith(("octave", "indirect"))}}
-    return out
-
-
 def _headline(summary: dict) -> dict:
     full = summary["rows"]["full"]["metrics"]
     rows = summary["rows"]
@@ -307,8 +272,8 @@ def build(suite: "str | Suite", out: Path, *, progress: bool | None = None, cach
                 report["sweeps"].append({**result, "link": f"scenes/{name}/index.html#sweep-{sweep_name}",
                                          "folder": f"scenes/{name}/"})
             summary = compare.write(comp, folder, sweeps=scene_sweeps, back_link="../../index.html")
-            report.setdefault("models", {})[name] = models_of(scene, suite.approx, spp, suite.seeds,
-                                                              cache, progress, baseline=comp)
+            report.setdefault("models", {})[name] = models.of_scene(scene, suite.approx, spp, suite.seeds,
+                                                                    cache, progress, baseline=comp)
             report["scenes"].append({"name": name, "link": f"scenes/{name}/index.html",
                                      "strip": f"scenes/{name}/full_side_by_side.png",
                                      "budget": summary["budget"],
@@ -319,7 +284,7 @@ def build(suite: "str | Suite", out: Path, *, progress: bool | None = None, cach
         with atomic_path(tmp / "report.json") as t:
             t.write_text(json.dumps(report, indent=1, default=float))
         if report.get("models"):
-            figures.pareto(report["models"], tmp / "models.png")
+            figures.pareto(report["models"], tmp / "models.png", peers=tuple(models.PEERS))
             report["models_plot"] = "models.png"
         budgets = {s["name"]: s["budget"] for s in report["scenes"] if s.get("budget")}
         if budgets:

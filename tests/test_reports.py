@@ -72,10 +72,10 @@ def test_report_has_an_index_scene_pages_and_sweep_data(built_report):
     assert "headline" in data["scenes"][0] and "point light" in data["scenes"][1]["reason"]
     # every lighting model on every compared scene; the paper's default is the headline itself
     models = data["models"]["cube-side-lit"]
-    assert set(models) == set(report.MODELS)
+    assert set(models) == {*report.models.MODELS, *report.models.PEERS}
     assert models["paper (default)"]["relmse"] == pytest.approx(data["scenes"][0]["headline"]["relmse"], rel=1e-12)
     assert models["recommended"]["settings"]["indirect_model"] == "octaves"
-    assert len({round(m["relmse"], 9) for m in models.values()}) >= 4   # the models differ
+    assert len({round(m["relmse"], 9) for m in models.values()}) >= 7   # the models differ
     assert (out / "models.png").is_file()
     sweep = json.loads((out / "scenes/cube-side-lit/sweep_blur_radius.json").read_text())
     assert sweep["values"] == [0.0, 0.1, 0.25, 0.5, 1.0] and len(sweep["points"]) == 5
