@@ -9,7 +9,7 @@ import pytest
 
 import scenes
 from browser import Chromium
-from reports import cli, report
+from reports import budget, cli, figures, html, models, report
 from reports.report import Suite
 
 TINY = {"camera.resolution": [24, 24]}
@@ -146,3 +146,31 @@ def test_report_in_headless_chromium(built_report, tmp_path):
         assert browser.errors() == []
     finally:
         browser.close()
+
+
+def test_the_models_table_marks_lines_that_do_not_apply_and_peers_not_measured(tmp_path, monkeypatch):
+    """A peer without VTK says so (no crash, no number); a line that does not apply to a
+    model is "—", never a number; the plot leaves out what was not measured."""
+    monkeypatch.setattr(models.vtk_peer, "available", lambda: "VTK not installed (pip install '.[vtk]')")
+    rng = np.random.default_rng(0)
+    ref = scenes.Image(rng.uniform(0.1, 1.0, (8, 8, 3)).astype(np.float32), {})
+    ref.layers["stderr"] = np.full((8, 8, 3), 0.01, np.float32)
+    images = {n: scenes.Image(ref.pixels * f, {}) for n, f in
+              (("approx", 1.1), ("approx_1spp", 1.12), ("approx_fine", 1.05), ("unscattered", 0.3))}
+    images["reference"] = images["reference_iso"] = ref
+
+    def entry(kind, relmse):
+        return {"relmse": relmse, "flip": 0.1, "energy": 0.1, "frame_s": relmse, "kind": kind,
+                "budget": budget.compute(images, budget.APPLIES[kind])}
+
+    table = {"s": {"paper (default)": entry("paper", 0.02), "unlit slicing": entry("unlit", 0.2),
+                   "VTK scattering": models._vtk(None, ref, None, 1)}}
+    page = html.models_section({"models": table, "models_plot": "models.png"})
+    assert page.count("VTK not installed") == 2                 # the summary and the scene's row
+    rows = re.findall(r"<tr><td>s</td><td>([^<]+)</td>(.*?)</tr>", page)
+    dashes = {label: cells.count("<td>—</td>") for label, cells in rows}
+    # unlit: no phase, unscattered, diffusion line; VTK not measured: one note across its row
+    assert dashes == {"paper (default)": 0, "unlit slicing": 3, "VTK scattering": 0}
+    assert set(budget.APPLIES["unlit"]) == {"reconstruction", "slicing", "total"}
+    figures.pareto(table, tmp_path / "models.png", peers=("unlit slicing", "VTK scattering"))
+    assert (tmp_path / "models.png").stat().st_size > 1000
