@@ -301,7 +301,7 @@ def parser() -> argparse.ArgumentParser:
     p = sub.add_parser("render", help="render a scene to EXR (and a PNG preview)")
     _add_scene_flags(p)
     p.add_argument("--renderer", choices=["approx", "reference"], default="approx")
-    p.add_argument("--mode", help="approx: full|direct|indirect|transmittance|unlit; "
+    p.add_argument("--mode", help="approx: full|direct|indirect|transmittance|unlit|gradient; "
                    "reference: transmittance|single|multiple|N (scattering order)")
     _add_approx_flags(p)
     p.add_argument("--spp", type=int, help="reference: samples per pixel (total over seeds)")
