@@ -79,6 +79,31 @@ def camera_matrices(camera, extent) -> tuple[np.ndarray, np.ndarray]:
     return proj @ view, None
 
 
+def plane_maps(camera, h, planes) -> tuple[np.ndarray, np.ndarray]:
+    """For every plane h·x = s in ``planes``: (M 3×3, w 3) such that the eye ray through NDC
+    point (x, y) of the image meets the plane at M (1, x, y) / (w · (1, x, y)) (world units) —
+    the pixel → plane map, projective for a perspective camera, affine for an orthographic
+    one. Shapes (planes, 3, 3) and (planes, 3)."""
+    r, u, f = camera.basis()
+    eye = np.asarray(camera.origin, dtype=np.float64)
+    h = np.asarray(h, dtype=np.float64)
+    s = np.asarray(planes, dtype=np.float64)
+    width, height = camera.resolution
+    aspect = width / height
+    if camera.type == "perspective":
+        # x = eye + D n (s − h·eye) / (h·D n), D n the ray direction (n = (1, x, y))
+        t = math.tan(math.radians(camera.fov) / 2.0)
+        d = np.stack([f, t * aspect * r, t * u], 1)
+        hd = h @ d
+        m = eye[None, :, None] * hd[None, None, :] + (s - h @ eye)[:, None, None] * d[None]
+        return m, np.broadcast_to(hd, (len(s), 3)).copy()
+    # x = O n + f (s − h·O n) / (h·f), O n the ray origin
+    half_h = 0.5 * camera.height
+    o = np.stack([eye, half_h * aspect * r, half_h * u], 1)
+    m = (o - np.outer(f, h @ o) / (h @ f))[None] + (s / (h @ f))[:, None, None] * np.outer(f, [1, 0, 0])[None]
+    return m, np.broadcast_to(np.array([1.0, 0.0, 0.0]), (len(s), 3)).copy()
+
+
 def view_direction(camera, center=np.zeros(3)) -> np.ndarray:
     """The view direction at the volume's centre (toward it from the eye)."""
     if camera.type == "orthographic":
@@ -348,6 +373,7 @@ class FramePlan:
     view_proj: np.ndarray            # 4×4 world → eye clip
     eye: np.ndarray | None           # perspective eye position
     light: LightProjection | None    # None for unlit modes
+    plane_maps: tuple                # (slices, 3, 3), (slices, 3): pixel → slice plane (plane_maps)
     eye_vertices: np.ndarray
     eye_ranges: tuple
     light_vertices: np.ndarray | None
@@ -392,7 +418,8 @@ def plan_frame(camera, light, extent, *, slices: int, lit: bool, half_angle: str
         light_vertices, light_ranges = pack(tris)
         for k in range(slices):
             taps[k, :blur_taps] = blur_taps_at(blur_taps, blur_per_slice, k, proj.half)
-    return FramePlan(slicing, view_proj, eye, proj, eye_vertices, eye_ranges, light_vertices,
+    maps = plane_maps(camera, slicing.h, planes)
+    return FramePlan(slicing, view_proj, eye, proj, maps, eye_vertices, eye_ranges, light_vertices,
                      light_ranges, taps, ring)
 
 

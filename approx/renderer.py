@@ -97,7 +97,7 @@ class Renderer:
         state = self._upload(scene, opts)
         upload_s = time.perf_counter() - t0
         self.ctx.finish()
-        start = time.perf_counter()
+        start, cpu_start = time.perf_counter(), time.process_time()
         plan = geo.plan_frame(scene.camera, scene.light, scene.volume.extent, slices=opts.slices,
                               lit=state["lit"], half_angle=opts.half_angle,
                               blur_radius=opts.blur_radius, blur_taps=opts.blur_taps,
@@ -118,6 +118,9 @@ class Renderer:
             "llvmpipe_threads": os.environ.get("LP_NUM_THREADS"),
             "upload_s": upload_s,
             "frame_s": time.perf_counter() - start,   # geometry, passes, read-back
+            # the CPU time of this process's threads (llvmpipe's too) over the same span: on a
+            # shared machine it counts the work, not the wait
+            "frame_cpu_s": time.process_time() - cpu_start,
             "passes_s": passes_s,
             "slice_axis": plan.slicing.h.tolist(),
             "slice_spacing": plan.slicing.spacing,
@@ -321,6 +324,7 @@ class Renderer:
         _set(eye, "u_orthographic", scene.camera.type == "orthographic")
         _set(eye, "u_eye", tuple(map(float, plan.eye if plan.eye is not None else (0.0, 0.0, 0.0))))
         _set(eye, "u_forward", tuple(map(float, scene.camera.forward)))
+        _set(eye, "u_viewport", tuple(float(n * opts.supersample) for n in scene.camera.resolution))
         _set(eye, "u_use_phase", opts.phase)
         _set(eye, "u_blinn_phong", tuple(opts.blinn_phong))
         _set(eye, "u_phase_params", tuple(phase.gl_params()))
@@ -395,7 +399,9 @@ class Renderer:
             fbo.clear(1.0, 1.0, 1.0, 1.0)
         eye_blend = (moderngl.ONE, moderngl.ONE_MINUS_SRC_ALPHA) if bound["back_lit"] \
             else (moderngl.ONE_MINUS_DST_ALPHA, moderngl.ONE)
-        light_prog, vaos = bound["programs"].get("light"), bound["vaos"]
+        light_prog, eye_prog, vaos = bound["programs"].get("light"), bound["programs"]["eye"], bound["vaos"]
+        plane_map = np.ascontiguousarray(plan.plane_maps[0].transpose(0, 2, 1), dtype="f4")  # GL: columns
+        plane_w = np.ascontiguousarray(plan.plane_maps[1], dtype="f4")
         ctx.finish()
         # The light buffer arriving at slice k lives in ring slot k mod R. Light passes for a
         # chunk of slices run first (each reads slot k, writes slot k + 1), then the chunk's
@@ -419,6 +425,8 @@ class Renderer:
                     first, count = plan.eye_ranges[k]
                     if count:
                         ring[k % plan.ring][0].use(0)
+                        _set(eye_prog, "u_plane_map", plane_map[k])
+                        _set(eye_prog, "u_plane_w", plane_w[k])
                         vaos["eye"].render(moderngl.TRIANGLES, vertices=count, first=first)
         ctx.finish()
         return time.perf_counter() - start

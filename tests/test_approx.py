@@ -333,20 +333,37 @@ def test_chunked_schedule_is_the_interleaved_algorithm(scene_name):
         assert np.abs(chunked - interleaved).max() <= 2e-6 * interleaved.max()
 
 
-@pytest.mark.parametrize("scene_name", ["cloud-procedural", "smoke-procedural", "sphere-thin"])
-def test_tight_proxy_geometry_changes_the_image_only_by_rounding(scene_name):
-    """Observer passes clipped to the hull of the non-empty bricks: outside it σt = 0, so the
-    image is the whole-box image to float32 rounding, while fewer vertices cover less area."""
-    scene = scenes.load(scene_name).with_({"camera.resolution": [48, 48]})
+#: An isolated blob that pokes through the box's top face, seen from above: σt > 0 on the face
+#: (the case where an interpolated sample position decided box coverage by its last bit).
+BLOB = {
+    "name": "blob-at-the-top",
+    "volume": {"source": "procedural:gaussian", "resolution": 40, "sigma": 0.15,
+               "center": [0.35, 0.9, 0.2], "extent": [2.0, 2.0, 2.0]},
+    "transfer": {"points": [{"value": 0.0, "extinction": 0.0, "albedo": 0.9},
+                            {"value": 0.3, "extinction": 0.0, "albedo": 0.9},
+                            {"value": 1.0, "extinction": 1.0, "albedo": [0.9, 0.7, 0.5]}]},
+    "medium": {"density_scale": 30.0, "phase": {"type": "hg", "g": 0.3}},
+    "light": {"type": "directional", "direction": [0.5, -0.6, -0.55], "irradiance": 5.0},
+    "camera": {"type": "perspective", "origin": [0.3, 2.6, 4.0], "target": [0, 0, 0], "fov": 32.0,
+               "resolution": [64, 64]},
+}
+
+
+@pytest.mark.parametrize("scene_name", ["cloud-procedural", "smoke-procedural", "sphere-thin", "blob"])
+def test_tight_proxy_geometry_leaves_the_image_unchanged(scene_name):
+    """Observer passes clipped to the hull of the non-empty bricks: outside it σt = 0, and each
+    sample is the pixel's eye ray on the slice plane whichever polygon covers the pixel, so the
+    image is the whole-box image bit for bit, while the hull covers less than the box."""
+    scene = scenes.load(BLOB if scene_name == "blob" else scene_name).with_({"camera.resolution": [48, 48]})
     with approx.Renderer(scene) as r:
         box = r.frame(slices=64, tight_geometry=False)
         tight = r.frame(slices=64, tight_geometry=True)
         hull = r._hull[0]
-    assert np.abs(tight["pixels"] - box["pixels"]).max() <= 1e-5 * box["pixels"].max()
     assert box["pixels"].max() > 0.01
+    assert np.array_equal(tight["pixels"], box["pixels"])
     half = 0.5 * np.asarray(scene.volume.extent)
     assert np.all(np.abs(hull.vertices) <= half + 1e-9)          # inside the box
-    if scene_name == "smoke-procedural":                          # a plume: less than the box
+    if scene_name in ("smoke-procedural", "blob"):                # less than the box
         from scipy.spatial import ConvexHull
         assert ConvexHull(hull.vertices).volume < 0.9 * np.prod(2 * half)
 

@@ -8,12 +8,24 @@
 //   octaves:   sum_{i=1}^{N-1} a^i p_i(theta) T_i, p_i the phase with its mean cosine scaled by
 //              c^i (phase_octave: HG with g c^i; otherwise c^i p + (1 - c^i) / 4pi), times
 //              albedo^i (RGB, the sample's) when u_octave_albedo (octave_albedo).
-in vec3 v_world;
 out vec4 f_color;
 
 uniform bool u_orthographic;
 uniform vec3 u_eye;               // perspective: eye position
 uniform vec3 u_forward;           // orthographic: view direction
+uniform vec2 u_viewport;          // eye-buffer size, pixels
+uniform mat3 u_plane_map;         // this slice's plane, as seen through the pixels: the eye ray
+uniform vec3 u_plane_w;           // through NDC (x, y) meets it at u_plane_map (1, x, y) /
+                                  // dot(u_plane_w, (1, x, y)) (geometry.plane_maps)
+
+// The sample: the pixel centre's eye ray met with the slice plane, from gl_FragCoord alone —
+// never interpolated over the proxy polygon, so that which polygon covers a pixel (the box's
+// slice, or a tight one) cannot move the sample, not even in its last bit.
+vec3 sample_point() {
+    vec3 ndc = vec3(1.0, gl_FragCoord.xy / u_viewport * 2.0 - 1.0);
+    return u_plane_map * ndc / dot(u_plane_w, ndc);
+}
+
 uniform sampler2D u_light_buffer;
 uniform bool u_use_phase;
 uniform vec3 u_octave_weight;     // (a, a^2, a^3), 0 beyond the octave count
@@ -44,6 +56,7 @@ float blinn_phong(vec3 gradient, vec3 to_light, vec3 to_eye) {
 #endif
 
 void main() {
+    vec3 v_world = sample_point();
     if (!inside_box(v_world)) discard;
     vec3 tc = volume_coord(v_world);
     if (!occupied(tc)) discard;    // sigma_t = 0: nothing to add (exact)
