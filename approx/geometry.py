@@ -104,6 +104,38 @@ def plane_maps(camera, h, planes) -> tuple[np.ndarray, np.ndarray]:
     return m, np.broadcast_to(np.array([1.0, 0.0, 0.0]), (len(s), 3)).copy()
 
 
+#: light_resolution = "auto": the light buffer's side follows the eye buffer's footprint of the
+#: volume — the side, in eye-buffer pixels, of the box's projection clipped to the image —
+#: times LIGHT_PER_EYE_PIXEL, rounded up to a multiple of 16 within LIGHT_AUTO_RANGE. The floor
+#: is measured (README, "Speed"): below 256 texels the side-lit cube's closed-form error at 256
+#: slices grows from 0.012 to 0.019 whatever the image size (the light's slice pattern aliases).
+LIGHT_PER_EYE_PIXEL = 0.5
+LIGHT_AUTO_RANGE = (256, 1024)
+
+
+def eye_footprint(camera, extent, supersample: int = 1) -> float:
+    """The larger side, in eye-buffer pixels (``supersample`` per image pixel), of the
+    rectangle that the box's projection covers within the image."""
+    view_proj, _ = camera_matrices(camera, extent)
+    clip = np.c_[box_corners(extent), np.ones(8)] @ view_proj.T
+    size = np.asarray(camera.resolution, dtype=np.float64) * supersample
+    if (clip[:, 3] <= 1e-9).any():            # a corner behind the eye: the whole image
+        return float(size.max())
+    ndc = np.clip(clip[:, :2] / clip[:, 3:4], -1.0, 1.0)
+    return float(((ndc.max(axis=0) - ndc.min(axis=0)) / 2.0 * size).max())
+
+
+def light_resolution_for(setting, camera, extent, supersample: int = 1,
+                         per_eye_pixel: float = LIGHT_PER_EYE_PIXEL) -> int:
+    """The light buffer's texels per side: ``setting`` itself when it is a number; for "auto",
+    :func:`eye_footprint` × ``per_eye_pixel``, rounded up to a multiple of 16, clamped to
+    :data:`LIGHT_AUTO_RANGE`."""
+    if setting != "auto":
+        return int(setting)
+    side = per_eye_pixel * eye_footprint(camera, extent, supersample)
+    return int(np.clip(16 * math.ceil(side / 16), *LIGHT_AUTO_RANGE))
+
+
 def view_direction(camera, center=np.zeros(3)) -> np.ndarray:
     """The view direction at the volume's centre (toward it from the eye)."""
     if camera.type == "orthographic":

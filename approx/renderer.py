@@ -73,8 +73,11 @@ class Renderer:
     # -- public ------------------------------------------------------------------------------
     def settings_for(self, scene, overrides: dict) -> "scenes.settings.ApproxSettings":
         """The settings of a frame: defaults < the scene's [approx] < Renderer(...) < ``overrides``
-        (validated here; the scene's table and the renderer's defaults already were)."""
-        return scenes.settings.approx(scene.approx, self.defaults, validate(APPROX, overrides))
+        (validated here; the scene's table and the renderer's defaults already were), with
+        ``light_resolution = "auto"`` resolved to texels for this scene's camera."""
+        opts = scenes.settings.approx(scene.approx, self.defaults, validate(APPROX, overrides))
+        return opts.replace(light_resolution=geo.light_resolution_for(
+            opts.light_resolution, scene.camera, scene.volume.extent, opts.supersample))
 
     def render(self, scene=None, **settings) -> Image:
         """One frame as an :class:`~scenes.Image` (linear radiance) with its settings, GL and

@@ -105,7 +105,9 @@ def _approx_supported(scene, settings: dict) -> bool:
                                validate(APPROX, {"supersample": compare.COMPARE_SUPERSAMPLE, **settings}))
         geo.plan_frame(scene.camera, scene.light, scene.volume.extent, slices=opts.slices, lit=True,
                        half_angle=opts.half_angle, blur_radius=opts.blur_radius,
-                       blur_taps=opts.blur_taps, light_resolution=opts.light_resolution)
+                       blur_taps=opts.blur_taps,
+                       light_resolution=geo.light_resolution_for(opts.light_resolution, scene.camera,
+                                                                 scene.volume.extent, opts.supersample))
     except geo.UnsupportedGeometry:
         return False
     except Exception:                               # noqa: BLE001 - the build will say what

@@ -220,7 +220,8 @@ class Refiner:
         slices = max(MIN_PREVIEW_SLICES, int(round(full["slices"] * self.fraction)))
         slices = min(slices, full["slices"])
         return ((max(8, w // shrink), max(8, h // shrink)),
-                {"slices": slices, "light_resolution": min(full["light_resolution"], 128)})
+                {"slices": slices, "light_resolution": "auto" if full["light_resolution"] == "auto"
+                 else min(full["light_resolution"], 128)})
 
     def measured(self, frame_s):
         if frame_s > 1.25 * self.target_s:

@@ -94,6 +94,16 @@ class Checker:
             self.fail(key, f"must be an integer{bound}, got {value!r}")
         return int(value)
 
+    def integer_or(self, value: Any, key: str, words: Sequence[str], *, lo: int | None = None,
+                   hi: int | None = None) -> int | str:
+        """An integer in [lo, hi], or one of the strings ``words`` (e.g. "auto")."""
+        if isinstance(value, str) and value in words:
+            return value
+        if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+            self.fail(key, f"must be an integer in [{lo}, {hi}] or "
+                      f"{' or '.join(map(repr, words))}, got {value!r}")
+        return int(value)
+
     def boolean(self, value: Any, key: str) -> bool:
         if not isinstance(value, bool):
             self.fail(key, f"must be true or false, got {value!r}")
@@ -136,7 +146,8 @@ class Checker:
 class Field:
     """One setting: its kind, default, bounds or choices, and a one-line description.
 
-    Kinds: ``int``, ``number``, ``bool``, ``choice``, ``vector`` (``n`` numbers), ``table``.
+    Kinds: ``int`` (with ``choices``: or one of those strings), ``number``, ``bool``,
+    ``choice``, ``vector`` (``n`` numbers), ``table``.
     """
 
     kind: str
@@ -148,6 +159,8 @@ class Field:
     n: int = 3
 
     def read(self, check: Checker, value: Any, key: str) -> Any:
+        if self.kind == "int" and self.choices:
+            return check.integer_or(value, key, self.choices, lo=self.lo, hi=self.hi)
         if self.kind == "int":
             return check.integer(value, key, lo=self.lo, hi=self.hi)
         if self.kind == "number":

@@ -40,7 +40,9 @@ APPROX = {
                        choices=("f32", "f16")),
     "supersample": Field("int", 1, "k: k×k samples per pixel, box-filtered (the footprint Mitsuba's "
                          "box filter integrates); 1 = the pixel centre", lo=1, hi=8),
-    "light_resolution": Field("int", 256, "light-buffer texels per side", lo=2, hi=16384),
+    "light_resolution": Field("int", "auto", "light-buffer texels per side; auto = half the eye "
+                              "buffer's footprint of the volume in pixels (approx.geometry."
+                              "light_resolution_for; 256–1024)", lo=2, hi=16384, choices=("auto",)),
     "chunk": Field("int", 16, "slices whose light passes run before their observer passes (a ring "
                    "of chunk + 1 light buffers); 1 = the paper's alternation; same result", lo=1,
                    hi=16384),
