@@ -19,6 +19,10 @@ from dataclasses import dataclass
 import numpy as np
 
 MAX_TAPS = 64   # the shaders' u_taps array
+#: tight_geometry = "bricks": voxels per side of the bricks whose slice pieces are drawn
+#: (32: the bonsai's frame 21 % faster than the box's polygons; 16 cuts as many fragments but
+#: its geometry takes 0.3 s per 256-slice frame)
+MACRO_BRICK = 32
 
 # The 12 edges of a box, as pairs of corner indices (corner i has bit 0 = x, 1 = y, 2 = z).
 _EDGES = [(a, b) for a in range(8) for b in range(8) if a < b and bin(a ^ b).count("1") == 1]
@@ -274,6 +278,66 @@ def occupied_hull(occupancy: np.ndarray, block: int, shape_zyx, extent) -> Polyt
     return Polytope(world[used], remap[edges])
 
 
+def brick_slices(occupancy: np.ndarray, block: int, macro: int, shape_zyx, extent, h, planes,
+                 margin: float) -> list[np.ndarray]:
+    """Per plane h·x = s of ``planes``: triangles (n, 3) covering its intersection with every
+    occupied macro-brick (``macro`` voxels per side, occupied where any ``block``³ brick of
+    ``occupancy`` [bz, by, bx] is), world units. Watertight: a crossing point is computed from
+    its lattice edge's two vertices in one order (the box-edge order of :data:`_EDGES`, lower
+    corner first), so neighbouring bricks share it bit for bit and GL's rasterisation rules
+    cover every pixel of their shared edge once. The outer lattice planes lie ``margin`` outside
+    the box (the shaders' exact in-box test decides there, as for the box's polygons)."""
+    f = macro // block
+    occ = occupancy > 0
+    occ = np.pad(occ, [(0, (-n) % f) for n in occ.shape])
+    mz, my, mx = (n // f for n in occ.shape)
+    cells = occ.reshape(mz, f, my, f, mx, f).any(axis=(1, 3, 5))
+    cz, cy, cx = np.nonzero(cells)
+    empty = [np.zeros((0, 3))] * len(planes)
+    if len(cz) == 0:
+        return empty
+    half = 0.5 * np.asarray(extent, dtype=np.float64)
+    axes = []
+    for n, m, hw in zip(shape_zyx[::-1], (mx, my, mz), half):
+        c = (np.minimum(np.arange(m + 1) * macro, n) / n - 0.5) * 2.0 * hw
+        c[0], c[-1] = -hw - margin, hw + margin
+        axes.append(c)
+    bits = np.arange(8)
+    ix = cx[:, None] + (bits & 1)                       # (cells, 8) lattice indices of corners
+    iy = cy[:, None] + ((bits >> 1) & 1)
+    iz = cz[:, None] + ((bits >> 2) & 1)
+    corners = np.stack([axes[0][ix], axes[1][iy], axes[2][iz]], axis=-1)      # (cells, 8, 3)
+    d = (corners @ h)[None] - np.asarray(planes, dtype=np.float64)[:, None, None]  # (K, cells, 8)
+    a, b = np.asarray(_EDGES).T
+    da, db = d[..., a], d[..., b]                                              # (K, cells, 12)
+    crossing = (da < 0.0) != (db < 0.0)
+    count = crossing.sum(axis=-1)
+    k_idx, c_idx = np.nonzero(count >= 3)
+    if len(k_idx) == 0:
+        return empty
+    da, db, crossing = da[k_idx, c_idx], db[k_idx, c_idx], crossing[k_idx, c_idx]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.where(crossing, da / (da - db), 0.0)
+    ca, cb = corners[c_idx][:, a], corners[c_idx][:, b]                       # (P, 12, 3)
+    points = ca + t[..., None] * (cb - ca)
+    n = count[k_idx, c_idx]
+    centre = (points * crossing[..., None]).sum(axis=1) / n[:, None]
+    e1, e2 = orthonormal_basis(h)
+    rel = points - centre[:, None]
+    angle = np.where(crossing, np.arctan2(rel @ e2, rel @ e1), np.inf)
+    ordered = np.take_along_axis(points, np.argsort(angle, axis=1)[..., None], axis=1)[:, :6]
+    i = np.arange(1, 5)
+    tris = np.stack([np.broadcast_to(ordered[:, :1], (len(n), 4, 3)), ordered[:, i], ordered[:, i + 1]],
+                    axis=2)                                                   # (P, 4, 3, 3)
+    valid = i[None] + 1 < n[:, None]
+    tri_k = np.broadcast_to(k_idx[:, None], valid.shape)[valid]
+    tris = tris[valid]
+    order = np.argsort(tri_k, kind="stable")
+    tris, tri_k = tris[order], tri_k[order]
+    bounds = np.searchsorted(tri_k, np.arange(len(planes) + 1))
+    return [tris[bounds[k]:bounds[k + 1]].reshape(-1, 3) for k in range(len(planes))]
+
+
 def expand_polygon(poly: np.ndarray, margin: float) -> np.ndarray:
     """Push a convex polygon's vertices ``margin`` further from its centroid.
 
@@ -422,13 +486,15 @@ class FramePlan:
 
 def plan_frame(camera, light, extent, *, slices: int, lit: bool, half_angle: str = "auto",
                blur_radius: float = 0.25, blur_taps: int = 4, light_resolution: int = 256,
-               ring: int = 17, occupied: Polytope | None = None, tight: bool = False) -> FramePlan:
+               ring: int = 17, occupied=None, tight: str = "off") -> FramePlan:
     """The plan of one frame: slicing (§4), eye and light proxy geometry, blur taps.
 
-    ``tight``: the observer passes draw each slice clipped to ``occupied`` (the hull of the
-    non-empty bricks; None = nothing to draw) instead of the whole box — exact, since outside
-    it σt = 0 and a fragment would add nothing. The light passes always cover the box: the
-    blur spreads indirect light through empty space too."""
+    ``tight``: the observer passes draw each slice clipped to ``occupied`` instead of the whole
+    box — "hull": a :class:`Polytope` (the hull of the non-empty bricks; None = nothing to
+    draw); "bricks": (occupancy, block, shape_zyx), drawn by :func:`brick_slices`. Exact: where
+    they draw nothing σt = 0, and the observer pass's samples do not depend on the polygon.
+    The light passes always cover the box: the blur spreads indirect light through empty
+    space too."""
     v = view_direction(camera)
     l = light_direction(light) if light.type != "environment" else v
     slicing = choose_slicing(v, l, extent, slices, half_angle, lit)
@@ -439,11 +505,16 @@ def plan_frame(camera, light, extent, *, slices: int, lit: bool, half_angle: str
     planes = slicing.planes()
     polygons = slice_polygons(extent, slicing.h, planes)
     margin = 1e-3 * float(np.linalg.norm(extent))
-    eye_polygons = polygons
-    if tight:
-        eye_polygons = ([np.zeros((0, 3))] * slices if occupied is None
-                        else polytope_slices(occupied.vertices, occupied.edges, slicing.h, planes))
-    eye_vertices, eye_ranges = pack([fan_triangles(expand_polygon(p, margin)) for p in eye_polygons])
+    if tight == "bricks":
+        occupancy, block, shape = occupied
+        eye_tris = brick_slices(occupancy, block, MACRO_BRICK, shape, extent, slicing.h, planes, margin)
+    else:
+        eye_polygons = polygons
+        if tight == "hull":
+            eye_polygons = ([np.zeros((0, 3))] * slices if occupied is None
+                            else polytope_slices(occupied.vertices, occupied.edges, slicing.h, planes))
+        eye_tris = [fan_triangles(expand_polygon(p, margin)) for p in eye_polygons]
+    eye_vertices, eye_ranges = pack(eye_tris)
     light_vertices, light_ranges, taps = None, (), np.zeros((slices, MAX_TAPS, 2), dtype="f4")
     if lit:
         tris = light_slab_triangles(extent, slicing, polygons, proj, ring, light_resolution)

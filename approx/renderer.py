@@ -218,11 +218,13 @@ class Renderer:
         width, height = scene.camera.resolution
         k = opts.supersample
         self._buffers((width * k, height * k), opts.light_resolution, dtype, ring)
-        tight = opts.tight_geometry and opts.perturb == 0
-        if tight and self._hull is None:          # only when asked for: a 3D hull per TF change
+        tight = opts.tight_geometry if opts.perturb == 0 else "off"   # perturbed lookups move
+        if tight == "hull" and self._hull is None:   # only when asked for: a 3D hull per TF change
             self._hull = (geo.occupied_hull(self._occupied[0], BLOCK, *self._occupied[1:]),)
+        occupied = {"off": None, "hull": self._hull[0] if tight == "hull" else None,
+                    "bricks": (self._occupied[0], BLOCK, self._occupied[1])}[tight]
         return {"classification": classification, "lit": lit, "surface": surface, "ring": ring,
-                "occupied": self._hull[0] if tight else None, "tight": tight}
+                "occupied": occupied, "tight": tight}
 
     def _upload_small(self, phase, opts):
         table = phase.gl_table()

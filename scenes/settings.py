@@ -77,8 +77,10 @@ APPROX = {
                          "specular, shininess", lo=0.0, hi=1e4, n=4),
     "classification": Field("choice", None, "None: the scene's; or force 'pre' / 'post'",
                             choices=(None, "pre", "post")),
-    "tight_geometry": Field("bool", False, "observer passes draw each slice clipped to the convex "
-                            "hull of the non-empty bricks instead of the whole box (see the README)"),
+    "tight_geometry": Field("choice", "bricks", "observer passes draw each slice as: bricks = its "
+                            "pieces inside the occupied 32³-voxel bricks; hull = clipped to the convex "
+                            "hull of the non-empty bricks; off = the whole box (exact: the same image)",
+                            choices=("bricks", "hull", "off")),
     "half_angle": Field("choice", "auto", "auto, or force the 'front' (under) or 'back' (over) "
                         "half-angle path", choices=("auto", "front", "back")),
     "perturb": Field("number", 0.0, "volume perturbation amplitude, a fraction of the box (0 = off)",

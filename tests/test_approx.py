@@ -371,16 +371,20 @@ BLOB = {
 
 @pytest.mark.parametrize("scene_name", ["cloud-procedural", "smoke-procedural", "sphere-thin", "blob"])
 def test_tight_proxy_geometry_leaves_the_image_unchanged(scene_name):
-    """Observer passes clipped to the hull of the non-empty bricks: outside it σt = 0, and each
-    sample is the pixel's eye ray on the slice plane whichever polygon covers the pixel, so the
-    image is the whole-box image bit for bit, while the hull covers less than the box."""
+    """Observer passes clipped to the hull of the non-empty bricks, or drawn as the slices'
+    pieces in the occupied bricks: outside them σt = 0, and each sample is the pixel's eye ray
+    on the slice plane whichever polygon covers the pixel, so the image is the whole-box image
+    bit for bit (a gap or a doubly covered pixel between two bricks' pieces would show: the
+    eye pass blends), while the hull covers less than the box."""
     scene = scenes.load(BLOB if scene_name == "blob" else scene_name).with_({"camera.resolution": [48, 48]})
     with approx.Renderer(scene) as r:
-        box = r.frame(slices=64, tight_geometry=False)
-        tight = r.frame(slices=64, tight_geometry=True)
+        box = r.frame(slices=64, tight_geometry="off")
+        tight = r.frame(slices=64, tight_geometry="hull")
+        bricks = r.frame(slices=64, tight_geometry="bricks")
         hull = r._hull[0]
     assert box["pixels"].max() > 0.01
     assert np.array_equal(tight["pixels"], box["pixels"])
+    assert np.array_equal(bricks["pixels"], box["pixels"])
     half = 0.5 * np.asarray(scene.volume.extent)
     assert np.all(np.abs(hull.vertices) <= half + 1e-9)          # inside the box
     if scene_name in ("smoke-procedural", "blob"):                # less than the box
@@ -461,3 +465,18 @@ def test_a_preset_fills_in_what_no_layer_sets():
     assert opts.slices == 7 and all(getattr(opts, k) == v for k, v in values.items())
     with pytest.raises(SettingsError, match="preset"):
         approx.render(scene, preset="no-such-preset")
+
+
+def test_brick_pieces_are_watertight_at_every_brick_size(monkeypatch):
+    """The cloud (64³) drawn as its slices' pieces in 8³-voxel bricks — hundreds of shared
+    edges per slice — gives the whole-box image bit for bit: no pixel is covered twice or
+    missed on a brick boundary."""
+    from approx import geometry
+
+    scene = scenes.load("cloud-procedural").with_({"camera.resolution": [64, 64]})
+    with approx.Renderer(scene) as r:
+        box = r.frame(slices=48, tight_geometry="off")["pixels"]
+        monkeypatch.setattr(geometry, "MACRO_BRICK", 8)
+        bricks = r.frame(slices=48, tight_geometry="bricks")
+    assert bricks["pixels"].max() > 0.01
+    assert np.array_equal(bricks["pixels"], box)
