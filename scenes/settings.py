@@ -43,7 +43,9 @@ APPROX = {
                        choices=("f32", "f16")),
     "supersample": Field("int", 1, "k: k×k samples per pixel, box-filtered (the footprint Mitsuba's "
                          "box filter integrates); 1 = the pixel centre", lo=1, hi=8),
-    "light_resolution": Field("int", 256, "light-buffer texels per side", lo=2, hi=16384),
+    "light_resolution": Field("int", "auto", "light-buffer texels per side; auto = half the eye "
+                              "buffer's footprint of the volume in pixels (approx.geometry."
+                              "light_resolution_for; 256–1024)", lo=2, hi=16384, choices=("auto",)),
     "chunk": Field("int", 16, "slices whose light passes run before their observer passes (a ring "
                    "of chunk + 1 light buffers); 1 = the paper's alternation; same result", lo=1,
                    hi=16384),
@@ -78,8 +80,10 @@ APPROX = {
                          "specular, shininess", lo=0.0, hi=1e4, n=4),
     "classification": Field("choice", None, "None: the scene's; or force 'pre' / 'post'",
                             choices=(None, "pre", "post")),
-    "tight_geometry": Field("bool", False, "observer passes draw each slice clipped to the convex "
-                            "hull of the non-empty bricks instead of the whole box (see the README)"),
+    "tight_geometry": Field("choice", "bricks", "observer passes draw each slice as: bricks = its "
+                            "pieces inside the occupied 32³-voxel bricks; hull = clipped to the convex "
+                            "hull of the non-empty bricks; off = the whole box (exact: the same image)",
+                            choices=("bricks", "hull", "off")),
     "half_angle": Field("choice", "auto", "auto, or force the 'front' (under) or 'back' (over) "
                         "half-angle path", choices=("auto", "front", "back")),
     "perturb": Field("number", 0.0, "volume perturbation amplitude, a fraction of the box (0 = off)",

@@ -309,6 +309,9 @@ def test_perturbation_converges_to_its_baked_grid():
     (dict(precision="f8"), "precision"),
     (dict(blur_radius=-1.0), "blur_radius"),
     (dict(colour=1), "colour"),
+    (dict(light_resolution="big"), "light_resolution"),
+    (dict(light_resolution=1), "light_resolution"),
+    (dict(light_resolution=True), "light_resolution"),
 ])
 def test_bad_settings_give_one_clear_error(settings, name):
     with pytest.raises(SettingsError) as err:
@@ -373,20 +376,58 @@ def test_chunked_schedule_is_the_interleaved_algorithm(scene_name):
         assert np.abs(chunked - interleaved).max() <= 2e-6 * interleaved.max()
 
 
-@pytest.mark.parametrize("scene_name", ["cloud-procedural", "smoke-procedural", "sphere-thin"])
-def test_tight_proxy_geometry_changes_the_image_only_by_rounding(scene_name):
-    """Observer passes clipped to the hull of the non-empty bricks: outside it σt = 0, so the
-    image is the whole-box image to float32 rounding, while fewer vertices cover less area."""
-    scene = scenes.load(scene_name).with_({"camera.resolution": [48, 48]})
+def test_auto_light_resolution_is_half_the_eye_footprint_of_the_box():
+    """An orthographic view along −z of the 2-unit box with a 4-unit-high image: the box covers
+    half the image's side, so the footprint is resolution / 2 eye-buffer pixels, and "auto"
+    gives half of that in texels (rounded up to 16), never below the 256 floor."""
+    from approx.geometry import eye_footprint, light_resolution_for
+
+    scene = scenes.load("cube-side-lit")
+    for pixels, k, texels in ((2000, 1, 512), (500, 4, 512), (1000, 1, 256), (48, 1, 256)):
+        camera = scene.with_({"camera": {"type": "orthographic", "origin": [0, 0, 4], "target": [0, 0, 0],
+                                         "height": 4.0, "resolution": [pixels, pixels]}}).camera
+        assert eye_footprint(camera, scene.volume.extent, k) == pytest.approx(pixels * k / 2)
+        assert light_resolution_for("auto", camera, scene.volume.extent, k) == texels
+        assert light_resolution_for(96, camera, scene.volume.extent, k) == 96
+    image = approx.render(scene.with_({"camera.resolution": [16, 16]}), slices=8)
+    assert image.meta["settings"]["light_resolution"] == 256       # outputs record the size
+
+
+#: An isolated blob that pokes through the box's top face, seen from above: σt > 0 on the face
+#: (the case where an interpolated sample position decided box coverage by its last bit).
+BLOB = {
+    "name": "blob-at-the-top",
+    "volume": {"source": "procedural:gaussian", "resolution": 40, "sigma": 0.15,
+               "center": [0.35, 0.9, 0.2], "extent": [2.0, 2.0, 2.0]},
+    "transfer": {"points": [{"value": 0.0, "extinction": 0.0, "albedo": 0.9},
+                            {"value": 0.3, "extinction": 0.0, "albedo": 0.9},
+                            {"value": 1.0, "extinction": 1.0, "albedo": [0.9, 0.7, 0.5]}]},
+    "medium": {"density_scale": 30.0, "phase": {"type": "hg", "g": 0.3}},
+    "light": {"type": "directional", "direction": [0.5, -0.6, -0.55], "irradiance": 5.0},
+    "camera": {"type": "perspective", "origin": [0.3, 2.6, 4.0], "target": [0, 0, 0], "fov": 32.0,
+               "resolution": [64, 64]},
+}
+
+
+@pytest.mark.parametrize("scene_name", ["cloud-procedural", "smoke-procedural", "sphere-thin", "blob"])
+def test_tight_proxy_geometry_leaves_the_image_unchanged(scene_name):
+    """Observer passes clipped to the hull of the non-empty bricks, or drawn as the slices'
+    pieces in the occupied bricks: outside them σt = 0, and each sample is the pixel's eye ray
+    on the slice plane whichever polygon covers the pixel, so the image is the whole-box image
+    bit for bit (a gap or a doubly covered pixel between two bricks' pieces would show: the
+    eye pass blends), while the hull covers less than the box."""
+    scene = scenes.load(BLOB if scene_name == "blob" else scene_name).with_({"camera.resolution": [48, 48]})
     with approx.Renderer(scene) as r:
-        box = r.frame(slices=64, tight_geometry=False)
-        tight = r.frame(slices=64, tight_geometry=True)
+        box = r.frame(slices=64, tight_geometry="off")
+        tight = r.frame(slices=64, tight_geometry="hull")
+        bricks = r.frame(slices=64, tight_geometry="bricks")
         hull = r._hull[0]
-    assert np.abs(tight["pixels"] - box["pixels"]).max() <= 1e-5 * box["pixels"].max()
     assert box["pixels"].max() > 0.01
+    assert np.array_equal(tight["pixels"], box["pixels"])
+    assert np.array_equal(bricks["pixels"], box["pixels"])
     half = 0.5 * np.asarray(scene.volume.extent)
     assert np.all(np.abs(hull.vertices) <= half + 1e-9)          # inside the box
-    if scene_name == "smoke-procedural":                          # a plume: less than the box
+    if scene_name in ("smoke-procedural", "blob"):                # less than the box
         from scipy.spatial import ConvexHull
         assert ConvexHull(hull.vertices).volume < 0.9 * np.prod(2 * half)
 
@@ -464,3 +505,18 @@ def test_a_preset_fills_in_what_no_layer_sets():
     assert opts.slices == 7 and all(getattr(opts, k) == v for k, v in values.items())
     with pytest.raises(SettingsError, match="preset"):
         approx.render(scene, preset="no-such-preset")
+
+
+def test_brick_pieces_are_watertight_at_every_brick_size(monkeypatch):
+    """The cloud (64³) drawn as its slices' pieces in 8³-voxel bricks — hundreds of shared
+    edges per slice — gives the whole-box image bit for bit: no pixel is covered twice or
+    missed on a brick boundary."""
+    from approx import geometry
+
+    scene = scenes.load("cloud-procedural").with_({"camera.resolution": [64, 64]})
+    with approx.Renderer(scene) as r:
+        box = r.frame(slices=48, tight_geometry="off")["pixels"]
+        monkeypatch.setattr(geometry, "MACRO_BRICK", 8)
+        bricks = r.frame(slices=48, tight_geometry="bricks")
+    assert bricks["pixels"].max() > 0.01
+    assert np.array_equal(bricks["pixels"], box)
