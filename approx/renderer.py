@@ -452,18 +452,34 @@ class Renderer:
 
 
 def brick_ranges(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Per BLOCK³ brick of ``values`` (edge-padded): (min, max), ``[z, y, x]``."""
+    """Per BLOCK³ brick of ``values``: (min, max) over the brick's voxels and one more on each
+    side (clamped at the grid's edges), ``[z, y, x]``. A trilinear sample anywhere in the
+    brick's region (voxel centres at i + ½) mixes only those voxels, so every value it can
+    give, interpolated (``post``) or classified first (``pre``), lies in that range."""
+    lo, hi = values, values
+    for axis in range(3):     # clamp-dilate by one voxel: min and max over i − 1 … i + 1
+        n = values.shape[axis]
+        index = np.clip(np.arange(-1, n + 1), 0, n - 1)
+        lo, hi = np.take(lo, index, axis=axis), np.take(hi, index, axis=axis)
+        lo = np.minimum(np.minimum(lo[_cut(axis, 0, n)], lo[_cut(axis, 1, n)]), lo[_cut(axis, 2, n)])
+        hi = np.maximum(np.maximum(hi[_cut(axis, 0, n)], hi[_cut(axis, 1, n)]), hi[_cut(axis, 2, n)])
     pad = [(0, (-n) % BLOCK) for n in values.shape]
-    v = np.pad(values, pad, mode="edge")
-    bz, by, bx = (n // BLOCK for n in v.shape)
-    blocks = v.reshape(bz, BLOCK, by, BLOCK, bx, BLOCK)
-    return blocks.min(axis=(1, 3, 5)), blocks.max(axis=(1, 3, 5))
+    lo, hi = np.pad(lo, pad, mode="edge"), np.pad(hi, pad, mode="edge")
+    bz, by, bx = (n // BLOCK for n in lo.shape)
+    return (lo.reshape(bz, BLOCK, by, BLOCK, bx, BLOCK).min(axis=(1, 3, 5)),
+            hi.reshape(bz, BLOCK, by, BLOCK, bx, BLOCK).max(axis=(1, 3, 5)))
+
+
+def _cut(axis: int, start: int, n: int) -> tuple:
+    index = [slice(None)] * 3
+    index[axis] = slice(start, start + n)
+    return tuple(index)
 
 
 def occupied_blocks(lo: np.ndarray, hi: np.ndarray, table: np.ndarray) -> np.ndarray:
-    """Empty-space skipping: 255 for every brick whose value range [lo, hi] can reach a
-    non-zero extinction in ``table``, dilated by one brick so that trilinear footprints across
-    brick faces are covered; 0 bricks are skipped exactly (σt = 0 there). ``[z, y, x]`` uint8."""
+    """Empty-space skipping: 255 for every brick whose value range [lo, hi] (with its one-voxel
+    margin, :func:`brick_ranges`) can reach a non-zero extinction in ``table``; 0 bricks are
+    skipped exactly (σt = 0 everywhere in them). ``[z, y, x]`` uint8."""
     size = len(table)
     extinction = table[:, TABLE_CHANNELS.index("extinction")]
     i = np.clip(np.floor(lo * (size - 1)).astype(int), 0, size - 1)
@@ -474,22 +490,7 @@ def occupied_blocks(lo: np.ndarray, hi: np.ndarray, table: np.ndarray) -> np.nda
     # an interval holds a non-zero entry iff the first non-zero index at or after i is <= j
     next_nonzero = np.searchsorted(nonzero, i)
     hit = (next_nonzero < len(nonzero)) & (nonzero[np.minimum(next_nonzero, len(nonzero) - 1)] <= j)
-    occ = hit.astype(np.uint8)
-    for axis in range(3):    # separable 3×3×3 dilation
-        grown = occ.copy()
-        for shift in (1, -1):
-            grown = np.maximum(grown, np.roll(occ, shift, axis=axis) * _not_wrapped(occ.shape, axis, shift))
-        occ = grown
-    return np.ascontiguousarray(occ * 255, dtype=np.uint8)
-
-
-def _not_wrapped(shape, axis, shift):
-    mask = np.ones(shape, np.uint8)
-    index = [slice(None)] * 3
-    index[axis] = 0 if shift == 1 else -1
-    mask[tuple(index)] = 0
-    return mask
-
+    return np.ascontiguousarray(hit.astype(np.uint8) * 255)
 
 def render(scene, **settings) -> Image:
     """One frame of ``scene`` (anything :func:`scenes.load` takes) with the given settings."""

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 import approx
+from approx.renderer import brick_ranges
 import kniss_numpy
 import scenes
 from closed_forms import cube_side_lit_point, cube_side_lit_rows, hg, homogeneous, optical_depth, pixel_edges
@@ -97,6 +98,33 @@ def test_post_classification_differs_from_pre_as_the_oracle_says():
     assert np.abs(expected).max() > 0.05 * np.abs(oracle["pre"]).max()   # a real difference
     assert np.abs((post.pixels - pre.pixels) - expected).max() <= 4e-5 * np.abs(oracle["pre"]).max()
     assert post.meta["classification"] == "post" and pre.meta["classification"] == "pre"
+
+
+@pytest.mark.parametrize("classification", ["pre", "post"])
+def test_empty_space_skipping_keeps_what_interpolation_reaches_across_brick_faces(classification):
+    """A step from 0 to 1 on a brick face (x voxel 15 | 16 of 24, 8³ bricks) under a transfer
+    function that is zero at both values and peaks at 0.5: no brick's own voxels give σt > 0,
+    yet post-classification interpolates through the peak along the face; the skipping must
+    keep those samples (brick ranges over one voxel more on each side). The oracle skips
+    nothing."""
+    values = np.zeros((24, 24, 24), np.float32)
+    values[:, :, 16:] = 1.0
+    scene = scenes.load(TINY).with_({
+        "volume": {"source": values, "extent": [1.2, 1.2, 1.2], "normalize": "none"},
+        "transfer": {"points": [{"value": 0.0, "extinction": 0.0, "albedo": 0.9},
+                                {"value": 0.5, "extinction": 6.0, "albedo": 0.9},
+                                {"value": 1.0, "extinction": 0.0, "albedo": 0.9}]}})
+    kw = dict(mode="direct", classification=classification, slices=24, light_resolution=32)
+    glsl = approx.render(scene, **kw).pixels
+    oracle = kniss_numpy.render(scene, **kw)
+    if classification == "post":
+        assert oracle.max() > 0.01                          # the face glows
+    else:
+        assert oracle.max() == 0.0                          # classified voxels are all empty
+    assert np.abs(glsl - oracle).max() <= 2e-5 * max(np.abs(oracle).max(), 1e-6)
+    lo, hi = brick_ranges(values)
+    assert lo[0, 0, 1] == 0.0 and hi[0, 0, 1] == 1.0       # brick x 8..15 reaches voxel 16
+    assert lo[0, 0, 0] == hi[0, 0, 0] == 0.0                # brick x 0..7 reaches voxel 8 only
 
 
 def _depth_ramp_box(sigma_t, albedo, g, direction, n=8):
