@@ -91,7 +91,8 @@ def job(scene, supersample: int = 1) -> dict:
         "knots": np.linspace(0.0, 1.0, TABLE_SIZE), "opacity": 1.0 - np.exp(-sigma_t * unit),
         "colour": table[:, [TABLE_CHANNELS.index(c) for c in ("albedo_r", "albedo_g", "albedo_b")]],
         "unit": unit, "anisotropy": float(scene.medium.phase.mean_cosine()),
-        "light": {"positional": light.type == "point", "colour": power / power.max(),
+        "light": {"positional": light.type == "point",
+                  "colour": power / power.max() if power.max() > 0 else power,   # black: stays black
                   "position": (np.asarray(light.position, float) if light.type == "point"
                                else -np.asarray(light.direction, float)
                                / np.linalg.norm(light.direction))},
