@@ -126,7 +126,8 @@ def run(scene, settings: dict | None = None, *, spp: int | None = None, seeds: i
         approx_images = {}
         for name in dict.fromkeys(("transmittance",) + tuple(rows)):
             approx_images[name] = renderer.render(scene, **{**settings, "mode": ROWS[name][0]})
-        extra = _budget_approx(renderer, scene, settings, resolved) if budget else {}
+        extra = budget_approx(renderer, scene, {**settings, "mode": "full"}, resolved["slices"]) \
+            if budget else {}
     finally:
         if own:
             renderer.release()
@@ -167,14 +168,17 @@ ISOTROPIC_EYE = {"integrator": "vl_volpath",
                                         "majorant_brick": DEFAULT_MAJORANT_BRICK}}
 
 
-def _budget_approx(renderer, scene, settings, resolved) -> dict:
-    """The approximation's images the budget needs beyond the comparison's own."""
-    full = {**settings, "mode": "full"}
-    return {
-        "approx_1spp": renderer.render(scene, **{**full, "supersample": 1}),
-        "approx_fine": renderer.render(scene, **{**full, "slices": resolved["slices"] * budget_mod.SLICING_FACTOR}),
-        "unscattered": renderer.render(scene, **{**settings, "mode": "direct", "phase": False}),
-    }
+def budget_approx(renderer, scene, own: dict, slices: int, lines=budget_mod.LINES) -> dict:
+    """The approximation's images the budget ``lines`` need beyond the image of ``own`` (its
+    settings, mode included; ``slices``: its resolved slice count)."""
+    out = {}
+    if "reconstruction" in lines:
+        out["approx_1spp"] = renderer.render(scene, **{**own, "supersample": 1})
+    if "slicing" in lines:
+        out["approx_fine"] = renderer.render(scene, **{**own, "slices": slices * budget_mod.SLICING_FACTOR})
+    if "unscattered" in lines:
+        out["unscattered"] = renderer.render(scene, **{**own, "mode": "direct", "phase": False})
+    return out
 
 
 def write(comp: Comparison, out: Path, *, sweeps: list | None = None,

@@ -95,14 +95,7 @@ def _scores(measured, test, ref, frame_s, kind, the_budget, settings, **extra) -
 
 def _budget_images(renderer, scene, own, resolved, lines, spp, seeds, cache, progress) -> dict:
     """The images ``lines`` need beyond the model's own (``own``: its settings, with mode)."""
-    out = {}
-    if "reconstruction" in lines:
-        out["approx_1spp"] = renderer.render(scene, **{**own, "supersample": 1})
-    if "slicing" in lines:
-        out["approx_fine"] = renderer.render(scene, **{**own, "slices": resolved["slices"]
-                                                       * budget.SLICING_FACTOR})
-    if "unscattered" in lines:
-        out["unscattered"] = renderer.render(scene, **{**own, "mode": "direct", "phase": False})
+    out = compare.budget_approx(renderer, scene, own, resolved["slices"], lines)
     if "phase" in lines:
         out["reference_iso"] = reference.render(scene, "multiple", spp, seeds, cache=cache,
                                                 progress=progress, **compare.ISOTROPIC_EYE)
