@@ -213,11 +213,6 @@ def settings(workers=None, scheduler=None, threads=None, seeds_per_task=None) ->
             "seeds_per_task": _setting(seeds_per_task, "seeds_per_task") or 1}
 
 
-def enabled(**kw) -> bool:
-    s = settings(**kw)
-    return bool(s["workers"] or s["scheduler"])
-
-
 def run_tasks(todo, client, *, threads=None, progress=None, func=render_task) -> dict:
     """Submit ``todo`` to ``client``; progress over tasks as they complete. Returns timings."""
     from distributed import as_completed
