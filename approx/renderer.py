@@ -26,7 +26,7 @@ from scenes import Image, RenderError
 from scenes.perturb import NOISE_SIZE, noise_texture
 from scenes.settings import APPROX, validate
 from scenes.transfer import TABLE_CHANNELS
-from scenes.volumes import available_memory
+from scenes.volumes import available_memory, brick_extremum
 
 from . import geometry as geo
 from .context import GLUnavailable, context, info, shader_source
@@ -453,27 +453,9 @@ class Renderer:
 
 def brick_ranges(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Per BLOCK³ brick of ``values``: (min, max) over the brick's voxels and one more on each
-    side (clamped at the grid's edges), ``[z, y, x]``. A trilinear sample anywhere in the
-    brick's region (voxel centres at i + ½) mixes only those voxels, so every value it can
-    give, interpolated (``post``) or classified first (``pre``), lies in that range."""
-    lo, hi = values, values
-    for axis in range(3):     # clamp-dilate by one voxel: min and max over i − 1 … i + 1
-        n = values.shape[axis]
-        index = np.clip(np.arange(-1, n + 1), 0, n - 1)
-        lo, hi = np.take(lo, index, axis=axis), np.take(hi, index, axis=axis)
-        lo = np.minimum(np.minimum(lo[_cut(axis, 0, n)], lo[_cut(axis, 1, n)]), lo[_cut(axis, 2, n)])
-        hi = np.maximum(np.maximum(hi[_cut(axis, 0, n)], hi[_cut(axis, 1, n)]), hi[_cut(axis, 2, n)])
-    pad = [(0, (-n) % BLOCK) for n in values.shape]
-    lo, hi = np.pad(lo, pad, mode="edge"), np.pad(hi, pad, mode="edge")
-    bz, by, bx = (n // BLOCK for n in lo.shape)
-    return (lo.reshape(bz, BLOCK, by, BLOCK, bx, BLOCK).min(axis=(1, 3, 5)),
-            hi.reshape(bz, BLOCK, by, BLOCK, bx, BLOCK).max(axis=(1, 3, 5)))
-
-
-def _cut(axis: int, start: int, n: int) -> tuple:
-    index = [slice(None)] * 3
-    index[axis] = slice(start, start + n)
-    return tuple(index)
+    side (:func:`scenes.volumes.brick_extremum`), ``[z, y, x]``: every value a trilinear
+    sample in the brick can give, interpolated (``post``) or classified first (``pre``)."""
+    return brick_extremum(values, BLOCK, minimum=True), brick_extremum(values, BLOCK)
 
 
 def occupied_blocks(lo: np.ndarray, hi: np.ndarray, table: np.ndarray) -> np.ndarray:
@@ -491,6 +473,7 @@ def occupied_blocks(lo: np.ndarray, hi: np.ndarray, table: np.ndarray) -> np.nda
     next_nonzero = np.searchsorted(nonzero, i)
     hit = (next_nonzero < len(nonzero)) & (nonzero[np.minimum(next_nonzero, len(nonzero) - 1)] <= j)
     return np.ascontiguousarray(hit.astype(np.uint8) * 255)
+
 
 def render(scene, **settings) -> Image:
     """One frame of ``scene`` (anything :func:`scenes.load` takes) with the given settings."""

@@ -125,28 +125,15 @@ def check_options(options: dict | None) -> dict:
 
 
 def brick_majorants(sigma_t, brick: int, scale: float = 1.0, minimum: bool = False):
-    """The majorant grid of a σt grid ``sigma_t`` (``[z, y, x]``, values at voxel centres,
-    trilinear + clamp): for each brick of ``brick``³ voxels, the maximum (``minimum``: the
-    minimum) over the brick's voxels dilated by one voxel on each side (clamped at the grid's
-    edges), times ``scale``. The trilinear field anywhere in a brick's region is a convex
-    combination of those voxels, so it lies between the brick's minimum and maximum.
-    Shape ``ceil(N / brick)`` per axis, float64."""
+    """The majorant grid of a σt grid ``sigma_t`` (``[z, y, x]`` or ``[z, y, x, 1]``):
+    :func:`scenes.volumes.brick_extremum` (the maximum, or the ``minimum``, over each brick
+    dilated by one voxel, which bounds the trilinear field there) times ``scale``."""
     import numpy as np
 
-    d = np.asarray(sigma_t, dtype=np.float64)
-    if d.ndim == 4:
-        d = d[..., 0]
-    op = np.minimum if minimum else np.maximum
-    for axis in range(3):
-        n = d.shape[axis]
-        p = np.take(d, np.clip(np.arange(-1, n + 1), 0, n - 1), axis=axis)   # clamp-dilate
-        d = op(op(np.take(p, range(0, n), axis=axis), np.take(p, range(1, n + 1), axis=axis)),
-               np.take(p, range(2, n + 2), axis=axis))
-        nb = -(-n // brick)
-        d = np.take(d, np.minimum(np.arange(nb * brick), n - 1), axis=axis)   # pad with edge
-        shape = d.shape[:axis] + (nb, brick) + d.shape[axis + 1:]
-        d = (d.reshape(shape).min if minimum else d.reshape(shape).max)(axis=axis + 1)
-    return d * scale
+    from scenes.volumes import brick_extremum
+
+    d = np.asarray(sigma_t)
+    return brick_extremum(d[..., 0] if d.ndim == 4 else d, brick, minimum) * scale
 
 
 INV_FOUR_PI = 1.0 / (4.0 * math.pi)

@@ -33,6 +33,26 @@ UINT32 = 2 ** 32 - 1
 # --------------------------------------------------------------------------------------------
 # Sampling (OpenGL GL_LINEAR + CLAMP_TO_EDGE = Mitsuba gridvolume trilinear + clamp)
 
+def brick_extremum(grid: np.ndarray, brick: int, minimum: bool = False) -> np.ndarray:
+    """For each brick of ``brick``³ voxels of ``grid`` (``[z, y, x]``, values at voxel centres,
+    trilinear + clamp): the maximum (``minimum``: the minimum) over the brick's voxels dilated
+    by one voxel on each side, clamped at the grid's edges. A trilinear sample anywhere in the
+    brick's region mixes only those voxels, so it lies between the brick's minimum and maximum.
+    Shape ``ceil(N / brick)`` per axis, float64."""
+    d = np.asarray(grid, dtype=np.float64)
+    op = np.minimum if minimum else np.maximum
+    for axis in range(3):
+        n = d.shape[axis]
+        p = np.take(d, np.clip(np.arange(-1, n + 1), 0, n - 1), axis=axis)   # clamp-dilate
+        d = op(op(np.take(p, range(0, n), axis=axis), np.take(p, range(1, n + 1), axis=axis)),
+               np.take(p, range(2, n + 2), axis=axis))
+        nb = -(-n // brick)
+        d = np.take(d, np.minimum(np.arange(nb * brick), n - 1), axis=axis)   # pad with edge
+        shape = d.shape[:axis] + (nb, brick) + d.shape[axis + 1:]
+        d = (d.reshape(shape).min if minimum else d.reshape(shape).max)(axis=axis + 1)
+    return d
+
+
 def sample_trilinear(grid: np.ndarray, p: np.ndarray) -> np.ndarray:
     """Sample ``grid[z, y, x, ...]`` at points ``p[..., 3]`` = (x, y, z) in [0, 1]³.
 
