@@ -129,14 +129,13 @@ def eye_footprint(camera, extent, supersample: int = 1) -> float:
     return float(((ndc.max(axis=0) - ndc.min(axis=0)) / 2.0 * size).max())
 
 
-def light_resolution_for(setting, camera, extent, supersample: int = 1,
-                         per_eye_pixel: float = LIGHT_PER_EYE_PIXEL) -> int:
+def light_resolution_for(setting, camera, extent, supersample: int = 1) -> int:
     """The light buffer's texels per side: ``setting`` itself when it is a number; for "auto",
-    :func:`eye_footprint` × ``per_eye_pixel``, rounded up to a multiple of 16, clamped to
-    :data:`LIGHT_AUTO_RANGE`."""
+    :func:`eye_footprint` × :data:`LIGHT_PER_EYE_PIXEL`, rounded up to a multiple of 16,
+    clamped to :data:`LIGHT_AUTO_RANGE`."""
     if setting != "auto":
         return int(setting)
-    side = per_eye_pixel * eye_footprint(camera, extent, supersample)
+    side = LIGHT_PER_EYE_PIXEL * eye_footprint(camera, extent, supersample)
     return int(np.clip(16 * math.ceil(side / 16), *LIGHT_AUTO_RANGE))
 
 
