@@ -15,6 +15,8 @@ import numpy as np
 
 from scenes.image import atomic_path
 
+from .budget import LINES
+
 TEMPLATES = Path(__file__).with_name("templates")
 SHOWN = ("relmse", "rmse", "smape", "bias", "psnr", "ssim", "ciede2000", "flip")
 ROW_ORDER = ("transmittance", "direct", "indirect", "full")
@@ -212,9 +214,6 @@ def write_reference_only_page(name: str, description: str, reason: str, folder: 
     _write(folder / "index.html", _page(f"volumelight — {name}", body))
 
 
-BUDGET_LINES = ("reconstruction", "slicing", "phase", "unscattered", "diffusion", "total")
-
-
 def _mean(values) -> float | None:
     values = [v for v in values if v is not None]
     return float(np.mean(values)) if values else None
@@ -237,7 +236,7 @@ def models_section(report: dict) -> str:
             summary.append(f"<tr><td>{escape(label)}</td><td>{escape(kind)}</td>"
                            f'<td colspan="5" class="note">{escape(entries[0]["unavailable"])}</td></tr>')
             continue
-        applies = [l for l in BUDGET_LINES if l in entries[0]["budget"]]
+        applies = [l for l in LINES if l in entries[0]["budget"]]
         summary.append(
             f"<tr><td>{escape(label)}</td><td>{escape(kind)}</td>"
             + "".join(f"<td>{fmt(_mean(e[q] for e in entries))}</td>" for q in ("relmse", "flip", "energy", "frame_s"))
@@ -248,16 +247,16 @@ def models_section(report: dict) -> str:
             e = m[label]
             head = f"<tr><td>{escape(scene)}</td><td>{escape(label)}</td>"
             if "unavailable" in e:
-                rows.append(head + f'<td colspan="{5 + len(BUDGET_LINES)}" class="note">'
+                rows.append(head + f'<td colspan="{5 + len(LINES)}" class="note">'
                             f'{escape(e["unavailable"])}</td></tr>')
                 continue
             lines = "".join(
                 f"<td>{fmt(e['budget'][l]['energy'])} <span class=note>{fmt(e['budget'][l]['relmse'])}</span></td>"
-                if l in e["budget"] else "<td>—</td>" for l in BUDGET_LINES)
+                if l in e["budget"] else "<td>—</td>" for l in LINES)
             note = (f"VTK × {e['scale']:.4g} (fitted global scale)" if "scale" in e else "")
             rows.append(head + "".join(f"<td>{fmt(e[q])}</td>" for q in ("relmse", "flip", "energy", "frame_s"))
                         + lines + f"<td class=note>{escape(note)}</td></tr>")
-    line_heads = "".join(f"<th>{l}</th>" for l in BUDGET_LINES)
+    line_heads = "".join(f"<th>{l}</th>" for l in LINES)
     return (f"<h2>Lighting models and peers: the paper's, better ones, and others'</h2>"
             f'<img class="plot" src="{escape(report["models_plot"])}" alt="error against frame time">'
             f"<table><tr><th>model</th><th>kind</th><th>mean relMSE</th><th>mean FLIP</th>"
