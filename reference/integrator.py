@@ -81,6 +81,8 @@ from __future__ import annotations
 
 import math
 
+from scenes.settings import REFERENCE
+
 from .variant import choose as _choose_variant
 
 NAME = "vl_volpath"
@@ -95,7 +97,7 @@ MAX_BRICK = 256
 #: The default reference integrator (``integrator="auto"``): ``vl_volpath`` tracking against
 #: 8³-voxel brick majorants, on a JIT variant; Mitsuba's ``volpath`` on the scalar one.
 DEFAULT_MAJORANT_BRICK = 8
-INTEGRATORS = ("auto", "volpath", NAME)
+INTEGRATORS = REFERENCE["integrator"].choices      # ("auto", "volpath", NAME)
 _registered: set[str] = set()
 _classes: dict[str, type] = {}
 

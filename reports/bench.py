@@ -243,9 +243,9 @@ def table(result: dict) -> str:
     for r in result["reference"]:
         for mode in ("single", "multiple"):
             m = r[mode]
-            brick = m.get("integrator_options", {}).get("majorant_brick")
+            brick = m["integrator_options"].get("majorant_brick")
             lines.append(f"| {r['volume']}³ | {r['image']}² | {mode} | {m['samples_per_s']:.3g} | {m['variant']} | "
-                         f"{m.get('integrator', '?')}{f' ({brick}³ majorants)' if brick else ''} |")
+                         f"{m['integrator']}{f' ({brick}³ majorants)' if brick else ''} |")
     if result.get("equal_error"):
         lines += ["", "| scene | approx RMSE | approx frame s | reference spp for that error | reference s | speed-up |",
                   "|---|---|---|---|---|---|"]

@@ -20,6 +20,8 @@ import sys
 import tomllib
 from pathlib import Path
 
+from scenes.settings import REFERENCE
+
 EXIT_BAD_INPUT = 2
 EXIT_INTERRUPTED = 130
 EXIT_TERMINATED = 143
@@ -339,7 +341,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--suite", choices=["quick", "full"], default="quick")
     p.add_argument("--spp", type=int, help="override the suite's reference samples per pixel (scenes and sweeps)")
     p.add_argument("--no-cache", action="store_true", help="re-render every reference")
-    p.add_argument("--integrator", choices=["auto", "volpath", "vl_volpath"],
+    p.add_argument("--integrator", choices=REFERENCE["integrator"].choices,
                    help="the reference integrator for every scene (default: each scene's "
                    "[reference] integrator, else auto = vl_volpath with brick majorants)")
     p.add_argument("--workers", type=int, help="render the references on a local Dask cluster of N "
