@@ -94,8 +94,7 @@ class Checker:
             self.fail(key, f"must be an integer{bound}, got {value!r}")
         return int(value)
 
-    def integer_or(self, value: Any, key: str, words: Sequence[str], *, lo: int | None = None,
-                   hi: int | None = None) -> int | str:
+    def integer_or(self, value: Any, key: str, words: Sequence[str], *, lo: int, hi: int) -> int | str:
         """An integer in [lo, hi], or one of the strings ``words`` (e.g. "auto")."""
         if isinstance(value, str) and value in words:
             return value
