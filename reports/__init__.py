@@ -1,1 +1,1 @@
-"""volumelight reports."""
+"""volumelight reports: measures, studies, suites and publishing (see docs/ARCHITECTURE.md)."""

@@ -103,12 +103,12 @@ LUMINANCE = np.array([0.2126, 0.7152, 0.0722])   # Rec. 709 / linear sRGB
 
 def auto_exposure(pixels: np.ndarray, percentile: float = 99.0, target: float = 0.8) -> float:
     """The exposure (stops) that scales the ``percentile``-th luminance percentile of the linear
-    pixels to ``target`` before the tonemap (0 for an image with no light)."""
+    pixels to ``target`` before the tonemap (0 for an image with no light), within ±10 stops."""
     lum = np.maximum(np.asarray(pixels, dtype=np.float64), 0.0) @ LUMINANCE
     level = float(np.percentile(lum, percentile)) if lum.size else 0.0
     if not np.isfinite(level) or level <= 0.0:
         level = float(lum.max()) if lum.size and np.isfinite(lum.max()) else 0.0
-    return float(np.log2(target / level)) if level > 0.0 else 0.0
+    return float(np.clip(np.log2(target / level), -10.0, 10.0)) if level > 0.0 else 0.0
 
 
 def preview(pixels: np.ndarray, exposure: float = 0.0, tonemap: str = "reinhard") -> np.ndarray:

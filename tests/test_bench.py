@@ -6,7 +6,8 @@ import json
 import numpy as np
 
 import approx
-from reports import bench, cli
+from reports.studies import bench
+from volumelight import cli
 
 
 def test_bench_quick_runs_and_its_table_shows_its_json(tmp_path, capsys):

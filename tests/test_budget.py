@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 import scenes
-from reports import budget, compare
+from reports.measures import budget
+from reports.studies import compare
 
 SMALL = {"camera.resolution": [24, 24]}
 

@@ -3,7 +3,7 @@
 import pytest
 
 import scenes
-from reports import cli
+from volumelight import cli
 
 
 def run(capsys, *argv):

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from reports import cli
+from volumelight import cli
 from scenes import SceneError, data
 from scenes.volumes import read
 
@@ -186,7 +186,7 @@ def test_no_network_is_one_line_exit_2_and_leaves_nothing(cache, monkeypatch, ca
 def test_no_network_from_the_command_line(cache, tmp_path):
     """The real process: one line on stderr, exit 2, no traceback (default progress bar on)."""
     env = {**os.environ, data.URL_ENV: f"http://127.0.0.1:{closed_port()}"}
-    r = subprocess.run([sys.executable, "-m", "reports.cli", "data", "fetch", "cumulus"],
+    r = subprocess.run([sys.executable, "-m", "volumelight.cli", "data", "fetch", "cumulus"],
                        cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
     assert r.returncode == 2
     assert r.stderr.count("\n") == 1, r.stderr

@@ -8,7 +8,6 @@ import os
 import sys
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 pytest.importorskip("distributed")
@@ -18,9 +17,11 @@ import cloudpickle  # noqa: E402
 import scenes  # noqa: E402
 from reference import cache as cache_mod  # noqa: E402
 render_mod = importlib.import_module("reference.render")
-from reports import distributed as dist  # noqa: E402
-from reports import cli, report, sweeps  # noqa: E402
-from reports.report import Suite  # noqa: E402
+from reports.suites import cluster as dist  # noqa: E402
+from volumelight import cli  # noqa: E402
+from reports.suites import build as report  # noqa: E402
+from reports.studies import sweeps  # noqa: E402
+from reports.suites.plan import Suite, plan as suite_plan  # noqa: E402
 
 SMALL = {"cube-side-lit": [24, 24], "point-light-inside": [16, 16]}
 SUITE = Suite("dist", scenes=tuple(SMALL), spp=16, seeds=2, sweeps={"cube-side-lit": ("light_angle",)},
@@ -70,7 +71,7 @@ def test_two_workers_give_the_serial_report_bit_for_bit_despite_a_dead_worker(
     report.build(SUITE, tmp_path / "serial", progress=False)
 
     monkeypatch.setenv(cache_mod.CACHE_ENV, str(tmp_path / "cache-dist"))
-    requests = dist.suite_requests(SUITE)
+    requests = suite_plan(SUITE).references()
     todo = dist.tasks(requests, seeds_per_task=2)
     assert {r.scene.name for r in requests} == set(SMALL)
     assert len(todo) == 9          # cube 4 passes, its sweep 2 × 2 points, the point light 1

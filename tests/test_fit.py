@@ -1,11 +1,11 @@
-"""reports.fit: the fit never ends worse than it starts, keeps train and test apart, and
+"""reports.studies.fit: the fit never ends worse than it starts, keeps train and test apart, and
 writes a preset that the settings schema reads back."""
 
 import tomllib
 
 import pytest
 
-from reports import fit
+from reports.studies import fit
 from scenes.settings import APPROX, validate
 
 SMALL = dict(size=16, spp=16, seeds=2)

@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from reports import metrics
-from reports.metrics import METRICS, compare
+from reports.measures import metrics
+from reports.measures.metrics import METRICS, compare
 
 
 @pytest.fixture

@@ -9,8 +9,13 @@ import pytest
 
 import scenes
 from browser import Chromium
-from reports import budget, cli, figures, html, models, report
-from reports.report import Suite
+from reports.measures import budget
+from volumelight import cli
+from reports.publish import figures
+from reports.publish import html
+from reports.studies import models
+from reports.suites import build as report
+from reports.suites.plan import Suite
 
 TINY = {"camera.resolution": [24, 24]}
 

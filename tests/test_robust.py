@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import scenes
-from reports import cli
+from volumelight import cli
 
 LIBRARY = Path(scenes.library()["sphere-thin"][0])
 
@@ -87,7 +87,7 @@ def test_output_folder_onto_a_file_is_refused_and_kept(tmp_path, capsys, ok, com
 
 
 def test_replace_dir_marks_its_output_and_replaces_only_its_own(tmp_path):
-    from reports.report import MARKER, OutputError, replace_dir
+    from reports.publish.output import MARKER, OutputError, replace_dir
 
     out = tmp_path / "out"
     out.mkdir()                                   # an empty folder may be used
@@ -112,7 +112,7 @@ def test_replace_dir_marks_its_output_and_replaces_only_its_own(tmp_path):
 
 
 def test_replace_dir_error_inside_keeps_the_previous_output(tmp_path):
-    from reports.report import replace_dir
+    from reports.publish.output import replace_dir
 
     out = tmp_path / "out"
     with replace_dir(out, "test") as tmp:
@@ -126,7 +126,7 @@ def test_replace_dir_error_inside_keeps_the_previous_output(tmp_path):
 
 
 def test_compare_writes_a_marked_folder_and_rewrites_it(tmp_path, capsys, ok, monkeypatch):
-    from reports.report import MARKER
+    from reports.publish.output import MARKER
 
     monkeypatch.chdir(tmp_path)
     d = tmp_path / "cmp"
@@ -147,7 +147,7 @@ def test_compare_writes_a_marked_folder_and_rewrites_it(tmp_path, capsys, ok, mo
 
 
 def test_flip_of_a_black_reference_is_none_with_a_reason():
-    from reports import metrics
+    from reports.measures import metrics
 
     rng = np.random.default_rng(0)
     test = rng.random((12, 12, 3)).astype(np.float32)
@@ -182,7 +182,8 @@ def test_compare_of_a_black_scene_says_so(tmp_path, capsys, black):
 
 
 def test_report_with_a_black_scene_is_built(tmp_path, black):
-    from reports.report import Suite, build
+    from reports.suites.plan import Suite
+    from reports.suites.build import build
 
     index = build(Suite("t", scenes=(str(black),), spp=16, seeds=2, approx={"slices": 32}),
                   tmp_path / "rep", progress=False)
@@ -274,7 +275,7 @@ def test_atomic_path_cleans_up_when_the_rename_fails(tmp_path):
 
 
 def test_sigterm_unwinds_and_cleans_up(tmp_path, capsys, ok, monkeypatch):
-    from reports import compare
+    from reports.studies import compare
 
     def write(comp, folder, **kw):
         (Path(folder) / "half.json").write_text("{")
@@ -391,7 +392,7 @@ def umask_022():
 
 
 def test_outputs_respect_the_umask(tmp_path, umask_022):
-    from reports.report import replace_dir
+    from reports.publish.output import replace_dir
     from scenes.image import atomic_path
 
     with atomic_path(tmp_path / "f.txt") as tmp:
@@ -425,17 +426,18 @@ def test_reference_settings_are_never_substituted(tmp_path, capsys, ok, argv, ne
 
 
 def test_a_sweep_over_a_black_scene_is_measured(tmp_path, black):
-    from reports import sweeps
+    from reports.publish import pages
+    from reports.studies import sweeps
 
     scene = scenes.load(str(black)).with_({"camera.resolution": [16, 16]})
-    result = sweeps.run(sweeps.SWEEPS["blur_radius"], scene, {"slices": 16}, spp=4, seeds=2,
-                        progress=False, out=tmp_path)
+    result = pages.write_sweep(sweeps.run(sweeps.SWEEPS["blur_radius"], scene, {"slices": 16}, spp=4,
+                                          seeds=2, progress=False), tmp_path)
     assert all(p["rows"]["full"]["flip"]["value"] is None for p in result["points"])
     assert (tmp_path / "sweep_blur_radius.png").is_file()
 
 
 def test_replace_dir_without_an_atomic_exchange_still_replaces_cleanly(tmp_path, monkeypatch):
-    from reports import report
+    from reports.publish import output as report
 
     out = tmp_path / "out"
     with report.replace_dir(out, "test") as tmp:

@@ -12,7 +12,7 @@ import pytest
 import scenes
 from scenes import SceneError, read_exr
 from scenes.image import Image
-from scenes.transfer import classify, lookup_table
+from scenes.transfer import lookup_table
 from scenes.volumes import DATASETS, read, sample_trilinear
 
 ROOT = Path(__file__).resolve().parents[1]

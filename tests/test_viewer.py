@@ -65,7 +65,7 @@ class Session:
         self.out = tmp / "out"
         self.log = open(self.log_path, "w")
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "reports.cli", "view", SCENE, "--scale", "1", "--log",
+            [sys.executable, "-m", "volumelight.cli", "view", SCENE, "--scale", "1", "--log",
              "--slices", str(SLICES), "--spp", "4", "--seeds", "2", "-o", str(self.out), *args],
             cwd=ROOT, env=self.env, stdout=self.log, stderr=subprocess.STDOUT)
         self.wait_for("frame full", 1, timeout=60)
@@ -172,7 +172,7 @@ def test_viewer_drag_keys_save_reference(display, tmp_path, monkeypatch):
     # the saved EXR is approx.render of the view its meta describes
     image = read_exr(saved)
     view = image.meta["view"]
-    from reports.viewer import reproduce
+    from volumelight.viewer import reproduce
 
     scene, settings = reproduce(view)
     assert settings["mode"] == "direct" and settings["slices"] == SLICES
@@ -208,7 +208,7 @@ def test_viewer_drag_keys_save_reference(display, tmp_path, monkeypatch):
 
 def test_view_without_display_is_one_line():
     env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
-    r = subprocess.run([sys.executable, "-m", "reports.cli", "view", SCENE], cwd=ROOT, env=env,
+    r = subprocess.run([sys.executable, "-m", "volumelight.cli", "view", SCENE], cwd=ROOT, env=env,
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2
     assert r.stderr.strip().startswith("volumelight: view needs a display")
@@ -216,7 +216,7 @@ def test_view_without_display_is_one_line():
 
 
 def test_view_math_and_refinement():
-    from reports.viewer import Refiner, View, from_spherical, to_spherical
+    from volumelight.viewer import Refiner, View, from_spherical, to_spherical
 
     up = np.array([0.0, 1.0, 0.0])
     v = np.array([0.3, -0.4, 2.0])

@@ -9,7 +9,8 @@ pytest.importorskip("vtk")
 import approx
 import reference
 import scenes
-from reports import metrics, vtk_peer
+from reports.measures import metrics
+from peers import vtk as vtk_peer
 
 OFF_CENTRE = {"camera.resolution": [40, 30], "camera.target": [0.5, -0.3, 0.0]}
 

@@ -9,7 +9,7 @@ import zipfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = ("scenes", "approx", "reference", "reports")
+PACKAGES = ("scenes", "approx", "reference", "peers", "reports", "volumelight")
 
 # Runs inside the fresh environment: records every file opened under the installed packages
 # while rendering and comparing a small scene through the CLI.
@@ -21,7 +21,7 @@ def hook(event, args):
         opened.add(os.path.realpath(os.fsdecode(args[0])))
 sys.addaudithook(hook)
 import scenes
-from reports import cli
+from volumelight import cli
 home = os.path.dirname(os.path.dirname(os.path.realpath(scenes.__file__)))
 small = ["--scene-set", "camera.resolution=[16, 16]", "--slices", "16"]
 codes = [cli.main(["render", "sphere-thin", *small, "-o", "out/s.exr"]),
@@ -69,6 +69,6 @@ def test_the_wheel_installs_and_renders_away_from_the_checkout(tmp_path):
     opened = [Path(p).relative_to(result["home"]).as_posix() for p in result["opened"]]
     assert any(p.startswith("approx/shaders/") for p in opened)        # the shaders were read
     assert "scenes/library/sphere-thin.toml" in opened
-    assert any(p.startswith("reports/templates/") for p in opened)
+    assert any(p.startswith("reports/publish/templates/") for p in opened)
     missing = [p for p in opened if not p.endswith((".py", ".pyc")) and p not in names]
     assert not missing, missing

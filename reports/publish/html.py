@@ -15,7 +15,7 @@ import numpy as np
 
 from scenes.image import atomic_path
 
-from .budget import LINES
+from reports.measures.budget import LINES, PARTS, TITLES
 
 TEMPLATES = Path(__file__).with_name("templates")
 SHOWN = ("relmse", "rmse", "smape", "bias", "psnr", "ssim", "ciede2000", "flip")
@@ -95,15 +95,6 @@ def metric_table(rows: dict) -> str:
     return f"<table><tr><th>row</th>{head}</tr>{''.join(lines)}</table>"
 
 
-BUDGET_ROWS = (("reconstruction", "pixel reconstruction: 1 sample/pixel vs k×k (not in the total)"),
-               ("slicing", "slicing: default vs 4× the slices"),
-               ("phase", "phase: isotropic indirect light at the eye (reference with the paper's "
-                         "assumption vs exact)"),
-               ("unscattered", "unscattered light counted twice by the indirect term"),
-               ("diffusion", "diffusion/blur: the rest of the indirect model"),
-               ("total", "total: the paper's model vs all orders"))
-
-
 def budget_section(budget: dict | None, plot: str | None) -> str:
     """The error budget's table (and its bar chart) for a scene page."""
     if not budget:
@@ -111,12 +102,12 @@ def budget_section(budget: dict | None, plot: str | None) -> str:
     rows = "".join(
         f"<tr><td>{escape(label)}</td><td>{fmt(budget[name]['energy'])}</td>"
         f"<td>{fmt(budget[name]['energy_noise'])}</td><td>{fmt(budget[name]['relmse'])}</td>"
-        f"<td>{fmt(budget[name]['relmse_noise'])}</td></tr>" for name, label in BUDGET_ROWS)
+        f"<td>{fmt(budget[name]['relmse_noise'])}</td></tr>" for name, label in TITLES.items())
     total = budget["sum_of_lines"]
     img = f'<img class="plot" src="{escape(plot)}" alt="error budget">' if plot else ""
     return (f"<h2>Error budget</h2>{img}<table><tr><th>line</th><th>energy error</th><th>noise</th>"
             f"<th>relMSE</th><th>noise floor</th></tr>{rows}"
-            f"<tr class=note><td>slicing + phase + unscattered + diffusion</td><td>{fmt(total['energy'])}</td>"
+            f"<tr class=note><td>{' + '.join(PARTS)}</td><td>{fmt(total['energy'])}</td>"
             f"<td></td><td>{fmt(total['relmse'])}</td><td></td></tr></table>"
             f"<p class=note>Energy error = Δ mean radiance / mean reference radiance. The largest "
             f"part here: <b>{escape(budget['dominant'])}</b>.</p>")
@@ -134,7 +125,7 @@ def sweep_section(sweep: dict) -> str:
         body.append(f"<tr><td>{escape(str(value))}</td>{cells}</tr>")
     extra = ""
     if sweep.get("budget_plot"):
-        parts = ("slicing", "phase", "unscattered", "diffusion", "total")
+        parts = (*PARTS, "total")
         head_b = "".join(f"<th>{p}</th>" for p in parts)
         body_b = "".join(
             f"<tr><td>{escape(str(v))}</td>" + "".join(f"<td>{fmt(pt['budget'][p]['energy'])}</td>" for p in parts)
@@ -272,8 +263,8 @@ def models_section(report: dict) -> str:
             f"error; VTK: only the total). Frame time: a warm frame at the comparison's k×k samples "
             f"(VTK: k×k rays per pixel). VTK's units are not physical: its image is scaled by the "
             f"one factor per scene that minimises the squared error over the covered pixels. "
-            f"Fitted presets were fitted on sphere-thin, sphere-forward-hg, smoke-procedural and "
-            f"sphere-thick (volumelight fit); see docs/indirect-models.md.</p>")
+            f"Fitted presets were fitted on {escape(', '.join(report.get('fit_train', ())))} "
+            f"(volumelight fit); see docs/indirect-models.md.</p>")
 
 
 def write_index(report: dict, path: Path):

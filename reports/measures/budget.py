@@ -33,9 +33,21 @@ import math
 
 import numpy as np
 
-from .metrics import EPS
+from reports.measures.metrics import EPS
 
-LINES = ("reconstruction", "slicing", "phase", "unscattered", "diffusion", "total")
+#: Every line of the budget and what it measures, in the order the tables show them.
+TITLES = {
+    "reconstruction": "pixel reconstruction: 1 sample/pixel vs k×k (not in the total)",
+    "slicing": "slicing: default vs 4× the slices",
+    "phase": "phase: isotropic indirect light at the eye (reference with the paper's assumption "
+             "vs exact)",
+    "unscattered": "unscattered light counted twice by the indirect term",
+    "diffusion": "diffusion/blur: the rest of the indirect model",
+    "total": "total: the paper's model vs all orders",
+}
+LINES = tuple(TITLES)
+#: The lines whose signed energies add up to the total's.
+PARTS = ("slicing", "phase", "unscattered", "diffusion")
 SLICING_FACTOR = 4
 
 
@@ -55,7 +67,7 @@ def line(x: np.ndarray, y: np.ndarray, ref: np.ndarray, se_x=None, se_y=None) ->
     }
 
 
-#: The lines that apply to each kind of model (:mod:`reports.models`); a model is measured on
+#: The lines that apply to each kind of model (:mod:`reports.studies.models`); a model is measured on
 #: these only. Models whose indirect light reaches the eye through a phase of their own
 #: (forward, octaves) have no separate phase line, and no unscattered line (the light they
 #: count twice is not the isotropic direct term): their diffusion line is their whole indirect
@@ -96,7 +108,7 @@ def compute(images: dict, lines=LINES) -> dict:
     if "diffusion" in lines:
         out["diffusion"] = line(images["approx_fine"].pixels - u, base.pixels, ref, None, base.stderr)
     out["total"] = line(a, ref, ref, None, r.stderr)
-    parts = [p for p in ("slicing", "phase", "unscattered", "diffusion") if p in out]
+    parts = [p for p in PARTS if p in out]
     if "diffusion" in out:                     # the lines present telescope to the total
         out["sum_of_lines"] = {"energy": sum(out[p]["energy"] for p in parts),
                                "relmse": sum(out[p]["relmse"] for p in parts)}

@@ -3,24 +3,26 @@
 Each entry is measured against the scene's reference (all orders, the suite's spp: a cache
 hit after the scene's comparison) over the same coverage mask: relMSE, FLIP, the signed
 energy error, a warm frame time, and the error-budget lines that apply to it
-(:data:`reports.budget.APPLIES`; the others are not measured and show as "—").
+(:data:`reports.measures.budget.APPLIES`; the others are not measured and show as "—").
 
 - :data:`MODELS`: the Kniss model with each indirect model (the paper's default is the scene's
   own comparison, not rendered again), drawn in the ``full`` mode;
 - :data:`PEERS`: unlit slicing (``mode = unlit``: emission–absorption, each sample emitting
   ϖ E p(θ), no shadows), gradient-only shading (``mode = gradient``: unlit × Blinn-Phong with
   S = 1), both at the comparison's k×k samples; and VTK's volumetric scattering
-  (:mod:`reports.vtk_peer`, the optional extra), at k×k rays per pixel, after one global
+  (:mod:`peers.vtk`, the optional extra), at k×k rays per pixel, after one global
   scale fitted per scene (its units are not physical).
 """
 
 from __future__ import annotations
 
 import approx
-import reference
 import scenes
 
-from . import budget, compare, metrics, vtk_peer
+from reports.measures import budget
+from reports.studies import compare
+from reports.measures import metrics
+from peers import vtk as vtk_peer
 
 #: The lighting models (label → approx settings), each drawn in the full mode.
 MODELS = {
@@ -97,9 +99,16 @@ def _budget_images(renderer, scene, own, resolved, lines, spp, seeds, cache, pro
     """The images ``lines`` need beyond the model's own (``own``: its settings, with mode)."""
     out = compare.budget_approx(renderer, scene, own, resolved["slices"], lines)
     if "phase" in lines:
-        out["reference_iso"] = reference.render(scene, "multiple", spp, seeds, cache=cache,
-                                                progress=progress, **compare.ISOTROPIC_EYE)
+        iso = references(scene, spp, seeds)[-1]
+        out["reference_iso"] = iso.render(cache=cache, progress=progress)["multiple"]
     return out
+
+
+def references(scene, spp, seeds) -> list:
+    """The reference requests :func:`of_scene` renders: the ``full`` row's reference and the
+    isotropic-eye reference of the budget's phase line (both shared with the comparison)."""
+    wanted = compare.references(scene, ("full",), spp, seeds, budget=True)
+    return [wanted["rows"], wanted["iso"]]
 
 
 def _vtk(scene, ref, mask, supersample) -> dict:

@@ -115,9 +115,9 @@ def render(scene, supersample: int = 1, frames: int = 2) -> Image:
     with tempfile.TemporaryDirectory(prefix="volumelight-vtk-") as tmp:
         request, answer = Path(tmp) / "job.pickle", Path(tmp) / "image.pickle"
         request.write_bytes(pickle.dumps((spec, frames)))
-        root = str(Path(__file__).resolve().parents[1])   # this copy of reports/, first
+        root = str(Path(__file__).resolve().parents[1])   # this copy of the packages, first
         env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, (root, os.environ.get("PYTHONPATH"))))}
-        done = subprocess.run([sys.executable, "-m", "reports.vtk_peer", str(request), str(answer)],
+        done = subprocess.run([sys.executable, "-m", "peers.vtk", str(request), str(answer)],
                               env=env, capture_output=True, text=True)
         if done.returncode != 0:
             last = (done.stderr.strip().splitlines() or [f"exit code {done.returncode}"])[-1]
@@ -131,7 +131,7 @@ def render(scene, supersample: int = 1, frames: int = 2) -> Image:
 
 
 def _draw(spec: dict, frames: int):
-    """In the child (``python -m reports.vtk_peer JOB ANSWER``): VTK's pipeline from :func:`job`'s data; the last frame as 8-bit RGB
+    """In the child (``python -m peers.vtk JOB ANSWER``): VTK's pipeline from :func:`job`'s data; the last frame as 8-bit RGB
     (row 0 at the top), every frame's time, the window class and VTK's version."""
     import vtkmodules.vtkRenderingOpenGL2  # noqa: F401  (registers the OpenGL window)
     import vtkmodules.vtkRenderingVolumeOpenGL2  # noqa: F401  (registers the GPU mapper)

@@ -15,23 +15,21 @@ full           full              multiple              the paper's model against
 
 from __future__ import annotations
 
-import json
 import platform
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
 import approx
-import reference
 import scenes
 from reference.integrator import DEFAULT_MAJORANT_BRICK
 from scenes import Image
-from scenes.image import atomic_path
+from scenes.image import auto_exposure
 
-from . import budget as budget_mod
-from . import figures, metrics
+from reports.measures import budget as budget_mod
+from reports.measures import metrics
+from reports.studies.requests import Request
 
 ROWS = {
     "transmittance": ("transmittance", "transmittance", "transmittance along the eye ray"),
@@ -111,7 +109,7 @@ def run(scene, settings: dict | None = None, *, spp: int | None = None, seeds: i
         flip_ranges: dict | None = None, renderer: approx.Renderer | None = None,
         budget: bool = False) -> Comparison:
     """Render both sides of every requested row and measure them; with ``budget`` (needs the
-    ``full`` row), also the error budget (:mod:`reports.budget`).
+    ``full`` row), also the error budget (:mod:`reports.measures.budget`).
 
     ``flip_ranges`` (row → (start, stop)) fixes FLIP's exposure range, e.g. across a sweep.
     """
@@ -133,12 +131,10 @@ def run(scene, settings: dict | None = None, *, spp: int | None = None, seeds: i
             renderer.release()
     timings["approx_s"] = time.perf_counter() - start
     start = time.perf_counter()
-    ref_modes = [ROWS[name][1] for name in rows]
-    ref_images = reference.render_modes(scene, ref_modes, spp, seeds, seed, cache=cache,
-                                        progress=progress)
+    wanted = references(scene, rows, spp, seeds, seed, budget=budget)
+    ref_images = wanted["rows"].render(cache=cache, progress=progress)
     if budget:
-        extra["reference_iso"] = reference.render(scene, "multiple", spp, seeds, seed, cache=cache,
-                                                  progress=progress, **ISOTROPIC_EYE)
+        extra["reference_iso"] = wanted["iso"].render(cache=cache, progress=progress)["multiple"]
     timings["reference_s"] = time.perf_counter() - start
     mask = metrics.coverage_mask(approx_images["transmittance"].pixels)
     out = {}
@@ -148,9 +144,9 @@ def run(scene, settings: dict | None = None, *, spp: int | None = None, seeds: i
         ref = ref_images[r_mode]
         test = approx_images[name].pixels
         m = metrics.compare(test, ref.pixels, ref.stderr, mask, flip_range=(flip_ranges or {}).get(name))
-        scale = figures.error_limit((test.astype(float) - ref.pixels).mean(axis=2))
+        scale = metrics.error_limit((test.astype(float) - ref.pixels).mean(axis=2))
         out[name] = Row(name, a_mode, r_mode, title, approx_images[name], ref, m,
-                        preview_exposure(ref.pixels), scale)
+                        auto_exposure(ref.pixels), scale)
     the_budget = (budget_mod.compute({**extra, "approx": out["full"].approx,
                                       "reference": out["full"].reference}) if budget else None)
     timings["metrics_s"] = time.perf_counter() - start
@@ -161,7 +157,18 @@ def run(scene, settings: dict | None = None, *, spp: int | None = None, seeds: i
                        "integrator_options": any_ref["integrator_options"]}, versions(), the_budget)
 
 
-#: The reference with the paper's phase assumption imposed (reports.budget, "phase").
+def references(scene, rows=tuple(ROWS), spp=None, seeds=None, seed=None, *,
+               budget: bool = False) -> dict:
+    """The reference requests :func:`run` renders for ``rows`` (and with ``budget``, the
+    isotropic-eye reference): ``{"rows": Request, "iso": Request}``. The suite's plan reads the
+    same function, so what a report renders is listed once."""
+    out = {"rows": Request(scene, tuple(ROWS[name][1] for name in rows), spp, seeds, seed)}
+    if budget:
+        out["iso"] = Request(scene, ("multiple",), spp, seeds, seed, **ISOTROPIC_EYE)
+    return out
+
+
+#: The reference with the paper's phase assumption imposed (reports.measures.budget, "phase").
 #: The same tracking as the default reference (``integrator="auto"``: brick majorants).
 ISOTROPIC_EYE = {"integrator": "vl_volpath",
                  "integrator_options": {"eye_indirect_phase": "isotropic",
@@ -179,39 +186,3 @@ def budget_approx(renderer, scene, own: dict, slices: int, lines=budget_mod.LINE
     if "unscattered" in lines:
         out["unscattered"] = renderer.render(scene, **{**own, "mode": "direct", "phase": False})
     return out
-
-
-def write(comp: Comparison, out: Path, *, sweeps: list | None = None,
-          back_link: str | None = None) -> dict:
-    """EXRs, previews, side-by-side PNGs, metrics.json, the viewer's data and index.html;
-    returns the summary it wrote."""
-    from . import html
-
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    for name, row in comp.rows.items():
-        row.approx.write_exr(out / f"{name}_approx.exr")
-        row.reference.write_exr(out / f"{name}_reference.exr")
-        row.approx.save_png(out / f"{name}_approx.png", exposure=row.exposure)
-        row.reference.save_png(out / f"{name}_reference.png", exposure=row.exposure)
-        figures.side_by_side(row.approx.pixels, row.reference.pixels, out / f"{name}_side_by_side.png",
-                             exposure=row.exposure, title=f"{comp.scene.name}: {row.title}",
-                             limit=row.error_scale)
-    if "full" in comp.rows:
-        (out / "side_by_side.png").write_bytes((out / "full_side_by_side.png").read_bytes())
-    summary = comp.summary()
-    if comp.budget:
-        figures.budget_bars({comp.scene.name: comp.budget}, out / "budget.png", "Error budget")
-        summary["budget_plot"] = "budget.png"
-    with atomic_path(out / "metrics.json") as tmp:
-        tmp.write_text(json.dumps(summary, indent=1, default=float))
-    html.write_viewer_data(comp, out / "data.js")
-    html.write_scene_page(summary, out / "index.html", sweeps or [], back_link)
-    return summary
-
-
-def preview_exposure(reference_pixels: np.ndarray) -> float:
-    """Stops of exposure that bring the reference's 99th luminance percentile to about 0.8."""
-    lum = np.maximum(reference_pixels, 0.0) @ metrics.LUMINANCE
-    top = float(np.percentile(lum, 99))
-    return float(np.clip(np.log2(0.8 / top), -10, 10)) if top > 0 else 0.0

@@ -165,7 +165,7 @@ def run(quick: bool = False, out: Path | None = None, progress=None, config: dic
     from tqdm import tqdm
 
     if out is not None:
-        from .report import check_output_dir
+        from reports.publish.output import check_output_dir
 
         out = check_output_dir(out)       # refused before the first measurement
     grid = select(QUICK_GRID if quick else FULL_GRID, config)
@@ -203,7 +203,7 @@ def run(quick: bool = False, out: Path | None = None, progress=None, config: dic
         bar.update()
     save()
     if not quick and not config:
-        from .report import SUITES
+        from reports.suites.plan import SUITES
 
         names = SUITES["quick"].scenes
         result["equal_error"] = []
@@ -216,11 +216,11 @@ def run(quick: bool = False, out: Path | None = None, progress=None, config: dic
 
 def write(result: dict, out: Path) -> None:
     """bench.json and bench.md into ``out`` (checked by ``check_output_dir``), marked as ours."""
-    from .report import MARKER, _marker
+    from reports.publish.output import MARKER, marker
 
     out.mkdir(parents=True, exist_ok=True)
     if not (out / MARKER).exists():
-        (out / MARKER).write_text(_marker("bench"))
+        (out / MARKER).write_text(marker("bench"))
     with atomic_path(out / "bench.json") as tmp:
         tmp.write_text(json.dumps(result, indent=1))
     with atomic_path(out / "bench.md") as tmp:

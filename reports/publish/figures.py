@@ -7,11 +7,12 @@ colour bar.
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import numpy as np
 
+from reports.measures.budget import PARTS
+from reports.measures.metrics import error_limit
 from scenes.image import atomic_path, preview
 
 
@@ -22,26 +23,6 @@ def _pyplot():
     import matplotlib.pyplot as plt
 
     return plt
-
-
-def nice_limit(x: float) -> float:
-    """Round up to 1, 2 or 5 × 10^k (a readable colour-bar limit).
-
-    >>> nice_limit(0.37), nice_limit(1.2), nice_limit(0.0)
-    (0.5, 2, 1.0)
-    """
-    if not x > 0 or not math.isfinite(x):
-        return 1.0
-    k = math.floor(math.log10(x))
-    for m in (1, 2, 5, 10):
-        if m * 10 ** k >= x:
-            return m * 10 ** k
-    return 10 ** (k + 1)
-
-
-def error_limit(difference: np.ndarray) -> float:
-    """Symmetric scale for a signed error map: the 99th percentile of |error|, rounded up."""
-    return nice_limit(float(np.percentile(np.abs(difference), 99)))
 
 
 def side_by_side(approx: np.ndarray, reference: np.ndarray, path: Path, *, exposure: float,
@@ -94,13 +75,12 @@ def sweep_plot(sweep: dict, path: Path, metric: str = "relmse") -> None:
     plt.close(fig)
 
 
-BUDGET_PARTS = ("slicing", "phase", "unscattered", "diffusion")
 BUDGET_COLOURS = {"slicing": "#7f7f7f", "phase": "#1f77b4", "unscattered": "#d62728",
                   "diffusion": "#2ca02c"}
 
 
 def budget_bars(budgets: dict, path: Path, title: str = "") -> None:
-    """One horizontal bar per scene (``budgets``: name → reports.budget result): the signed
+    """One horizontal bar per scene (``budgets``: name → reports.measures.budget result): the signed
     energy error of each approximation stacked from zero (positives right, negatives left),
     the total as a black tick, the reconstruction line as a hollow tick."""
     plt = _pyplot()
@@ -109,7 +89,7 @@ def budget_bars(budgets: dict, path: Path, title: str = "") -> None:
     for row, name in enumerate(names):
         b = budgets[name]
         left = {1: 0.0, -1: 0.0}
-        for part in BUDGET_PARTS:
+        for part in PARTS:
             e = b[part]["energy"]
             sign = 1 if e >= 0 else -1
             ax.barh(row, e, left=left[sign], color=BUDGET_COLOURS[part], height=0.6,
@@ -138,7 +118,7 @@ def budget_sweep_plot(sweep: dict, path: Path) -> None:
     x = np.asarray(sweep["values"], dtype=float)
     fig, axes = plt.subplots(1, 2, figsize=(9.0, 3.4), constrained_layout=True)
     for quantity, ax in zip(("energy", "relmse"), axes):
-        for part in (*BUDGET_PARTS, "total"):
+        for part in (*PARTS, "total"):
             y = [p["budget"][part][quantity] for p in sweep["points"]]
             ax.plot(x, y, "o-", color=BUDGET_COLOURS.get(part, "k"), label=part,
                     lw=2.2 if part == "total" else 1.4)

@@ -3,16 +3,16 @@
 ``volumelight report --workers N`` (a local cluster of N worker processes) or ``--scheduler
 ADDRESS`` (an existing cluster whose workers see the same ``$VOLUMELIGHT_CACHE``):
 
-1. :func:`suite_requests` enumerates, without rendering, every reference call the serial build
-   will make (scene × modes × integrator, for the scenes and every sweep point) — it mirrors
-   ``report.build``, ``compare.run`` and ``sweeps.run``.
+1. The suite's plan (:func:`reports.suites.plan.plan`) lists, without rendering, every
+   reference request the build will make (:meth:`~reports.suites.plan.Plan.references`), from
+   the same functions the studies render them with.
 2. :func:`tasks` resolves each into its passes (max_depth, unit sky) and splits each pass's K
    seeds into blocks of ``seeds_per_task``; passes already cached are left out, and a pass
    shared by two requests is rendered once.
 3. Each task (:func:`render_task`) renders its seed block on a worker and writes one per-seed
    cache entry per seed (``reference.render.render_seeds``: atomic, checksummed), exactly the
    float32 image Mitsuba returned.
-4. The client runs the ordinary serial ``report.build``; ``reference.render_modes`` finds every
+4. The client runs the ordinary serial build (:func:`reports.suites.build.build`) of the same plan; ``reference.render_modes`` finds every
    per-seed entry and combines them with the same code a serial render uses (the mean and
    ``std(ddof=1)/√K`` in float64), so the report's numbers and images are bit-identical.
 
@@ -31,19 +31,19 @@ the serial run uses every core), ``--seeds-per-task`` / ``$VOLUMELIGHT_SEEDS_PER
 from __future__ import annotations
 
 import importlib
-import json
 import os
-import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
-import scenes
 from reference import cache as cache_mod
 render_mod = importlib.import_module("reference.render")   # the package exports the function
 from scenes import SettingsError
 
-from . import compare, report as report_mod, sweeps
+from reports.publish.output import check_output_dir
+from reports.studies.requests import Request
+from reports.suites.build import build as serial_build
+from reports.suites.plan import plan
 
 ENV = {"scheduler": "VOLUMELIGHT_SCHEDULER", "workers": "VOLUMELIGHT_WORKERS",
        "threads": "VOLUMELIGHT_WORKER_THREADS", "seeds_per_task": "VOLUMELIGHT_SEEDS_PER_TASK"}
@@ -51,28 +51,18 @@ RETRIES = 3          # a task that raised; a worker that died is re-run by the s
 MIN_THREADS = 2      # see the module docstring
 
 
-@dataclass(frozen=True)
-class Request:
-    """One reference call of a suite, as compare/report/sweeps make it."""
-    scene: scenes.Scene
-    modes: tuple
-    spp: int
-    seeds: int
-    integrator: str | None = None          # None: the scene's [reference] setting, else "auto"
-    integrator_options: dict | None = None
-
-    def plan(self, variant=None) -> "render_mod.Plan":
-        """Its :class:`reference.render.Plan`, remembered for the last two requests of this
-        process (a worker renders many seed blocks of one request; the grids are classified once)."""
-        memo = (self.scene.hash(), self.modes, self.spp, self.seeds, self.integrator,
-                json.dumps(self.integrator_options, sort_keys=True), variant)
-        if memo not in _PLANS:
-            while len(_PLANS) >= 2:          # each holds its classified grids
-                _PLANS.pop(next(iter(_PLANS)))
-            _PLANS[memo] = render_mod.prepare(self.scene, self.modes, self.spp, self.seeds, None, variant,
-                                              integrator=self.integrator,
-                                              integrator_options=self.integrator_options)
-        return _PLANS[memo]
+def prepare(request: Request, variant=None):
+    """The reference's resolved plan of ``request`` (``reference.render.prepare``), remembered for
+    the last two requests of this process (a worker renders many seed blocks of one request;
+    the grids are classified once)."""
+    memo = request.identity() + (variant,)
+    if memo not in _PLANS:
+        while len(_PLANS) >= 2:          # each holds its classified grids
+            _PLANS.pop(next(iter(_PLANS)))
+        _PLANS[memo] = render_mod.prepare(request.scene, request.modes, request.spp, request.seeds,
+                                          request.seed, variant, integrator=request.integrator,
+                                          integrator_options=request.integrator_options)
+    return _PLANS[memo]
 
 
 _PLANS: dict = {}
@@ -92,66 +82,11 @@ class Task:
         return f"{self.request.scene.name} depth {self.depth} seeds {self.seeds[0]}..{self.seeds[-1]}"
 
 
-def _approx_supported(scene, settings: dict) -> bool:
-    """Whether ``compare.run`` will get past the approximation (no GL needed): the checks
-    ``approx.Renderer.frame`` makes before drawing. In doubt, True (extra tasks, never wrong)."""
-    from approx import geometry as geo
-    from scenes.settings import APPROX, approx as approx_settings, validate
-
-    if scene.light.type == "environment":
-        return False
-    try:
-        opts = approx_settings(scene.approx, validate(APPROX, {}),
-                               validate(APPROX, {"supersample": compare.COMPARE_SUPERSAMPLE, **settings}))
-        geo.plan_frame(scene.camera, scene.light, scene.volume.extent, slices=opts.slices, lit=True,
-                       half_angle=opts.half_angle, blur_radius=opts.blur_radius,
-                       blur_taps=opts.blur_taps,
-                       light_resolution=geo.light_resolution_for(opts.light_resolution, scene.camera,
-                                                                 scene.volume.extent, opts.supersample))
-    except geo.UnsupportedGeometry:
-        return False
-    except Exception:                               # noqa: BLE001 - the build will say what
-        return True
-    return True
-
-
-def _compare_requests(scene, spp, seeds, rows, budget) -> list:
-    out = [Request(scene, tuple(compare.ROWS[r][1] for r in rows), spp, seeds)]
-    if budget:
-        out.append(Request(scene, ("multiple",), spp, seeds, **compare.ISOTROPIC_EYE))
-    return out
-
-
-def suite_requests(suite, spp: int | None = None) -> list:
-    """Every reference call :func:`reports.report.build` makes for ``suite``, in its order."""
-    suite = report_mod.resolve_suite(suite)
-    if spp is not None:
-        spp = sweep_spp = report_mod.check_spp(spp, suite.seeds, "--spp")
-    else:
-        spp = report_mod.check_spp(suite.spp, suite.seeds, f"suite {suite.name}: spp")
-        sweep_spp = report_mod.check_spp(suite.sweep_spp or suite.spp, suite.seeds,
-                                         f"suite {suite.name}: sweep_spp")
-    out = []
-    for scene in report_mod.load_suite(suite).values():
-        if not _approx_supported(scene, suite.approx):
-            out.append(Request(scene, ("multiple",), spp, suite.seeds))
-            continue
-        out += _compare_requests(scene, spp, suite.seeds, tuple(compare.ROWS), True)
-        for sweep_name in suite.sweeps.get(report_mod._folder_name(scene.name), ()):
-            sweep = sweeps.SWEEPS[sweep_name]
-            small = (scene.with_({"camera.resolution": list(suite.sweep_resolution)})
-                     if suite.sweep_resolution else scene)
-            for value in sweep.values:
-                point = small if sweep.setting else sweep.apply(small, value)
-                out += _compare_requests(point, sweep_spp, suite.seeds, sweep.rows, sweep.budget)
-    return out
-
-
 def tasks(requests, seeds_per_task: int = 1, variant: str | None = None) -> list:
     """The seed-block tasks of ``requests`` whose images are not cached yet (deduplicated)."""
     out, seen = [], set()
     for req in requests:
-        plan = req.plan(variant)
+        plan = prepare(req, variant)
         missing = [m for m in plan.modes
                    if cache_mod.get(plan.keys[m], {**plan.request, "mode": m, "cache_key": plan.keys[m]}) is None]
         passes = sorted({p for m in missing for p in render_mod.passes_of(m)}, key=lambda p: (p[0] < 0, p))
@@ -176,7 +111,7 @@ def default_threads(cores: int, workers_here: int) -> int:
 def render_task(task: Task, cache_root: str, threads: int | None, host_workers: dict) -> tuple:
     """Run on a worker: render the block, store each seed; return the keys written."""
     os.environ[cache_mod.CACHE_ENV] = cache_root
-    plan = task.request.plan(task.variant)           # chooses the variant before Mitsuba loads
+    plan = prepare(task.request, task.variant)       # chooses the variant before Mitsuba loads
     import drjit as dr
 
     if threads is None:
@@ -265,46 +200,42 @@ def _restore_environ(saved: dict):
             os.environ[name] = saved[name]
 
 
+def _render_on_cluster(todo, s: dict, progress, func) -> None:
+    saved = dict(os.environ)     # a local cluster's nannies set OMP_NUM_THREADS=1 … in ours
+    try:
+        client, cluster = _client(s["workers"], s["scheduler"])
+        try:
+            run_tasks(todo, client, threads=s["threads"], progress=progress, func=func)
+        finally:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+    finally:
+        _restore_environ(saved)
+    lost = [t.describe() for t in todo if any(cache_mod.get(k) is None for k in t.keys)]
+    if lost:
+        raise cache_mod.CacheError(f"{len(lost)} task(s) finished but their renders are not in "
+                                   f"{cache_mod.cache_dir()} (do the workers share $VOLUMELIGHT_CACHE?): "
+                                   f"{lost[0]}")
+
+
 def build(suite, out: Path, *, workers=None, scheduler=None, threads=None, seeds_per_task=None,
           progress: bool | None = None, cache: bool = True, spp: int | None = None,
           integrator: str | None = None, func=render_task) -> Path:
-    """:func:`reports.report.build`, its reference renders first run as tasks on a Dask
-    cluster (``workers`` local processes, or the one at ``scheduler``)."""
+    """:func:`reports.suites.build.build` of the suite's plan, its reference renders first run
+    as tasks on a Dask cluster (``workers`` local processes, or the one at ``scheduler``)."""
     s = settings(workers, scheduler, threads, seeds_per_task)
-    suite = report_mod.resolve_suite(suite, integrator)
     if s["workers"] and s["scheduler"]:
         raise SettingsError("give --workers (a local cluster) or --scheduler (an existing one), "
                             "not both", "--workers")
-    if not (s["workers"] or s["scheduler"]):
-        return report_mod.build(suite, out, progress=progress, cache=cache, spp=spp)
-    if not cache:
+    if (s["workers"] or s["scheduler"]) and not cache:
         raise SettingsError("the workers hand their renders back through the reference cache; "
                             "drop --no-cache (or clear the cache) to run distributed", "--no-cache")
-    report_mod.check_output_dir(out)
-    cache_mod.check_dir()
-    requests = suite_requests(suite, spp)
-    todo = tasks(requests, s["seeds_per_task"])
-    if todo:
-        saved = dict(os.environ)     # a local cluster's nannies set OMP_NUM_THREADS=1 … in ours
-        try:
-            client, cluster = _client(s["workers"], s["scheduler"])
-            try:
-                run_tasks(todo, client, threads=s["threads"], progress=progress, func=func)
-            finally:
-                client.close()
-                if cluster is not None:
-                    cluster.close()
-        finally:
-            _restore_environ(saved)
-        lost = [t.describe() for t in todo if any(cache_mod.get(k) is None for k in t.keys)]
-        if lost:
-            raise cache_mod.CacheError(f"{len(lost)} task(s) finished but their renders are not in "
-                                       f"{cache_mod.cache_dir()} (do the workers share $VOLUMELIGHT_CACHE?): "
-                                       f"{lost[0]}")
-    before = render_mod.STATS["local_renders"]
-    index = report_mod.build(suite, out, progress=progress, cache=True, spp=spp)
-    local = render_mod.STATS["local_renders"] - before
-    if local:
-        print(f"volumelight: {local} reference pass(es) were not enumerated for the cluster and "
-              "rendered here (reports/distributed.py:suite_requests is behind the build)", file=sys.stderr)
-    return index
+    check_output_dir(out)
+    the_plan = plan(suite, spp, integrator)
+    if s["workers"] or s["scheduler"]:
+        cache_mod.check_dir()
+        todo = tasks(the_plan.references(), s["seeds_per_task"])
+        if todo:
+            _render_on_cluster(todo, s, progress, func)
+    return serial_build(the_plan, out, progress=progress, cache=cache)

@@ -17,6 +17,7 @@ reference's pixels inside the volume's coverage).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Callable
 
@@ -270,3 +271,23 @@ def compare(test: np.ndarray, reference: np.ndarray, stderr: np.ndarray | None =
                        "mask_pixels": int(mask.sum()) if mask is not None else None,
                        "noise_draws": len(draws)}
     return out
+
+
+def nice_limit(x: float) -> float:
+    """Round up to 1, 2 or 5 × 10^k (a readable colour-bar limit).
+
+    >>> nice_limit(0.37), nice_limit(1.2), nice_limit(0.0)
+    (0.5, 2, 1.0)
+    """
+    if not x > 0 or not math.isfinite(x):
+        return 1.0
+    k = math.floor(math.log10(x))
+    for m in (1, 2, 5, 10):
+        if m * 10 ** k >= x:
+            return m * 10 ** k
+    return 10 ** (k + 1)
+
+
+def error_limit(difference: np.ndarray) -> float:
+    """Symmetric scale for a signed error map: the 99th percentile of |error|, rounded up."""
+    return nice_limit(float(np.percentile(np.abs(difference), 99)))

@@ -8,19 +8,16 @@ and kept as JSON beside the plot.
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
 import approx
 import scenes
-from scenes.image import atomic_path
 
-from . import compare, figures
+from reports.studies import compare
 
 
 def _albedo(scene, value):
@@ -57,6 +54,23 @@ class Sweep:
     apply: Callable | None = None                   # a change to the scene
     log_x: bool = False
     budget: bool = False                            # split every point into the error budget
+
+    def points(self, scene, settings: dict) -> list:
+        """``(value, scene, approx settings)`` at every point of the sweep."""
+        out = []
+        for value in self.values:
+            if self.setting:
+                out.append((value, scene, {**settings, self.setting: value}))
+            else:
+                out.append((value, self.apply(scene, value), dict(settings)))
+        return out
+
+    def references(self, scene, spp, seeds) -> list:
+        """The reference requests :func:`run` renders (one per point; an approx-setting sweep
+        repeats one request, which a plan de-duplicates)."""
+        wanted = [compare.references(s, self.rows, spp, seeds, budget=self.budget)
+                  for _, s, _ in self.points(scene, {})]
+        return [r for w in wanted for r in w.values()]
 
 
 SWEEPS = {s.name: s for s in [
@@ -95,21 +109,15 @@ def convergence_order(values, errors) -> float:
     return float(-np.polyfit(x, y, 1)[0])
 
 
-def run(sweep: Sweep, scene, settings: dict, *, spp, seeds, progress=None, out: Path | None = None,
-        cache=True) -> dict:
-    """Measure every point; write ``sweep_<name>.png`` and ``.json`` into ``out``."""
+def run(sweep: Sweep, scene, settings: dict, *, spp, seeds, progress=None, cache=True) -> dict:
+    """Measure every point; :func:`reports.publish.pages.write_sweep` writes the result."""
     from tqdm import tqdm
 
     scene = scenes.load(scene)
     points, flip_ranges, direct_images = [], None, []
     with approx.Renderer(scene) as renderer:
-        for value in tqdm(sweep.values, desc=f"sweep {sweep.name} ({scene.name})", leave=False,
-                          disable=progress is False):
-            s, kw = scene, dict(settings)
-            if sweep.setting:
-                kw[sweep.setting] = value
-            else:
-                s = sweep.apply(scene, value)
+        for value, s, kw in tqdm(sweep.points(scene, settings), desc=f"sweep {sweep.name} ({scene.name})",
+                                 leave=False, disable=progress is False):
             comp = compare.run(s, kw, spp=spp, seeds=seeds, rows=sweep.rows, cache=cache,
                                progress=False, flip_ranges=flip_ranges, renderer=renderer,
                                budget=sweep.budget)
@@ -133,13 +141,4 @@ def run(sweep: Sweep, scene, settings: dict, *, spp, seeds, progress=None, out: 
         result["order"] = {"vs_reference": convergence_order(sweep.values, errors),
                            "self": convergence_order(sweep.values[:-1], steps),
                            "self_differences_rmse": steps}
-    if out is not None:
-        out = Path(out)
-        out.mkdir(parents=True, exist_ok=True)
-        figures.sweep_plot(result, out / result["plot"])
-        if sweep.budget:
-            result["budget_plot"] = f"sweep_{sweep.name}_budget.png"
-            figures.budget_sweep_plot(result, out / result["budget_plot"])
-        with atomic_path(out / result["json"]) as tmp:
-            tmp.write_text(json.dumps(result, indent=1, default=float))
     return result

@@ -14,13 +14,12 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
-import os
 import signal
 import sys
 import tomllib
 from pathlib import Path
 
-from scenes.settings import REFERENCE
+from scenes.settings import APPROX, REFERENCE
 
 EXIT_BAD_INPUT = 2
 EXIT_INTERRUPTED = 130
@@ -76,7 +75,7 @@ def exr_output(text: str) -> Path:
     for target in (path, path.with_suffix(".png")):
         if target.is_dir():
             raise CLIError(f"{target}: is a folder; render -o names an .exr file")
-    from .report import check_writable
+    from reports.publish.output import check_writable
 
     check_writable(path, CLIError)
     return path
@@ -84,7 +83,7 @@ def exr_output(text: str) -> Path:
 
 def output_dir(text: str) -> Path:
     """``compare``/``report``/``bench -o``: a folder we may (re)place, checked before any work."""
-    from .report import check_output_dir
+    from reports.publish.output import check_output_dir
 
     return check_output_dir(text)
 
@@ -189,8 +188,9 @@ def _metric_text(row: dict, name: str, label: str, spec: str) -> str:
 
 
 def cmd_compare(args):
-    from . import compare
-    from .report import replace_dir
+    from reports.publish import pages
+    from reports.publish.output import replace_dir
+    from reports.studies import compare
 
     scene = _load_scene(args)
     check_reference_settings(scene, args.spp, args.seeds, args.seed)
@@ -199,7 +199,7 @@ def cmd_compare(args):
     comp = compare.run(scene, approx_settings(args), spp=args.spp, seeds=args.seeds, seed=args.seed,
                        cache=not args.no_cache)
     with _writing(out), replace_dir(out, "compare") as tmp:
-        summary = compare.write(comp, tmp)
+        summary = pages.write_comparison(comp, tmp)
     if args.json:
         print(json.dumps(summary, indent=1))
     else:
@@ -210,7 +210,7 @@ def cmd_compare(args):
 
 
 def cmd_report(args):
-    from . import distributed
+    from reports.suites import cluster as distributed
 
     out = output_dir(args.output)
     check_cache(args)
@@ -222,7 +222,7 @@ def cmd_report(args):
 
 
 def cmd_bench(args):
-    from . import bench
+    from reports.studies import bench
 
     out = output_dir(args.output)
     if not args.quick:
@@ -237,7 +237,7 @@ def cmd_bench(args):
 
 
 def cmd_fit(args):
-    from . import fit
+    from reports.studies import fit
 
     result = fit.fit(args.model, args.train or fit.TRAIN, args.test or fit.TEST,
                      fixed=_pairs(args.set, "--set"), max_evaluations=args.evaluations, size=args.size, spp=args.spp, seeds=args.seeds,
@@ -266,7 +266,7 @@ def cmd_data_fetch(args):
 
 
 def cmd_view(args):
-    from . import viewer
+    from volumelight import viewer
 
     scene = _load_scene(args)
     source = str(Path(args.scene).resolve()) if Path(args.scene).is_file() else args.scene
@@ -281,8 +281,8 @@ def cmd_view(args):
 
 def _add_approx_flags(p):
     p.add_argument("--slices", type=int, help="approx: slices across the volume")
-    p.add_argument("--opacity", choices=["physical", "paper"], help="approx: opacity model")
-    p.add_argument("--precision", choices=["f32", "f16"], help="approx: buffer precision")
+    p.add_argument("--opacity", choices=APPROX["opacity"].choices, help="approx: opacity model")
+    p.add_argument("--precision", choices=APPROX["precision"].choices, help="approx: buffer precision")
     p.add_argument("--preset", help="approx: a named set of settings, e.g. recommended")
     p.add_argument("--set", action="append", metavar="NAME=VALUE",
                    help="approx: any other setting, e.g. --set blur_radius=0.3 (repeatable)")
@@ -294,18 +294,14 @@ def _add_scene_flags(p):
                    help="override a scene key, e.g. --scene-set medium.density_scale=4")
 
 
-def parser() -> argparse.ArgumentParser:
-    ap = _Parser(prog="volumelight", description=__doc__.splitlines()[0])
-    sub = ap.add_subparsers(dest="command", required=True)
-
-    p = sub.add_parser("scenes", help="list the built-in scenes")
-    p.set_defaults(func=cmd_scenes)
+def _add_render(sub):
+    from reference import DEPTHS
 
     p = sub.add_parser("render", help="render a scene to EXR (and a PNG preview)")
     _add_scene_flags(p)
     p.add_argument("--renderer", choices=["approx", "reference"], default="approx")
-    p.add_argument("--mode", help="approx: full|direct|indirect|transmittance|unlit|gradient; "
-                   "reference: transmittance|single|multiple|N (scattering order)")
+    p.add_argument("--mode", help=f"approx: {'|'.join(APPROX['mode'].choices)}; "
+                   f"reference: {'|'.join(DEPTHS)}|N (scattering order)")
     _add_approx_flags(p)
     p.add_argument("--spp", type=int, help="reference: samples per pixel (total over seeds)")
     p.add_argument("--seeds", type=int, help="reference: independent renders for the noise estimate")
@@ -315,6 +311,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", required=True,
                    help="output .exr file (the PNG preview is written beside it, same name)")
     p.set_defaults(func=cmd_render)
+
+
+def _add_compare(sub):
     p = sub.add_parser("compare", help="approx vs reference for one scene: images, metrics, page")
     _add_scene_flags(p)
     _add_approx_flags(p)
@@ -323,9 +322,11 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--no-cache", action="store_true", help="re-render the reference")
     p.add_argument("--json", action="store_true", help="print metrics.json to stdout")
-    p.add_argument("-o", "--output", required=True, help="output folder: new, empty, or a previous volumelight output (it is replaced whole)")
+    p.add_argument("-o", "--output", required=True, help=OUTPUT_HELP)
     p.set_defaults(func=cmd_compare)
 
+
+def _add_view(sub):
     p = sub.add_parser("view", help="an interactive window: the approximation live, the reference on R")
     _add_scene_flags(p)
     _add_approx_flags(p)
@@ -337,9 +338,14 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", default="out/view", help="folder for S (save)")
     p.set_defaults(func=cmd_view)
 
+
+def _add_report(sub):
+    from reports.suites.plan import SUITES
+
     p = sub.add_parser("report", help="the comparison report: every scene and sweep of a suite")
-    p.add_argument("--suite", choices=["quick", "full"], default="quick")
-    p.add_argument("--spp", type=int, help="override the suite's reference samples per pixel (scenes and sweeps)")
+    p.add_argument("--suite", choices=tuple(SUITES), default="quick")
+    p.add_argument("--spp", type=int, help="override the suite's reference samples per pixel "
+                   "(scenes and sweeps)")
     p.add_argument("--no-cache", action="store_true", help="re-render every reference")
     p.add_argument("--integrator", choices=REFERENCE["integrator"].choices,
                    help="the reference integrator for every scene (default: each scene's "
@@ -352,23 +358,31 @@ def parser() -> argparse.ArgumentParser:
                    "($VOLUMELIGHT_WORKER_THREADS; default: cores / workers, at least 2)")
     p.add_argument("--seeds-per-task", type=int, help="seeds each task renders "
                    "($VOLUMELIGHT_SEEDS_PER_TASK; default 1)")
-    p.add_argument("-o", "--output", default="build/report", help="output folder: new, empty, or a previous volumelight output (it is replaced whole)")
+    p.add_argument("-o", "--output", default="build/report", help=OUTPUT_HELP)
     p.set_defaults(func=cmd_report)
 
+
+def _add_bench(sub):
     p = sub.add_parser("bench", help="frame times, lit/unlit ratios, reference rates, equal-error speed-up")
     p.add_argument("--quick", action="store_true", help="one small configuration (seconds)")
     p.add_argument("--config", action="append", metavar="NAME=VALUE",
                    help="measure only this configuration: volume=256, image=512, slices=256, "
                         "precision=f32 (repeatable; skips the equal-error phase)")
     p.add_argument("--json", action="store_true", help="print the JSON to stdout")
-    p.add_argument("-o", "--output", default="build/bench", help="output folder: new, empty, or a previous volumelight output (it is replaced whole)")
+    p.add_argument("-o", "--output", default="build/bench", help=OUTPUT_HELP)
     p.set_defaults(func=cmd_bench)
+
+
+def _add_fit(sub):
+    from reports.studies import fit
 
     p = sub.add_parser("fit", help="fit an indirect model's free parameters to cached references "
                        "(mean relMSE on training scenes, reported on disjoint test scenes)")
-    p.add_argument("model", choices=["paper", "scattered", "forward", "octaves"])
-    p.add_argument("--train", nargs="+", metavar="SCENE", help="training scenes (default: reports.fit.TRAIN)")
-    p.add_argument("--test", nargs="+", metavar="SCENE", help="test scenes (default: reports.fit.TEST)")
+    p.add_argument("model", choices=tuple(fit.PARAMETERS))
+    p.add_argument("--train", nargs="+", metavar="SCENE",
+                   help=f"training scenes (default: {' '.join(fit.TRAIN)})")
+    p.add_argument("--test", nargs="+", metavar="SCENE",
+                   help=f"test scenes (default: {' '.join(fit.TEST)})")
     p.add_argument("--evaluations", type=int, default=40, help="Nelder–Mead evaluations at most")
     p.add_argument("--size", type=int, default=64, help="camera pixels per side")
     p.add_argument("--spp", type=int, default=256, help="reference samples per pixel")
@@ -379,6 +393,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=cmd_fit)
 
+
+def _add_data(sub):
     p = sub.add_parser("data", help="the real datasets: list them, fetch them into the cache")
     data_sub = p.add_subparsers(dest="data_command", required=True)
     q = data_sub.add_parser("list", help="each dataset: where it is, its size, licence, source")
@@ -389,6 +405,21 @@ def parser() -> argparse.ArgumentParser:
     q.add_argument("--all", action="store_true", help="every dataset")
     q.add_argument("--no-progress", action="store_true", help="no progress bar")
     q.set_defaults(func=cmd_data_fetch)
+
+
+OUTPUT_HELP = "output folder: new, empty, or a previous volumelight output (it is replaced whole)"
+#: The subcommands, in the order ``--help`` lists them.
+COMMANDS = (_add_render, _add_compare, _add_view, _add_report, _add_bench, _add_fit, _add_data)
+
+
+def parser() -> argparse.ArgumentParser:
+    """The argument parser: one builder per subcommand (:data:`COMMANDS`)."""
+    ap = _Parser(prog="volumelight", description=__doc__.splitlines()[0])
+    sub = ap.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("scenes", help="list the built-in scenes")
+    p.set_defaults(func=cmd_scenes)
+    for add in COMMANDS:
+        add(sub)
     return ap
 
 
@@ -427,7 +458,7 @@ def _dispatch(argv) -> int:
     import approx
     from reference.cache import CacheError
 
-    from .report import OutputError
+    from reports.publish.output import OutputError
 
     try:
         args = parser().parse_args(argv)

@@ -80,7 +80,7 @@ def case(name: str, size: int = 64, spp: int = 256, seeds: int = 8, ss: int = 2,
 def score(c: Case, settings: dict, frames: int = 1) -> dict:
     """relMSE (and its noise floor), relative bias (mean signed error / mean reference) and
     frame time of ``settings`` on case ``c``."""
-    from . import metrics
+    from reports.measures import metrics
 
     pixels, frame_s = c.render(settings, frames)
     ref = c.reference

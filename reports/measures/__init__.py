@@ -1,0 +1,1 @@
+"""Measures: images → numbers (metrics, the error budget)."""

@@ -1,0 +1,1 @@
+"""Publishing: HTML pages, figures and output folders."""

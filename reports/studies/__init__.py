@@ -1,0 +1,1 @@
+"""Studies: render and measure, return data (compare, sweeps, models, fit, bench)."""

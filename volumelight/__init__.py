@@ -1,0 +1,1 @@
+"""The volumelight application: the command line (:mod:`volumelight.cli`) and the viewer."""

@@ -1,0 +1,3 @@
+from volumelight.cli import main
+
+raise SystemExit(main())
