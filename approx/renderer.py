@@ -24,9 +24,10 @@ import numpy as np
 import scenes
 from scenes import Image, RenderError
 from scenes.perturb import NOISE_SIZE, noise_texture
+from scenes.sampling import brick_extremum
 from scenes.settings import APPROX, validate
+from scenes.sources import available_memory
 from scenes.transfer import TABLE_CHANNELS
-from scenes.volumes import available_memory, brick_extremum
 
 from . import geometry as geo
 from .context import GLUnavailable, context, info, shader_source
@@ -453,7 +454,7 @@ class Renderer:
 
 def brick_ranges(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Per BLOCK³ brick of ``values``: (min, max) over the brick's voxels and one more on each
-    side (:func:`scenes.volumes.brick_extremum`), ``[z, y, x]``: every value a trilinear
+    side (:func:`scenes.sampling.brick_extremum`), ``[z, y, x]``: every value a trilinear
     sample in the brick can give, interpolated (``post``) or classified first (``pre``)."""
     return brick_extremum(values, BLOCK, minimum=True), brick_extremum(values, BLOCK)
 

@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from scenes import Image, read_exr
-from scenes.image import _json_default
+from scenes.image import json_default as _json_default
 
 CACHE_ENV = "VOLUMELIGHT_CACHE"
 CHECKSUM = "checksum"

@@ -128,11 +128,11 @@ def check_options(options: dict | None) -> dict:
 
 def brick_majorants(sigma_t, brick: int, scale: float = 1.0, minimum: bool = False):
     """The majorant grid of a σt grid ``sigma_t`` (``[z, y, x]`` or ``[z, y, x, 1]``):
-    :func:`scenes.volumes.brick_extremum` (the maximum, or the ``minimum``, over each brick
+    :func:`scenes.sampling.brick_extremum` (the maximum, or the ``minimum``, over each brick
     dilated by one voxel, which bounds the trilinear field there) times ``scale``."""
     import numpy as np
 
-    from scenes.volumes import brick_extremum
+    from scenes.sampling import brick_extremum
 
     d = np.asarray(sigma_t)
     return brick_extremum(d[..., 0] if d.ndim == 4 else d, brick, minimum) * scale

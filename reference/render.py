@@ -23,7 +23,7 @@ import numpy as np
 import scenes
 from scenes import Image, SettingsError
 from scenes.errors import RenderError
-from scenes.volumes import available_memory
+from scenes.sources import available_memory
 from scenes import settings as settings_mod
 from scenes.settings import REFERENCE, validate
 

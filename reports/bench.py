@@ -56,7 +56,7 @@ def bench_scene(volume: int, image: int):
     values = base.values
     n = values.shape[0]
     if volume != n:
-        from scenes.volumes import voxel_centres, sample_trilinear
+        from scenes.sampling import sample_trilinear, voxel_centres
 
         values = sample_trilinear(values, voxel_centres((volume,) * 3)).astype(np.float32)
     spec = base.to_dict()

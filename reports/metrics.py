@@ -22,10 +22,11 @@ from typing import Callable
 
 import numpy as np
 
+from scenes.image import LUMINANCE
+
 EPS = 1e-2            # relMSE and SMAPE (Rousselle et al. 2011; Vogels et al. 2018)
 NOISE_DRAWS = 3
 NOISY_FRACTION = 0.25  # flag when the noise floor reaches a quarter of the measured error
-LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
 
 
 @dataclass(frozen=True)

@@ -21,22 +21,20 @@ Where a dataset is looked for, in order (:func:`dataset_path`):
 
 from __future__ import annotations
 
-import gzip
 import hashlib
-import json
 import os
 import re
-import sys
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
+from . import readers
 from .errors import SceneError
+from .image import atomic_path, current_umask
+from .readers import OPENVDB_PYTHON_ENV
 
-OPENVDB_PYTHON_ENV = "VOLUMELIGHT_OPENVDB_PYTHON"  # a Python that can import pyopenvdb
 DATA_ENV = "VOLUMELIGHT_DATA"          # folder of prepared files, looked in first
 CACHE_ENV = "VOLUMELIGHT_DATA_CACHE"   # download cache (default: pooch.os_cache)
 URL_ENV = "VOLUMELIGHT_DATA_URL"       # mirror serving the prepared files by name
@@ -190,10 +188,8 @@ def array_sha256(grid: np.ndarray) -> str:
     return hashlib.sha256(np.ascontiguousarray(grid).tobytes()).hexdigest()
 
 
-def _read_prepared(path: Path, ds: Dataset) -> np.ndarray:
-    from .volumes import reader_for
-
-    ext, reader = reader_for(ds.file)
+def read_prepared(path: Path, ds: Dataset) -> np.ndarray:
+    ext, reader = readers.reader_for(ds.file)
     return reader.make(path, {"key": ds.key})
 
 
@@ -216,7 +212,7 @@ def check(name: str, path: Path) -> str | None:
     ok = digest == ds.sha256
     if not ok and ds.converted:
         try:
-            grid = _read_prepared(path, ds)
+            grid = read_prepared(path, ds)
             ok = (str(grid.dtype) == ds.dtype and tuple(grid.shape) == ds.shape
                   and array_sha256(grid) == ds.array_sha256)
         except Exception:
@@ -261,184 +257,36 @@ def dataset_path(name: str) -> Path:
 
 def read(name: str) -> np.ndarray:
     """The grid of dataset ``name``, ``[z, y, x]`` as its file stores it."""
-    return _read_prepared(dataset_path(name), DATASETS[name])
+    return read_prepared(dataset_path(name), DATASETS[name])
 
 
 # --------------------------------------------------------------------------------------------
-# Converters: upstream format -> grid and the prepared file
-
-_VTK_TYPES = {"Int8Array": "i1", "Uint8Array": "u1", "Int16Array": "i2", "Uint16Array": "u2",
-              "Int32Array": "i4", "Uint32Array": "u4", "Float32Array": "f4",
-              "Float64Array": "f8"}
-
-
-def read_vtkjs_image(index_json: Path) -> tuple[np.ndarray, dict]:
-    """A vtk-js HttpDataSet ``vtkImageData`` (``NAME.vti/index.json`` + ``data/ID[.gz]``).
-
-    This is what vtk-js's ``Data/volume/*.vti`` folders hold (not VTK's XML format): the
-    scalars array is raw little-endian values in ``basepath/id``, gzipped as ``id.gz``, x
-    fastest over ``extent``. Returns the grid ``[z, y, x]`` and ``{"spacing", "origin"}``.
-    """
-    meta = json.loads(Path(index_json).read_text())
-    if meta.get("vtkClass") != "vtkImageData":
-        raise ValueError(f"{index_json}: vtkClass {meta.get('vtkClass')!r}, not vtkImageData")
-    arrays = meta.get("pointData", {}).get("arrays", [])
-    if not arrays:
-        raise ValueError(f"{index_json}: no point data arrays")
-    arr = arrays[0]["data"]
-    if arr.get("numberOfComponents", 1) != 1:
-        raise ValueError(f"{index_json}: {arr['numberOfComponents']} components, expected 1")
-    ref = arr["ref"]
-    base = Path(index_json).parent / ref.get("basepath", "")
-    blob = base / ref["id"]
-    if blob.is_file():
-        raw = blob.read_bytes()
-    elif blob.with_name(blob.name + ".gz").is_file():
-        raw = gzip.decompress(blob.with_name(blob.name + ".gz").read_bytes())
-    else:
-        raise ValueError(f"{index_json}: array file {blob}(.gz) is missing")
-    order = "<" if ref.get("encode", "LittleEndian") == "LittleEndian" else ">"
-    dtype = np.dtype(order + _VTK_TYPES[arr["dataType"]])
-    e = meta["extent"]
-    nx, ny, nz = e[1] - e[0] + 1, e[3] - e[2] + 1, e[5] - e[4] + 1
-    grid = np.frombuffer(raw, dtype=dtype)
-    if grid.size != nx * ny * nz or arr.get("size", grid.size) != grid.size:
-        raise ValueError(f"{blob}: {grid.size} values, extent {e} needs {nx * ny * nz}")
-    return grid.reshape(nz, ny, nx).astype(dtype.newbyteorder("="), copy=False), {
-        "spacing": tuple(meta.get("spacing", (1, 1, 1))),
-        "origin": tuple(meta.get("origin", (0, 0, 0)))}
-
-
-def read_at3d_sparse(path: Path) -> tuple[np.ndarray, dict]:
-    """AT3D's sparse LES text (``at3d.util.load_from_csv``), LWC densified to ``[z, y, x]``.
-
-    Lines: a comment; ``nx,ny,nz``; ``dx,dy`` [km]; the ``nz`` altitude levels [km]; column
-    names (``i,j,k,lwc,reff`` or ``x,y,z,lwc,reff``); then one row per cloudy voxel, its
-    first three columns the 0-based indices (AT3D puts row ``i, j, k`` at ``data[i, j, k]``).
-    Empty voxels (NaN in AT3D) are 0 here. Returns the grid (float32, g/m³) and
-    ``{"spacing_km": (dz, dy, dx), "levels_km": ...}``.
-    """
-    def fields(line):
-        return [t for t in line.split("#", 1)[0].replace(",", " ").split()]
-
-    with open(path) as f:
-        lines = f.read().splitlines()
-    nx, ny, nz = (int(t) for t in fields(lines[1])[:3])
-    dx, dy = (float(t) for t in fields(lines[2])[:2])
-    levels = np.array([float(t) for t in fields(lines[3])], dtype=np.float64)
-    names = [t.strip().lower() for t in fields(lines[4])]
-    if "lwc" not in names or len(levels) != nz:
-        raise ValueError(f"{path}: not an AT3D LES text file (columns {names}, "
-                         f"{len(levels)} levels for nz = {nz})")
-    rows = np.loadtxt(lines[5:], delimiter=",", ndmin=2)
-    i, j, k = (rows[:, c].astype(np.int64) for c in range(3))
-    if len(rows) and (i.min() < 0 or j.min() < 0 or k.min() < 0
-                      or i.max() >= nx or j.max() >= ny or k.max() >= nz):
-        raise ValueError(f"{path}: an index lies outside {nx}×{ny}×{nz}")
-    grid = np.zeros((nz, ny, nx), dtype=np.float32)
-    grid[k, j, i] = rows[:, names.index("lwc")]
-    dz = float(levels[1] - levels[0]) if nz > 1 else 0.0
-    return grid, {"spacing_km": (dz, dy, dx), "levels_km": levels}
-
-
-# Run in that interpreter: pyopenvdb builds (Debian's python3-openvdb) are compiled against
-# their own numpy, and importing one into this process can crash it (numpy 1.x vs 2.x ABI).
-_VDB_SCRIPT = """
-import sys, numpy as np
-try:
-    import openvdb as vdb
-except ImportError:
-    import pyopenvdb as vdb
-grid = vdb.readAll(sys.argv[1])[0][0]
-(x0, y0, z0), (x1, y1, z1) = grid.evalActiveVoxelBoundingBox()
-dense = np.zeros((x1 - x0 + 1, y1 - y0 + 1, z1 - z0 + 1), dtype=np.float32)
-grid.copyToArray(dense, ijk=(x0, y0, z0))
-np.save(sys.argv[2], np.ascontiguousarray(dense.transpose(2, 1, 0)))
-np.save(sys.argv[3], np.array(grid.transform.voxelSize(), dtype=np.float64)[::-1].copy())
-"""
-
-
-def openvdb_python() -> str | None:
-    """An interpreter that imports OpenVDB's Python module: ``$VOLUMELIGHT_OPENVDB_PYTHON``,
-    this one, or the system ``/usr/bin/python3`` (Debian's ``python3-openvdb``)."""
-    import shutil
-    import subprocess
-
-    candidates = [os.environ.get(OPENVDB_PYTHON_ENV), sys.executable, "/usr/bin/python3",
-                  shutil.which("python3")]
-    for exe in dict.fromkeys(c for c in candidates if c):
-        try:
-            r = subprocess.run([exe, "-c", "try:\n import openvdb\nexcept ImportError:\n"
-                                " import pyopenvdb"], capture_output=True, timeout=60)
-        except (OSError, subprocess.TimeoutExpired):
-            continue
-        if r.returncode == 0:
-            return exe
-    return None
-
-
-def read_openvdb_density(path: Path, python: str | None = None) -> tuple[np.ndarray, dict]:
-    """The first grid of an OpenVDB file, densified over its active voxels' bounding box,
-    ``[z, y, x]`` float32, with ``{"spacing": (dz, dy, dx)}`` (OpenVDB's own reader, run in
-    :func:`openvdb_python`'s interpreter)."""
-    import subprocess
-
-    python = python or openvdb_python()
-    if python is None:
-        raise ImportError("no Python with OpenVDB's module (pyopenvdb); install Debian's "
-                          f"python3-openvdb or set ${OPENVDB_PYTHON_ENV}")
-    with tempfile.TemporaryDirectory() as tmp:
-        grid_npy, spacing_npy = Path(tmp) / "grid.npy", Path(tmp) / "spacing.npy"
-        r = subprocess.run([python, "-c", _VDB_SCRIPT, str(path), str(grid_npy),
-                            str(spacing_npy)], capture_output=True, text=True, timeout=600)
-        if r.returncode != 0:
-            last = (r.stderr.strip().splitlines() or [f"exit code {r.returncode}"])[-1]
-            raise ValueError(f"{python} could not read {path}: {last}")
-        return np.load(grid_npy), {"spacing": np.load(spacing_npy)}
-
-
-def _write_atomic(path: Path, write: Callable[[Path], None]):
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix, dir=path.parent)
-    os.close(fd)
-    try:
-        write(Path(tmp))
-        _readable(Path(tmp))
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
+# Converters: upstream files -> the prepared file (read by scenes.readers, written atomically)
 
 def _prepare_vtkjs(folder: Path, out: Path):
     import nrrd
 
-    grid, meta = read_vtkjs_image(folder / "index.json")
+    grid, meta = readers.read_vtkjs_image(folder / "index.json")
     sx, sy, sz = meta["spacing"]
     header = {"space": "left-posterior-superior", "encoding": "gzip",
               "space directions": np.diag([sx, sy, sz]).astype(float),
               "space origin": np.asarray(meta["origin"], dtype=float)}
-    _write_atomic(out, lambda tmp: nrrd.write(str(tmp), grid, header, index_order="C"))
+    with atomic_path(out) as tmp:
+        nrrd.write(str(tmp), grid, header, index_order="C")
     return grid
 
 
 def _prepare_at3d(folder: Path, out: Path):
-    grid, meta = read_at3d_sparse(folder / "rico122x106x39.txt")
-
-    def write(tmp):
-        with open(tmp, "wb") as f:
-            np.savez_compressed(f, lwc=grid, spacing_km=np.array(meta["spacing_km"]))
-    _write_atomic(out, write)
+    grid, meta = readers.read_at3d_sparse(folder / "rico122x106x39.txt")
+    with atomic_path(out) as tmp, open(tmp, "wb") as f:
+        np.savez_compressed(f, lwc=grid, spacing_km=np.array(meta["spacing_km"]))
     return grid
 
 
 def _prepare_openvdb(folder: Path, out: Path):
-    grid, meta = read_openvdb_density(folder / "smoke.vdb")
-
-    def write(tmp):
-        with open(tmp, "wb") as f:
-            np.savez_compressed(f, density=grid, spacing=meta["spacing"])
-    _write_atomic(out, write)
+    grid, meta = readers.read_openvdb_density(folder / "smoke.vdb")
+    with atomic_path(out) as tmp, open(tmp, "wb") as f:
+        np.savez_compressed(f, density=grid, spacing=meta["spacing"])
     return grid
 
 
@@ -476,14 +324,7 @@ def _download(name: str, url: str, sha256: str, target: Path, progressbar: bool)
                         "(refused; nothing kept)") from None
     except (requests.exceptions.RequestException, OSError) as exc:
         raise DataError(name, f"cannot download {url}: {_reason(exc)}") from None
-    _readable(target)
-
-
-def _readable(path: Path):
-    """Give a finished file the umask's permissions (temporary files are created 0600)."""
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(path, 0o666 & ~umask)
+    os.chmod(target, 0o666 & ~current_umask())   # pooch's temporary file is 0600
 
 
 def fetch(name: str, *, progressbar: bool = True, log: Callable[[str], None] = print) -> Path:
@@ -506,7 +347,7 @@ def fetch(name: str, *, progressbar: bool = True, log: Callable[[str], None] = p
         log(f"{name}: {up.url} -> {target}")
         _download(name, up.url, up.sha256, target, progressbar)
         return target
-    if ds.conversion == "openvdb" and openvdb_python() is None:
+    if ds.conversion == "openvdb" and readers.openvdb_python() is None:
         raise DataError(name, f"cannot convert {ds.upstream[0].url}: {ds.note}")
     folder = cache / "upstream" / name
     for up in ds.upstream:
@@ -554,7 +395,7 @@ def listing() -> str:
         for up in ds.upstream:
             lines.append(f"{'':9s} upstream: {up.url}  ({_size(up.size)}, sha256 {up.sha256[:12]}…)")
         if ds.conversion == "openvdb":
-            python = openvdb_python()
+            python = readers.openvdb_python()
             lines.append(f"{'':9s} converter: "
                          + (f"OpenVDB via {python}" if python else "NONE on this machine"))
         if ds.converted:

@@ -9,12 +9,14 @@ approximation's settings and the reference's settings are all read through :clas
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import Any, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Callable, Sequence
 
 #: The largest magnitude a scene number may have: float32 stays finite through the renderers'
 #: products (σt · distance, irradiance · phase · albedo) well beyond it.
 FLOAT_LIMIT = 1e15
+#: The largest seed that a setting or a procedural generator accepts (unsigned 32 bits).
+UINT32 = 2 ** 32 - 1
 
 
 class SceneError(ValueError):
@@ -173,6 +175,19 @@ class Field:
         if self.kind == "string":
             return check.string(value, key)
         raise AssertionError(f"unknown field kind {self.kind!r}")
+
+
+@dataclass(frozen=True)
+class Loader:
+    """A registered generator or reader and the options it accepts (name → :class:`Field`).
+
+    The entries of :data:`scenes.procedural.PROCEDURAL` (``make(resolution, options, rng)``)
+    and :data:`scenes.readers.READERS` (``make(path, options)``) are Loaders; their options are
+    validated by :func:`scenes.sources.check_options`.
+    """
+
+    make: Callable
+    options: dict[str, Field] = field(default_factory=dict)
 
 
 def defaults(schema: dict[str, Field]) -> dict:

@@ -50,7 +50,7 @@ class Image:
 
         path = Path(path)
         header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage,
-                  META_ATTRIBUTE: json.dumps(self.meta, sort_keys=True, default=_json_default)}
+                  META_ATTRIBUTE: json.dumps(self.meta, sort_keys=True, default=json_default)}
         channels = {"RGB": self.pixels, **self.layers}
         with atomic_path(path) as tmp:
             OpenEXR.File(header, channels).write(str(tmp))
@@ -169,7 +169,30 @@ class atomic_path:
         return False
 
 
-def _json_default(obj):
+def json_default(obj):
+    """The ``default=`` of :func:`json.dumps` for image metadata: numpy scalars and arrays
+    become Python numbers and lists, paths strings.
+
+    Parameters
+    ----------
+    obj : object
+        A value :mod:`json` cannot serialise by itself.
+
+    Returns
+    -------
+    int, float, bool, list or str
+        Its JSON-safe equivalent.
+
+    Raises
+    ------
+    TypeError
+        For any other type (as :func:`json.dumps` expects).
+
+    Examples
+    --------
+    >>> json.dumps({"n": np.float32(0.5), "p": Path("a/b"), "v": np.arange(2)}, default=json_default)
+    '{"n": 0.5, "p": "a/b", "v": [0, 1]}'
+    """
     if isinstance(obj, np.generic):
         return obj.item()
     if isinstance(obj, np.ndarray):

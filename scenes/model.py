@@ -2,7 +2,10 @@
 
 A scene is a TOML file or the same structure as a Python dict (see README, "Scene files").
 :func:`load` is the one door in; :meth:`Scene.with_` returns a modified copy for sweeps.
-Nothing outside this package reads TOML or resolves file paths.
+Scene files are read here (:func:`read_toml`) and presets in :mod:`scenes.settings`; the
+renderers (``approx/``, ``reference/``) never read TOML or resolve file paths. Outside this
+package only the CLI touches TOML: ``reports/cli.py`` parses each ``--set KEY=VALUE`` value as
+a TOML literal, and ``volumelight fit`` (``reports/fit.py``) writes presets.
 """
 
 from __future__ import annotations

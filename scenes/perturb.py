@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .volumes import voxel_centres, sample_trilinear
+from .sampling import sample_trilinear, voxel_centres
 
 NOISE_SIZE = 8
 

@@ -13,7 +13,7 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
-from .errors import Checker, Field, SettingsError, defaults
+from .errors import UINT32, Checker, Field, SettingsError, defaults
 
 MODES = ("full", "direct", "indirect", "transmittance", "unlit", "gradient")
 INDIRECT_MODELS = ("paper", "scattered", "octaves", "forward")
@@ -22,7 +22,6 @@ INDIRECT_MODELS = ("paper", "scattered", "octaves", "forward")
 PRESET_DIR = Path(__file__).parent / "presets"
 PRESET_NAMES = tuple(sorted(p.stem for p in PRESET_DIR.glob("*.toml")))
 MAX_TAPS = 64          # the shaders' u_taps array
-UINT32 = 2 ** 32 - 1
 
 APPROX = {
     "preset": Field("choice", None, "a named set of settings (scenes/presets/NAME.toml, e.g. "

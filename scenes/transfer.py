@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import Checker
-from .volumes import upsample
+from .sampling import upsample
 
 # Channel layout of lookup_table(): one row per table entry.
 TABLE_CHANNELS = ("albedo_r", "albedo_g", "albedo_b", "extinction",

@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 
-from scenes.volumes import sample_trilinear
+from scenes.sampling import sample_trilinear
 
 
 def cube_side_lit_rows(sigma_t, albedo, phase_value, irradiance, y_edges):

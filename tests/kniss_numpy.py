@@ -29,8 +29,8 @@ import numpy as np
 
 from approx.geometry import light_projection, Slicing
 from scenes.perturb import displace
+from scenes.sampling import sample_trilinear
 from scenes.transfer import classify_values
-from scenes.volumes import sample_trilinear
 
 INV_4PI = 1.0 / (4.0 * math.pi)
 GOLDEN = math.pi * (3.0 - math.sqrt(5.0))

@@ -18,8 +18,8 @@ import numpy as np
 import pytest
 
 from reports import cli
-from scenes import SceneError, data
-from scenes.volumes import read
+from scenes import SceneError, data, readers
+from scenes.sources import read
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared" / "datasets"
@@ -94,7 +94,7 @@ def closed_port():
 
 def shared_grid(name):
     ds = data.DATASETS[name]
-    return data._read_prepared(SHARED / ds.file, ds)
+    return data.read_prepared(SHARED / ds.file, ds)
 
 
 # --------------------------------------------------------------------------------------------
@@ -108,7 +108,7 @@ def test_registry_records_the_shared_files(name):
     path = SHARED / ds.file
     assert path.stat().st_size == ds.size
     assert sha256(path) == ds.sha256
-    grid = data._read_prepared(path, ds)
+    grid = data.read_prepared(path, ds)
     assert (str(grid.dtype), grid.shape) == (ds.dtype, ds.shape)
     assert data.array_sha256(grid) == ds.array_sha256
     assert ds.licence and ds.upstream and all(u.url.startswith("https://") for u in ds.upstream)
@@ -290,7 +290,7 @@ def test_at3d_reader_indices_are_zero_based_i_j_k(tmp_path):
     text = ("# c\n3,2,2      # nx,ny,nz\n0.020,0.020\n0.440,0.480   # levels\nx,y,z,lwc,reff\n"
             "2,1,0,0.5,10\n0,0,1,0.25,10\n")
     (tmp_path / "c.txt").write_text(text)
-    grid, meta = data.read_at3d_sparse(tmp_path / "c.txt")
+    grid, meta = readers.read_at3d_sparse(tmp_path / "c.txt")
     want = np.zeros((2, 2, 3), np.float32)
     want[0, 1, 2], want[1, 0, 0] = 0.5, 0.25
     assert np.array_equal(grid, want)
@@ -313,7 +313,7 @@ def test_corrupted_upstream_file_is_refused_before_conversion(cache, tmp_path, s
 
 
 def test_smoke_without_an_openvdb_reader_says_what_to_do(cache, monkeypatch, capsys):
-    monkeypatch.setattr(data, "openvdb_python", lambda: None)
+    monkeypatch.setattr(readers, "openvdb_python", lambda: None)
     code, out, err = run(capsys, "data", "fetch", "smoke1", "--no-progress")
     assert code == 2 and err.count("\n") == 1
     assert "python3-openvdb" in err and "VOLUMELIGHT_DATA_URL" in err
@@ -335,7 +335,7 @@ vdb.write(sys.argv[2], grids=[grid])
 
 @needs_shared
 def test_smoke_converted_from_openvdb(cache, tmp_path, serve, monkeypatch, capsys):
-    python = data.openvdb_python()
+    python = readers.openvdb_python()
     if python is None:
         pytest.skip("no Python with OpenVDB's module here (Debian: apt-get install python3-openvdb)")
     ds = data.DATASETS["smoke1"]

@@ -13,7 +13,9 @@ import scenes
 from scenes import SceneError, read_exr
 from scenes.image import Image
 from scenes.transfer import classify, lookup_table
-from scenes.volumes import DATASETS, read, sample_trilinear
+from scenes.data import DATASETS
+from scenes.sampling import sample_trilinear
+from scenes.sources import read
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -174,7 +176,7 @@ def test_dataset_loaders_shape_dtype_and_orientation(name):
     ds = DATASETS[name]
     grid = read(f"dataset:{name}", {}, None)
     assert grid.shape == ds.shape
-    path = scenes.volumes.dataset_path(name)
+    path = scenes.data.dataset_path(name)
     if ds.file.endswith(".nii.gz"):
         xyz = np.asarray(nibabel.load(str(path)).dataobj)        # [x, y, z]
         assert grid.dtype == np.uint8
