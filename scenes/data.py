@@ -24,9 +24,9 @@ from __future__ import annotations
 import hashlib
 import os
 import re
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
@@ -189,8 +189,23 @@ def array_sha256(grid: np.ndarray) -> str:
 
 
 def read_prepared(path: Path, ds: Dataset) -> np.ndarray:
-    ext, reader = readers.reader_for(ds.file)
-    return reader.make(path, {"key": ds.key})
+    """The grid of a dataset's prepared file, read by the reader of its extension.
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        Where the prepared file is (need not be where :func:`dataset_path` looks).
+    ds : Dataset
+        The registry entry: its ``file`` names the format, its ``key`` the array of an ``.npz``.
+
+    Returns
+    -------
+    numpy.ndarray
+        The grid ``[z, y, x]`` as the file stores it, before ``volume.axes`` and normalisation.
+    """
+    found = readers.reader_for(ds.file)
+    assert found is not None, f"no reader for {ds.file}"   # every registry file has one
+    return found[1].make(path, {"key": ds.key})
 
 
 _verified: dict[tuple[str, int, int], bool] = {}
@@ -342,7 +357,7 @@ def fetch(name: str, *, progressbar: bool = True, log: Callable[[str], None] = p
         log(f"{name}: {mirror}{ds.file} -> {target}")
         _download(name, mirror + ds.file, ds.sha256, target, progressbar)
         return target
-    if not ds.converted:
+    if ds.conversion is None:   # not ds.converted
         up = ds.upstream[0]
         log(f"{name}: {up.url} -> {target}")
         _download(name, up.url, up.sha256, target, progressbar)
@@ -387,13 +402,15 @@ def listing() -> str:
     root = data_dir()
     lines = [f"data folder  ${DATA_ENV}: {root if root is not None else '(unset)'}",
              f"cache        {cache_dir()}  (${CACHE_ENV} to change)",
-             f"fetches from {mirror + ' (mirror, $' + URL_ENV + ')' if mirror else 'the upstream sources ($' + URL_ENV + ' for a mirror)'}",
+             "fetches from " + (f"{mirror} (mirror, ${URL_ENV})" if mirror
+                                else f"the upstream sources (${URL_ENV} for a mirror)"),
              ""]
     for name, ds in DATASETS.items():
         lines.append(f"{name:9s} {ds.file:22s} {_size(ds.size):>8s}  {status(name)}")
         lines.append(f"{'':9s} {ds.description}; licence: {ds.licence}")
         for up in ds.upstream:
-            lines.append(f"{'':9s} upstream: {up.url}  ({_size(up.size)}, sha256 {up.sha256[:12]}…)")
+            lines.append(f"{'':9s} upstream: {up.url}  ({_size(up.size)}, "
+                         f"sha256 {up.sha256[:12]}…)")
         if ds.conversion == "openvdb":
             python = readers.openvdb_python()
             lines.append(f"{'':9s} converter: "

@@ -9,8 +9,9 @@ approximation's settings and the reference's settings are all read through :clas
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Callable, Sequence
+from typing import Any, Literal, NoReturn, overload
 
 #: The largest magnitude a scene number may have: float32 stays finite through the renderers'
 #: products (σt · distance, irradiance · phase · albedo) well beyond it.
@@ -21,6 +22,8 @@ UINT32 = 2 ** 32 - 1
 
 class SceneError(ValueError):
     """Invalid scene input: ``"<file>: <key.path>: <problem>"``."""
+
+    source: str | None    # "<dict>" where unknown; a SettingsError from a call has None
 
     def __init__(self, problem: str, key: str = "", source: str | None = None):
         self.problem = problem
@@ -35,7 +38,8 @@ class SettingsError(SceneError):
     ``[reference]`` table): ``"<where>: <name>: <problem>"`` (no ``<where>`` for a call)."""
 
     def __init__(self, problem: str, name: str, source: str | None = None):
-        ValueError.__init__(self, f"{source}: {name}: {problem}" if source else f"{name}: {problem}")
+        ValueError.__init__(self, f"{source}: {name}: {problem}" if source
+                            else f"{name}: {problem}")
         self.problem, self.key, self.source = problem, name, source
 
     @property
@@ -55,7 +59,7 @@ class Checker:
         self.source = source
         self.error = error
 
-    def fail(self, key: str, problem: str):
+    def fail(self, key: str, problem: str) -> NoReturn:
         raise self.error(problem, key, self.source)
 
     def table(self, value: Any, key: str) -> dict:
@@ -84,10 +88,12 @@ class Checker:
         if hi is not None and (x > hi or (hi_open and x == hi)):
             self.fail(key, f"must be {'<' if hi_open else '<='} {hi:g}, got {value!r}")
         if abs(x) > FLOAT_LIMIT:
-            self.fail(key, f"must be within ±{FLOAT_LIMIT:g} (float32 renders overflow), got {value!r}")
+            self.fail(key, f"must be within ±{FLOAT_LIMIT:g} (float32 renders overflow), "
+                      f"got {value!r}")
         return x
 
-    def integer(self, value: Any, key: str, *, lo: int | None = None, hi: int | None = None) -> int:
+    def integer(self, value: Any, key: str, *, lo: float | None = None,
+                hi: float | None = None) -> int:
         bound = ("" if lo is None and hi is None else f" >= {lo}" if hi is None
                  else f" <= {hi}" if lo is None else f" in [{lo}, {hi}]")
         if isinstance(value, bool) or not isinstance(value, int):
@@ -96,7 +102,8 @@ class Checker:
             self.fail(key, f"must be an integer{bound}, got {value!r}")
         return int(value)
 
-    def integer_or(self, value: Any, key: str, words: Sequence[str], *, lo: int, hi: int) -> int | str:
+    def integer_or(self, value: Any, key: str, words: Sequence[str], *, lo: float,
+                   hi: float) -> int | str:
         """An integer in [lo, hi], or one of the strings ``words`` (e.g. "auto")."""
         if isinstance(value, str) and value in words:
             return value
@@ -122,9 +129,26 @@ class Checker:
             self.fail(key, f"must be one of {', '.join(map(repr, choices))}, got {value!r}")
         return value
 
+    @overload
+    def vector(self, value: Any, key: str, n: Literal[3] = 3, *, lo: float | None = None,
+               hi: float | None = None, lo_open: bool = False, scalar_ok: bool = False,
+               nonzero: bool = False) -> tuple[float, float, float]: ...
+
+    @overload
+    def vector(self, value: Any, key: str, n: Literal[2], *, lo: float | None = None,
+               hi: float | None = None, lo_open: bool = False, scalar_ok: bool = False,
+               nonzero: bool = False) -> tuple[float, float]: ...
+
+    @overload
+    def vector(self, value: Any, key: str, n: int, *, lo: float | None = None,
+               hi: float | None = None, lo_open: bool = False, scalar_ok: bool = False,
+               nonzero: bool = False) -> tuple[float, ...]: ...
+
     def vector(self, value: Any, key: str, n: int = 3, *, lo: float | None = None,
                hi: float | None = None, lo_open: bool = False, scalar_ok: bool = False,
                nonzero: bool = False) -> tuple[float, ...]:
+        """A list of ``n`` finite numbers in [lo, hi] (``scalar_ok``: one number, repeated) as
+        a tuple of ``n`` floats; ``nonzero`` refuses the zero vector."""
         if scalar_ok and isinstance(value, (int, float)) and not isinstance(value, bool):
             value = [value] * n
         if not isinstance(value, (list, tuple)) or len(value) != n:
@@ -135,12 +159,13 @@ class Checker:
             self.fail(key, "must not be the zero vector")
         return out
 
-    def fields(self, table: dict, schema: dict[str, "Field"], prefix: str = "",
+    def fields(self, table: dict, schema: dict[str, Field], prefix: str = "",
                what: str = "setting") -> dict:
         """Validate the entries of ``table`` that are present against ``schema`` (name → Field);
         unknown names fail. Returns the validated entries only (no defaults filled in)."""
         self.no_unknown(table, list(schema), prefix.rstrip("."), what)
-        return {name: schema[name].read(self, value, prefix + name) for name, value in table.items()}
+        return {name: schema[name].read(self, value, prefix + name)
+                for name, value in table.items()}
 
 
 @dataclass(frozen=True)
@@ -161,6 +186,7 @@ class Field:
 
     def read(self, check: Checker, value: Any, key: str) -> Any:
         if self.kind == "int" and self.choices:
+            assert self.lo is not None and self.hi is not None, "an int field with words has bounds"
             return check.integer_or(value, key, self.choices, lo=self.lo, hi=self.hi)
         if self.kind == "int":
             return check.integer(value, key, lo=self.lo, hi=self.hi)

@@ -73,7 +73,8 @@ class Image:
         import matplotlib.image
 
         buffer = io.BytesIO()
-        matplotlib.image.imsave(buffer, preview(self.pixels, auto_exposure(self.pixels)), format="png")
+        matplotlib.image.imsave(buffer, preview(self.pixels, auto_exposure(self.pixels)),
+                                format="png")
         return buffer.getvalue()
 
 
@@ -190,7 +191,8 @@ def json_default(obj):
 
     Examples
     --------
-    >>> json.dumps({"n": np.float32(0.5), "p": Path("a/b"), "v": np.arange(2)}, default=json_default)
+    >>> json.dumps({"n": np.float32(0.5), "p": Path("a/b"), "v": np.arange(2)},
+    ...            default=json_default)
     '{"n": 0.5, "p": "a/b", "v": [0, 1]}'
     """
     if isinstance(obj, np.generic):

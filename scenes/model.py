@@ -101,7 +101,7 @@ class Scene:
 
     # -- construction ------------------------------------------------------------------------
     @classmethod
-    def from_dict(cls, spec: dict, source: str | None = None, base: Path | None = None) -> "Scene":
+    def from_dict(cls, spec: dict, source: str | None = None, base: Path | None = None) -> Scene:
         check = Checker(source)
         spec = check.table(spec, "")
         check.no_unknown(spec, TOP_KEYS, "")
@@ -136,7 +136,7 @@ class Scene:
     def to_dict(self) -> dict:
         return copy.deepcopy(self.spec)
 
-    def with_(self, overrides: dict | None = None, **kw) -> "Scene":
+    def with_(self, overrides: dict | None = None, **kw) -> Scene:
         """A new, validated Scene with dotted-key overrides: ``with_({"medium.phase.g": 0.3})``."""
         spec = self.to_dict()
         for dotted, value in {**(overrides or {}), **kw}.items():
@@ -145,7 +145,7 @@ class Scene:
             for part in parts[:-1]:
                 node = node.setdefault(part, {})
                 if not isinstance(node, dict):
-                    raise SceneError(f"cannot override inside a non-table", dotted, self.source)
+                    raise SceneError("cannot override inside a non-table", dotted, self.source)
             node[parts[-1]] = copy.deepcopy(value)
         return Scene.from_dict(spec, self.source, self.base)
 
@@ -196,7 +196,8 @@ def _light(li, check: Checker) -> Light:
         if "direction" not in li:
             check.fail("light.direction", "is required for a directional light")
         d = np.array(check.vector(li["direction"], "light.direction", nonzero=True))
-        return Light(kind, direction=tuple(float(x) for x in d / np.linalg.norm(d)),
+        x, y, z = d / np.linalg.norm(d)
+        return Light(kind, direction=(float(x), float(y), float(z)),
                      irradiance=check.vector(li.get("irradiance", 1.0), "light.irradiance",
                                              lo=0.0, scalar_ok=True))
     if kind == "point":
@@ -231,8 +232,8 @@ def _camera(c, check: Checker) -> Camera:
     res = c["resolution"]
     if not isinstance(res, list) or len(res) != 2:
         check.fail("camera.resolution", f"must be [width, height], got {res!r}")
-    resolution = tuple(check.integer(r, f"camera.resolution[{i}]", lo=1, hi=MAX_RESOLUTION)
-                       for i, r in enumerate(res))
+    resolution = (check.integer(res[0], "camera.resolution[0]", lo=1, hi=MAX_RESOLUTION),
+                  check.integer(res[1], "camera.resolution[1]", lo=1, hi=MAX_RESOLUTION))
     if kind == "perspective":
         fov = check.number(c["fov"], "camera.fov", lo=1e-3, hi=180.0, hi_open=True)
         return Camera(kind, origin, target, up, resolution, fov=fov)
@@ -253,7 +254,7 @@ def library() -> dict[str, tuple[Path, str]]:
     return out
 
 
-def load(scene: "str | Path | dict | Scene") -> Scene:
+def load(scene: str | Path | dict | Scene) -> Scene:
     """A validated Scene from a built-in name, a ``.toml`` path, a dict, or a Scene."""
     if isinstance(scene, Scene):
         return scene
@@ -279,7 +280,8 @@ def read_toml(path: Path) -> dict:
     except OSError as exc:
         raise SceneError(f"cannot read: {exc.strerror}", source=str(path)) from None
     if len(blob) > MAX_TOML_BYTES:
-        raise SceneError(f"larger than {MAX_TOML_BYTES >> 20} MiB: not a scene file", source=str(path))
+        raise SceneError(f"larger than {MAX_TOML_BYTES >> 20} MiB: not a scene file",
+                         source=str(path))
     try:
         text = blob.decode("utf-8-sig")
     except UnicodeDecodeError as exc:

@@ -11,6 +11,8 @@ displaces lookups in GLSL; :func:`bake` gives the reference the same perturbed f
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from .sampling import sample_trilinear, voxel_centres
@@ -29,7 +31,7 @@ def sample_periodic(grid: np.ndarray, p: np.ndarray) -> np.ndarray:
     c = np.asarray(p, dtype=np.float64) * n - 0.5
     i0 = np.floor(c).astype(np.int64)
     f = c - i0
-    out = 0.0
+    out: Any = 0.0   # an array from the first corner on
     for dz in (0, 1):
         for dy in (0, 1):
             for dx in (0, 1):

@@ -27,7 +27,7 @@ import numpy as np
 from .errors import Checker, Field
 
 INV_4PI = 1.0 / (4.0 * math.pi)
-PHASE_FUNCTIONS: dict[str, type] = {}
+PHASE_FUNCTIONS: dict[str, type[PhaseFunction]] = {}
 FLOAT32_TINY = float(np.finfo(np.float32).tiny)
 
 
@@ -50,7 +50,9 @@ class PhaseFunction:
         return 0.0
 
     def spec(self) -> dict:
-        return {"type": self.type, **{f.name: _plain(getattr(self, f.name)) for f in fields(self)}}
+        # fields(): every registered subclass is a dataclass (the base is not one).
+        return {"type": self.type, **{f.name: _plain(getattr(self, f.name))
+                                      for f in fields(self)}}  # type: ignore[arg-type]
 
     def mitsuba(self) -> dict:
         """The Mitsuba 3 phase plugin dict that renders this function."""

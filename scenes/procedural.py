@@ -124,7 +124,8 @@ def _num(default, lo=-1e6, hi=1e6, doc=""):
 
 PROCEDURAL = {
     "constant": Loader(_constant, {**_res(), "value": _num(1.0)}),
-    "sphere": Loader(_sphere, {**_res(), "radius": _num(0.8, 0.0, 1e3, "in units of the half-extent"),
+    "sphere": Loader(_sphere, {**_res(),
+                               "radius": _num(0.8, 0.0, 1e3, "in units of the half-extent"),
                                "value": _num(1.0)}),
     "gaussian": Loader(_gaussian, {**_res(), "sigma": _num(0.35, 1e-6, 1e3),
                                    "center": Field("vector", [0.0, 0.0, 0.0], lo=-1e3, hi=1e3)}),
@@ -137,8 +138,10 @@ PROCEDURAL = {
                              "radius": _num(0.95, 1e-3, 1e3)}),
     "plume": Loader(_plume, {**_res(), "octaves": Field("int", 4, "fBm octaves", lo=1, hi=8),
                              "frequency": _num(4.0, 1.0, 16.0, "base lattice cells across the box"),
-                             "radius": _num(0.3, 1e-3, 1e3, "column width at the top, half-extents"),
+                             "radius": _num(0.3, 1e-3, 1e3,
+                                            "column width at the top, half-extents"),
                              "drift": _num(0.25, 0.0, 1.0, "meander of the column's axis"),
-                             "coverage": _num(0.02, -1.0, 1.0, "density cut below which air is clear")}),
+                             "coverage": _num(0.02, -1.0, 1.0,
+                                              "density cut below which air is clear")}),
 }
 

@@ -52,7 +52,8 @@ def _read_npz(path, opt):
 def _read_nifti(path, opt):
     import nibabel
 
-    return np.asarray(nibabel.load(str(path)).dataobj).transpose(2, 1, 0)  # [x,y,z] → [z,y,x]
+    image = nibabel.load(str(path))
+    return np.asarray(image.dataobj).transpose(2, 1, 0)  # type: ignore[attr-defined]  # [x,y,z] → [z,y,x]
 
 
 def _read_nrrd(path, opt):

@@ -39,7 +39,7 @@ def brick_extremum(grid: np.ndarray, brick: int, minimum: bool = False) -> np.nd
     >>> g = np.zeros((4, 4, 4)); g[0, 0, 2] = 1.0     # in brick x = 1, beside brick x = 0
     >>> brick_extremum(g, 2).ravel().tolist()           # the dilation reaches brick x = 0
     [1.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
-    >>> brick_extremum(g, 2, minimum=True).max()
+    >>> float(brick_extremum(g, 2, minimum=True).max())
     0.0
     """
     d = np.asarray(grid, dtype=np.float64)
@@ -82,7 +82,7 @@ def sample_trilinear(grid: np.ndarray, p: np.ndarray) -> np.ndarray:
     p = np.asarray(p, dtype=np.float64)
     shape = grid.shape[:3]
     idx, frac = [], []
-    for axis, n in zip((0, 1, 2), (shape[2], shape[1], shape[0])):
+    for axis, n in zip((0, 1, 2), (shape[2], shape[1], shape[0]), strict=True):
         c = np.clip(p[..., axis] * n - 0.5, 0.0, n - 1.0)
         i0 = np.minimum(np.floor(c).astype(np.int64), max(n - 2, 0))
         idx.append((i0, np.minimum(i0 + 1, n - 1)))

@@ -27,12 +27,13 @@ APPROX = {
     "preset": Field("choice", None, "a named set of settings (scenes/presets/NAME.toml, e.g. "
                     "'recommended'); it fills in the settings that no layer sets explicitly",
                     choices=(None, *PRESET_NAMES)),
-    "mode": Field("choice", "full", "full = the paper's model (direct + indirect); direct = shadows "
-                  "and phase, no indirect; indirect = the indirect term alone (full − direct); "
-                  "transmittance = pixel is T along the eye ray; unlit = emission–absorption slicing "
-                  "without a light buffer (the speed baseline): each sample emits ϖ E p(θ), the "
-                  "direct term without shadows; gradient = unlit × Blinn-Phong from the scalar "
-                  "gradient everywhere (surface shading with S = 1: a gradient-only peer)",
+    "mode": Field("choice", "full", "full = the paper's model (direct + indirect); direct = "
+                  "shadows and phase, no indirect; indirect = the indirect term alone "
+                  "(full − direct); transmittance = pixel is T along the eye ray; unlit = "
+                  "emission–absorption slicing without a light buffer (the speed baseline): each "
+                  "sample emits ϖ E p(θ), the direct term without shadows; gradient = unlit × "
+                  "Blinn-Phong from the scalar gradient everywhere (surface shading with S = 1: a "
+                  "gradient-only peer)",
                   choices=MODES),
     "slices": Field("int", 256, "slices across the box along the slice axis", lo=1, hi=16384),
     "opacity": Field("choice", "physical", "physical: α = 1 − exp(−σt Δs), Δs the distance the eye "
@@ -40,8 +41,8 @@ APPROX = {
                      choices=("physical", "paper")),
     "precision": Field("choice", "f32", "f32 or f16 buffers and volume textures (never 8-bit)",
                        choices=("f32", "f16")),
-    "supersample": Field("int", 1, "k: k×k samples per pixel, box-filtered (the footprint Mitsuba's "
-                         "box filter integrates); 1 = the pixel centre", lo=1, hi=8),
+    "supersample": Field("int", 1, "k: k×k samples per pixel, box-filtered (the footprint "
+                         "Mitsuba's box filter integrates); 1 = the pixel centre", lo=1, hi=8),
     "light_resolution": Field("int", "auto", "light-buffer texels per side; auto = half the eye "
                               "buffer's footprint of the volume in pixels (approx.geometry."
                               "light_resolution_for; 256–1024)", lo=2, hi=16384, choices=("auto",)),
@@ -50,17 +51,18 @@ APPROX = {
                    hi=16384),
     "blur_taps": Field("int", 4, "perturbed taps per slice in the indirect blur (the paper: 4)",
                        lo=1, hi=MAX_TAPS),
-    "blur_radius": Field("number", 0.25, "world-space spread of the indirect blur over the volume's "
-                         "depth; each slice blurs with radius/√slices", lo=0.0, hi=1e6),
+    "blur_radius": Field("number", 0.25, "world-space spread of the indirect blur over the "
+                         "volume's depth; each slice blurs with radius/√slices", lo=0.0, hi=1e6),
     "indirect_scale": Field("number", 1.0, "multiplier on the indirect attenuation τᵢ", lo=0.0,
                             hi=1e6),
     "indirect_model": Field("choice", "paper", "paper = the paper's blurred, τᵢ-attenuated "
                             "transmittance seen isotropically; scattered = only light that has "
-                            "scattered at least once (what the direct beam loses to σs, blurred and "
-                            "τᵢ-attenuated, seen isotropically); forward = scattered, attenuated by the "
-                            "similarity-reduced τᵢσt(1 − ϖḡ) and seen through the phase with its "
-                            "mean cosine ×octave_c; octaves = Wrenninge's multiple-"
-                            "scattering octaves (extinction ×bⁱ, weight aⁱ, phase eccentricity ×cⁱ)",
+                            "scattered at least once (what the direct beam loses to σs, blurred "
+                            "and τᵢ-attenuated, seen isotropically); forward = scattered, "
+                            "attenuated by the similarity-reduced τᵢσt(1 − ϖḡ) and seen through "
+                            "the phase with its mean cosine ×octave_c; octaves = Wrenninge's "
+                            "multiple-scattering octaves (extinction ×bⁱ, weight aⁱ, phase "
+                            "eccentricity ×cⁱ)",
                             choices=INDIRECT_MODELS),
     "octaves": Field("int", 3, "indirect_model = octaves: octaves including octave 0 (the direct "
                      "term); 1 = no indirect light", lo=1, hi=4),
@@ -80,13 +82,14 @@ APPROX = {
     "classification": Field("choice", None, "None: the scene's; or force 'pre' / 'post'",
                             choices=(None, "pre", "post")),
     "tight_geometry": Field("choice", "bricks", "observer passes draw each slice as: bricks = its "
-                            "pieces inside the occupied 32³-voxel bricks; hull = clipped to the convex "
-                            "hull of the non-empty bricks; off = the whole box (exact: the same image)",
+                            "pieces inside the occupied 32³-voxel bricks; hull = clipped to the "
+                            "convex hull of the non-empty bricks; off = the whole box (exact: the "
+                            "same image)",
                             choices=("bricks", "hull", "off")),
     "half_angle": Field("choice", "auto", "auto, or force the 'front' (under) or 'back' (over) "
                         "half-angle path", choices=("auto", "front", "back")),
-    "perturb": Field("number", 0.0, "volume perturbation amplitude, a fraction of the box (0 = off)",
-                     lo=0.0, hi=10.0),
+    "perturb": Field("number", 0.0, "volume perturbation amplitude, a fraction of the box "
+                     "(0 = off)", lo=0.0, hi=10.0),
     "perturb_frequency": Field("number", 1.0, "noise periods across the box", lo=0.0, hi=1e4),
     "perturb_seed": Field("int", 0, "seed of the perturbation noise", lo=0, hi=UINT32),
 }
@@ -99,7 +102,8 @@ REFERENCE = {
     "seed": Field("int", 0, "base seed: the renders use seeds seed·K … seed·K + K − 1", lo=0,
                   hi=UINT32),
     "integrator": Field("choice", "auto", "auto = vl_volpath with 8³ brick majorants (volpath on "
-                        "the scalar variant) | volpath (Mitsuba's, one global majorant) | vl_volpath",
+                        "the scalar variant) | volpath (Mitsuba's, one global majorant) | "
+                        "vl_volpath",
                         choices=("auto", "volpath", "vl_volpath")),
 }
 
@@ -145,9 +149,24 @@ def preset(name: str) -> dict:
     return out
 
 
-def approx(*tables: dict) -> "ApproxSettings":
-    """Settings from already validated partial tables, later ones winning. A ``preset`` (the
-    last one named) sits between the defaults and the tables: it fills in what no table sets."""
+def approx(*tables: dict) -> Any:
+    """The approximation's settings from already validated partial tables.
+
+    Later tables win. A ``preset`` (the last one named) sits between the defaults and the
+    tables: it fills in what no table sets.
+
+    Parameters
+    ----------
+    *tables : dict
+        Partial settings tables, each already checked by :func:`validate` against
+        :data:`APPROX`.
+
+    Returns
+    -------
+    ApproxSettings
+        A frozen settings object (typed ``Any``: the class is made at import time by
+        :func:`dataclasses.make_dataclass`).
+    """
     merged = defaults(APPROX)
     name = next((t["preset"] for t in reversed(tables) if t.get("preset") is not None), None)
     if name is not None:
@@ -158,17 +177,39 @@ def approx(*tables: dict) -> "ApproxSettings":
     return ApproxSettings(**merged)
 
 
-def reference(*tables: dict, source: str | None = None) -> "ReferenceSettings":
-    """Reference settings from already validated partial tables, later ones winning; checks
-    that ``spp`` splits evenly over the seeds and that every seed fits in 32 bits."""
+def reference(*tables: dict, source: str | None = None) -> Any:
+    """The reference's settings from already validated partial tables.
+
+    Later tables win; checks that ``spp`` splits evenly over the seeds and that every seed
+    fits in 32 bits (DESIGN.md, "Ground truth modes": noise from K independent seeds).
+
+    Parameters
+    ----------
+    *tables : dict
+        Partial settings tables, each already checked by :func:`validate` against
+        :data:`REFERENCE`.
+    source : str, optional
+        Where the tables came from, for messages.
+
+    Returns
+    -------
+    ReferenceSettings
+        A frozen settings object (typed ``Any``, as for :func:`approx`).
+
+    Raises
+    ------
+    SettingsError
+        If ``spp`` is not a multiple of ``seeds``, or a seed exceeds 32 bits.
+    """
     merged = defaults(REFERENCE)
     for table in tables:
         merged.update(table)
     out = ReferenceSettings(**merged)
     if out.spp % out.seeds:
-        raise SettingsError(f"must be a positive multiple of seeds ({out.seeds}), got {out.spp} (each of "
-                            f"the {out.seeds} seeds renders spp / seeds samples per pixel)", "spp", source)
+        raise SettingsError(f"must be a positive multiple of seeds ({out.seeds}), got {out.spp} "
+                            f"(each of the {out.seeds} seeds renders spp / seeds samples per "
+                            "pixel)", "spp", source)
     if (out.seed + 1) * out.seeds - 1 > UINT32:
-        raise SettingsError(f"seed · seeds + seeds − 1 must fit in 32 bits, got seed {out.seed} with "
-                            f"{out.seeds} seeds", "seed", source)
+        raise SettingsError(f"seed · seeds + seeds − 1 must fit in 32 bits, got seed {out.seed} "
+                            f"with {out.seeds} seeds", "seed", source)
     return out

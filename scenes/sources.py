@@ -30,9 +30,13 @@ class Source:
     """A parsed ``volume.source``: :meth:`raw` loads its data ``[z, y, x]`` (any real dtype),
     :attr:`key` is a stable identity of that data, :meth:`describe` its JSON-safe spec."""
 
-    key: str
+    @property
+    def key(self) -> str:
+        """A stable identity of the data (the cache key of :data:`scenes.volumes.GRIDS`)."""
+        raise NotImplementedError
 
     def raw(self) -> np.ndarray:
+        """The data ``[z, y, x]`` (any real dtype), before ``volume.axes`` and normalisation."""
         raise NotImplementedError
 
     def describe(self) -> Any:
@@ -56,7 +60,8 @@ class Procedural(Source):
 
     def raw(self):
         res = tuple(self.options["resolution"])
-        return PROCEDURAL[self.name].make(res, self.options, np.random.default_rng(self.options["seed"]))
+        return PROCEDURAL[self.name].make(res, self.options,
+                                          np.random.default_rng(self.options["seed"]))
 
 
 @dataclass(frozen=True)
@@ -93,8 +98,11 @@ class File(Source):
 
     def raw(self):
         self.verify()
+        found = reader_for(str(self.path))
+        if found is None:   # parse_source makes a File only for a readable extension
+            raise SceneError(f"unknown file type {self.given!r}", "volume.source")
         try:
-            return reader_for(str(self.path))[1].make(self.path, self.options)
+            return found[1].make(self.path, self.options)
         except SceneError:
             raise
         except Exception as exc:  # a reader's own parse error, as one line
@@ -132,7 +140,8 @@ def parse_source(v: dict, check: Checker, base: Path | None) -> tuple[Source, li
     else:
         found = reader_for(src)
         if found is None:
-            check.fail("volume.source", f"unknown file type {src!r} (readable: {', '.join(READERS)})")
+            check.fail("volume.source", f"unknown file type {src!r} (readable: "
+                       f"{', '.join(READERS)})")
         loader = found[1]
     given = {k: v[k] for k in v if k in loader.options}
     options = check_options(loader.options, given, check)
@@ -144,7 +153,8 @@ def parse_source(v: dict, check: Checker, base: Path | None) -> tuple[Source, li
     return File(path, src, options), list(loader.options)
 
 
-def check_options(options: dict[str, Field], given: dict, check: Checker, key: str = "volume") -> dict:
+def check_options(options: dict[str, Field], given: dict, check: Checker,
+                  key: str = "volume") -> dict:
     """Validate a source's options against its schema; fill in defaults."""
     out = {}
     for name, f in options.items():

@@ -45,7 +45,8 @@ class Transfer:
     supersample: int = 2
 
     def evaluate(self, values: np.ndarray) -> dict[str, np.ndarray]:
-        """Properties at normalised ``values`` (any shape): extinction, albedo, indirect, surface."""
+        """Properties at normalised ``values`` (any shape): extinction, albedo, indirect,
+        surface."""
         v = np.asarray(values, dtype=np.float64)
         knots = np.array([p.value for p in self.points])
 
@@ -103,7 +104,10 @@ def _point(p, key: str, check: Checker, mean_cosine: float) -> TransferPoint:
     if "indirect" in p:
         indirect = check.vector(p["indirect"], f"{key}.indirect", lo=0.0, hi=1e6, scalar_ok=True)
     else:
-        indirect = tuple(diffusion_attenuation(a, mean_cosine) for a in albedo)
+        red, green, blue = albedo
+        indirect = (diffusion_attenuation(red, mean_cosine),
+                    diffusion_attenuation(green, mean_cosine),
+                    diffusion_attenuation(blue, mean_cosine))
     return TransferPoint(
         value=check.number(p["value"], f"{key}.value", lo=0.0, hi=1.0),
         extinction=check.number(p["extinction"], f"{key}.extinction", lo=0.0, hi=1e6),

@@ -16,15 +16,15 @@ from __future__ import annotations
 
 import json
 from collections import OrderedDict
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
 from .errors import Checker, SceneError
 from .sources import Source, parse_source
-
 
 # --------------------------------------------------------------------------------------------
 # The scalar field: a source, oriented and normalised
@@ -42,7 +42,7 @@ def orient(raw: np.ndarray, axes: tuple[str, str, str]) -> np.ndarray:
         if spec.startswith("-"):
             flips.append(out_axis)
     out = raw.transpose(perm)
-    return np.flip(out, axis=flips) if flips else out
+    return np.flip(out, axis=tuple(flips)) if flips else out
 
 
 def normalise(data: np.ndarray, how) -> np.ndarray:
@@ -108,7 +108,8 @@ class Volume:
     @property
     def key(self) -> str:
         """Stable identity of the values this volume loads to."""
-        return json.dumps([self.source.key, self.normalize, self.axes], sort_keys=True, default=list)
+        return json.dumps([self.source.key, self.normalize, self.axes], sort_keys=True,
+                          default=list)
 
     def load(self) -> np.ndarray:
         """Normalised float32 grid ``[z, y, x]`` in [0, 1] (through :data:`GRIDS`)."""
