@@ -109,6 +109,25 @@ READERS = {
 
 
 def reader_for(path: str) -> tuple[str, Loader] | None:
+    """The reader of a file, by its extension (the longest registered one that matches).
+
+    Parameters
+    ----------
+    path : str
+        A file name or path; case is ignored.
+
+    Returns
+    -------
+    tuple of (str, Loader) or None
+        The matched extension and its entry of :data:`READERS`, or None where no reader fits.
+
+    Examples
+    --------
+    >>> reader_for("data/CT.nii.gz")[0]
+    '.nii.gz'
+    >>> reader_for("notes.txt") is None
+    True
+    """
     name = path.lower()
     for ext in sorted(READERS, key=len, reverse=True):
         if name.endswith(ext):
@@ -129,7 +148,24 @@ def read_vtkjs_image(index_json: Path) -> tuple[np.ndarray, dict]:
 
     This is what vtk-js's ``Data/volume/*.vti`` folders hold (not VTK's XML format): the
     scalars array is raw little-endian values in ``basepath/id``, gzipped as ``id.gz``, x
-    fastest over ``extent``. Returns the grid ``[z, y, x]`` and ``{"spacing", "origin"}``.
+    fastest over ``extent``.
+
+    Parameters
+    ----------
+    index_json : pathlib.Path
+        The folder's ``index.json``.
+
+    Returns
+    -------
+    grid : numpy.ndarray
+        ``[z, y, x]`` in the array's own dtype (native byte order), values unchanged.
+    meta : dict
+        ``{"spacing": (sx, sy, sz), "origin": (ox, oy, oz)}`` in the file's unit (mm for CT).
+
+    Raises
+    ------
+    ValueError
+        Not a single-component ``vtkImageData``, or a missing or mis-sized array file.
     """
     meta = json.loads(Path(index_json).read_text())
     if meta.get("vtkClass") != "vtkImageData":
@@ -167,8 +203,24 @@ def read_at3d_sparse(path: Path) -> tuple[np.ndarray, dict]:
     Lines: a comment; ``nx,ny,nz``; ``dx,dy`` [km]; the ``nz`` altitude levels [km]; column
     names (``i,j,k,lwc,reff`` or ``x,y,z,lwc,reff``); then one row per cloudy voxel, its
     first three columns the 0-based indices (AT3D puts row ``i, j, k`` at ``data[i, j, k]``).
-    Empty voxels (NaN in AT3D) are 0 here. Returns the grid (float32, g/m³) and
-    ``{"spacing_km": (dz, dy, dx), "levels_km": ...}``.
+    Empty voxels (NaN in AT3D) are 0 here.
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The text file (e.g. ``rico122x106x39.txt``).
+
+    Returns
+    -------
+    grid : numpy.ndarray
+        float32 liquid water content ``[z, y, x]``, g/m³.
+    meta : dict
+        ``{"spacing_km": (dz, dy, dx), "levels_km": altitudes}``, km.
+
+    Raises
+    ------
+    ValueError
+        Not an AT3D LES text file, or an index outside the grid.
     """
     def fields(line):
         return [t for t in line.split("#", 1)[0].replace(",", " ").split()]
@@ -211,8 +263,16 @@ np.save(sys.argv[3], np.array(grid.transform.voxelSize(), dtype=np.float64)[::-1
 
 
 def openvdb_python() -> str | None:
-    """An interpreter that imports OpenVDB's Python module: ``$VOLUMELIGHT_OPENVDB_PYTHON``,
-    this one, or the system ``/usr/bin/python3`` (Debian's ``python3-openvdb``)."""
+    """An interpreter that imports OpenVDB's Python module.
+
+    Tried in order: ``$VOLUMELIGHT_OPENVDB_PYTHON``, this one, the system
+    ``/usr/bin/python3`` (Debian's ``python3-openvdb``), then ``python3`` on the ``PATH``.
+
+    Returns
+    -------
+    str or None
+        The first that imports ``openvdb`` or ``pyopenvdb``; None where none does.
+    """
     import shutil
     import subprocess
 
@@ -230,9 +290,32 @@ def openvdb_python() -> str | None:
 
 
 def read_openvdb_density(path: Path, python: str | None = None) -> tuple[np.ndarray, dict]:
-    """The first grid of an OpenVDB file, densified over its active voxels' bounding box,
-    ``[z, y, x]`` float32, with ``{"spacing": (dz, dy, dx)}`` (OpenVDB's own reader, run in
-    :func:`openvdb_python`'s interpreter)."""
+    """The first grid of an OpenVDB file, densified over its active voxels' bounding box.
+
+    OpenVDB's own reader does the work, in :func:`openvdb_python`'s interpreter (a separate
+    process: its numpy ABI need not be this one's).
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The ``.vdb`` file.
+    python : str, optional
+        The interpreter to run; default :func:`openvdb_python`.
+
+    Returns
+    -------
+    grid : numpy.ndarray
+        float32 ``[z, y, x]`` over the active voxels' bounding box, in the grid's own unit.
+    meta : dict
+        ``{"spacing": (dz, dy, dx)}``, the voxel size in world units.
+
+    Raises
+    ------
+    ImportError
+        No interpreter with OpenVDB's module.
+    ValueError
+        That interpreter could not read the file.
+    """
     import subprocess
 
     python = python or openvdb_python()

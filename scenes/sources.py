@@ -122,7 +122,31 @@ class Array(Source):
 
 
 def parse_source(v: dict, check: Checker, base: Path | None) -> tuple[Source, list[str]]:
-    """The typed source of a ``[volume]`` table, and the option names it consumed."""
+    """The typed source of a ``[volume]`` table, and the option names it consumed.
+
+    Parameters
+    ----------
+    v : dict
+        The ``[volume]`` table: ``source`` (``procedural:NAME``, ``dataset:NAME``, a file path
+        or a numpy array) and the options of that source, beside the table's other keys.
+    check : Checker
+        Reads and fails with the scene's file named.
+    base : pathlib.Path or None
+        The folder a relative file path is resolved against (the scene file's).
+
+    Returns
+    -------
+    source : Source
+        A :class:`Procedural`, :class:`DatasetFile`, :class:`File` or :class:`Array`, its
+        options validated and defaulted (no data is loaded).
+    option_names : list of str
+        The keys of ``v`` that belong to the source's schema.
+
+    Raises
+    ------
+    SceneError
+        An unknown generator, dataset or file type, or a bad option (naming ``volume.KEY``).
+    """
     src = v["source"]
     if isinstance(src, np.ndarray):
         return Array(src), []
@@ -155,7 +179,30 @@ def parse_source(v: dict, check: Checker, base: Path | None) -> tuple[Source, li
 
 def check_options(options: dict[str, Field], given: dict, check: Checker,
                   key: str = "volume") -> dict:
-    """Validate a source's options against its schema; fill in defaults."""
+    """Validate a source's options against its schema and fill in the defaults.
+
+    Parameters
+    ----------
+    options : dict of str to Field
+        The schema (a :class:`~scenes.errors.Loader`'s ``options``).
+    given : dict
+        The options the scene sets (a subset of the schema's names).
+    check : Checker
+        Reads and fails, naming ``KEY.NAME``.
+    key : str, optional
+        The table the options sit in, for messages.
+
+    Returns
+    -------
+    dict
+        Every option of the schema: ``resolution`` as ``[x, y, z]`` voxels, ``shape`` as
+        ``[z, y, x]``, vectors as lists, the rest as read by their :class:`Field`.
+
+    Raises
+    ------
+    SceneError
+        A bad value, or a resolution whose generation would not fit in memory.
+    """
     out = {}
     for name, f in options.items():
         k = f"{key}.{name}"
@@ -203,7 +250,15 @@ def _check_memory(resolution, key, check):
 
 
 def available_memory() -> int | None:
-    """MemAvailable from /proc/meminfo, bytes (None where unknown)."""
+    """The memory available to a new allocation, as the kernel estimates it.
+
+    The renderers size their grids and buffers against it too.
+
+    Returns
+    -------
+    int or None
+        ``MemAvailable`` from ``/proc/meminfo``, bytes; None where it is unknown (not Linux).
+    """
     try:
         with open("/proc/meminfo") as f:
             for line in f:
@@ -215,8 +270,28 @@ def available_memory() -> int | None:
 
 
 def read(source: str, options: dict, base: Path | None = None) -> np.ndarray:
-    """Raw data of a source string with its options, ``[z, y, x]``, before axes and
-    normalisation (a convenience for scripts and tests)."""
+    """The raw data of a source string with its options (a convenience for scripts and tests).
+
+    Parameters
+    ----------
+    source : str
+        What ``volume.source`` would say: ``procedural:NAME``, ``dataset:NAME`` or a path.
+    options : dict
+        The source's options (``resolution``, ``seed``, ``key``, ``shape``, …).
+    base : pathlib.Path, optional
+        The folder a relative path is resolved against.
+
+    Returns
+    -------
+    numpy.ndarray
+        The grid ``[z, y, x]`` in the source's own dtype, before ``volume.axes`` and
+        normalisation.
+
+    Examples
+    --------
+    >>> read("procedural:constant", {"resolution": [3, 2, 1], "value": 0.5}).shape
+    (1, 2, 3)
+    """
     src, _ = parse_source({"source": source, **options}, Checker(None), base)
     return src.raw()
 

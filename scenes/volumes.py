@@ -32,6 +32,21 @@ from .sources import Source, parse_source
 def orient(raw: np.ndarray, axes: tuple[str, str, str]) -> np.ndarray:
     """Apply ``volume.axes``: world axis x, y, z takes data axis ``axes[i]`` ('-y' flips).
 
+    Parameters
+    ----------
+    raw : numpy.ndarray
+        A grid ``[z, y, x]`` as its file stores it (data axes).
+    axes : tuple of str
+        For world x, y and z in turn, the data axis it takes: ``"x"``, ``"y"`` or ``"z"``,
+        ``"-"`` in front to reverse it (DESIGN.md, "Units and conventions": +y is up).
+
+    Returns
+    -------
+    numpy.ndarray
+        A view ``[z, y, x]`` in world axes (no copy).
+
+    Examples
+    --------
     >>> orient(np.zeros((2, 3, 4)), ("x", "z", "y")).shape   # data z becomes world y
     (3, 2, 4)
     """
@@ -46,7 +61,33 @@ def orient(raw: np.ndarray, axes: tuple[str, str, str]) -> np.ndarray:
 
 
 def normalise(data: np.ndarray, how) -> np.ndarray:
-    """Map raw values into [0, 1]: ``max`` (v / max), ``range``, ``none``, or a window [lo, hi]."""
+    """Map raw values into [0, 1], the domain of the transfer function.
+
+    Parameters
+    ----------
+    data : numpy.ndarray
+        Finite float32 values in the data's own unit.
+    how : str or tuple of float
+        ``"max"`` (v / max; values must be ≥ 0), ``"range"`` ((v − min) / (max − min)),
+        ``"none"`` (values must already lie in [0, 1]) or a window ``(lo, hi)``, clipped.
+
+    Returns
+    -------
+    numpy.ndarray
+        float32 values in [0, 1] (``data`` itself for ``"none"``).
+
+    Raises
+    ------
+    SceneError
+        Negative values without a window, values above 1 with ``"none"``, or a constant grid.
+
+    Examples
+    --------
+    >>> normalise(np.array([0.0, 1.0, 4.0]), "max").tolist()
+    [0.0, 0.25, 1.0]
+    >>> normalise(np.array([-1.0, 0.0, 3.0]), (0.0, 2.0)).tolist()
+    [0.0, 0.0, 1.0]
+    """
     if isinstance(how, (tuple, list)):
         lo, hi = how
         return np.clip((data - lo) / (hi - lo), 0.0, 1.0).astype(np.float32)
@@ -150,7 +191,25 @@ class Volume:
 
 
 def parse(v, check: Checker, base: Path | None, source: str | None) -> Volume:
-    """The ``[volume]`` table → a :class:`Volume` (validated; the data is loaded on use)."""
+    """The ``[volume]`` table → a :class:`Volume` (validated; the data is loaded on use).
+
+    Parameters
+    ----------
+    v : dict
+        The ``[volume]`` table: ``source`` and its options, ``extent`` (world units, x y z),
+        ``normalize`` and ``axes``.
+    check : Checker
+        Reads and fails, naming ``volume.KEY``.
+    base : pathlib.Path or None
+        The folder relative file paths are resolved against (the scene file's).
+    source : str or None
+        The scene file, kept for messages raised when the data is loaded.
+
+    Returns
+    -------
+    Volume
+        Its source typed by :func:`scenes.sources.parse_source`; nothing is loaded yet.
+    """
     v = check.table(v, "volume")
     if "source" not in v:
         check.fail("volume.source", "is required")
