@@ -130,16 +130,11 @@ def render(scene, supersample: int = 1, frames: int = 2) -> Image:
                                           "frames_s": frame_s, "supersample": k, **meta})
 
 
-def _draw(spec: dict, frames: int):
-    """In the child (``python -m peers.vtk JOB ANSWER``): VTK's pipeline from :func:`job`'s data; the last frame as 8-bit RGB
-    (row 0 at the top), every frame's time, the window class and VTK's version."""
-    import vtkmodules.vtkRenderingOpenGL2  # noqa: F401  (registers the OpenGL window)
-    import vtkmodules.vtkRenderingVolumeOpenGL2  # noqa: F401  (registers the GPU mapper)
-    from vtkmodules import vtkCommonCore, vtkCommonDataModel, vtkRenderingCore, vtkRenderingVolume
+def _volume(spec: dict):
+    """The VTK volume actor: the grid, its transfer functions and the scattering mapper."""
+    from vtkmodules import vtkCommonDataModel, vtkRenderingCore, vtkRenderingVolume
     from vtkmodules.util import numpy_support
 
-    vtkCommonCore.vtkObject.GlobalWarningDisplayOff()          # its X11 probe, before EGL
-    vtkCommonCore.vtkLogger.SetStderrVerbosity(vtkCommonCore.vtkLogger.VERBOSITY_ERROR)
     values = spec["values"]
     grid = vtkCommonDataModel.vtkImageData()
     grid.SetDimensions(*values.shape[::-1])
@@ -171,6 +166,12 @@ def _draw(spec: dict, frames: int):
     actor = vtkRenderingCore.vtkVolume()
     actor.SetMapper(mapper)
     actor.SetProperty(prop)
+    return actor
+
+
+def _renderer(spec: dict, actor):
+    """A renderer with the scene's one light and camera around ``actor``."""
+    from vtkmodules import vtkRenderingCore
 
     light = vtkRenderingCore.vtkLight()
     light.SetLightTypeToSceneLight()
@@ -195,6 +196,21 @@ def _draw(spec: dict, frames: int):
     else:
         cam.SetViewAngle(view["view_angle"])
     renderer.ResetCameraClippingRange()
+    return renderer
+
+
+def _draw(spec: dict, frames: int):
+    """In the child (``python -m peers.vtk JOB ANSWER``): VTK's pipeline from :func:`job`'s
+    data; the last frame as 8-bit RGB (row 0 at the top), every frame's time, the window class
+    and VTK's version."""
+    import vtkmodules.vtkRenderingOpenGL2  # noqa: F401  (registers the OpenGL window)
+    import vtkmodules.vtkRenderingVolumeOpenGL2  # noqa: F401  (registers the GPU mapper)
+    from vtkmodules import vtkCommonCore, vtkRenderingCore
+    from vtkmodules.util import numpy_support
+
+    vtkCommonCore.vtkObject.GlobalWarningDisplayOff()          # its X11 probe, before EGL
+    vtkCommonCore.vtkLogger.SetStderrVerbosity(vtkCommonCore.vtkLogger.VERBOSITY_ERROR)
+    renderer = _renderer(spec, _volume(spec))
     window = vtkRenderingCore.vtkRenderWindow()
     window.SetOffScreenRendering(1)
     window.SetMultiSamples(0)

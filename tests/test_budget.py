@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import scenes
-from reports.measures import budget
+from reports.measures import budget, metrics
 from reports.studies import compare
 
 SMALL = {"camera.resolution": [24, 24]}
@@ -21,13 +21,30 @@ def thin():
     return _budget("sphere-thin")
 
 
-def test_the_lines_add_up_to_the_total_energy_error(thin):
-    b = thin.budget
-    parts = sum(b[p]["energy"] for p in ("slicing", "phase", "unscattered", "diffusion"))
-    assert parts == pytest.approx(b["total"]["energy"], abs=1e-9)
-    a, r = thin.rows["full"].approx.pixels, thin.rows["full"].reference.pixels
+def _image(pixels, stderr=None):
+    return scenes.Image(pixels, {}, {} if stderr is None else {"stderr": stderr})
+
+
+def test_the_lines_add_up_to_the_total_energy_error():
+    """An identity of the definitions, so any images show it: the four parts telescope to
+    A − R, whatever the renders were."""
+    rng = np.random.default_rng(7)
+    shape = (16, 16, 3)
+    ref = rng.uniform(0.2, 1.0, shape)
+    images = {"reference": _image(ref, np.full(shape, 0.01)),
+              "reference_iso": _image(ref * 0.97, np.full(shape, 0.01)),
+              "approx": _image(ref * 1.2 + 0.01), "approx_1spp": _image(ref * 1.25),
+              "approx_fine": _image(ref * 1.15), "unscattered": _image(ref * 0.3)}
+    b = budget.compute(images)
+    a, r = images["approx"].pixels, images["reference"].pixels
+    parts = sum(b[p]["energy"] for p in budget.PARTS)
+    # exact in real numbers; the images are float32, whose rounding (~6e-8 of each value)
+    # the differences of the lines carry
+    assert parts == pytest.approx(b["total"]["energy"], abs=1e-6)
+    assert b["sum_of_lines"]["energy"] == parts
     assert b["total"]["energy"] == pytest.approx((a.mean() - r.mean()) / r.mean(), rel=1e-5)
-    assert b["total"]["relmse"] == pytest.approx(thin.rows["full"].metrics["relmse"]["value"], rel=1e-5)
+    assert b["total"]["relmse"] == pytest.approx(
+        metrics.compare(a, r, images["reference"].stderr)["relmse"]["value"], rel=1e-5)
 
 
 def test_with_an_isotropic_phase_the_phase_line_vanishes_and_the_unscattered_line_is_the_direct_term(thin):

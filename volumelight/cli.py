@@ -222,17 +222,20 @@ def cmd_report(args):
 
 
 def cmd_bench(args):
+    from reports.publish import bench as bench_files
     from reports.studies import bench
+    from reports.suites.plan import SUITES
 
     out = output_dir(args.output)
     if not args.quick:
         check_cache(args)       # the equal-error part reads and fills the reference cache
     config = _pairs(args.config, "--config") if args.config else None
-    result = bench.run(quick=args.quick, out=out, config=config)
+    result = bench.run(quick=args.quick, save=lambda r: bench_files.write(r, out), config=config,
+                       equal_error_suite=SUITES["quick"])
     if args.json:
         print(json.dumps(result, indent=1))
     else:
-        print(bench.table(result), end="")
+        print(bench_files.table(result), end="")
         print(f"wrote {out / 'bench.json'}")
 
 

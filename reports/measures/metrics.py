@@ -210,6 +210,27 @@ def coverage_mask(transmittance: np.ndarray, threshold: float = 1e-3) -> np.ndar
     return transmittance[..., 0] < 1.0 - threshold
 
 
+def _noise(name, metric, value, test, reference, stderr, mask, ctx, draws) -> dict:
+    """The noise floor of one metric: its value for references redrawn within their standard
+    error (``draws``), and whether the measured value is not well above it."""
+    if not draws:
+        return {}
+    if metric.space == "flip" and not all(np.isfinite(d).all() for d in draws):
+        return {"noise_floor": None, "noise_floor_masked": None, "noise_sd": None,
+                "noise_reason": "the reference's standard error is not finite"}
+    floors = [metric.values(d, reference, mask, ctx) for d in draws]
+    spread = [metric.fn(test, d, None, ctx) for d in draws]
+    row = {"noise_floor": float(np.mean([f[0] for f in floors])),
+           "noise_floor_masked": float(np.mean([f[1] for f in floors]))}
+    with np.errstate(invalid="ignore"):     # PSNR of identical images is inf
+        row["noise_sd"] = float(np.std(spread, ddof=1)) if len(spread) > 1 else 0.0
+    if name == "bias":   # the standard error of a mean signed error
+        row["noise_floor"] = float(np.sqrt(np.sum(stderr ** 2)) / stderr.size)
+    row["noisy"] = bool(metric.dissimilarity(row["noise_floor"])
+                        > NOISY_FRACTION * metric.dissimilarity(value))
+    return row
+
+
 def compare(test: np.ndarray, reference: np.ndarray, stderr: np.ndarray | None = None,
             mask: np.ndarray | None = None, *, exposure: float | None = None,
             flip_range: tuple[float, float] | None = None, seed: int = 0,
@@ -248,22 +269,8 @@ def compare(test: np.ndarray, reference: np.ndarray, stderr: np.ndarray | None =
             out[name] = {"value": None, "masked": None, "reason": flip_reason}
             continue
         value, masked = metric.values(test, reference, mask, ctx)
-        row = {"value": value, "masked": masked}
-        if draws and metric.space == "flip" and not all(np.isfinite(d).all() for d in draws):
-            row["noise_floor"] = row["noise_floor_masked"] = row["noise_sd"] = None
-            row["noise_reason"] = "the reference's standard error is not finite"
-        elif draws:
-            floors = [metric.values(d, reference, mask, ctx) for d in draws]
-            spread = [metric.fn(test, d, None, ctx) for d in draws]
-            row["noise_floor"] = float(np.mean([f[0] for f in floors]))
-            row["noise_floor_masked"] = float(np.mean([f[1] for f in floors]))
-            with np.errstate(invalid="ignore"):     # PSNR of identical images is inf
-                row["noise_sd"] = float(np.std(spread, ddof=1)) if len(spread) > 1 else 0.0
-            if name == "bias":   # the standard error of a mean signed error
-                row["noise_floor"] = float(np.sqrt(np.sum(stderr ** 2)) / stderr.size)
-            row["noisy"] = bool(metric.dissimilarity(row["noise_floor"])
-                                > NOISY_FRACTION * metric.dissimilarity(value))
-        out[name] = row
+        out[name] = {"value": value, "masked": masked,
+                     **_noise(name, metric, value, test, reference, stderr, mask, ctx, draws)}
     problem = flip_problem(reference)      # a black or non-finite reference, said aloud
     # [] when FLIP had no range (sweeps pass tuple() of it back: then each point finds its own)
     out["_context"] = {"exposure": ctx["exposure"],

@@ -267,13 +267,13 @@ def models_section(report: dict) -> str:
             f"(volumelight fit); see docs/indirect-models.md.</p>")
 
 
-def write_index(report: dict, path: Path):
-    _copy_assets(path.parent)
-    def worst_first(s):      # FLIP may be None (a black reference): those after the measured
-        flip = (s.get("headline") or {}).get("flip")
-        return (0, -flip) if flip is not None else (1, 0)
+def _worst_first(s):
+    """Sort key: FLIP worst first; FLIP None (a black reference) after the measured."""
+    flip = (s.get("headline") or {}).get("flip")
+    return (0, -flip) if flip is not None else (1, 0)
 
-    scenes_ = sorted(report["scenes"], key=worst_first)
+
+def _headline_rows(scenes_) -> str:
     lines = []
     for s in scenes_:
         h = s.get("headline")
@@ -281,7 +281,8 @@ def write_index(report: dict, path: Path):
             lines.append(f'<tr><td><a href="{s["link"]}">{escape(s["name"])}</a></td>'
                          f'<td colspan="9" class="note">{escape(s["reason"])}</td></tr>')
             continue
-        def cell(name):
+
+        def cell(name, h=h):
             return f'<td{" class=noisy" if h["noisy"].get(name) else ""}>{fmt(h[name])}</td>'
 
         lines.append(
@@ -289,6 +290,10 @@ def write_index(report: dict, path: Path):
             f'{cell("relmse")}{cell("flip")}{cell("ciede2000")}{cell("ssim")}'
             f'<td>{fmt(h["direct_relmse"])}</td><td>{fmt(h["indirect_relmse"])}</td>'
             f'{cell("bias")}<td>{fmt(h["approx_frame_s"])}</td><td>{fmt(h["reference_s"])}</td></tr>')
+    return "".join(lines)
+
+
+def _sweeps_table_and_plots(report: dict) -> tuple[str, str]:
     sweeps = "".join(
         f'<tr><td><a href="{escape(sw["link"])}">{escape(sw["title"])}</a></td><td>{escape(sw["scene"])}</td>'
         f'<td>{escape(", ".join(map(str, sw["values"])))}</td>'
@@ -303,18 +308,35 @@ def write_index(report: dict, path: Path):
            f'{escape(sw["name"])}"><figcaption>{escape(sw["title"])}: every point split into the error '
            f'budget</figcaption></figure>' if sw.get("budget_plot") else "")
         for sw in report["sweeps"])
-    strips = "".join(
+    return sweeps, sweep_plots
+
+
+def _strips(scenes_) -> str:
+    return "".join(
         f'<figure class="strip"><a href="{escape(s["link"])}"><img src="{escape(s["strip"])}" '
         f'alt="{escape(s["name"])}: approx, reference, signed error"></a><figcaption><b>{escape(s["name"])}</b>'
         + (f' — relMSE {fmt(s["headline"]["relmse"])}, energy error {fmt(s["budget"]["total"]["energy"])}, '
            f'largest budget line: {escape(s["budget"]["dominant"])}' if s.get("budget") else "")
         + "</figcaption></figure>" for s in scenes_ if s.get("strip"))
-    budget = (f'<h2>Error budget: which approximation causes which error</h2>'
-              f'<img class="plot" src="{escape(report["budget_plot"])}" alt="error budget per scene">'
-              f'<p class="note">Signed energy error (Δ mean radiance / mean reference) of each of the '
-              f'paper\'s approximations, stacked; black tick: the total; hollow circle: what one '
-              f'sample per pixel would add. Each scene page has the table with noise floors and relMSE.</p>'
-              if report.get("budget_plot") else "")
+
+
+def _budget_figure(report: dict) -> str:
+    if not report.get("budget_plot"):
+        return ""
+    return (f'<h2>Error budget: which approximation causes which error</h2>'
+            f'<img class="plot" src="{escape(report["budget_plot"])}" alt="error budget per scene">'
+            f'<p class="note">Signed energy error (Δ mean radiance / mean reference) of each of the '
+            f'paper\'s approximations, stacked; black tick: the total; hollow circle: what one '
+            f'sample per pixel would add. Each scene page has the table with noise floors and relMSE.</p>')
+
+
+def write_index(report: dict, path: Path):
+    """The report's index page: headline table, strips, budget, models, sweeps, versions."""
+    _copy_assets(path.parent)
+    scenes_ = sorted(report["scenes"], key=_worst_first)
+    lines = [_headline_rows(scenes_)]
+    sweeps, sweep_plots = _sweeps_table_and_plots(report)
+    strips, budget = _strips(scenes_), _budget_figure(report)
     body = f"""<h1>volumelight: how wrong is Kniss et al. 2003?</h1>
 <p>Suite <b>{escape(report['suite'])}</b>, {escape(report['created'])}, on {escape(report['machine'])}
 (GL: {escape(report['versions'].get('gl_renderer') or '?')}; Mitsuba {escape(str(report['versions'].get('mitsuba')))}).

@@ -17,14 +17,12 @@ run are what to read.
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import platform
 import statistics
 import time
 from datetime import datetime, timezone
-from pathlib import Path
 
 import numpy as np
 
@@ -33,7 +31,6 @@ import reference
 import scenes
 from reference.integrator import DEFAULT_MAJORANT_BRICK
 from scenes import SettingsError
-from scenes.image import atomic_path
 
 BENCH_SCENE = "bonsai"        # a real 256³ dataset; surface shading off (light transport only)
 QUICK_GRID = {"volume": (64,), "image": (128,), "slices": (64,), "precision": ("f16",)}
@@ -159,15 +156,14 @@ def select(grid: dict, config: dict | None) -> dict:
     return out
 
 
-def run(quick: bool = False, out: Path | None = None, progress=None, config: dict | None = None) -> dict:
-    """Every phase of the benchmark; ``bench.json`` and ``bench.md`` are rewritten after each
-    measurement, so an interruption or a failing phase keeps what was measured."""
+def run(quick: bool = False, save=None, progress=None, config: dict | None = None,
+        equal_error_suite=None) -> dict:
+    """Every phase of the benchmark. ``save(result)`` is called after each measurement (the CLI
+    rewrites bench.json and bench.md), so an interruption or a failing phase keeps what was
+    measured. ``equal_error_suite`` (a :class:`reports.suites.plan.Suite`): its scenes, spp and
+    seeds for the equal-error phase (full runs without ``config`` only)."""
     from tqdm import tqdm
 
-    if out is not None:
-        from reports.publish.output import check_output_dir
-
-        out = check_output_dir(out)       # refused before the first measurement
     grid = select(QUICK_GRID if quick else FULL_GRID, config)
     frames = 2 if quick else 5
     started = time.perf_counter()
@@ -180,18 +176,18 @@ def run(quick: bool = False, out: Path | None = None, progress=None, config: dic
         "frames_per_median": frames, "config": config or {}, "approx": [], "reference": [],
     }
 
-    def save():
+    def saved():
         result["wall_s"] = time.perf_counter() - started
-        if out is not None:
-            write(result, Path(out))
+        if save is not None:
+            save(result)
 
     for found in approx_grid(grid, frames, progress):
         result["approx"].append(found)
-        save()
+        saved()
     with tqdm(total=1, desc="bench reference", disable=progress is False) as bar:
         result["reference"].append(reference_rate(grid["volume"][-1], grid["image"][0], 4 if quick else 64))
         bar.update()
-    save()
+    saved()
     with tqdm(total=1, desc="bench integrators", disable=progress is False) as bar:
         if quick:
             result["integrators"] = [integrator_rates(bench_scene(grid["volume"][-1], 32), 32, 4, repeats=2)]
@@ -201,59 +197,15 @@ def run(quick: bool = False, out: Path | None = None, progress=None, config: dic
             if base.name == BENCH_SCENE:
                 result["integrators"].append(integrator_rates(base, 64, 32))
         bar.update()
-    save()
-    if not quick and not config:
-        from reports.suites.plan import SUITES
-
-        names = SUITES["quick"].scenes
+    saved()
+    if not quick and not config and equal_error_suite is not None:
+        suite = equal_error_suite
         result["equal_error"] = []
-        for name in tqdm(names, desc="bench equal error", disable=progress is False):
-            result["equal_error"].append(equal_error(name, SUITES["quick"].spp, SUITES["quick"].seeds, frames))
-            save()
-    save()
+        for name in tqdm(suite.scenes, desc="bench equal error", disable=progress is False):
+            result["equal_error"].append(equal_error(name, suite.spp, suite.seeds, frames))
+            saved()
+    saved()
     return result
-
-
-def write(result: dict, out: Path) -> None:
-    """bench.json and bench.md into ``out`` (checked by ``check_output_dir``), marked as ours."""
-    from reports.publish.output import MARKER, marker
-
-    out.mkdir(parents=True, exist_ok=True)
-    if not (out / MARKER).exists():
-        (out / MARKER).write_text(marker("bench"))
-    with atomic_path(out / "bench.json") as tmp:
-        tmp.write_text(json.dumps(result, indent=1))
-    with atomic_path(out / "bench.md") as tmp:
-        tmp.write_text(table(result))
-
-
-def table(result: dict) -> str:
-    """Markdown tables of a bench result."""
-    lines = [f"Measured {result['created']} on {result['machine']}, scene {result['scene']}; "
-             f"GL: {result['gl_renderer']}, "
-             f"{result['threads']} threads; median of {result['frames_per_median']} frames.", "",
-             "| volume | image | slices | precision | unlit s | direct s | full s | full, interleaved (chunk 1) s | observer passes s | light passes s | full / unlit |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
-    for c in result["approx"]:
-        t = c["frame_s"]
-        lines.append(f"| {c['volume']}³ | {c['image']}² | {c['slices']} | {c['precision']} | {t['unlit']:.3f} | "
-                     f"{t['direct']:.3f} | {t['full']:.3f} | {c['full_interleaved_s']:.3f} | {c['full_observer_pass_s']:.3f} | "
-                     f"{c['full_light_pass_s']:.3f} | {c['lit_unlit_ratio']:.2f} |")
-    lines += ["", "| reference | image | mode | samples/s | variant | integrator |", "|---|---|---|---|---|---|"]
-    for r in result["reference"]:
-        for mode in ("single", "multiple"):
-            m = r[mode]
-            brick = m["integrator_options"].get("majorant_brick")
-            lines.append(f"| {r['volume']}³ | {r['image']}² | {mode} | {m['samples_per_s']:.3g} | {m['variant']} | "
-                         f"{m['integrator']}{f' ({brick}³ majorants)' if brick else ''} |")
-    if result.get("equal_error"):
-        lines += ["", "| scene | approx RMSE | approx frame s | reference spp for that error | reference s | speed-up |",
-                  "|---|---|---|---|---|---|"]
-        for e in result["equal_error"]:
-            lines.append(f"| {e['scene']} | {e['approx_rmse']:.4f} | {e['approx_frame_s']:.3f} | "
-                         f"{e['reference_spp_for_equal_error']:.2f} | {e['reference_time_for_equal_error_s']:.3f} | "
-                         f"{e['speedup']:.1f}× |")
-    return "\n".join(lines) + "\n" + _integrator_table(result)
 
 
 MAJORANTS = {"majorant_brick": DEFAULT_MAJORANT_BRICK}   # what integrator="auto" runs
@@ -312,21 +264,3 @@ def integrator_rates(scene_name, image: int, spp: int, repeats: int = 4) -> dict
                         for name in ("vl_volpath", "vl_volpath_majorants")}}
     out["majorant_options"] = MAJORANTS
     return out
-
-
-def _integrator_table(result: dict) -> str:
-    if not result.get("integrators"):
-        return ""
-    lines = ["", "| scene | image | spp | mode | volpath samples/s | variance/sample | vl_volpath samples/s "
-             "| vl / volpath | vl_volpath + majorants (default) samples/s | variance/sample | majorants / volpath "
-             "| at equal noise |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
-    for r in result["integrators"]:
-        for mode in ("single", "multiple"):
-            m = r[mode]
-            eff = m.get("vl_volpath_majorants_efficiency_over_volpath")
-            lines.append(f"| {r['scene']} | {r['image']}² | {r['spp']} | {mode} | {m['volpath_samples_per_s']:.3g} | "
-                         f"{m['volpath_variance_per_sample']:.3g} | {m['vl_volpath_samples_per_s']:.3g} | "
-                         f"{m['vl_over_volpath']:.2f} | {m['vl_volpath_majorants_samples_per_s']:.3g} | "
-                         f"{m['vl_volpath_majorants_variance_per_sample']:.3g} | {m['majorants_over_volpath']:.2f} | "
-                         + (f"{eff:.2f}× |" if eff is not None else "– |"))
-    return "\n".join(lines) + "\n"
