@@ -1,4 +1,4 @@
-"""``vl_volpath`` with local majorants (``majorant_brick``, issue 14): delta tracking and ratio
+"""``vl_volpath`` with local majorants (``majorant_brick``): delta tracking and ratio
 tracking over a grid of per-brick maximum σt, walked with a 3D DDA.
 
 The grid must bound the trilinear field (checked against an independent numpy trilinear

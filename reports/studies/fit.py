@@ -5,7 +5,7 @@ against the cached Mitsuba reference of all orders (``relmse``, relative bias, f
 :func:`measure` tabulates scenes × models; :func:`fit` minimises the mean relMSE over a
 *training* set of scenes with Nelder–Mead on log-parameters and reports the mean relMSE of
 the fitted set on a disjoint *test* set. ``volumelight fit`` is the command; a fitted set
-is saved as a preset (``approx/presets/NAME.toml``, ``scenes.settings.PRESETS``).
+is saved as a preset (``scenes/presets/NAME.toml``, read by ``scenes.settings.preset``).
 
 The approximation is rendered ``ss``×``ss`` supersampled and box-averaged to the reference's
 pixels (the reference's pixels are box-filtered; one sample per pixel adds error that is not
@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-#: The library scenes of issue 13's measurement.
+#: The library scenes the models were measured on, split into training and test scenes.
 SCENES = ("sphere-thin", "cloud-procedural", "sphere-forward-hg", "smoke-procedural",
           "sphere-thick", "sphere-low-albedo", "cube-back-lit", "point-light-outside")
 #: Disjoint training and test sets for fitting (real data in the test set when available).
