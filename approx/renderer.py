@@ -24,23 +24,42 @@ import numpy as np
 import scenes
 from scenes import Image, RenderError
 from scenes.perturb import NOISE_SIZE, noise_texture
-from scenes.settings import APPROX, validate
+from scenes.indirect import INDIRECT_MODELS
+from scenes.settings import APPROX, MAX_TAPS, MODES, UNLIT_MODES, validate
 from scenes.transfer import TABLE_CHANNELS
 from scenes.volumes import available_memory, brick_extremum
 
 from . import geometry as geo
 from .context import GLUnavailable, context, info, shader_source
+from .support import check, settings_for
 
 TABLE_SIZE = 4096
 #: The two rows of the transfer-function texture, as common.glsl's ``table_row`` reads them.
 TABLE_ROWS = (("albedo_r", "albedo_g", "albedo_b", "extinction"),
               ("indirect_r", "indirect_g", "indirect_b", "surface"))
-MODE_IDS = {"full": 0, "direct": 1, "indirect": 2, "transmittance": 3, "unlit": 4, "gradient": 5}
-#: Modes without a light buffer (slices along the view direction, observer passes only).
-UNLIT_MODES = ("transmittance", "unlit", "gradient")
-INDIRECT_IDS = {"paper": 0, "scattered": 1, "octaves": 2, "forward": 3}
+#: The shaders' ``MODE_<NAME>`` numbers: a mode's index in :data:`scenes.settings.MODES`.
+MODE_IDS = {m: i for i, m in enumerate(MODES)}
+#: The modes whose passes include the indirect model's GLSL (the others never call it).
+INDIRECT_MODES = ("full", "indirect")
 PASSES = ("eye", "light")
 BLOCK = 8   # empty-space skipping brick, voxels per side
+
+
+def mode_defines(mode: str) -> dict[str, int]:
+    """The ``#define``s the passes' ``#if MODE == MODE_…`` read: ``MODE`` and one
+    ``MODE_<NAME>`` per mode of :data:`scenes.settings.MODES` (numbered by :data:`MODE_IDS`).
+
+    >>> mode_defines("direct")["MODE"] == mode_defines("direct")["MODE_DIRECT"] == 1
+    True
+    """
+    return {"MODE": MODE_IDS[mode], **{f"MODE_{m.upper()}": i for m, i in MODE_IDS.items()}}
+
+
+def indirect_glsl(name: str) -> str:
+    """The GLSL file of indirect model ``name``: the class's own ``glsl`` path, or
+    ``indirect/<name>.glsl`` under ``approx/shaders``."""
+    model = INDIRECT_MODELS[name]
+    return str(model.glsl) if model.glsl is not None else f"indirect/{name}.glsl"
 
 
 def _set(prog, name, value):
@@ -77,9 +96,7 @@ class Renderer:
         """The settings of a frame: defaults < the scene's [approx] < Renderer(...) < ``overrides``
         (validated here; the scene's table and the renderer's defaults already were), with
         ``light_resolution = "auto"`` resolved to texels for this scene's camera."""
-        opts = scenes.settings.approx(scene.approx, self.defaults, validate(APPROX, overrides))
-        return opts.replace(light_resolution=geo.light_resolution_for(
-            opts.light_resolution, scene.camera, scene.volume.extent, opts.supersample))
+        return settings_for(scene, self.defaults, validate(APPROX, overrides))
 
     def render(self, scene=None, **settings) -> Image:
         """One frame as an :class:`~scenes.Image` (linear radiance) with its settings, GL and
@@ -95,9 +112,7 @@ class Renderer:
             self.scene = scenes.load(scene)
         scene = self.scene
         opts = self.settings_for(scene, settings)
-        if scene.light.type == "environment" and opts.mode != "transmittance":
-            raise geo.UnsupportedGeometry("the Kniss model has no environment lighting; use a "
-                                          "directional or point light")
+        check(scene, opts)
         t0 = time.perf_counter()
         state = self._upload(scene, opts)
         upload_s = time.perf_counter() - t0
@@ -310,22 +325,23 @@ class Renderer:
     # -- a frame -----------------------------------------------------------------------------
     def _bind(self, plan: geo.FramePlan, scene, opts, state) -> dict:
         """Programs, vertex arrays, textures and uniforms for ``plan``."""
-        defines = {"MODE": MODE_IDS[opts.mode], "MAX_TAPS": geo.MAX_TAPS,
-                   **{f"MODE_{m.upper()}": i for m, i in MODE_IDS.items()},
-                   "INDIRECT_MODEL": INDIRECT_IDS[opts.indirect_model],
-                   **{f"INDIRECT_{m.upper()}": i for m, i in INDIRECT_IDS.items()}}
+        defines = {**mode_defines(opts.mode), "MAX_TAPS": MAX_TAPS}
         if state["classification"] == "post":
             defines["CLASSIFY_POST"] = 1
         if opts.perturb > 0:
             defines["PERTURB"] = 1
         phase = scene.medium.phase
-        eye_defines = dict(defines, **({"SURFACE": 1} if state["surface"] else {}))
-        progs = {"eye": self._program("eye", eye_defines, (f"phase/{phase.type}.glsl",))}
+        model = (indirect_glsl(opts.indirect_model),) if opts.mode in INDIRECT_MODES else ()
+        eye_defines = dict(defines, EYE_PASS=1, **({"SURFACE": 1} if state["surface"] else {}))
+        progs = {"eye": self._program("eye", eye_defines, (f"phase/{phase.type}.glsl",
+                                                           "phase_octave.glsl", *model))}
         if state["lit"]:
-            progs["light"] = self._program("light", defines)
+            progs["light"] = self._program("light", dict(defines, LIGHT_PASS=1), model)
         self._bind_textures(progs.values(), state["classification"])
+        uniforms = {**self._uniforms(plan, scene, opts),
+                    **INDIRECT_MODELS[opts.indirect_model].gl_uniforms(opts, phase)}
         for p in progs.values():
-            for name, value in self._uniforms(plan, scene, opts).items():
+            for name, value in uniforms.items():
                 _set(p, name, value)
         eye = progs["eye"]
         _set(eye, "u_mvp", plan.view_proj)
@@ -336,18 +352,10 @@ class Renderer:
         _set(eye, "u_use_phase", opts.phase)
         _set(eye, "u_blinn_phong", tuple(opts.blinn_phong))
         _set(eye, "u_phase_params", tuple(phase.gl_params()))
-        powers = (1, 2, 3)   # octaves 1..3 (octave 0 is the direct term)
-        _set(eye, "u_octave_weight", tuple(opts.octave_a ** i if i < opts.octaves else 0.0
-                                           for i in powers))
-        _set(eye, "u_octave_phase", tuple(opts.octave_c ** i for i in powers))
-        _set(eye, "u_octave_albedo", bool(opts.octave_albedo))
         vaos = {"eye": self._vertex_array("eye", eye, plan.eye_vertices)}
         if state["lit"]:
             _set(progs["light"], "u_mvp", plan.light.matrix)
             _set(progs["light"], "u_tap_count", opts.blur_taps)
-            _set(progs["light"], "u_indirect_scale", float(opts.indirect_scale))
-            _set(progs["light"], "u_octave_extinction", tuple(opts.octave_b ** i for i in (1, 2, 3)))
-            _set(progs["light"], "u_mean_cosine", float(phase.mean_cosine()))
             vaos["light"] = self._vertex_array("light", progs["light"], plan.light_vertices)
         return {"programs": progs, "vaos": vaos, "back_lit": plan.slicing.back_lit}
 

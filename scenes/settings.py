@@ -13,10 +13,14 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
+from . import indirect
 from .errors import Checker, Field, SettingsError, defaults
 
 MODES = ("full", "direct", "indirect", "transmittance", "unlit", "gradient")
-INDIRECT_MODELS = ("paper", "scattered", "octaves", "forward")
+#: The modes without a light buffer (slices along the view direction, observer passes only).
+UNLIT_MODES = ("transmittance", "unlit", "gradient")
+#: The registered indirect models' names (:data:`scenes.indirect.INDIRECT_MODELS`, live).
+INDIRECT_MODELS = indirect.View("name")
 #: Named sets of approx settings (``presets/NAME.toml``: a description and an ``[approx]``
 #: table), e.g. the parameters ``volumelight fit`` found; ``recommended`` is the README's.
 PRESET_DIR = Path(__file__).parent / "presets"
@@ -53,26 +57,8 @@ APPROX = {
                        lo=1, hi=MAX_TAPS),
     "blur_radius": Field("number", 0.25, "world-space spread of the indirect blur over the volume's "
                          "depth; each slice blurs with radius/√slices", lo=0.0, hi=1e6),
-    "indirect_scale": Field("number", 1.0, "multiplier on the indirect attenuation τᵢ", lo=0.0,
-                            hi=1e6),
-    "indirect_model": Field("choice", "paper", "paper = the paper's blurred, τᵢ-attenuated "
-                            "transmittance seen isotropically; scattered = only light that has "
-                            "scattered at least once (what the direct beam loses to σs, blurred and "
-                            "τᵢ-attenuated, seen isotropically); forward = scattered, attenuated by the "
-                            "similarity-reduced τᵢσt(1 − ϖḡ) and seen through the phase with its "
-                            "mean cosine ×octave_c; octaves = Wrenninge's multiple-"
-                            "scattering octaves (extinction ×bⁱ, weight aⁱ, phase eccentricity ×cⁱ)",
-                            choices=INDIRECT_MODELS),
-    "octaves": Field("int", 3, "indirect_model = octaves: octaves including octave 0 (the direct "
-                     "term); 1 = no indirect light", lo=1, hi=4),
-    "octave_a": Field("number", 0.5, "octave i's weight aⁱ at the eye", lo=0.0, hi=1.0),
-    "octave_b": Field("number", 0.5, "octave i's extinction scale bⁱ", lo=0.0, hi=1.0),
-    "octave_c": Field("number", 0.5, "octave i's phase eccentricity (mean cosine) scale cⁱ "
-                      "(indirect_model = forward: c¹ for its scattered light)",
-                      lo=0.0, hi=1.0),
-    "octave_albedo": Field("bool", False, "octave i also weighted by ϖⁱ (the sample's RGB albedo: "
-                           "light that scattered i more times kept ϖ of itself each time); "
-                           "false = Wrenninge's octaves"),
+    "indirect_model": indirect.model_field(),
+    **indirect.parameters(),
     "phase": Field("bool", True, "the phase function on the direct term (false: isotropic 1/4π)"),
     "surface": Field("bool", True, "Blinn-Phong surface shading blended in by the transfer "
                      "function's surface weight S"),
@@ -129,6 +115,26 @@ def validate(schema: dict, table: dict, source: str | None = None, prefix: str =
 
 ApproxSettings = _settings_class("ApproxSettings", APPROX, "The approximation's settings: every "
                                  "approximation of the model is a switch (see the README's table).")
+_MODEL_KEYS = set(indirect.parameters())
+
+
+def _follow_the_registry() -> None:
+    """A model (un)registered after import: its name among ``indirect_model``'s choices, its
+    settings in :data:`APPROX` (in place, after ``indirect_model``) and in a new
+    :class:`ApproxSettings`."""
+    global ApproxSettings, _MODEL_KEYS
+    rows = [(k, v) for k, v in APPROX.items() if k not in _MODEL_KEYS]
+    APPROX.clear()
+    for key, value in rows:
+        APPROX[key] = value
+        if key == "indirect_model":
+            APPROX[key] = indirect.model_field()
+            APPROX.update(indirect.parameters())
+    _MODEL_KEYS = set(indirect.parameters())
+    ApproxSettings = _settings_class("ApproxSettings", APPROX, ApproxSettings.__doc__ or "")
+
+
+indirect.on_change(_follow_the_registry)
 ReferenceSettings = _settings_class("ReferenceSettings", REFERENCE, "The reference's sampling "
                                     "settings.")
 

@@ -1,13 +1,11 @@
 // Observer update (Kniss et al. 2003, pass 1): the slice's contribution to the eye buffer,
-//   alpha_eye * albedo * E * (p(theta) T_direct + T_indirect / 4pi) * ((1 - S) + S f_s),
+//   alpha_eye * albedo * E * (p(theta) T_direct + L_indirect) * ((1 - S) + S f_s),
 // premultiplied; the blend state composites it front to back ("under") or back to front
-// ("over"). The light buffer holds (indirect channels, T_direct) for this slice; the
-// indirect term by INDIRECT_MODEL (light.frag says what the channels hold):
-//   paper:     T_indirect / 4pi;   scattered: (1 - stored) / 4pi (S, stored as 1 - S);
-//   forward:   (1 - stored) p_1(theta), p_1 the phase with its mean cosine scaled by c;
-//   octaves:   sum_{i=1}^{N-1} a^i p_i(theta) T_i, p_i the phase with its mean cosine scaled by
-//              c^i (phase_octave: HG with g c^i; otherwise c^i p + (1 - c^i) / 4pi), times
-//              albedo^i (RGB, the sample's) when u_octave_albedo (octave_albedo).
+// ("over"). The light buffer holds (indirect channels, T_direct) for this slice; L_indirect is
+// the indirect model's: indirect/<model>.glsl, included before this file, defines
+//   vec3 indirect_eye(vec4 light, vec3 albedo, float cos_theta)
+// (light: the light buffer here; albedo: the sample's; the paper's is T_indirect / 4pi), and
+// may use phase_octave and u_use_phase (phase_octave.glsl).
 // Without a light buffer: unlit = alpha_eye * albedo * E * p(theta), the direct term without
 // shadows (emission-absorption); gradient = unlit * f_s, surface shading with S = 1 everywhere.
 out vec4 f_color;
@@ -29,19 +27,6 @@ vec3 sample_point() {
 }
 
 uniform sampler2D u_light_buffer;
-uniform bool u_use_phase;
-uniform vec3 u_octave_weight;     // (a, a^2, a^3), 0 beyond the octave count
-uniform vec3 u_octave_phase;      // (c, c^2, c^3)
-uniform bool u_octave_albedo;     // octave i also weighted by albedo^i
-
-#ifndef PHASE_OCTAVE
-// The phase of an octave whose mean cosine is c times the phase's: a mixture with isotropic
-// (phase/hg.glsl defines its own: HG with g c).
-float phase_octave(float cos_theta, float c) {
-    return c * phase(cos_theta) + (1.0 - c) * INV_4PI;
-}
-#endif
-
 #ifdef SURFACE
 uniform sampler3D u_surface;      // (gradient of the scalar, world units; S for pre)
 uniform vec4 u_blinn_phong;       // ambient, diffuse, specular, shininess
@@ -82,22 +67,7 @@ void main() {
     transport = direct_phase * light.a;
 #endif
 #if MODE == MODE_FULL || MODE == MODE_INDIRECT
-#if INDIRECT_MODEL == INDIRECT_OCTAVES
-    float cos_theta = dot(-to_light, -ray);
-    vec3 albedo_power = vec3(1.0);
-    for (int i = 0; i < 3; ++i) {
-        float p = u_use_phase ? phase_octave(cos_theta, u_octave_phase[i]) : INV_4PI;
-        if (u_octave_albedo) albedo_power *= props.rgb;
-        indirect += albedo_power * (u_octave_weight[i] * p * light[i]);
-    }
-#elif INDIRECT_MODEL == INDIRECT_SCATTERED
-    indirect = (1.0 - light.rgb) * INV_4PI;
-#elif INDIRECT_MODEL == INDIRECT_FORWARD
-    indirect = (1.0 - light.rgb)
-             * (u_use_phase ? phase_octave(dot(-to_light, -ray), u_octave_phase.x) : INV_4PI);
-#else
-    indirect = light.rgb * INV_4PI;
-#endif
+    indirect = indirect_eye(light, props.rgb, dot(-to_light, -ray));
 #endif
     radiance *= transport + indirect;
 #endif

@@ -1,0 +1,89 @@
+"""What the approximation can render, decided without GL: a frame's settings and its refusals.
+
+:func:`check` runs every refusal :meth:`approx.Renderer.frame` makes before it draws — an
+environment light, a camera or point light inside (or too close to) the box, a view that
+half-angle slicing cannot order — on the CPU, so that a planner (``reports/distributed.py``)
+can ask before it schedules a comparison.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import scenes
+from scenes.settings import APPROX, UNLIT_MODES, validate
+
+from . import geometry as geo
+
+ENVIRONMENT = "the Kniss model has no environment lighting; use a directional or point light"
+
+
+def settings_for(scene: scenes.Scene, *tables: dict) -> Any:
+    """A frame's settings: the defaults < the scene's ``[approx]`` < ``tables`` (validated
+    partial tables, later ones winning), with ``light_resolution = "auto"`` resolved to texels
+    for the scene's camera (:func:`approx.geometry.light_resolution_for`).
+
+    Parameters
+    ----------
+    scene : scenes.Scene
+        A loaded scene.
+    *tables : dict
+        Already validated partial settings tables (:func:`scenes.settings.validate`).
+
+    Returns
+    -------
+    scenes.settings.ApproxSettings
+        Every setting, ``light_resolution`` in texels per side.
+    """
+    opts = scenes.settings.approx(scene.approx, *tables)
+    return opts.replace(light_resolution=geo.light_resolution_for(
+        opts.light_resolution, scene.camera, scene.volume.extent, opts.supersample))
+
+
+def check(scene: Any, settings: Any = None) -> None:
+    """Raise :class:`~approx.geometry.UnsupportedGeometry` (with the reason) where
+    :meth:`approx.Renderer.frame` would refuse the frame; return None where it would draw.
+
+    The refusals are the model's limits, not GL's (GL limits raise ``GLUnavailable`` when
+    the renderer uploads): the model has no environment light (DESIGN.md, "Lights"); the
+    half-angle sweep (Kniss et al. 2003, §4) must order every eye ray and every light ray
+    front to back — no camera inside the box or seeing it at too wide an angle to the slice
+    axis, no point light inside or too close to it, no view exactly opposed to a forced
+    half-angle path.
+
+    Parameters
+    ----------
+    scene : scenes.Scene, str, dict or path
+        Anything :func:`scenes.load` takes.
+    settings : dict, ApproxSettings or None
+        Settings overrides (validated here, layered over the scene's ``[approx]`` as
+        :func:`approx.render` layers them), or a frame's resolved settings
+        (:meth:`approx.Renderer.settings_for`).
+
+    Raises
+    ------
+    UnsupportedGeometry
+        The configuration half-angle slicing cannot render, with the reason.
+    scenes.SettingsError
+        A setting is invalid.
+
+    Examples
+    --------
+    >>> check("sphere-thin", {"slices": 64})
+    >>> try:
+    ...     check("point-light-inside")
+    ... except geo.UnsupportedGeometry as refusal:
+    ...     print(str(refusal)[:33])
+    the point light is inside or too
+    """
+    scene = scenes.load(scene)
+    if settings is None or isinstance(settings, Mapping):
+        opts = settings_for(scene, validate(APPROX, dict(settings or {})))
+    else:
+        opts = settings
+    if scene.light.type == "environment" and opts.mode != "transmittance":
+        raise geo.UnsupportedGeometry(ENVIRONMENT)
+    geo.slicing_for(scene.camera, scene.light, scene.volume.extent, slices=opts.slices,
+                    lit=opts.mode not in UNLIT_MODES, half_angle=opts.half_angle,
+                    blur_radius=opts.blur_radius, light_resolution=opts.light_resolution)
