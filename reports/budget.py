@@ -30,8 +30,11 @@ total: the comparison integrates the pixel footprint; the line says what it woul
 from __future__ import annotations
 
 import math
+from collections import ChainMap
 
 import numpy as np
+
+from scenes.indirect import View
 
 from .metrics import EPS
 
@@ -61,15 +64,11 @@ def line(x: np.ndarray, y: np.ndarray, ref: np.ndarray, se_x=None, se_y=None) ->
 #: count twice is not the isotropic direct term): their diffusion line is their whole indirect
 #: error, A(4× slices) − R. ``scattered`` carries no unscattered light. Without a light buffer
 #: (unlit, gradient) no lighting line applies; VTK has only its total.
-APPLIES = {
-    "paper": LINES,
-    "scattered": ("reconstruction", "slicing", "phase", "diffusion", "total"),
-    "forward": ("reconstruction", "slicing", "diffusion", "total"),
-    "octaves": ("reconstruction", "slicing", "diffusion", "total"),
+APPLIES = ChainMap({                 # the peers; then each indirect model's ``budget`` (live)
     "unlit": ("reconstruction", "slicing", "total"),
     "gradient": ("reconstruction", "slicing", "total"),
     "vtk": ("total",),
-}
+}, View("budget"))
 
 
 def compute(images: dict, lines=LINES) -> dict:

@@ -21,6 +21,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from scenes.indirect import View
+
 #: The library scenes of issue 13's measurement.
 SCENES = ("sphere-thin", "cloud-procedural", "sphere-forward-hg", "smoke-procedural",
           "sphere-thick", "sphere-low-albedo", "cube-back-lit", "point-light-outside")
@@ -28,14 +30,9 @@ SCENES = ("sphere-thin", "cloud-procedural", "sphere-forward-hg", "smoke-procedu
 TRAIN = ("sphere-thin", "sphere-forward-hg", "smoke-procedural", "sphere-thick")
 TEST = ("cloud-procedural", "sphere-low-albedo", "cube-back-lit", "point-light-outside", "bonsai")
 
-#: Free parameters per model: (setting, initial value, lower, upper). Fitted on log scale.
-PARAMETERS = {
-    "paper": (("indirect_scale", 1.0, 1e-3, 1e3), ("blur_radius", 0.25, 1e-3, 10.0)),
-    "scattered": (("indirect_scale", 1.0, 1e-3, 1e3), ("blur_radius", 0.25, 1e-3, 10.0)),
-    "forward": (("indirect_scale", 1.0, 1e-3, 1e3), ("octave_c", 0.5, 1e-3, 1.0)),
-    "octaves": (("octave_a", 0.5, 1e-3, 1.0), ("octave_b", 0.5, 1e-3, 1.0),
-                ("octave_c", 0.5, 1e-3, 1.0)),
-}
+#: Free parameters per model: (setting, initial value, lower, upper). Fitted on log scale. Each
+#: indirect model's ``fit`` (:data:`scenes.indirect.INDIRECT_MODELS`), read live.
+PARAMETERS = View("fit")
 
 
 @dataclass
