@@ -19,21 +19,26 @@ class GLUnavailable(RuntimeError):
 
 
 def context():
-    """The process's moderngl context (GL ≥ 4.3 core, headless EGL)."""
+    """The process's moderngl context (GL ≥ 4.3 core, headless EGL), made on first use by
+    :func:`create_context`."""
     global _ctx
-    if _ctx is not None:
-        return _ctx
+    if _ctx is None:
+        _ctx = create_context()
+    return _ctx
+
+
+def create_context():
+    """A new standalone moderngl context through EGL; :class:`GLUnavailable` (one line, with
+    what to install) where there is none."""
     import moderngl
 
     try:
-        ctx = moderngl.create_standalone_context(backend="egl", require=GL_REQUIRED)
+        return moderngl.create_standalone_context(backend="egl", require=GL_REQUIRED)
     except Exception as exc:
         message = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise GLUnavailable(f"no headless OpenGL {GL_REQUIRED // 100}.{GL_REQUIRED % 100 // 10} "
                             f"context through EGL ({message}); install Mesa's EGL (Debian: "
                             "libegl1 libegl-mesa0 libgl1-mesa-dri)") from None
-    _ctx = ctx
-    return ctx
 
 
 def info() -> dict:

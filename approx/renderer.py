@@ -18,6 +18,9 @@ from __future__ import annotations
 import json
 import os
 import time
+from collections.abc import Mapping
+from types import MappingProxyType
+from typing import Any
 
 import numpy as np
 
@@ -148,6 +151,19 @@ class Renderer:
             "scene": scene.describe(),
             "scene_hash": scene.hash(),
         }
+
+    @property
+    def gl(self) -> Mapping[str, Any]:
+        """The GL objects this renderer holds, by name (read-only): textures (``"values"``:
+        the volume), framebuffers, programs, … — freed by :meth:`release`."""
+        return MappingProxyType(self._gl)
+
+    @property
+    def occupied_hull(self) -> geo.Polytope | None:
+        """The world-space convex hull of the non-empty bricks of the last classification
+        (built when a frame asks for ``tight_geometry = "hull"``; None before, or when nothing
+        is occupied)."""
+        return self._hull[0] if self._hull is not None else None
 
     def release(self):
         """Free every GL object this renderer made."""

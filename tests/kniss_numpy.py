@@ -24,16 +24,80 @@ and ``gradient`` multiplies that by Blinn-Phong on the gradient with S = 1.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
+from types import SimpleNamespace
+from typing import Callable
 
 import numpy as np
 
 from approx.geometry import light_projection, Slicing
+from scenes.indirect import INDIRECT_MODELS, parameters
 from scenes.perturb import displace
 from scenes.transfer import classify_values
 from scenes.volumes import sample_trilinear
 
 INV_4PI = 1.0 / (4.0 * math.pi)
 GOLDEN = math.pi * (3.0 - math.sqrt(5.0))
+
+
+@dataclass(frozen=True)
+class Oracle:
+    """One indirect model, from its definition. ``start``: the indirect channels' value before
+    the first slice. ``light(blurred, prev, sigma_t, dl, albedo, indirect, m)``: the channels
+    (n, n, 3) after a slice, from the blurred previous channels, the previous buffer
+    (n, n, 4; alpha = T_d), σt (n, n), Δ (n, n), the sample's albedo and τᵢ colour (n, n, 3).
+    ``eye(channels, albedo, cos_theta, m)``: the indirect transport (H, W, 3) the observer adds
+    to p(θ)T_d. ``m``: the settings (``m.indirect_scale``, …), ``m.phase_fn`` and
+    ``m.scaled_phase(cos_theta, c)`` (the phase with its mean cosine scaled by c)."""
+
+    light: Callable
+    eye: Callable
+    start: float = 1.0
+
+
+#: indirect model name → its :class:`Oracle` (one per entry of scenes.indirect.INDIRECT_MODELS).
+ORACLES: dict[str, Oracle] = {}
+
+
+def _attenuated(blurred, sigma_t, dl, tau):
+    return blurred * np.exp(-tau * (sigma_t * dl)[..., None])
+
+
+def _scattered_light(blurred, prev, sigma_t, dl, albedo, tau):
+    """S ← blur(S) e^{−τσtΔ} + what the direct beam lost to scattering, T_d (1 − e^{−σtΔ}) ϖ."""
+    lost = prev[..., 3] * (1 - np.exp(-sigma_t * dl))
+    return _attenuated(blurred, sigma_t, dl, tau) + lost[..., None] * albedo
+
+
+ORACLES["paper"] = Oracle(
+    light=lambda blurred, prev, sigma_t, dl, albedo, indirect, m:
+        _attenuated(blurred, sigma_t, dl, m.indirect_scale * indirect),
+    eye=lambda channels, albedo, cos_theta, m: channels * INV_4PI)
+ORACLES["scattered"] = Oracle(
+    light=lambda blurred, prev, sigma_t, dl, albedo, indirect, m:
+        _scattered_light(blurred, prev, sigma_t, dl, albedo, m.indirect_scale * indirect),
+    eye=lambda channels, albedo, cos_theta, m: channels * INV_4PI, start=0.0)
+ORACLES["forward"] = Oracle(
+    light=lambda blurred, prev, sigma_t, dl, albedo, indirect, m: _scattered_light(
+        blurred, prev, sigma_t, dl, albedo,
+        m.indirect_scale * indirect * (1 - albedo * m.phase_fn.mean_cosine())),
+    eye=lambda channels, albedo, cos_theta, m:
+        channels * m.scaled_phase(cos_theta, m.octave_c)[..., None], start=0.0)
+
+
+def _octaves_eye(channels, albedo, cos_theta, m):
+    out = 0.0
+    for i in range(1, m.octaves):
+        p_i = m.scaled_phase(cos_theta, m.octave_c ** i)
+        weight = (m.octave_a ** i * p_i * channels[..., i - 1])[..., None]
+        out = out + weight * (albedo ** i if m.octave_albedo else 1.0)
+    return out
+
+
+ORACLES["octaves"] = Oracle(
+    light=lambda blurred, prev, sigma_t, dl, albedo, indirect, m:
+        _attenuated(blurred, sigma_t, dl, m.octave_b ** np.arange(1, 4)),
+    eye=_octaves_eye)
 
 
 def _unit(v):
@@ -73,10 +137,16 @@ def bilinear(buffer, uv):
 
 
 def render(scene, mode="full", slices=8, opacity="physical", light_resolution=16, blur_taps=4,
-           blur_radius=0.25, indirect_scale=1.0, phase=True, classification=None, perturb=0.0,
+           blur_radius=0.25, phase=True, classification=None, perturb=0.0,
            perturb_frequency=4.0, perturb_seed=0, half_angle="auto", surface=True,
-           blinn_phong=(0.1, 0.9, 0.3, 32.0), indirect_model="paper", octaves=3, octave_a=0.5,
-           octave_b=0.5, octave_c=0.5, octave_albedo=False):
+           blinn_phong=(0.1, 0.9, 0.3, 32.0), indirect_model="paper", **model_settings):
+    """The image (H, W, 3) the slicing algorithm gives; ``model_settings``: the indirect
+    models' settings (scenes.indirect.parameters(), their defaults where not given)."""
+    unknown = set(model_settings) - set(parameters())
+    if unknown:
+        raise TypeError(f"unknown settings {sorted(unknown)}")
+    oracle = ORACLES[indirect_model]
+    assert indirect_model in INDIRECT_MODELS
     extent = np.asarray(scene.volume.extent, dtype=np.float64)
     half_extent = 0.5 * extent
     values = scene.values
@@ -169,8 +239,7 @@ def render(scene, mode="full", slices=8, opacity="physical", light_resolution=16
         # (indirect channels, T_d), row = texel y. paper: T_i.rgb; scattered: S.rgb;
         # octaves: (T_1, T_2, T_3)
         buffer = np.ones((n, n, 4))
-        if indirect_model in ("scattered", "forward"):
-            buffer[..., :3] = 0.0   # nothing has scattered before the first slice
+        buffer[..., :3] = oracle.start
         ty, tx = np.meshgrid((np.arange(n) + 0.5) / n * 2 - 1, (np.arange(n) + 0.5) / n * 2 - 1,
                              indexing="ij")
 
@@ -182,6 +251,9 @@ def render(scene, mode="full", slices=8, opacity="physical", light_resolution=16
             gc = phase_fn.g * c
             return (1 - gc * gc) * INV_4PI / (1 + gc * gc - 2 * gc * cos_theta) ** 1.5
         return c * phase_fn(cos_theta) + (1 - c) * INV_4PI
+
+    model = SimpleNamespace(**{**{k: f.default for k, f in parameters().items()}, **model_settings},
+                            phase_fn=phase_fn, scaled_phase=scaled_phase)
 
     for k in range(slices):
         s = s_min + (k + 0.5) * d
@@ -210,15 +282,8 @@ def render(scene, mode="full", slices=8, opacity="physical", light_resolution=16
                 transport = np.zeros((H, W, 3))
                 if mode in ("full", "direct"):
                     transport += (pv * lb[..., 3])[..., None]
-                if mode in ("full", "indirect") and indirect_model == "octaves":
-                    for i in range(1, octaves):
-                        p_i = scaled_phase(cos_theta, octave_c ** i)
-                        weight = (octave_a ** i * p_i * lb[..., i - 1])[..., None]
-                        transport += weight * (albedo ** i if octave_albedo else 1.0)
-                elif mode in ("full", "indirect") and indirect_model == "forward":
-                    transport += lb[..., :3] * scaled_phase(cos_theta, octave_c)[..., None]
-                elif mode in ("full", "indirect"):   # paper: T_i, scattered: S, both isotropic
-                    transport += lb[..., :3] * INV_4PI
+                if mode in ("full", "indirect"):
+                    transport = transport + oracle.eye(lb[..., :3], albedo, cos_theta, model)
                 c = alpha[..., None] * albedo * E * transport
             if shaded:
                 c = c * shading(tc, -light_dir(p), -dirs)[..., None]
@@ -256,17 +321,7 @@ def render(scene, mode="full", slices=8, opacity="physical", light_resolution=16
             uv0 = np.stack([(tx + 1) / 2, (ty + 1) / 2], -1)
             blurred = sum(bilinear(buffer, uv0 + off / w[..., None])[..., :3] for off in offsets)
             blurred /= blur_taps
-            if indirect_model == "octaves":
-                b_i = octave_b ** np.arange(1, 4)
-                new[..., :3] = blurred * np.exp(-b_i * (sigma_t * dl)[..., None])
-            elif indirect_model == "forward":
-                tau = indirect_scale * indirect * (1 - albedo_q * phase_fn.mean_cosine())
-                new[..., :3] = blurred * np.exp(-tau * (sigma_t * dl)[..., None])
-            else:
-                new[..., :3] = blurred * np.exp(-indirect_scale * indirect * (sigma_t * dl)[..., None])
-            if indirect_model in ("scattered", "forward"):   # what the direct beam lost to scattering, σs/σt of it
-                lost = buffer[..., 3] * (1 - np.exp(-sigma_t * dl))
-                new[..., :3] += lost[..., None] * albedo_q
+            new[..., :3] = oracle.light(blurred, buffer, sigma_t, dl, albedo_q, indirect, model)
         buffer = np.where(upd[..., None], new, buffer)
 
     if mode == "transmittance":

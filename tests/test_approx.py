@@ -1,6 +1,7 @@
 """The GLSL renderer: against an independent numpy oracle, and against closed forms."""
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,7 +12,10 @@ import kniss_numpy
 import scenes
 from closed_forms import cube_side_lit_point, cube_side_lit_rows, hg, homogeneous, optical_depth, pixel_edges
 from scenes import SettingsError
+from scenes.errors import Field
+from scenes.indirect import IndirectModel, register, unregister
 from scenes.perturb import bake
+from scenes.phase import INV_4PI
 
 RNG_VOLUME = np.random.default_rng(3).random((5, 6, 7)).astype(np.float32)
 TINY = {
@@ -283,14 +287,14 @@ def test_renderer_reuses_the_uploaded_volume_across_frames():
     scene = scenes.load("sphere-thin").with_({"camera.resolution": [24, 24]})
     with approx.Renderer(scene, slices=32) as r:
         first = r.render()
-        texture = r._gl["values"]
+        texture = r.gl["values"]
         moved = scene.with_({"light.direction": [1.0, -0.2, 0.0], "medium.phase": {"type": "hg", "g": 0.3}})
         second = r.render(moved, mode="direct")
-        assert r._gl["values"] is texture
+        assert r.gl["values"] is texture
         recoloured = moved.with_({"transfer.points": [
             {"value": 0.0, "extinction": 0.0, "albedo": 0.5}, {"value": 1.0, "extinction": 2.0, "albedo": 0.5}]})
         third = r.render(recoloured)
-        assert r._gl["values"] is texture
+        assert r.gl["values"] is texture
     assert np.array_equal(second.pixels, approx.render(moved, slices=32, mode="direct").pixels)
     assert np.array_equal(third.pixels, approx.render(recoloured, slices=32).pixels)
     assert not np.array_equal(first.pixels, second.pixels)
@@ -384,10 +388,9 @@ def test_missing_egl_is_one_clear_line(monkeypatch):
     def no_egl(*args, **kwargs):
         raise Exception("eglGetDisplay failed\nmore detail")
 
-    monkeypatch.setattr(context, "_ctx", None)
     monkeypatch.setattr(moderngl, "create_standalone_context", no_egl)
     with pytest.raises(approx.GLUnavailable) as err:
-        context.context()
+        context.create_context()
     assert "EGL" in str(err.value) and "\n" not in str(err.value)
 
 
@@ -449,7 +452,7 @@ def test_tight_proxy_geometry_leaves_the_image_unchanged(scene_name):
         box = r.frame(slices=64, tight_geometry="off")
         tight = r.frame(slices=64, tight_geometry="hull")
         bricks = r.frame(slices=64, tight_geometry="bricks")
-        hull = r._hull[0]
+        hull = r.occupied_hull
     assert box["pixels"].max() > 0.01
     assert np.array_equal(tight["pixels"], box["pixels"])
     assert np.array_equal(bricks["pixels"], box["pixels"])
@@ -529,7 +532,8 @@ def test_a_preset_fills_in_what_no_layer_sets():
     explicit = merge({key: mine.get(key, values[key])}, {"preset": "recommended"})
     assert getattr(explicit, key) == mine.get(key, values[key])
     scene = scenes.load(TINY).with_({"approx": {"preset": "recommended", "slices": 7}})
-    opts = approx.Renderer(scene).settings_for(scene, {})
+    with approx.Renderer(scene) as r:
+        opts = r.settings_for(scene, {})
     assert opts.slices == 7 and all(getattr(opts, k) == v for k, v in values.items())
     with pytest.raises(SettingsError, match="preset"):
         approx.render(scene, preset="no-such-preset")
@@ -548,3 +552,76 @@ def test_brick_pieces_are_watertight_at_every_brick_size(monkeypatch):
         bricks = r.frame(slices=48, tight_geometry="bricks")
     assert bricks["pixels"].max() > 0.01
     assert np.array_equal(bricks["pixels"], box)
+
+
+class Constant(IndirectModel):
+    """A toy indirect model: the light buffer's indirect channels hold a fixed fraction f of
+    the direct transmittance that reached the previous slice; the eye sees them isotropically."""
+
+    name = "constant"
+    summary = "a toy: constant_fraction × the direct light, seen isotropically"
+    params = {"constant_fraction": Field("number", 0.3, "the toy's fraction f", lo=0.0, hi=1.0)}
+    fit = (("constant_fraction", 0.3, 1e-3, 1.0),)
+    budget = ("reconstruction", "slicing", "total")
+    glsl = Path(__file__).with_name("indirect_constant.glsl")
+
+    @classmethod
+    def gl_uniforms(cls, settings, phase):
+        return {"u_constant_fraction": float(settings.constant_fraction)}
+
+
+CONSTANT_ORACLE = kniss_numpy.Oracle(
+    light=lambda blurred, prev, sigma_t, dl, albedo, indirect, m:
+        np.repeat(m.constant_fraction * prev[..., 3:4], 3, axis=-1),
+    eye=lambda channels, albedo, cos_theta, m: channels * INV_4PI)
+
+
+@pytest.fixture
+def constant_model():
+    """The toy registered from outside the package (class, GLSL file, oracle), then removed."""
+    register(Constant)
+    kniss_numpy.ORACLES["constant"] = CONSTANT_ORACLE
+    try:
+        yield Constant
+    finally:
+        unregister("constant")
+        del kniss_numpy.ORACLES["constant"]
+
+
+def test_an_indirect_model_registered_from_outside_renders_as_its_oracle(constant_model):
+    """One class, one GLSL file and one oracle function make a model: a scene's [approx] table
+    names it and its own setting at load, the fit and the budget see it, and the shader does
+    what its oracle says, to the oracle tests' float32 tolerance."""
+    from reports import budget, fit
+
+    scene = scenes.load({**TINY, "approx": {"indirect_model": "constant", "constant_fraction": 0.4}})
+    assert fit.PARAMETERS["constant"] == Constant.fit and budget.APPLIES["constant"] == Constant.budget
+    kw = dict(slices=9, light_resolution=16, blur_taps=5, blur_radius=0.3)
+    glsl = approx.render(scene, **kw).pixels
+    assert approx.render(scene, **kw).meta["settings"]["constant_fraction"] == 0.4
+    oracle = kniss_numpy.render(scene, indirect_model="constant", constant_fraction=0.4, **kw)
+    direct = kniss_numpy.render(scene, mode="direct", **kw)
+    assert (oracle - direct).min() >= 0 and (oracle - direct).sum() > 0.05 * direct.sum()
+    assert np.abs(glsl - oracle).max() <= 2e-5 * np.abs(oracle).max()
+
+
+def test_an_unregistered_indirect_model_is_refused_at_load(constant_model):
+    unregister("constant")
+    try:
+        with pytest.raises(SettingsError, match="indirect_model: must be one of"):
+            scenes.load({**TINY, "approx": {"indirect_model": "constant"}})
+        with pytest.raises(SettingsError, match="constant_fraction: unknown setting"):
+            approx.render(TINY, constant_fraction=0.4)
+    finally:
+        register(Constant)
+
+
+def test_check_refuses_what_the_renderer_refuses_without_gl():
+    """approx.check runs the frame's refusals on the CPU: the same errors, the same words."""
+    approx.check(scenes.load(TINY), {"slices": 9})
+    env = homogeneous(light={"type": "environment", "radiance": 1.0})
+    approx.check(env, {"mode": "transmittance"})
+    for scene, match in ((scenes.load("point-light-inside"), "point light is inside"),
+                         (env, "environment")):
+        with pytest.raises(approx.UnsupportedGeometry, match=match):
+            approx.check(scene, {"slices": 8})
