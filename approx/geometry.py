@@ -5,10 +5,11 @@ light-buffer projections, the proxy polygons of every eye and light pass, the bl
 as pure data; the renderer only binds it and runs the passes.
 
 Conventions: ``v`` is the view direction of propagation (from the eye into the volume), ``l``
-the light's. Front-lit (v·l ≥ 0): slice axis h = normalize(v + l), slices swept along +h are
-front to back for both the eye ("under") and the light. Back-lit: h = normalize(l − v), the
-sweep is front to back for the light and back to front for the eye ("over"). Slice k lies on
-the plane h·x = s_k = s_min + (k + ½) d over the box's extent along h.
+(``ld`` in code) the light's. Front-lit (v·l ≥ 0): slice axis h = normalize(v + l), slices
+swept along +h are front to back for both the eye ("under") and the light. Back-lit:
+h = normalize(l − v), the sweep is front to back for the light and back to front for the eye
+("over"). Slice k lies on the plane h·x = s_k = s_min + (k + ½) d over the box's extent along h.
+The proxy polygons themselves are :mod:`approx.proxy` (re-exported here).
 """
 
 from __future__ import annotations
@@ -20,9 +21,21 @@ import numpy as np
 
 from scenes.settings import MAX_TAPS
 
-from .proxy import (EDGES, Polytope, box_corners, brick_slices, convex_hull_2d, expand_polygon,
-                    fan_triangles, normalize, occupied_hull, orthonormal_basis, pack,
-                    polytope_slices, slice_polygons)
+from .proxy import (
+    EDGES,
+    Polytope,
+    box_corners,
+    brick_slices,
+    convex_hull_2d,
+    expand_polygon,
+    fan_triangles,
+    normalize,
+    occupied_hull,
+    orthonormal_basis,
+    pack,
+    polytope_slices,
+    slice_polygons,
+)
 
 #: tight_geometry = "bricks": voxels per side of the bricks whose slice pieces are drawn
 #: (32: the bonsai's frame 21 % faster than the box's polygons; 16 cuts as many fragments but
@@ -30,6 +43,7 @@ from .proxy import (EDGES, Polytope, box_corners, brick_slices, convex_hull_2d, 
 MACRO_BRICK = 32
 
 GOLDEN_ANGLE = math.pi * (3.0 - math.sqrt(5.0))
+ORIGIN = np.zeros(3)   # the box's centre
 
 
 __all__ = [   # the slicing plan, and the proxy geometry (approx.proxy) it draws with
@@ -49,7 +63,7 @@ class UnsupportedGeometry(ValueError):
 # --------------------------------------------------------------------------------------------
 # Camera
 
-def camera_matrices(camera, extent) -> tuple[np.ndarray, np.ndarray]:
+def camera_matrices(camera, extent) -> tuple[np.ndarray, np.ndarray | None]:
     """(view_proj 4×4, eye position or None) mapping world → clip for the eye pass."""
     r, u, f = camera.basis()
     eye = np.asarray(camera.origin, dtype=np.float64)
@@ -98,7 +112,8 @@ def plane_maps(camera, h, planes) -> tuple[np.ndarray, np.ndarray]:
     # x = O n + f (s − h·O n) / (h·f), O n the ray origin
     half_h = 0.5 * camera.height
     o = np.stack([eye, half_h * aspect * r, half_h * u], 1)
-    m = (o - np.outer(f, h @ o) / (h @ f))[None] + (s / (h @ f))[:, None, None] * np.outer(f, [1, 0, 0])[None]
+    m = ((o - np.outer(f, h @ o) / (h @ f))[None]
+         + (s / (h @ f))[:, None, None] * np.outer(f, [1, 0, 0])[None])
     return m, np.broadcast_to(np.array([1.0, 0.0, 0.0]), (len(s), 3)).copy()
 
 
@@ -133,7 +148,7 @@ def light_resolution_for(setting, camera, extent, supersample: int = 1) -> int:
     return int(np.clip(16 * math.ceil(side / 16), *LIGHT_AUTO_RANGE))
 
 
-def view_direction(camera, center=np.zeros(3)) -> np.ndarray:
+def view_direction(camera, center=ORIGIN) -> np.ndarray:
     """The view direction at the volume's centre (toward it from the eye)."""
     if camera.type == "orthographic":
         return camera.forward
@@ -145,7 +160,7 @@ POINT_LIGHT_INSIDE = ("the point light is inside or too close to the volume: hal
                       "reference only)")
 
 
-def light_direction(light, center=np.zeros(3)) -> np.ndarray:
+def light_direction(light, center=ORIGIN) -> np.ndarray:
     """The light's direction of propagation at the volume's centre."""
     if light.type == "directional":
         return normalize(light.direction)
@@ -173,14 +188,15 @@ class Slicing:
         return [self.plane(k) for k in range(self.count)]
 
 
-def choose_slicing(v, l, extent, slices: int, half_angle: str = "auto", lit: bool = True) -> Slicing:
+def choose_slicing(v, ld, extent, slices: int, half_angle: str = "auto",
+                   lit: bool = True) -> Slicing:
     """Slice axis and spacing. ``half_angle``: 'auto', or force 'front' / 'back'."""
-    v, l = normalize(v), normalize(l)
+    v, ld = normalize(v), normalize(ld)
     if not lit:
         h, back = v, False
     else:
-        back = {"auto": float(v @ l) < 0.0, "front": False, "back": True}[half_angle]
-        hv = l - v if back else l + v
+        back = {"auto": float(v @ ld) < 0.0, "front": False, "back": True}[half_angle]
+        hv = ld - v if back else ld + v
         if np.linalg.norm(hv) < 1e-6:
             raise UnsupportedGeometry("view and light directions are exactly opposed to the "
                                       f"forced '{half_angle}' half-angle path")
@@ -243,7 +259,8 @@ class LightProjection:
 
 def light_projection(light, extent, slicing: Slicing, margin_world: float, resolution: int
                      ) -> LightProjection:
-    """Fit the light buffer to the box, with ``margin_world`` (blur reach) and a few texels spare."""
+    """Fit the light buffer to the box, with ``margin_world`` (blur reach) and a few texels
+    spare."""
     corners = box_corners(extent)
     if light.type == "directional":
         axis, point = normalize(light.direction), None
@@ -341,11 +358,12 @@ def slicing_for(camera, light, extent, *, slices: int, lit: bool, half_angle: st
         The slice planes (spacing in world units) and, when ``lit``, world → light-buffer clip.
     """
     v = view_direction(camera)
-    l = light_direction(light) if light.type != "environment" else v
-    slicing = choose_slicing(v, l, extent, slices, half_angle, lit)
+    ld = light_direction(light) if light.type != "environment" else v
+    slicing = choose_slicing(v, ld, extent, slices, half_angle, lit)
     check_eye_order(camera, extent, slicing)
     blur_per_slice = blur_radius / math.sqrt(slices)
-    proj = light_projection(light, extent, slicing, blur_per_slice, light_resolution) if lit else None
+    proj = (light_projection(light, extent, slicing, blur_per_slice, light_resolution)
+            if lit else None)
     return slicing, proj
 
 
@@ -370,16 +388,18 @@ def plan_frame(camera, light, extent, *, slices: int, lit: bool, half_angle: str
     margin = 1e-3 * float(np.linalg.norm(extent))
     if tight == "bricks":
         occupancy, block, shape = occupied
-        eye_tris = brick_slices(occupancy, block, MACRO_BRICK, shape, extent, slicing.h, planes, margin)
+        eye_tris = brick_slices(occupancy, block, MACRO_BRICK, shape, extent, slicing.h, planes,
+                                margin)
     else:
         eye_polygons = polygons
         if tight == "hull":
             eye_polygons = ([np.zeros((0, 3))] * slices if occupied is None
-                            else polytope_slices(occupied.vertices, occupied.edges, slicing.h, planes))
+                            else polytope_slices(occupied.vertices, occupied.edges, slicing.h,
+                                                 planes))
         eye_tris = [fan_triangles(expand_polygon(p, margin)) for p in eye_polygons]
     eye_vertices, eye_ranges = pack(eye_tris)
     light_vertices, light_ranges, taps = None, (), np.zeros((slices, MAX_TAPS, 2), dtype="f4")
-    if lit:
+    if proj is not None:   # lit
         tris = light_slab_triangles(extent, slicing, polygons, proj, ring, light_resolution)
         light_vertices, light_ranges = pack(tris)
         for k in range(slices):

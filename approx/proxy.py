@@ -2,7 +2,8 @@
 
 The polygons a pass draws: the box's slices (:func:`slice_polygons`), their clipping to a
 convex polytope (:func:`polytope_slices`, :func:`occupied_hull`) or to the occupied bricks
-(:func:`brick_slices`, watertight), and the small 2D/3D helpers they share. The slicing plan
+(:func:`brick_slices`, watertight), the small 2D/3D helpers they share, and which bricks
+empty-space skipping keeps (:func:`occupied_blocks`). The slicing plan
 that chooses the planes is :mod:`approx.geometry`.
 """
 
@@ -12,6 +13,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from scenes.transfer import TABLE_CHANNELS
+from scenes.volumes import brick_extremum
+
+BLOCK = 8   # empty-space skipping brick, voxels per side
 # The 12 edges of a box, as pairs of corner indices (corner i has bit 0 = x, 1 = y, 2 = z).
 EDGES = [(a, b) for a in range(8) for b in range(8) if a < b and bin(a ^ b).count("1") == 1]
 
@@ -87,15 +92,17 @@ def occupied_hull(occupancy: np.ndarray, block: int, shape_zyx, extent) -> Polyt
     keep = np.unique(np.concatenate([first, last]))
     lo = np.stack([bx[keep], by[keep], bz[keep]], axis=1) * block
     n = np.array(shape_zyx[::-1])
-    corners = np.concatenate([np.minimum(lo + block * np.array([i & 1, (i >> 1) & 1, (i >> 2) & 1]), n)
-                              for i in range(8)])
+    corners = np.concatenate([
+        np.minimum(lo + block * np.array([i & 1, (i >> 1) & 1, (i >> 2) & 1]), n)
+        for i in range(8)])
     world = (corners / n - 0.5) * np.asarray(extent, dtype=np.float64)
     try:
         hull = ConvexHull(world)
     except QhullError:                       # flat or degenerate: the box itself
         return Polytope(box_corners(extent), np.array(EDGES))
     tri = hull.simplices
-    edges = np.unique(np.sort(np.concatenate([tri[:, [0, 1]], tri[:, [1, 2]], tri[:, [0, 2]]]), axis=1), axis=0)
+    pairs = np.concatenate([tri[:, [0, 1]], tri[:, [1, 2]], tri[:, [0, 2]]])
+    edges = np.unique(np.sort(pairs, axis=1), axis=0)
     used = np.unique(edges)
     remap = np.full(len(world), -1)
     remap[used] = np.arange(len(used))
@@ -122,7 +129,7 @@ def brick_slices(occupancy: np.ndarray, block: int, macro: int, shape_zyx, exten
         return empty
     half = 0.5 * np.asarray(extent, dtype=np.float64)
     axes = []
-    for n, m, hw in zip(shape_zyx[::-1], (mx, my, mz), half):
+    for n, m, hw in zip(shape_zyx[::-1], (mx, my, mz), half, strict=True):
         c = (np.minimum(np.arange(m + 1) * macro, n) / n - 0.5) * 2.0 * hw
         c[0], c[-1] = -hw - margin, hw + margin
         axes.append(c)
@@ -151,8 +158,8 @@ def brick_slices(occupancy: np.ndarray, block: int, macro: int, shape_zyx, exten
     angle = np.where(crossing, np.arctan2(rel @ e2, rel @ e1), np.inf)
     ordered = np.take_along_axis(points, np.argsort(angle, axis=1)[..., None], axis=1)[:, :6]
     i = np.arange(1, 5)
-    tris = np.stack([np.broadcast_to(ordered[:, :1], (len(n), 4, 3)), ordered[:, i], ordered[:, i + 1]],
-                    axis=2)                                                   # (P, 4, 3, 3)
+    tris = np.stack([np.broadcast_to(ordered[:, :1], (len(n), 4, 3)), ordered[:, i],
+                     ordered[:, i + 1]], axis=2)                              # (P, 4, 3, 3)
     valid = i[None] + 1 < n[:, None]
     tri_k = np.broadcast_to(k_idx[:, None], valid.shape)[valid]
     tris = tris[valid]
@@ -209,3 +216,30 @@ def pack(triangle_lists) -> tuple[np.ndarray, tuple]:
         first += len(tris)
     data = np.concatenate([t for t in triangle_lists if len(t)] or [np.zeros((3, 3))])
     return np.ascontiguousarray(data, dtype="f4"), tuple(ranges)
+
+
+# --------------------------------------------------------------------------------------------
+# Empty-space skipping: which bricks can hold σt > 0
+
+def brick_ranges(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per BLOCK³ brick of ``values``: (min, max) over the brick's voxels and one more on each
+    side (:func:`scenes.volumes.brick_extremum`), ``[z, y, x]``: every value a trilinear
+    sample in the brick can give, interpolated (``post``) or classified first (``pre``)."""
+    return brick_extremum(values, BLOCK, minimum=True), brick_extremum(values, BLOCK)
+
+
+def occupied_blocks(lo: np.ndarray, hi: np.ndarray, table: np.ndarray) -> np.ndarray:
+    """Empty-space skipping: 255 for every brick whose value range [lo, hi] (with its one-voxel
+    margin, :func:`brick_ranges`) can reach a non-zero extinction in ``table``; 0 bricks are
+    skipped exactly (σt = 0 everywhere in them). ``[z, y, x]`` uint8."""
+    size = len(table)
+    extinction = table[:, TABLE_CHANNELS.index("extinction")]
+    i = np.clip(np.floor(lo * (size - 1)).astype(int), 0, size - 1)
+    j = np.clip(np.ceil(hi * (size - 1)).astype(int), 0, size - 1)
+    nonzero = np.flatnonzero(extinction > 0)
+    if len(nonzero) == 0:
+        return np.zeros(lo.shape, np.uint8)
+    # an interval holds a non-zero entry iff the first non-zero index at or after i is <= j
+    next_nonzero = np.searchsorted(nonzero, i)
+    hit = (next_nonzero < len(nonzero)) & (nonzero[np.minimum(next_nonzero, len(nonzero) - 1)] <= j)
+    return np.ascontiguousarray(hit.astype(np.uint8) * 255)

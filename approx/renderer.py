@@ -26,14 +26,15 @@ import numpy as np
 
 import scenes
 from scenes import Image, RenderError
-from scenes.perturb import NOISE_SIZE, noise_texture
 from scenes.indirect import INDIRECT_MODELS
+from scenes.perturb import NOISE_SIZE, noise_texture
 from scenes.settings import APPROX, MAX_TAPS, MODES, UNLIT_MODES, validate
 from scenes.transfer import TABLE_CHANNELS
-from scenes.volumes import available_memory, brick_extremum
+from scenes.volumes import available_memory
 
 from . import geometry as geo
 from .context import GLUnavailable, context, info, shader_source
+from .proxy import BLOCK, brick_ranges, occupied_blocks
 from .support import check, settings_for
 
 TABLE_SIZE = 4096
@@ -45,7 +46,6 @@ MODE_IDS = {m: i for i, m in enumerate(MODES)}
 #: The modes whose passes include the indirect model's GLSL (the others never call it).
 INDIRECT_MODES = ("full", "indirect")
 PASSES = ("eye", "light")
-BLOCK = 8   # empty-space skipping brick, voxels per side
 
 
 def mode_defines(mode: str) -> dict[str, int]:
@@ -95,7 +95,7 @@ class Renderer:
         self._hull = None              # (its world-space hull,), built when tight_geometry asks
 
     # -- public ------------------------------------------------------------------------------
-    def settings_for(self, scene, overrides: dict) -> "scenes.settings.ApproxSettings":
+    def settings_for(self, scene, overrides: dict) -> scenes.settings.ApproxSettings:
         """The settings of a frame: defaults < the scene's [approx] < Renderer(...) < ``overrides``
         (validated here; the scene's table and the renderer's defaults already were), with
         ``light_resolution = "auto"`` resolved to texels for this scene's camera."""
@@ -147,7 +147,8 @@ class Renderer:
             "passes_s": passes_s,
             "slice_axis": plan.slicing.h.tolist(),
             "slice_spacing": plan.slicing.spacing,
-            "compositing": "over (back to front)" if plan.slicing.back_lit else "under (front to back)",
+            "compositing": ("over (back to front)" if plan.slicing.back_lit
+                            else "under (front to back)"),
             "scene": scene.describe(),
             "scene_hash": scene.hash(),
         }
@@ -218,8 +219,9 @@ class Renderer:
             if kind == "classify":
                 prog = self.ctx.compute_shader(shader_source("classify.comp", defines))
             else:
-                prog = self.ctx.program(vertex_shader=shader_source("slice.vert", defines),
-                                        fragment_shader=shader_source(f"{kind}.frag", defines, includes))
+                prog = self.ctx.program(
+                    vertex_shader=shader_source("slice.vert", defines),
+                    fragment_shader=shader_source(f"{kind}.frag", defines, includes))
             self._put(name, prog)
         return self._gl[name]
 
@@ -240,7 +242,8 @@ class Renderer:
         table = scene.table(TABLE_SIZE)
         ckey = (vkey, table.tobytes(), classification, surface)
         if self._stale("table", ckey):
-            rows = np.stack([table[:, [TABLE_CHANNELS.index(c) for c in row]] for row in TABLE_ROWS])
+            rows = np.stack([table[:, [TABLE_CHANNELS.index(c) for c in row]]
+                             for row in TABLE_ROWS])
             self._texture("table", (TABLE_SIZE, 2), 4, rows.astype("f4").tobytes(), holds=ckey)
             self._classify(scene, classification, surface, dtype)
             occupancy = self._occupancy(values, table, scene.volume.key)
@@ -293,7 +296,8 @@ class Renderer:
         viewport = min(limits["GL_MAX_TEXTURE_SIZE"], *limits["GL_MAX_VIEWPORT_DIMS"])
         if side > viewport:
             which = ("camera.resolution × supersample" if eye_side == side else "light_resolution")
-            raise GLUnavailable(f"{which} {side} exceeds this GL's limit of {viewport} pixels per side "
+            raise GLUnavailable(f"{which} {side} exceeds this GL's limit of {viewport} pixels "
+                                "per side "
                                 f"(GL_MAX_TEXTURE_SIZE {limits['GL_MAX_TEXTURE_SIZE']}, "
                                 f"GL_MAX_VIEWPORT_DIMS {list(limits['GL_MAX_VIEWPORT_DIMS'])})")
         bytes_per = 4 if opts.precision == "f32" else 2
@@ -302,8 +306,8 @@ class Renderer:
                 + bytes_per * 4 * (ring * opts.light_resolution ** 2 + width * height))
         avail = available_memory()
         if avail is not None and need > 0.8 * avail:
-            raise GLUnavailable(f"the volume and buffers need {need / 2**30:.1f} GiB, more than 80% "
-                                f"of the {avail / 2**30:.1f} GiB of memory available")
+            raise GLUnavailable(f"the volume and buffers need {need / 2**30:.1f} GiB, more "
+                                f"than 80% of the {avail / 2**30:.1f} GiB of memory available")
 
     def _classify(self, scene, classification, surface, dtype):
         """Pre-classify the voxels (and the gradient for surface shading) with classify.comp."""
@@ -323,7 +327,8 @@ class Renderer:
         _set(cs, "u_table", 1)
         _set(cs, "u_table_size", float(TABLE_SIZE))
         nz, ny, nx = values.shape
-        _set(cs, "u_voxel_size", tuple(float(e) / n for e, n in zip(scene.volume.extent, (nx, ny, nz))))
+        _set(cs, "u_voxel_size", tuple(float(e) / n for e, n in zip(scene.volume.extent,
+                                                                      (nx, ny, nz), strict=True)))
         outputs = (["eye_properties", "light_properties"] if classification == "pre" else []) \
             + (["surface"] if surface else [])
         for name in outputs:
@@ -336,7 +341,8 @@ class Renderer:
     def _occupancy(self, values, table, key) -> np.ndarray:
         if key not in self._brick_ranges:
             self._brick_ranges = {key: brick_ranges(values)}
-        return occupied_blocks(*self._brick_ranges[key], table)
+        lo, hi = self._brick_ranges[key]
+        return occupied_blocks(lo, hi, table)
 
     # -- a frame -----------------------------------------------------------------------------
     def _bind(self, plan: geo.FramePlan, scene, opts, state) -> dict:
@@ -369,7 +375,7 @@ class Renderer:
         _set(eye, "u_blinn_phong", tuple(opts.blinn_phong))
         _set(eye, "u_phase_params", tuple(phase.gl_params()))
         vaos = {"eye": self._vertex_array("eye", eye, plan.eye_vertices)}
-        if state["lit"]:
+        if plan.light is not None:   # lit
             _set(progs["light"], "u_mvp", plan.light.matrix)
             _set(progs["light"], "u_tap_count", opts.blur_taps)
             vaos["light"] = self._vertex_array("light", progs["light"], plan.light_vertices)
@@ -377,7 +383,8 @@ class Renderer:
 
     def _vertex_array(self, name, program, vertices):
         vbo = self._put(f"{name}_vbo", self.ctx.buffer(vertices.tobytes()))
-        return self._put(f"{name}_vao", self.ctx.vertex_array(program, [(vbo, "3f", "in_position")]))
+        return self._put(f"{name}_vao",
+                         self.ctx.vertex_array(program, [(vbo, "3f", "in_position")]))
 
     def _bind_textures(self, programs, classification):
         # Texture units: 0 light buffer, 1/2 properties (or 1 scalar), 3 table, 4 surface,
@@ -409,7 +416,8 @@ class Renderer:
             "u_light_direction": tuple(map(float, geo.light_direction(light)))
             if light.type != "environment" else (0.0, 0.0, 1.0),
             "u_light_position": tuple(map(float, light.position or (0.0, 0.0, 0.0))),
-            "u_light_power": tuple(map(float, light.irradiance or light.intensity or light.radiance)),
+            "u_light_power": tuple(map(float, light.irradiance or light.intensity
+                                       or light.radiance)),
             "u_slice_axis": tuple(map(float, plan.slicing.h)),
             "u_slice_spacing": float(plan.slicing.spacing),
             "u_physical_opacity": opts.opacity == "physical",
@@ -431,8 +439,10 @@ class Renderer:
             fbo.clear(1.0, 1.0, 1.0, 1.0)
         eye_blend = (moderngl.ONE, moderngl.ONE_MINUS_SRC_ALPHA) if bound["back_lit"] \
             else (moderngl.ONE_MINUS_DST_ALPHA, moderngl.ONE)
-        light_prog, eye_prog, vaos = bound["programs"].get("light"), bound["programs"]["eye"], bound["vaos"]
-        plane_map = np.ascontiguousarray(plan.plane_maps[0].transpose(0, 2, 1), dtype="f4")  # GL: columns
+        light_prog, eye_prog = bound["programs"].get("light"), bound["programs"]["eye"]
+        vaos = bound["vaos"]
+        # GL reads matrices by columns
+        plane_map = np.ascontiguousarray(plan.plane_maps[0].transpose(0, 2, 1), dtype="f4")
         plane_w = np.ascontiguousarray(plan.plane_maps[1], dtype="f4")
         ctx.finish()
         # The light buffer arriving at slice k lives in ring slot k mod R. Light passes for a
@@ -469,34 +479,12 @@ class Renderer:
         width, height = camera.resolution
         raw = np.frombuffer(self._gl["eye_fbo"].read(components=4, dtype="f4"), dtype="f4")
         rgba = raw.reshape(height * k, width * k, 4)[::-1]
-        out = np.repeat(1.0 - rgba[..., 3:4], 3, axis=2) if mode == "transmittance" else rgba[..., :3]
+        out = (np.repeat(1.0 - rgba[..., 3:4], 3, axis=2) if mode == "transmittance"
+               else rgba[..., :3])
         if k == 1:
             return out.copy()
-        return out.reshape(height, k, width, k, 3).mean(axis=(1, 3), dtype=np.float64).astype(np.float32)
-
-
-def brick_ranges(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Per BLOCK³ brick of ``values``: (min, max) over the brick's voxels and one more on each
-    side (:func:`scenes.volumes.brick_extremum`), ``[z, y, x]``: every value a trilinear
-    sample in the brick can give, interpolated (``post``) or classified first (``pre``)."""
-    return brick_extremum(values, BLOCK, minimum=True), brick_extremum(values, BLOCK)
-
-
-def occupied_blocks(lo: np.ndarray, hi: np.ndarray, table: np.ndarray) -> np.ndarray:
-    """Empty-space skipping: 255 for every brick whose value range [lo, hi] (with its one-voxel
-    margin, :func:`brick_ranges`) can reach a non-zero extinction in ``table``; 0 bricks are
-    skipped exactly (σt = 0 everywhere in them). ``[z, y, x]`` uint8."""
-    size = len(table)
-    extinction = table[:, TABLE_CHANNELS.index("extinction")]
-    i = np.clip(np.floor(lo * (size - 1)).astype(int), 0, size - 1)
-    j = np.clip(np.ceil(hi * (size - 1)).astype(int), 0, size - 1)
-    nonzero = np.flatnonzero(extinction > 0)
-    if len(nonzero) == 0:
-        return np.zeros(lo.shape, np.uint8)
-    # an interval holds a non-zero entry iff the first non-zero index at or after i is <= j
-    next_nonzero = np.searchsorted(nonzero, i)
-    hit = (next_nonzero < len(nonzero)) & (nonzero[np.minimum(next_nonzero, len(nonzero) - 1)] <= j)
-    return np.ascontiguousarray(hit.astype(np.uint8) * 255)
+        boxed = out.reshape(height, k, width, k, 3).mean(axis=(1, 3), dtype=np.float64)
+        return boxed.astype(np.float32)
 
 
 def render(scene, **settings) -> Image:

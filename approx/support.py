@@ -36,7 +36,7 @@ def settings_for(scene: scenes.Scene, *tables: dict) -> Any:
     scenes.settings.ApproxSettings
         Every setting, ``light_resolution`` in texels per side.
     """
-    opts = scenes.settings.approx(scene.approx, *tables)
+    opts: Any = scenes.settings.approx(scene.approx, *tables)
     return opts.replace(light_resolution=geo.light_resolution_for(
         opts.light_resolution, scene.camera, scene.volume.extent, opts.supersample))
 
