@@ -8,10 +8,19 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
+
+from scenes.indirect import INDIRECT_MODELS
+from scenes.settings import MODES
+
+from . import geometry as geo
+
 SHADER_DIR = Path(__file__).with_name("shaders")
 GL_REQUIRED = 430  # compute shaders classify the volume on the GPU
 
 _ctx = None
+#: The shaders' ``MODE_<NAME>`` numbers: a mode's index in :data:`scenes.settings.MODES`.
+MODE_IDS = {m: i for i, m in enumerate(MODES)}
 
 
 class GLUnavailable(RuntimeError):
@@ -62,3 +71,54 @@ def shader_source(name: str, defines: dict | None = None, includes: tuple = ()) 
     parts = [(SHADER_DIR / f).read_text() for f in ("common.glsl", *includes)]
     body = (SHADER_DIR / name).read_text()
     return "\n".join(header) + "\n" + "\n".join(parts) + "\n#line 1\n" + body
+
+
+def mode_defines(mode: str) -> dict[str, int]:
+    """The ``#define``s the passes' ``#if MODE == MODE_…`` read: ``MODE`` and one
+    ``MODE_<NAME>`` per mode of :data:`scenes.settings.MODES` (numbered by :data:`MODE_IDS`).
+
+    >>> mode_defines("direct")["MODE"] == mode_defines("direct")["MODE_DIRECT"] == 1
+    True
+    """
+    return {"MODE": MODE_IDS[mode], **{f"MODE_{m.upper()}": i for m, i in MODE_IDS.items()}}
+
+
+def indirect_glsl(name: str) -> str:
+    """The GLSL file of indirect model ``name``: the class's own ``glsl`` path, or
+    ``indirect/<name>.glsl`` under ``approx/shaders``."""
+    model = INDIRECT_MODELS[name]
+    return str(model.glsl) if model.glsl is not None else f"indirect/{name}.glsl"
+
+
+def set_uniform(prog, name, value) -> None:
+    """Set a uniform if the compiler kept it (unused uniforms are optimised away)."""
+    if name in prog:
+        if isinstance(value, np.ndarray) and value.shape == (4, 4):
+            prog[name].write(np.ascontiguousarray(value.T, dtype="f4").tobytes())
+        elif isinstance(value, np.ndarray):
+            prog[name].write(np.ascontiguousarray(value, dtype="f4").tobytes())
+        else:
+            prog[name].value = value
+
+
+def common_uniforms(plan: geo.FramePlan, scene, opts, table_size: int) -> dict:
+    """The uniforms both passes read (common.glsl)."""
+    light = scene.light
+    return {
+        "u_extent": tuple(map(float, scene.volume.extent)),
+        "u_density_scale": float(scene.medium.density_scale),
+        "u_perturb": float(opts.perturb),
+        "u_perturb_frequency": float(opts.perturb_frequency),
+        "u_table_size": float(table_size),
+        "u_point_light": light.type == "point",
+        "u_light_direction": tuple(map(float, geo.light_direction(light)))
+        if light.type != "environment" else (0.0, 0.0, 1.0),
+        "u_light_position": tuple(map(float, light.position or (0.0, 0.0, 0.0))),
+        "u_light_power": tuple(map(float, light.irradiance or light.intensity
+                                   or light.radiance)),
+        "u_slice_axis": tuple(map(float, plan.slicing.h)),
+        "u_slice_spacing": float(plan.slicing.spacing),
+        "u_physical_opacity": opts.opacity == "physical",
+        "u_light_matrix": plan.light.matrix if plan.light is not None else np.eye(4),
+        "u_light_buffer": 0,
+    }

@@ -50,7 +50,7 @@ __all__ = [   # the slicing plan, and the proxy geometry (approx.proxy) it draws
     "EDGES", "GOLDEN_ANGLE", "MACRO_BRICK", "MAX_TAPS", "FramePlan", "LightProjection", "Polytope",
     "Slicing", "UnsupportedGeometry", "blur_taps_at", "box_corners", "brick_slices",
     "camera_matrices", "check_eye_order", "choose_slicing", "convex_hull_2d", "expand_polygon",
-    "eye_footprint", "fan_triangles", "light_direction", "light_projection",
+    "eye_footprint", "eye_triangles", "fan_triangles", "light_direction", "light_projection",
     "light_resolution_for", "light_slab_triangles", "normalize", "occupied_hull",
     "orthonormal_basis", "pack", "plan_frame", "plane_maps", "polytope_slices", "slice_polygons",
     "slicing_for", "view_direction"]
@@ -370,8 +370,39 @@ def slicing_for(camera, light, extent, *, slices: int, lit: bool, half_angle: st
 def plan_frame(camera, light, extent, *, slices: int, lit: bool, half_angle: str = "auto",
                blur_radius: float = 0.25, blur_taps: int = 4, light_resolution: int = 256,
                ring: int = 17, occupied=None, tight: str = "off") -> FramePlan:
-    """The plan of one frame: slicing (§4), eye and light proxy geometry, blur taps.
+    """The plan of one frame: slicing, eye and light proxy geometry, blur taps — pure data.
 
+    Parameters
+    ----------
+    camera, light, extent, slices, lit, half_angle, blur_radius, light_resolution
+        As :func:`slicing_for` (extent and blur radius in world units, the light buffer's
+        side in texels).
+    blur_taps : int
+        Perturbed taps per slice (≤ ``MAX_TAPS``), a Vogel disk of radius
+        blur_radius/√slices rotated by the golden angle per slice.
+    ring : int
+        Light buffers in the ring (chunk + 1).
+    occupied, tight
+        Tight observer geometry, below.
+
+    Returns
+    -------
+    FramePlan
+        Vertex arrays (float32, world units) and their per-slice ranges, the matrices, the
+        pixel → plane maps and the taps (light-buffer uv at clip.w = 1).
+
+    Raises
+    ------
+    UnsupportedGeometry
+        What :func:`slicing_for` refuses.
+
+    References
+    ----------
+    Kniss et al. 2003, §4 (half-angle slicing: h = normalize(v ± l), slices drawn as proxy
+    polygons from the eye and from the light) and §5 (the indirect blur's perturbed taps).
+
+    Notes
+    -----
     ``tight``: the observer passes draw each slice clipped to ``occupied`` instead of the whole
     box — "hull": a :class:`Polytope` (the hull of the non-empty bricks; None = nothing to
     draw); "bricks": (occupancy, block, shape_zyx), drawn by :func:`brick_slices`. Exact: where
@@ -385,19 +416,7 @@ def plan_frame(camera, light, extent, *, slices: int, lit: bool, half_angle: str
     blur_per_slice = blur_radius / math.sqrt(slices)
     planes = slicing.planes()
     polygons = slice_polygons(extent, slicing.h, planes)
-    margin = 1e-3 * float(np.linalg.norm(extent))
-    if tight == "bricks":
-        occupancy, block, shape = occupied
-        eye_tris = brick_slices(occupancy, block, MACRO_BRICK, shape, extent, slicing.h, planes,
-                                margin)
-    else:
-        eye_polygons = polygons
-        if tight == "hull":
-            eye_polygons = ([np.zeros((0, 3))] * slices if occupied is None
-                            else polytope_slices(occupied.vertices, occupied.edges, slicing.h,
-                                                 planes))
-        eye_tris = [fan_triangles(expand_polygon(p, margin)) for p in eye_polygons]
-    eye_vertices, eye_ranges = pack(eye_tris)
+    eye_vertices, eye_ranges = pack(eye_triangles(extent, slicing, polygons, occupied, tight))
     light_vertices, light_ranges, taps = None, (), np.zeros((slices, MAX_TAPS, 2), dtype="f4")
     if proj is not None:   # lit
         tris = light_slab_triangles(extent, slicing, polygons, proj, ring, light_resolution)
@@ -407,6 +426,23 @@ def plan_frame(camera, light, extent, *, slices: int, lit: bool, half_angle: str
     maps = plane_maps(camera, slicing.h, planes)
     return FramePlan(slicing, view_proj, eye, proj, maps, eye_vertices, eye_ranges, light_vertices,
                      light_ranges, taps, ring)
+
+
+def eye_triangles(extent, slicing: Slicing, polygons, occupied, tight: str) -> list[np.ndarray]:
+    """Per slice, the triangles (n, 3) its observer pass draws: the box's ``polygons`` pushed
+    out by a margin (the shaders' exact in-box test decides), or with ``tight`` the pieces
+    inside ``occupied`` (see :func:`plan_frame`)."""
+    planes = slicing.planes()
+    margin = 1e-3 * float(np.linalg.norm(extent))
+    if tight == "bricks":
+        occupancy, block, shape = occupied
+        return brick_slices(occupancy, block, MACRO_BRICK, shape, extent, slicing.h, planes,
+                            margin)
+    eye_polygons = polygons
+    if tight == "hull":
+        eye_polygons = ([np.zeros((0, 3))] * slicing.count if occupied is None
+                        else polytope_slices(occupied.vertices, occupied.edges, slicing.h, planes))
+    return [fan_triangles(expand_polygon(p, margin)) for p in eye_polygons]
 
 
 def light_slab_triangles(extent, slicing: Slicing, polygons, proj: LightProjection, ring: int,

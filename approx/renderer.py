@@ -28,60 +28,52 @@ import scenes
 from scenes import Image, RenderError
 from scenes.indirect import INDIRECT_MODELS
 from scenes.perturb import NOISE_SIZE, noise_texture
-from scenes.settings import APPROX, MAX_TAPS, MODES, UNLIT_MODES, validate
+from scenes.settings import APPROX, MAX_TAPS, UNLIT_MODES, validate
 from scenes.transfer import TABLE_CHANNELS
-from scenes.volumes import available_memory
 
 from . import geometry as geo
-from .context import GLUnavailable, context, info, shader_source
+from .context import (
+    common_uniforms,
+    context,
+    indirect_glsl,
+    info,
+    mode_defines,
+    shader_source,
+)
+from .context import set_uniform as _set
 from .proxy import BLOCK, brick_ranges, occupied_blocks
-from .support import check, settings_for
+from .support import check, check_limits, settings_for
 
 TABLE_SIZE = 4096
 #: The two rows of the transfer-function texture, as common.glsl's ``table_row`` reads them.
 TABLE_ROWS = (("albedo_r", "albedo_g", "albedo_b", "extinction"),
               ("indirect_r", "indirect_g", "indirect_b", "surface"))
-#: The shaders' ``MODE_<NAME>`` numbers: a mode's index in :data:`scenes.settings.MODES`.
-MODE_IDS = {m: i for i, m in enumerate(MODES)}
 #: The modes whose passes include the indirect model's GLSL (the others never call it).
 INDIRECT_MODES = ("full", "indirect")
 PASSES = ("eye", "light")
 
 
-def mode_defines(mode: str) -> dict[str, int]:
-    """The ``#define``s the passes' ``#if MODE == MODE_…`` read: ``MODE`` and one
-    ``MODE_<NAME>`` per mode of :data:`scenes.settings.MODES` (numbered by :data:`MODE_IDS`).
-
-    >>> mode_defines("direct")["MODE"] == mode_defines("direct")["MODE_DIRECT"] == 1
-    True
-    """
-    return {"MODE": MODE_IDS[mode], **{f"MODE_{m.upper()}": i for m, i in MODE_IDS.items()}}
-
-
-def indirect_glsl(name: str) -> str:
-    """The GLSL file of indirect model ``name``: the class's own ``glsl`` path, or
-    ``indirect/<name>.glsl`` under ``approx/shaders``."""
-    model = INDIRECT_MODELS[name]
-    return str(model.glsl) if model.glsl is not None else f"indirect/{name}.glsl"
-
-
-def _set(prog, name, value):
-    """Set a uniform if the compiler kept it (unused uniforms are optimised away)."""
-    if name in prog:
-        if isinstance(value, np.ndarray) and value.shape == (4, 4):
-            prog[name].write(np.ascontiguousarray(value.T, dtype="f4").tobytes())
-        elif isinstance(value, np.ndarray):
-            prog[name].write(np.ascontiguousarray(value, dtype="f4").tobytes())
-        else:
-            prog[name].value = value
-
-
 class Renderer:
     """Holds the GL resources for one volume; :meth:`render` draws frames of it.
 
-    ``Renderer(scene, ctx=None, **settings)``; ``render(scene=None, **settings) -> Image``. A
-    new scene with the same volume re-uses the uploaded grid. ``ctx``: a moderngl context to
-    draw with (default: the process's headless EGL context).
+    A new scene with the same volume re-uses the uploaded grid; a new transfer function
+    re-classifies it on the GPU. Use as a context manager (or call :meth:`release`).
+
+    Parameters
+    ----------
+    scene : scenes.Scene, str, dict or path
+        Anything :func:`scenes.load` takes.
+    ctx : moderngl.Context, optional
+        The context to draw with (default: the process's headless EGL context).
+    **settings
+        Approximation settings (:data:`scenes.settings.APPROX`) for every frame; a frame's own
+        keyword arguments win over them.
+
+    References
+    ----------
+    Kniss, Premože, Hansen, Shirley, McPherson, "A Model for Volume Lighting and Modeling",
+    IEEE TVCG 9(2), 2003: §4 (half-angle slicing, the two passes per slice), §5 (the light
+    transport: direct attenuation, the blurred indirect term).
     """
 
     def __init__(self, scene, ctx=None, **settings):
@@ -96,21 +88,58 @@ class Renderer:
 
     # -- public ------------------------------------------------------------------------------
     def settings_for(self, scene, overrides: dict) -> scenes.settings.ApproxSettings:
-        """The settings of a frame: defaults < the scene's [approx] < Renderer(...) < ``overrides``
-        (validated here; the scene's table and the renderer's defaults already were), with
-        ``light_resolution = "auto"`` resolved to texels for this scene's camera."""
+        """The settings of a frame: defaults < the scene's [approx] < Renderer(...) < ``overrides``.
+
+        Parameters
+        ----------
+        scene : scenes.Scene
+            A loaded scene (its ``[approx]`` table was validated at load).
+        overrides : dict
+            The frame's settings, validated here.
+
+        Returns
+        -------
+        scenes.settings.ApproxSettings
+            Every setting, ``light_resolution = "auto"`` resolved to texels per side for this
+            scene's camera (:func:`approx.geometry.light_resolution_for`).
+        """
         return settings_for(scene, self.defaults, validate(APPROX, overrides))
 
     def render(self, scene=None, **settings) -> Image:
-        """One frame as an :class:`~scenes.Image` (linear radiance) with its settings, GL and
-        timings in ``meta``."""
+        """One frame as an image.
+
+        Parameters
+        ----------
+        scene : scenes.Scene, str, dict or path, optional
+            The scene to draw (default: the last one); the uploaded volume is re-used when it
+            is the same.
+        **settings
+            Approximation settings for this frame (:data:`scenes.settings.APPROX`).
+
+        Returns
+        -------
+        scenes.Image
+            Linear RGB radiance (W m⁻² sr⁻¹ for irradiance in W m⁻²), float32 (H, W, 3), pixel
+            (0, 0) top-left — or, in ``transmittance`` mode, T along the eye ray; ``meta``
+            holds the settings, GL, timings (seconds) and slicing.
+
+        Raises
+        ------
+        UnsupportedGeometry
+            What :func:`approx.check` refuses.
+        GLUnavailable
+            No EGL, or a GL limit (texture size, memory) the frame exceeds.
+        """
         frame = self.frame(scene, **settings)
         pixels = frame.pop("pixels")
         return Image(pixels, json.loads(json.dumps(frame, default=float)))
 
     def frame(self, scene=None, *, passes=PASSES, **settings) -> dict:
-        """Draw one frame and return its pixels and metadata. ``passes`` ('eye', 'light')
-        selects which passes run — the benchmark times them alone; an image needs both."""
+        """Draw one frame: :meth:`render`'s work without the :class:`~scenes.Image` (the
+        benchmark's hook). ``passes`` ("eye", "light": Kniss et al. 2003, §4's observer and
+        light updates) selects which passes run — the benchmark times them alone; an image
+        needs both. Returns a dict: ``pixels`` (H, W, 3) float32 and what :meth:`render` puts
+        in ``meta`` (``frame_s``, ``passes_s``, ``upload_s`` in seconds, …)."""
         if scene is not None:
             self.scene = scenes.load(scene)
         scene = self.scene
@@ -233,7 +262,7 @@ class Renderer:
                    or opts.surface and lit and any(p.surface > 0 for p in scene.transfer.points))
         dtype = "f4" if opts.precision == "f32" else "f2"
         ring = min(opts.chunk, opts.slices) + 1
-        self._check_limits(scene, opts, surface, ring)
+        check_limits(self.ctx.info, scene, opts, surface, ring)
         values = scene.values
         vkey = (scene.volume.key, dtype)
         if self._stale("values", vkey):
@@ -284,30 +313,6 @@ class Renderer:
             lt = self._texture(f"ring{i}", (light_resolution,) * 2, 4, dtype=dtype)
             self._put(f"ring{i}_fbo", self.ctx.framebuffer([lt]))
         self._put("eye_fbo", self.ctx.framebuffer([eye]), bkey)
-
-    def _check_limits(self, scene, opts, surface, ring):
-        limits = self.ctx.info
-        shape = scene.values.shape
-        if max(shape) > limits["GL_MAX_3D_TEXTURE_SIZE"]:
-            raise GLUnavailable(f"the volume's {max(shape)} voxels along one axis exceed "
-                                f"GL_MAX_3D_TEXTURE_SIZE = {limits['GL_MAX_3D_TEXTURE_SIZE']}")
-        eye_side = max(scene.camera.resolution) * opts.supersample
-        side = max(eye_side, opts.light_resolution)
-        viewport = min(limits["GL_MAX_TEXTURE_SIZE"], *limits["GL_MAX_VIEWPORT_DIMS"])
-        if side > viewport:
-            which = ("camera.resolution × supersample" if eye_side == side else "light_resolution")
-            raise GLUnavailable(f"{which} {side} exceeds this GL's limit of {viewport} pixels "
-                                "per side "
-                                f"(GL_MAX_TEXTURE_SIZE {limits['GL_MAX_TEXTURE_SIZE']}, "
-                                f"GL_MAX_VIEWPORT_DIMS {list(limits['GL_MAX_VIEWPORT_DIMS'])})")
-        bytes_per = 4 if opts.precision == "f32" else 2
-        width, height = (n * opts.supersample for n in scene.camera.resolution)
-        need = (int(np.prod(shape)) * bytes_per * (1 + 4 * (2 + surface))
-                + bytes_per * 4 * (ring * opts.light_resolution ** 2 + width * height))
-        avail = available_memory()
-        if avail is not None and need > 0.8 * avail:
-            raise GLUnavailable(f"the volume and buffers need {need / 2**30:.1f} GiB, more "
-                                f"than 80% of the {avail / 2**30:.1f} GiB of memory available")
 
     def _classify(self, scene, classification, surface, dtype):
         """Pre-classify the voxels (and the gradient for surface shading) with classify.comp."""
@@ -360,7 +365,7 @@ class Renderer:
         if state["lit"]:
             progs["light"] = self._program("light", dict(defines, LIGHT_PASS=1), model)
         self._bind_textures(progs.values(), state["classification"])
-        uniforms = {**self._uniforms(plan, scene, opts),
+        uniforms = {**common_uniforms(plan, scene, opts, TABLE_SIZE),
                     **INDIRECT_MODELS[opts.indirect_model].gl_uniforms(opts, phase)}
         for p in progs.values():
             for name, value in uniforms.items():
@@ -401,29 +406,6 @@ class Renderer:
                 self._gl[tex].use(unit)
             for p in programs:
                 _set(p, uniform, unit)
-
-    @staticmethod
-    def _uniforms(plan: geo.FramePlan, scene, opts) -> dict:
-        """The uniforms both passes read (common.glsl)."""
-        light = scene.light
-        return {
-            "u_extent": tuple(map(float, scene.volume.extent)),
-            "u_density_scale": float(scene.medium.density_scale),
-            "u_perturb": float(opts.perturb),
-            "u_perturb_frequency": float(opts.perturb_frequency),
-            "u_table_size": float(TABLE_SIZE),
-            "u_point_light": light.type == "point",
-            "u_light_direction": tuple(map(float, geo.light_direction(light)))
-            if light.type != "environment" else (0.0, 0.0, 1.0),
-            "u_light_position": tuple(map(float, light.position or (0.0, 0.0, 0.0))),
-            "u_light_power": tuple(map(float, light.irradiance or light.intensity
-                                       or light.radiance)),
-            "u_slice_axis": tuple(map(float, plan.slicing.h)),
-            "u_slice_spacing": float(plan.slicing.spacing),
-            "u_physical_opacity": opts.opacity == "physical",
-            "u_light_matrix": plan.light.matrix if plan.light is not None else np.eye(4),
-            "u_light_buffer": 0,
-        }
 
     def _run(self, plan: geo.FramePlan, bound: dict, passes) -> float:
         """The passes, chunk by chunk; returns their wall time (GL finished)."""
@@ -488,6 +470,24 @@ class Renderer:
 
 
 def render(scene, **settings) -> Image:
-    """One frame of ``scene`` (anything :func:`scenes.load` takes) with the given settings."""
+    """One frame of ``scene`` with the given settings, on a renderer made and freed for it.
+
+    Parameters
+    ----------
+    scene : scenes.Scene, str, dict or path
+        Anything :func:`scenes.load` takes.
+    **settings
+        Approximation settings (:data:`scenes.settings.APPROX`): ``mode``, ``slices``,
+        ``indirect_model`` (:data:`scenes.indirect.INDIRECT_MODELS`), …
+
+    Returns
+    -------
+    scenes.Image
+        Linear RGB radiance, float32 (H, W, 3), as :meth:`Renderer.render`.
+
+    References
+    ----------
+    Kniss et al. 2003, §4–5 (see :class:`Renderer`).
+    """
     with Renderer(scene, **settings) as r:
         return r.render()

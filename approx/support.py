@@ -11,10 +11,14 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
+import numpy as np
+
 import scenes
 from scenes.settings import APPROX, UNLIT_MODES, validate
+from scenes.volumes import available_memory
 
 from . import geometry as geo
+from .context import GLUnavailable
 
 ENVIRONMENT = "the Kniss model has no environment lighting; use a directional or point light"
 
@@ -74,8 +78,8 @@ def check(scene: Any, settings: Any = None) -> None:
     >>> try:
     ...     check("point-light-inside")
     ... except geo.UnsupportedGeometry as refusal:
-    ...     print(str(refusal)[:33])
-    the point light is inside or too
+    ...     print(str(refusal).split(":")[0])
+    the point light is inside or too close to the volume
     """
     scene = scenes.load(scene)
     if settings is None or isinstance(settings, Mapping):
@@ -87,3 +91,31 @@ def check(scene: Any, settings: Any = None) -> None:
     geo.slicing_for(scene.camera, scene.light, scene.volume.extent, slices=opts.slices,
                     lit=opts.mode not in UNLIT_MODES, half_angle=opts.half_angle,
                     blur_radius=opts.blur_radius, light_resolution=opts.light_resolution)
+
+
+def check_limits(limits: Mapping[str, Any], scene: Any, opts: Any, surface: bool,
+                 ring: int) -> None:
+    """Raise :class:`~approx.context.GLUnavailable` where a frame exceeds the GL's limits
+    (``limits``: ``ctx.info``) or 80 % of the available memory: the volume texture's side, the
+    eye or light buffer's side, the bytes of the textures and buffers."""
+    shape = scene.values.shape
+    if max(shape) > limits["GL_MAX_3D_TEXTURE_SIZE"]:
+        raise GLUnavailable(f"the volume's {max(shape)} voxels along one axis exceed "
+                            f"GL_MAX_3D_TEXTURE_SIZE = {limits['GL_MAX_3D_TEXTURE_SIZE']}")
+    eye_side = max(scene.camera.resolution) * opts.supersample
+    side = max(eye_side, opts.light_resolution)
+    viewport = min(limits["GL_MAX_TEXTURE_SIZE"], *limits["GL_MAX_VIEWPORT_DIMS"])
+    if side > viewport:
+        which = ("camera.resolution × supersample" if eye_side == side else "light_resolution")
+        raise GLUnavailable(f"{which} {side} exceeds this GL's limit of {viewport} pixels "
+                            "per side "
+                            f"(GL_MAX_TEXTURE_SIZE {limits['GL_MAX_TEXTURE_SIZE']}, "
+                            f"GL_MAX_VIEWPORT_DIMS {list(limits['GL_MAX_VIEWPORT_DIMS'])})")
+    bytes_per = 4 if opts.precision == "f32" else 2
+    width, height = (n * opts.supersample for n in scene.camera.resolution)
+    need = (int(np.prod(shape)) * bytes_per * (1 + 4 * (2 + surface))
+            + bytes_per * 4 * (ring * opts.light_resolution ** 2 + width * height))
+    avail = available_memory()
+    if avail is not None and need > 0.8 * avail:
+        raise GLUnavailable(f"the volume and buffers need {need / 2**30:.1f} GiB, more "
+                            f"than 80% of the {avail / 2**30:.1f} GiB of memory available")
