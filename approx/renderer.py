@@ -18,49 +18,62 @@ from __future__ import annotations
 import json
 import os
 import time
+from collections.abc import Mapping
+from types import MappingProxyType
+from typing import Any
 
 import numpy as np
 
 import scenes
 from scenes import Image, RenderError
+from scenes.indirect import INDIRECT_MODELS
 from scenes.perturb import NOISE_SIZE, noise_texture
-from scenes.sampling import brick_extremum
-from scenes.settings import APPROX, validate
-from scenes.sources import available_memory
+from scenes.settings import APPROX, MAX_TAPS, UNLIT_MODES, validate
 from scenes.transfer import TABLE_CHANNELS
 
 from . import geometry as geo
-from .context import GLUnavailable, context, info, shader_source
+from .context import (
+    common_uniforms,
+    context,
+    indirect_glsl,
+    info,
+    mode_defines,
+    shader_source,
+)
+from .context import set_uniform as _set
+from .proxy import BLOCK, brick_ranges, occupied_blocks
+from .support import check, check_limits, settings_for
 
 TABLE_SIZE = 4096
 #: The two rows of the transfer-function texture, as common.glsl's ``table_row`` reads them.
 TABLE_ROWS = (("albedo_r", "albedo_g", "albedo_b", "extinction"),
               ("indirect_r", "indirect_g", "indirect_b", "surface"))
-MODE_IDS = {"full": 0, "direct": 1, "indirect": 2, "transmittance": 3, "unlit": 4, "gradient": 5}
-#: Modes without a light buffer (slices along the view direction, observer passes only).
-UNLIT_MODES = ("transmittance", "unlit", "gradient")
-INDIRECT_IDS = {"paper": 0, "scattered": 1, "octaves": 2, "forward": 3}
+#: The modes whose passes include the indirect model's GLSL (the others never call it).
+INDIRECT_MODES = ("full", "indirect")
 PASSES = ("eye", "light")
-BLOCK = 8   # empty-space skipping brick, voxels per side
-
-
-def _set(prog, name, value):
-    """Set a uniform if the compiler kept it (unused uniforms are optimised away)."""
-    if name in prog:
-        if isinstance(value, np.ndarray) and value.shape == (4, 4):
-            prog[name].write(np.ascontiguousarray(value.T, dtype="f4").tobytes())
-        elif isinstance(value, np.ndarray):
-            prog[name].write(np.ascontiguousarray(value, dtype="f4").tobytes())
-        else:
-            prog[name].value = value
 
 
 class Renderer:
     """Holds the GL resources for one volume; :meth:`render` draws frames of it.
 
-    ``Renderer(scene, ctx=None, **settings)``; ``render(scene=None, **settings) -> Image``. A
-    new scene with the same volume re-uses the uploaded grid. ``ctx``: a moderngl context to
-    draw with (default: the process's headless EGL context).
+    A new scene with the same volume re-uses the uploaded grid; a new transfer function
+    re-classifies it on the GPU. Use as a context manager (or call :meth:`release`).
+
+    Parameters
+    ----------
+    scene : scenes.Scene, str, dict or path
+        Anything :func:`scenes.load` takes.
+    ctx : moderngl.Context, optional
+        The context to draw with (default: the process's headless EGL context).
+    **settings
+        Approximation settings (:data:`scenes.settings.APPROX`) for every frame; a frame's own
+        keyword arguments win over them.
+
+    References
+    ----------
+    Kniss, Premože, Hansen, Shirley, McPherson, "A Model for Volume Lighting and Modeling",
+    IEEE TVCG 9(2), 2003: §4 (half-angle slicing, the two passes per slice), §5 (the light
+    transport: direct attenuation, the blurred indirect term).
     """
 
     def __init__(self, scene, ctx=None, **settings):
@@ -74,31 +87,64 @@ class Renderer:
         self._hull = None              # (its world-space hull,), built when tight_geometry asks
 
     # -- public ------------------------------------------------------------------------------
-    def settings_for(self, scene, overrides: dict) -> "scenes.settings.ApproxSettings":
-        """The settings of a frame: defaults < the scene's [approx] < Renderer(...) < ``overrides``
-        (validated here; the scene's table and the renderer's defaults already were), with
-        ``light_resolution = "auto"`` resolved to texels for this scene's camera."""
-        opts = scenes.settings.approx(scene.approx, self.defaults, validate(APPROX, overrides))
-        return opts.replace(light_resolution=geo.light_resolution_for(
-            opts.light_resolution, scene.camera, scene.volume.extent, opts.supersample))
+    def settings_for(self, scene, overrides: dict) -> scenes.settings.ApproxSettings:
+        """The settings of a frame: defaults < the scene's [approx] < Renderer(...) < ``overrides``.
+
+        Parameters
+        ----------
+        scene : scenes.Scene
+            A loaded scene (its ``[approx]`` table was validated at load).
+        overrides : dict
+            The frame's settings, validated here.
+
+        Returns
+        -------
+        scenes.settings.ApproxSettings
+            Every setting, ``light_resolution = "auto"`` resolved to texels per side for this
+            scene's camera (:func:`approx.geometry.light_resolution_for`).
+        """
+        return settings_for(scene, self.defaults, validate(APPROX, overrides))
 
     def render(self, scene=None, **settings) -> Image:
-        """One frame as an :class:`~scenes.Image` (linear radiance) with its settings, GL and
-        timings in ``meta``."""
+        """One frame as an image.
+
+        Parameters
+        ----------
+        scene : scenes.Scene, str, dict or path, optional
+            The scene to draw (default: the last one); the uploaded volume is re-used when it
+            is the same.
+        **settings
+            Approximation settings for this frame (:data:`scenes.settings.APPROX`).
+
+        Returns
+        -------
+        scenes.Image
+            Linear RGB radiance (W m⁻² sr⁻¹ for irradiance in W m⁻²), float32 (H, W, 3), pixel
+            (0, 0) top-left — or, in ``transmittance`` mode, T along the eye ray; ``meta``
+            holds the settings, GL, timings (seconds) and slicing.
+
+        Raises
+        ------
+        UnsupportedGeometry
+            What :func:`approx.check` refuses.
+        GLUnavailable
+            No EGL, or a GL limit (texture size, memory) the frame exceeds.
+        """
         frame = self.frame(scene, **settings)
         pixels = frame.pop("pixels")
         return Image(pixels, json.loads(json.dumps(frame, default=float)))
 
     def frame(self, scene=None, *, passes=PASSES, **settings) -> dict:
-        """Draw one frame and return its pixels and metadata. ``passes`` ('eye', 'light')
-        selects which passes run — the benchmark times them alone; an image needs both."""
+        """Draw one frame: :meth:`render`'s work without the :class:`~scenes.Image` (the
+        benchmark's hook). ``passes`` ("eye", "light": Kniss et al. 2003, §4's observer and
+        light updates) selects which passes run — the benchmark times them alone; an image
+        needs both. Returns a dict: ``pixels`` (H, W, 3) float32 and what :meth:`render` puts
+        in ``meta`` (``frame_s``, ``passes_s``, ``upload_s`` in seconds, …)."""
         if scene is not None:
             self.scene = scenes.load(scene)
         scene = self.scene
         opts = self.settings_for(scene, settings)
-        if scene.light.type == "environment" and opts.mode != "transmittance":
-            raise geo.UnsupportedGeometry("the Kniss model has no environment lighting; use a "
-                                          "directional or point light")
+        check(scene, opts)
         t0 = time.perf_counter()
         state = self._upload(scene, opts)
         upload_s = time.perf_counter() - t0
@@ -130,10 +176,24 @@ class Renderer:
             "passes_s": passes_s,
             "slice_axis": plan.slicing.h.tolist(),
             "slice_spacing": plan.slicing.spacing,
-            "compositing": "over (back to front)" if plan.slicing.back_lit else "under (front to back)",
+            "compositing": ("over (back to front)" if plan.slicing.back_lit
+                            else "under (front to back)"),
             "scene": scene.describe(),
             "scene_hash": scene.hash(),
         }
+
+    @property
+    def gl(self) -> Mapping[str, Any]:
+        """The GL objects this renderer holds, by name (read-only): textures (``"values"``:
+        the volume), framebuffers, programs, … — freed by :meth:`release`."""
+        return MappingProxyType(self._gl)
+
+    @property
+    def occupied_hull(self) -> geo.Polytope | None:
+        """The world-space convex hull of the non-empty bricks of the last classification
+        (built when a frame asks for ``tight_geometry = "hull"``; None before, or when nothing
+        is occupied)."""
+        return self._hull[0] if self._hull is not None else None
 
     def release(self):
         """Free every GL object this renderer made."""
@@ -188,8 +248,9 @@ class Renderer:
             if kind == "classify":
                 prog = self.ctx.compute_shader(shader_source("classify.comp", defines))
             else:
-                prog = self.ctx.program(vertex_shader=shader_source("slice.vert", defines),
-                                        fragment_shader=shader_source(f"{kind}.frag", defines, includes))
+                prog = self.ctx.program(
+                    vertex_shader=shader_source("slice.vert", defines),
+                    fragment_shader=shader_source(f"{kind}.frag", defines, includes))
             self._put(name, prog)
         return self._gl[name]
 
@@ -201,7 +262,7 @@ class Renderer:
                    or opts.surface and lit and any(p.surface > 0 for p in scene.transfer.points))
         dtype = "f4" if opts.precision == "f32" else "f2"
         ring = min(opts.chunk, opts.slices) + 1
-        self._check_limits(scene, opts, surface, ring)
+        check_limits(self.ctx.info, scene, opts, surface, ring)
         values = scene.values
         vkey = (scene.volume.key, dtype)
         if self._stale("values", vkey):
@@ -210,7 +271,8 @@ class Renderer:
         table = scene.table(TABLE_SIZE)
         ckey = (vkey, table.tobytes(), classification, surface)
         if self._stale("table", ckey):
-            rows = np.stack([table[:, [TABLE_CHANNELS.index(c) for c in row]] for row in TABLE_ROWS])
+            rows = np.stack([table[:, [TABLE_CHANNELS.index(c) for c in row]]
+                             for row in TABLE_ROWS])
             self._texture("table", (TABLE_SIZE, 2), 4, rows.astype("f4").tobytes(), holds=ckey)
             self._classify(scene, classification, surface, dtype)
             occupancy = self._occupancy(values, table, scene.volume.key)
@@ -252,29 +314,6 @@ class Renderer:
             self._put(f"ring{i}_fbo", self.ctx.framebuffer([lt]))
         self._put("eye_fbo", self.ctx.framebuffer([eye]), bkey)
 
-    def _check_limits(self, scene, opts, surface, ring):
-        limits = self.ctx.info
-        shape = scene.values.shape
-        if max(shape) > limits["GL_MAX_3D_TEXTURE_SIZE"]:
-            raise GLUnavailable(f"the volume's {max(shape)} voxels along one axis exceed "
-                                f"GL_MAX_3D_TEXTURE_SIZE = {limits['GL_MAX_3D_TEXTURE_SIZE']}")
-        eye_side = max(scene.camera.resolution) * opts.supersample
-        side = max(eye_side, opts.light_resolution)
-        viewport = min(limits["GL_MAX_TEXTURE_SIZE"], *limits["GL_MAX_VIEWPORT_DIMS"])
-        if side > viewport:
-            which = ("camera.resolution × supersample" if eye_side == side else "light_resolution")
-            raise GLUnavailable(f"{which} {side} exceeds this GL's limit of {viewport} pixels per side "
-                                f"(GL_MAX_TEXTURE_SIZE {limits['GL_MAX_TEXTURE_SIZE']}, "
-                                f"GL_MAX_VIEWPORT_DIMS {list(limits['GL_MAX_VIEWPORT_DIMS'])})")
-        bytes_per = 4 if opts.precision == "f32" else 2
-        width, height = (n * opts.supersample for n in scene.camera.resolution)
-        need = (int(np.prod(shape)) * bytes_per * (1 + 4 * (2 + surface))
-                + bytes_per * 4 * (ring * opts.light_resolution ** 2 + width * height))
-        avail = available_memory()
-        if avail is not None and need > 0.8 * avail:
-            raise GLUnavailable(f"the volume and buffers need {need / 2**30:.1f} GiB, more than 80% "
-                                f"of the {avail / 2**30:.1f} GiB of memory available")
-
     def _classify(self, scene, classification, surface, dtype):
         """Pre-classify the voxels (and the gradient for surface shading) with classify.comp."""
         values = scene.values
@@ -293,7 +332,8 @@ class Renderer:
         _set(cs, "u_table", 1)
         _set(cs, "u_table_size", float(TABLE_SIZE))
         nz, ny, nx = values.shape
-        _set(cs, "u_voxel_size", tuple(float(e) / n for e, n in zip(scene.volume.extent, (nx, ny, nz))))
+        _set(cs, "u_voxel_size", tuple(float(e) / n for e, n in zip(scene.volume.extent,
+                                                                      (nx, ny, nz), strict=True)))
         outputs = (["eye_properties", "light_properties"] if classification == "pre" else []) \
             + (["surface"] if surface else [])
         for name in outputs:
@@ -306,27 +346,29 @@ class Renderer:
     def _occupancy(self, values, table, key) -> np.ndarray:
         if key not in self._brick_ranges:
             self._brick_ranges = {key: brick_ranges(values)}
-        return occupied_blocks(*self._brick_ranges[key], table)
+        lo, hi = self._brick_ranges[key]
+        return occupied_blocks(lo, hi, table)
 
     # -- a frame -----------------------------------------------------------------------------
     def _bind(self, plan: geo.FramePlan, scene, opts, state) -> dict:
         """Programs, vertex arrays, textures and uniforms for ``plan``."""
-        defines = {"MODE": MODE_IDS[opts.mode], "MAX_TAPS": geo.MAX_TAPS,
-                   **{f"MODE_{m.upper()}": i for m, i in MODE_IDS.items()},
-                   "INDIRECT_MODEL": INDIRECT_IDS[opts.indirect_model],
-                   **{f"INDIRECT_{m.upper()}": i for m, i in INDIRECT_IDS.items()}}
+        defines = {**mode_defines(opts.mode), "MAX_TAPS": MAX_TAPS}
         if state["classification"] == "post":
             defines["CLASSIFY_POST"] = 1
         if opts.perturb > 0:
             defines["PERTURB"] = 1
         phase = scene.medium.phase
-        eye_defines = dict(defines, **({"SURFACE": 1} if state["surface"] else {}))
-        progs = {"eye": self._program("eye", eye_defines, (f"phase/{phase.type}.glsl",))}
+        model = (indirect_glsl(opts.indirect_model),) if opts.mode in INDIRECT_MODES else ()
+        eye_defines = dict(defines, EYE_PASS=1, **({"SURFACE": 1} if state["surface"] else {}))
+        progs = {"eye": self._program("eye", eye_defines, (f"phase/{phase.type}.glsl",
+                                                           "phase_octave.glsl", *model))}
         if state["lit"]:
-            progs["light"] = self._program("light", defines)
+            progs["light"] = self._program("light", dict(defines, LIGHT_PASS=1), model)
         self._bind_textures(progs.values(), state["classification"])
+        uniforms = {**common_uniforms(plan, scene, opts, TABLE_SIZE),
+                    **INDIRECT_MODELS[opts.indirect_model].gl_uniforms(opts, phase)}
         for p in progs.values():
-            for name, value in self._uniforms(plan, scene, opts).items():
+            for name, value in uniforms.items():
                 _set(p, name, value)
         eye = progs["eye"]
         _set(eye, "u_mvp", plan.view_proj)
@@ -337,24 +379,17 @@ class Renderer:
         _set(eye, "u_use_phase", opts.phase)
         _set(eye, "u_blinn_phong", tuple(opts.blinn_phong))
         _set(eye, "u_phase_params", tuple(phase.gl_params()))
-        powers = (1, 2, 3)   # octaves 1..3 (octave 0 is the direct term)
-        _set(eye, "u_octave_weight", tuple(opts.octave_a ** i if i < opts.octaves else 0.0
-                                           for i in powers))
-        _set(eye, "u_octave_phase", tuple(opts.octave_c ** i for i in powers))
-        _set(eye, "u_octave_albedo", bool(opts.octave_albedo))
         vaos = {"eye": self._vertex_array("eye", eye, plan.eye_vertices)}
-        if state["lit"]:
+        if plan.light is not None:   # lit
             _set(progs["light"], "u_mvp", plan.light.matrix)
             _set(progs["light"], "u_tap_count", opts.blur_taps)
-            _set(progs["light"], "u_indirect_scale", float(opts.indirect_scale))
-            _set(progs["light"], "u_octave_extinction", tuple(opts.octave_b ** i for i in (1, 2, 3)))
-            _set(progs["light"], "u_mean_cosine", float(phase.mean_cosine()))
             vaos["light"] = self._vertex_array("light", progs["light"], plan.light_vertices)
         return {"programs": progs, "vaos": vaos, "back_lit": plan.slicing.back_lit}
 
     def _vertex_array(self, name, program, vertices):
         vbo = self._put(f"{name}_vbo", self.ctx.buffer(vertices.tobytes()))
-        return self._put(f"{name}_vao", self.ctx.vertex_array(program, [(vbo, "3f", "in_position")]))
+        return self._put(f"{name}_vao",
+                         self.ctx.vertex_array(program, [(vbo, "3f", "in_position")]))
 
     def _bind_textures(self, programs, classification):
         # Texture units: 0 light buffer, 1/2 properties (or 1 scalar), 3 table, 4 surface,
@@ -372,28 +407,6 @@ class Renderer:
             for p in programs:
                 _set(p, uniform, unit)
 
-    @staticmethod
-    def _uniforms(plan: geo.FramePlan, scene, opts) -> dict:
-        """The uniforms both passes read (common.glsl)."""
-        light = scene.light
-        return {
-            "u_extent": tuple(map(float, scene.volume.extent)),
-            "u_density_scale": float(scene.medium.density_scale),
-            "u_perturb": float(opts.perturb),
-            "u_perturb_frequency": float(opts.perturb_frequency),
-            "u_table_size": float(TABLE_SIZE),
-            "u_point_light": light.type == "point",
-            "u_light_direction": tuple(map(float, geo.light_direction(light)))
-            if light.type != "environment" else (0.0, 0.0, 1.0),
-            "u_light_position": tuple(map(float, light.position or (0.0, 0.0, 0.0))),
-            "u_light_power": tuple(map(float, light.irradiance or light.intensity or light.radiance)),
-            "u_slice_axis": tuple(map(float, plan.slicing.h)),
-            "u_slice_spacing": float(plan.slicing.spacing),
-            "u_physical_opacity": opts.opacity == "physical",
-            "u_light_matrix": plan.light.matrix if plan.light is not None else np.eye(4),
-            "u_light_buffer": 0,
-        }
-
     def _run(self, plan: geo.FramePlan, bound: dict, passes) -> float:
         """The passes, chunk by chunk; returns their wall time (GL finished)."""
         import moderngl
@@ -408,8 +421,10 @@ class Renderer:
             fbo.clear(1.0, 1.0, 1.0, 1.0)
         eye_blend = (moderngl.ONE, moderngl.ONE_MINUS_SRC_ALPHA) if bound["back_lit"] \
             else (moderngl.ONE_MINUS_DST_ALPHA, moderngl.ONE)
-        light_prog, eye_prog, vaos = bound["programs"].get("light"), bound["programs"]["eye"], bound["vaos"]
-        plane_map = np.ascontiguousarray(plan.plane_maps[0].transpose(0, 2, 1), dtype="f4")  # GL: columns
+        light_prog, eye_prog = bound["programs"].get("light"), bound["programs"]["eye"]
+        vaos = bound["vaos"]
+        # GL reads matrices by columns
+        plane_map = np.ascontiguousarray(plan.plane_maps[0].transpose(0, 2, 1), dtype="f4")
         plane_w = np.ascontiguousarray(plan.plane_maps[1], dtype="f4")
         ctx.finish()
         # The light buffer arriving at slice k lives in ring slot k mod R. Light passes for a
@@ -446,37 +461,33 @@ class Renderer:
         width, height = camera.resolution
         raw = np.frombuffer(self._gl["eye_fbo"].read(components=4, dtype="f4"), dtype="f4")
         rgba = raw.reshape(height * k, width * k, 4)[::-1]
-        out = np.repeat(1.0 - rgba[..., 3:4], 3, axis=2) if mode == "transmittance" else rgba[..., :3]
+        out = (np.repeat(1.0 - rgba[..., 3:4], 3, axis=2) if mode == "transmittance"
+               else rgba[..., :3])
         if k == 1:
             return out.copy()
-        return out.reshape(height, k, width, k, 3).mean(axis=(1, 3), dtype=np.float64).astype(np.float32)
-
-
-def brick_ranges(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Per BLOCK³ brick of ``values``: (min, max) over the brick's voxels and one more on each
-    side (:func:`scenes.sampling.brick_extremum`), ``[z, y, x]``: every value a trilinear
-    sample in the brick can give, interpolated (``post``) or classified first (``pre``)."""
-    return brick_extremum(values, BLOCK, minimum=True), brick_extremum(values, BLOCK)
-
-
-def occupied_blocks(lo: np.ndarray, hi: np.ndarray, table: np.ndarray) -> np.ndarray:
-    """Empty-space skipping: 255 for every brick whose value range [lo, hi] (with its one-voxel
-    margin, :func:`brick_ranges`) can reach a non-zero extinction in ``table``; 0 bricks are
-    skipped exactly (σt = 0 everywhere in them). ``[z, y, x]`` uint8."""
-    size = len(table)
-    extinction = table[:, TABLE_CHANNELS.index("extinction")]
-    i = np.clip(np.floor(lo * (size - 1)).astype(int), 0, size - 1)
-    j = np.clip(np.ceil(hi * (size - 1)).astype(int), 0, size - 1)
-    nonzero = np.flatnonzero(extinction > 0)
-    if len(nonzero) == 0:
-        return np.zeros(lo.shape, np.uint8)
-    # an interval holds a non-zero entry iff the first non-zero index at or after i is <= j
-    next_nonzero = np.searchsorted(nonzero, i)
-    hit = (next_nonzero < len(nonzero)) & (nonzero[np.minimum(next_nonzero, len(nonzero) - 1)] <= j)
-    return np.ascontiguousarray(hit.astype(np.uint8) * 255)
+        boxed = out.reshape(height, k, width, k, 3).mean(axis=(1, 3), dtype=np.float64)
+        return boxed.astype(np.float32)
 
 
 def render(scene, **settings) -> Image:
-    """One frame of ``scene`` (anything :func:`scenes.load` takes) with the given settings."""
+    """One frame of ``scene`` with the given settings, on a renderer made and freed for it.
+
+    Parameters
+    ----------
+    scene : scenes.Scene, str, dict or path
+        Anything :func:`scenes.load` takes.
+    **settings
+        Approximation settings (:data:`scenes.settings.APPROX`): ``mode``, ``slices``,
+        ``indirect_model`` (:data:`scenes.indirect.INDIRECT_MODELS`), …
+
+    Returns
+    -------
+    scenes.Image
+        Linear RGB radiance, float32 (H, W, 3), as :meth:`Renderer.render`.
+
+    References
+    ----------
+    Kniss et al. 2003, §4–5 (see :class:`Renderer`).
+    """
     with Renderer(scene, **settings) as r:
         return r.render()

@@ -1,0 +1,121 @@
+"""What the approximation can render, decided without GL: a frame's settings and its refusals.
+
+:func:`check` runs every refusal :meth:`approx.Renderer.frame` makes before it draws — an
+environment light, a camera or point light inside (or too close to) the box, a view that
+half-angle slicing cannot order — on the CPU, so that a planner (``reports/distributed.py``)
+can ask before it schedules a comparison.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+import scenes
+from scenes.settings import APPROX, UNLIT_MODES, validate
+from scenes.sources import available_memory
+
+from . import geometry as geo
+from .context import GLUnavailable
+
+ENVIRONMENT = "the Kniss model has no environment lighting; use a directional or point light"
+
+
+def settings_for(scene: scenes.Scene, *tables: dict) -> Any:
+    """A frame's settings: the defaults < the scene's ``[approx]`` < ``tables`` (validated
+    partial tables, later ones winning), with ``light_resolution = "auto"`` resolved to texels
+    for the scene's camera (:func:`approx.geometry.light_resolution_for`).
+
+    Parameters
+    ----------
+    scene : scenes.Scene
+        A loaded scene.
+    *tables : dict
+        Already validated partial settings tables (:func:`scenes.settings.validate`).
+
+    Returns
+    -------
+    scenes.settings.ApproxSettings
+        Every setting, ``light_resolution`` in texels per side.
+    """
+    opts: Any = scenes.settings.approx(scene.approx, *tables)
+    return opts.replace(light_resolution=geo.light_resolution_for(
+        opts.light_resolution, scene.camera, scene.volume.extent, opts.supersample))
+
+
+def check(scene: Any, settings: Any = None) -> None:
+    """Raise :class:`~approx.geometry.UnsupportedGeometry` (with the reason) where
+    :meth:`approx.Renderer.frame` would refuse the frame; return None where it would draw.
+
+    The refusals are the model's limits, not GL's (GL limits raise ``GLUnavailable`` when
+    the renderer uploads): the model has no environment light (DESIGN.md, "Lights"); the
+    half-angle sweep (Kniss et al. 2003, §4) must order every eye ray and every light ray
+    front to back — no camera inside the box or seeing it at too wide an angle to the slice
+    axis, no point light inside or too close to it, no view exactly opposed to a forced
+    half-angle path.
+
+    Parameters
+    ----------
+    scene : scenes.Scene, str, dict or path
+        Anything :func:`scenes.load` takes.
+    settings : dict, ApproxSettings or None
+        Settings overrides (validated here, layered over the scene's ``[approx]`` as
+        :func:`approx.render` layers them), or a frame's resolved settings
+        (:meth:`approx.Renderer.settings_for`).
+
+    Raises
+    ------
+    UnsupportedGeometry
+        The configuration half-angle slicing cannot render, with the reason.
+    scenes.SettingsError
+        A setting is invalid.
+
+    Examples
+    --------
+    >>> check("sphere-thin", {"slices": 64})
+    >>> try:
+    ...     check("point-light-inside")
+    ... except geo.UnsupportedGeometry as refusal:
+    ...     print(str(refusal).split(":")[0])
+    the point light is inside or too close to the volume
+    """
+    scene = scenes.load(scene)
+    if settings is None or isinstance(settings, Mapping):
+        opts = settings_for(scene, validate(APPROX, dict(settings or {})))
+    else:
+        opts = settings
+    if scene.light.type == "environment" and opts.mode != "transmittance":
+        raise geo.UnsupportedGeometry(ENVIRONMENT)
+    geo.slicing_for(scene.camera, scene.light, scene.volume.extent, slices=opts.slices,
+                    lit=opts.mode not in UNLIT_MODES, half_angle=opts.half_angle,
+                    blur_radius=opts.blur_radius, light_resolution=opts.light_resolution)
+
+
+def check_limits(limits: Mapping[str, Any], scene: Any, opts: Any, surface: bool,
+                 ring: int) -> None:
+    """Raise :class:`~approx.context.GLUnavailable` where a frame exceeds the GL's limits
+    (``limits``: ``ctx.info``) or 80 % of the available memory: the volume texture's side, the
+    eye or light buffer's side, the bytes of the textures and buffers."""
+    shape = scene.values.shape
+    if max(shape) > limits["GL_MAX_3D_TEXTURE_SIZE"]:
+        raise GLUnavailable(f"the volume's {max(shape)} voxels along one axis exceed "
+                            f"GL_MAX_3D_TEXTURE_SIZE = {limits['GL_MAX_3D_TEXTURE_SIZE']}")
+    eye_side = max(scene.camera.resolution) * opts.supersample
+    side = max(eye_side, opts.light_resolution)
+    viewport = min(limits["GL_MAX_TEXTURE_SIZE"], *limits["GL_MAX_VIEWPORT_DIMS"])
+    if side > viewport:
+        which = ("camera.resolution × supersample" if eye_side == side else "light_resolution")
+        raise GLUnavailable(f"{which} {side} exceeds this GL's limit of {viewport} pixels "
+                            "per side "
+                            f"(GL_MAX_TEXTURE_SIZE {limits['GL_MAX_TEXTURE_SIZE']}, "
+                            f"GL_MAX_VIEWPORT_DIMS {list(limits['GL_MAX_VIEWPORT_DIMS'])})")
+    bytes_per = 4 if opts.precision == "f32" else 2
+    width, height = (n * opts.supersample for n in scene.camera.resolution)
+    need = (int(np.prod(shape)) * bytes_per * (1 + 4 * (2 + surface))
+            + bytes_per * 4 * (ring * opts.light_resolution ** 2 + width * height))
+    avail = available_memory()
+    if avail is not None and need > 0.8 * avail:
+        raise GLUnavailable(f"the volume and buffers need {need / 2**30:.1f} GiB, more "
+                            f"than 80% of the {avail / 2**30:.1f} GiB of memory available")
