@@ -73,3 +73,8 @@ def test_a_line_of_pure_noise_scores_its_noise_floor():
     assert line["relmse"] == pytest.approx(line["relmse_noise"], rel=0.05)
     assert abs(line["energy"]) < 4 * line["energy_noise"]
     assert line["energy_noise"] == pytest.approx(0.05 / 64 / ref.mean() / np.sqrt(3), rel=1e-9)
+
+
+def test_every_budget_line_has_a_title_and_the_parts_are_lines():
+    assert tuple(budget.TITLES) == budget.LINES
+    assert set(budget.PARTS) < set(budget.LINES) and "total" not in budget.PARTS

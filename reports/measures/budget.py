@@ -35,7 +35,7 @@ from collections import ChainMap
 import numpy as np
 
 from reports.measures.metrics import EPS
-from scenes.indirect import View
+from scenes.indirect import ALL_LINES, View
 
 #: Every line of the budget and what it measures, in the order the tables show them.
 TITLES = {
@@ -47,7 +47,7 @@ TITLES = {
     "diffusion": "diffusion/blur: the rest of the indirect model",
     "total": "total: the paper's model vs all orders",
 }
-LINES = tuple(TITLES)
+LINES = ALL_LINES      # the names, as scenes.indirect's models declare theirs
 #: The lines whose signed energies add up to the total's.
 PARTS = ("slicing", "phase", "unscattered", "diffusion")
 SLICING_FACTOR = 4

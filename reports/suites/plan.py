@@ -124,19 +124,8 @@ class Plan:
 
 def refusal(scene, settings: dict) -> str | None:
     """Why the approximation will not draw ``scene`` in a comparison (None: it will)."""
-    from approx import geometry as geo
-    from scenes.settings import APPROX, approx as approx_settings, validate
-
-    if scene.light.type == "environment":
-        return "environment light"
     try:
-        opts = approx_settings(scene.approx, validate(APPROX, {}),
-                               validate(APPROX, {"supersample": compare.COMPARE_SUPERSAMPLE, **settings}))
-        geo.plan_frame(scene.camera, scene.light, scene.volume.extent, slices=opts.slices, lit=True,
-                       half_angle=opts.half_angle, blur_radius=opts.blur_radius,
-                       blur_taps=opts.blur_taps,
-                       light_resolution=geo.light_resolution_for(opts.light_resolution, scene.camera,
-                                                                 scene.volume.extent, opts.supersample))
+        approx.check(scene, {"supersample": compare.COMPARE_SUPERSAMPLE, **settings})
     except approx.UnsupportedGeometry as why:
         return str(why)
     return None
