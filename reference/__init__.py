@@ -1,9 +1,20 @@
-"""volumelight's ground truth: Mitsuba 3 heterogeneous-medium path tracing of a Scene."""
+"""volumelight's ground truth: Mitsuba 3 heterogeneous-medium path tracing of a Scene.
 
-from .render import render, render_modes
+The front doors: :func:`render` (one mode) and :func:`render_modes` (several, sharing
+passes), :func:`settings_for` (a request's sampling settings, validated, without
+rendering), :func:`load_pass` (one pass loaded once and rendered seed by seed, timed: for
+benchmarks), :func:`scene_dict` (the Mitsuba scene dict, the only place one is built) and
+:func:`choose_variant`. Modules: :mod:`reference.rendering` (modes, seeds, standard error),
+:mod:`reference.translate`, :mod:`reference.integrators` (``volpath`` / ``vl_volpath``),
+:mod:`reference.cache`, :mod:`reference.variant`. Importing the package does not import
+Mitsuba.
+"""
+
+from .rendering import Pass, PassImage, load_pass, render, render_modes, settings_for
 from .translate import DEPTHS, scene_dict
 from .variant import choose as choose_variant
 
 MODES = tuple(DEPTHS)
 
-__all__ = ["MODES", "choose_variant", "render", "render_modes", "scene_dict"]
+__all__ = ["MODES", "Pass", "PassImage", "choose_variant", "load_pass", "render",
+           "render_modes", "scene_dict", "settings_for"]

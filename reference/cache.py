@@ -2,7 +2,10 @@
 
 Key: SHA-256 over the classified grids' bytes, everything else in the scene that the
 reference sees (extent, the validated medium, light and camera — not the raw spec, whose
-``[medium]`` table is optional), the mode, spp, seeds, variant and the Mitsuba version.
+``[medium]`` table is optional), the mode, spp, seeds, ``rr_depth``, the integrator that
+ran (``integrator="auto"`` resolved: ``vl_volpath`` with 8³ brick majorants on a JIT variant,
+``volpath`` on ``scalar_rgb``) with its filled-in options, the variant and the Mitsuba
+version.
 Entries are EXR files written atomically; each carries a checksum over its key, its
 metadata and its pixel data, verified on read, so an edited, truncated or corrupt entry —
 or one copied over another key — is re-rendered, never trusted.

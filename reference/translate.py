@@ -1,10 +1,13 @@
 """Scene → Mitsuba 3 scene dict, with every default that bites set explicitly.
 
-The ground-truth set-up (README, "The reference"): a ``heterogeneous`` medium inside a ``cube`` with a ``null``
-BSDF; ``gridvolume`` grids with ``filter_type='trilinear'``, ``wrap_mode='clamp'``,
-``accel=False``; ``volpath`` with an explicit ``rr_depth``; ``hdrfilm`` with a ``box`` filter
-and float32 components; ``fov_axis='y'``. The grids come from :meth:`scenes.Scene.optical`,
-the one classification step.
+The ground-truth set-up (README, "The reference"): a ``heterogeneous`` medium inside a
+``cube`` with a ``null`` BSDF; ``gridvolume`` grids with ``filter_type='trilinear'``,
+``wrap_mode='clamp'``, ``accel=False``; the integrator that ``integrator="auto"`` resolves
+to (``vl_volpath`` with 8³ brick majorants on a JIT variant, ``volpath`` on ``scalar_rgb``:
+:func:`reference.integrators.resolve`) with an explicit ``rr_depth``; ``hdrfilm`` with a
+``box`` filter and float32 components; ``fov_axis='y'``. The grids come from
+:meth:`scenes.Scene.optical`, the one classification step. This module is the only place
+that builds Mitsuba scene dicts (the integrator entry: :func:`reference.integrators.integrator_dict`).
 """
 
 from __future__ import annotations
@@ -13,8 +16,8 @@ import numpy as np
 
 from scenes import OpticalGrids, Scene
 
-# mode -> the volpath max_depth renders it is made of: one depth, or the difference of two
-# renders with the same seeds. Order n (an int) is (n + 1, n).
+#: mode -> the integrator ``max_depth`` renders it is made of: one depth, or the difference
+#: of two renders with the same seeds. Order n (an int) is (n + 1, n).
 DEPTHS = {"transmittance": (1,), "single": (2,), "multiple": (-1,), "higher": (-1, 2)}
 
 
@@ -37,6 +40,9 @@ def _grid(data: np.ndarray, extent, raw: bool) -> dict:
 
 
 def sensor_dict(camera, spp: int) -> dict:
+    """The Mitsuba sensor of a camera: box-filtered float32 RGB ``hdrfilm``, an
+    ``independent`` sampler of ``spp`` samples per pixel, ``fov_axis='y'`` (degrees); an
+    orthographic camera's ``height`` (world units) spans the image's height."""
     import mitsuba as mi
 
     width, height = camera.resolution
@@ -57,6 +63,9 @@ def sensor_dict(camera, spp: int) -> dict:
 
 
 def emitter_dict(scene: Scene, mode: str) -> dict:
+    """The scene's light as a Mitsuba emitter (``directional``: irradiance RGB; ``point``:
+    intensity RGB in W/sr; else a ``constant`` sky of radiance RGB); ``mode``
+    ``"transmittance"`` swaps in a unit ``constant`` sky."""
     light = scene.light
     if mode == "transmittance":
         return {"type": "constant", "radiance": {"type": "rgb", "value": [1.0, 1.0, 1.0]}}
@@ -72,12 +81,36 @@ def emitter_dict(scene: Scene, mode: str) -> dict:
 def scene_dict(scene: Scene, grids: OpticalGrids, max_depth: int, spp: int,
                rr_depth: int, light_mode: str, integrator: str = "volpath",
                integrator_options: dict | None = None) -> dict:
-    """The complete Mitsuba scene dict; ``light_mode`` 'transmittance' swaps in a unit sky.
-    ``integrator``: Mitsuba's ``volpath`` or the project's ``vl_volpath`` (reference/integrator.py)
-    with its switches ``integrator_options``."""
+    """The complete Mitsuba scene dict of a Scene.
+
+    Parameters
+    ----------
+    scene : scenes.Scene
+        The validated scene (extent, medium phase, light, camera).
+    grids : scenes.OpticalGrids
+        Its classified grids (:meth:`scenes.Scene.optical`): σt in 1/world-unit, albedo RGB.
+    max_depth : int
+        The integrator's path depth (1 transmittance, 2 single scattering, −1 all orders).
+    spp : int
+        Samples per pixel of the sampler.
+    rr_depth : int
+        Depth at which Russian roulette starts.
+    light_mode : str
+        ``"transmittance"`` swaps in a unit ``constant`` sky; anything else keeps the light.
+    integrator : str
+        ``"volpath"`` (Mitsuba's) or ``"vl_volpath"``, already resolved: the reference's
+        default ``"auto"`` is resolved by :func:`reference.integrators.resolve` before this.
+    integrator_options : dict, optional
+        ``vl_volpath`` switches (:func:`reference.integrators.check_options`).
+
+    Returns
+    -------
+    dict
+        For :func:`mitsuba.load_dict`.
+    """
     import mitsuba as mi
 
-    from .integrator import integrator_dict
+    from .integrators import integrator_dict
 
     ext = np.asarray(scene.volume.extent, dtype=float)
     medium = {

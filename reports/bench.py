@@ -31,7 +31,7 @@ import numpy as np
 import approx
 import reference
 import scenes
-from reference.integrator import DEFAULT_MAJORANT_BRICK
+from reference.integrators import DEFAULT_MAJORANT_BRICK
 from scenes import SettingsError
 from scenes.image import atomic_path
 
@@ -271,34 +271,26 @@ def integrator_rates(scene_name, image: int, spp: int, repeats: int = 4) -> dict
     two repeats (a variance needs two)."""
     if repeats < 2:
         raise ValueError("integrator_rates needs repeats >= 2 for the variance per sample")
-    import drjit as dr
-    import mitsuba as mi
-
-    from reference.translate import DEPTHS, scene_dict
-
     variant, _ = reference.choose_variant()
     scene = scenes.load(scene_name).with_({"camera.resolution": [image, image]})
     grids = scene.optical()
     out = {"scene": scene.name, "image": image, "spp": spp, "variant": variant}
     for mode in ("single", "multiple"):
-        (depth,) = DEPTHS[mode]
         configs = {"volpath": ("volpath", None), "vl_volpath": ("vl_volpath", None),
-                   "vl_volpath_majorants": ("vl_volpath", MAJORANTS)}   # issue 14
-        loaded = {name: mi.load_dict(scene_dict(scene, grids, depth, spp, 64, "scene", i, o))
+                   "vl_volpath_majorants": ("vl_volpath", MAJORANTS)}
+        loaded = {name: reference.load_pass(scene, mode, spp, rr_depth=64, integrator=i,
+                                            integrator_options=o, grids=grids)
                   for name, (i, o) in configs.items()}
         times = {name: [] for name in loaded}
         images = {name: [] for name in loaded}
-        for name, mi_scene in loaded.items():   # twice: vl_volpath's first trace differs
+        for name, one_pass in loaded.items():   # twice: vl_volpath's first trace differs
             for warm in range(2):
-                mi.render(mi_scene, seed=1000 + warm, spp=spp)
-            dr.sync_thread()
+                one_pass.render(1000 + warm)
         for r in range(repeats):
-            for name, mi_scene in loaded.items():
-                start = time.perf_counter()
-                pixels = mi.render(mi_scene, seed=r, spp=spp)
-                dr.sync_thread()
-                times[name].append(time.perf_counter() - start)
-                images[name].append(np.array(pixels, dtype=np.float64)[..., :3])
+            for name, one_pass in loaded.items():
+                run = one_pass.render(r)        # timed from mi.render to Dr.Jit's sync
+                times[name].append(run.wall_s)
+                images[name].append(run.pixels.astype(np.float64))
         rates = {name: image * image * spp / statistics.median(t) for name, t in times.items()}
         variance = {name: float(np.var(np.stack(im), axis=0, ddof=1).mean() * spp)
                     for name, im in images.items()}

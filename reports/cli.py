@@ -93,9 +93,9 @@ def check_reference_settings(scene, spp, seeds, seed):
     """spp, seeds and seed as the reference will resolve them (flag, else the scene's
     ``[reference]`` table, else the defaults), through the one settings vocabulary — refused
     before any work, never substituted (spp a positive multiple of seeds, seeds 32-bit)."""
-    from reference.render import _settings
+    from reference import settings_for
 
-    _settings(scene, spp, seeds, seed, None)
+    settings_for(scene, spp, seeds, seed, None)
 
 
 def check_cache(args):

@@ -26,7 +26,7 @@ import numpy as np
 import approx
 import reference
 import scenes
-from reference.integrator import DEFAULT_MAJORANT_BRICK
+from reference.integrators import DEFAULT_MAJORANT_BRICK
 from scenes import Image
 from scenes.image import atomic_path
 

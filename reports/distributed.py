@@ -10,7 +10,7 @@ ADDRESS`` (an existing cluster whose workers see the same ``$VOLUMELIGHT_CACHE``
    seeds into blocks of ``seeds_per_task``; passes already cached are left out, and a pass
    shared by two requests is rendered once.
 3. Each task (:func:`render_task`) renders its seed block on a worker and writes one per-seed
-   cache entry per seed (``reference.render.render_seeds``: atomic, checksummed), exactly the
+   cache entry per seed (``reference.rendering.render_seeds``: atomic, checksummed), exactly the
    float32 image Mitsuba returned.
 4. The client runs the ordinary serial ``report.build``; ``reference.render_modes`` finds every
    per-seed entry and combines them with the same code a serial render uses (the mean and
@@ -30,7 +30,6 @@ the serial run uses every core), ``--seeds-per-task`` / ``$VOLUMELIGHT_SEEDS_PER
 
 from __future__ import annotations
 
-import importlib
 import json
 import os
 import sys
@@ -40,7 +39,7 @@ from pathlib import Path
 
 import scenes
 from reference import cache as cache_mod
-render_mod = importlib.import_module("reference.render")   # the package exports the function
+from reference import rendering as render_mod
 from scenes import SettingsError
 
 from . import compare, report as report_mod, sweeps
@@ -62,7 +61,7 @@ class Request:
     integrator_options: dict | None = None
 
     def plan(self, variant=None) -> "render_mod.Plan":
-        """Its :class:`reference.render.Plan`, remembered for the last two requests of this
+        """Its :class:`reference.rendering.Plan`, remembered for the last two requests of this
         process (a worker renders many seed blocks of one request; the grids are classified once)."""
         memo = (self.scene.hash(), self.modes, self.spp, self.seeds, self.integrator,
                 json.dumps(self.integrator_options, sort_keys=True), variant)

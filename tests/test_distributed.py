@@ -2,7 +2,6 @@
 serial build — with a worker that dies mid-task on the way."""
 
 import dataclasses
-import importlib
 import json
 import os
 import sys
@@ -17,7 +16,7 @@ import cloudpickle  # noqa: E402
 
 import scenes  # noqa: E402
 from reference import cache as cache_mod  # noqa: E402
-render_mod = importlib.import_module("reference.render")
+from reference import rendering as render_mod  # noqa: E402
 from reports import distributed as dist  # noqa: E402
 from reports import cli, report, sweeps  # noqa: E402
 from reports.report import Suite  # noqa: E402

@@ -22,7 +22,7 @@ from scipy import stats
 import reference
 import scenes
 from closed_forms import hg, homogeneous
-from reference import integrator as vl
+from reference import integrators as vl
 from test_reference import assert_within_noise
 
 ALPHA = 1e-3          # family-wise false-alarm rate of each Z-test

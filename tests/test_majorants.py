@@ -16,7 +16,7 @@ import pytest
 import reference
 import scenes
 from closed_forms import homogeneous
-from reference import integrator as vl
+from reference import integrators as vl
 from scenes.volumes import sample_trilinear
 from test_integrator import K, SMALL, signal_to_noise, z_test
 from test_reference import assert_within_noise

@@ -1,0 +1,496 @@
+"""Ground-truth renders of a Scene with Mitsuba 3 volumetric path tracing.
+
+Modes: ``transmittance`` (max_depth 1 under a unit ``constant`` sky: pixel = T along the
+camera ray), ``single`` (max_depth 2: exactly single scattering), ``multiple`` (max_depth
+−1: all orders), ``higher`` (multiple − single: every order ≥ 2), and an integer ``n`` for
+the n-th order, ``render(max_depth n+1) − render(n)``. Differences use the same seeds, so
+their noise is that of the difference itself.
+
+Noise: the image is the mean of K independent renders (``seeds``), each ``spp / K`` samples
+per pixel; the ``stderr`` layer is the per-pixel standard error of that mean,
+``std(ddof=1) / √K`` (not Mitsuba's ``moment`` integrator, which works in XYZ).
+
+Integrator: ``"auto"`` (the default) is the project's ``vl_volpath`` with 8³ brick
+majorants on a JIT variant and Mitsuba's ``volpath`` on ``scalar_rgb``
+(:func:`reference.integrators.resolve`).
+
+One pass — one ``max_depth``, with or without the unit sky — is loaded into Mitsuba once
+(:class:`Pass`) and rendered once per seed; :func:`render_modes`, :func:`render_seeds` and
+:func:`load_pass` (for benchmarks) all go through it.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+import scenes
+from scenes import Image, SettingsError
+from scenes import settings as settings_mod
+from scenes.errors import RenderError
+from scenes.settings import REFERENCE, validate
+from scenes.volumes import available_memory
+
+from . import cache as cache_mod
+from . import variant as variant_mod
+from .translate import DEPTHS, scene_dict
+
+
+def passes_of(mode) -> tuple[tuple[int, bool], ...]:
+    """The ``(max_depth, unit sky)`` passes a mode is made of (one, or two to subtract)."""
+    depths = (mode + 1, mode) if isinstance(mode, int) else DEPTHS[mode]
+    return tuple((d, mode == "transmittance") for d in depths)
+
+
+def _check_mode(scene, mode):
+    if isinstance(mode, bool) or not (mode in DEPTHS
+                                      or (isinstance(mode, int) and 1 <= mode <= 1000)):
+        raise SettingsError(f"must be one of {', '.join(DEPTHS)} or a scattering order n in "
+                            f"[1, 1000], got {mode!r}", "mode", scene.source)
+    if scene.light.type == "environment" and mode == "transmittance":
+        raise SettingsError("transmittance mode brings its own unit sky", "mode", scene.source)
+
+
+def _check_memory(scene, opts):
+    """The K per-seed images are held in float64: refuse what would not fit."""
+    width, height = scene.camera.resolution
+    need = (opts["seeds"] * 2 + 4) * width * height * 3 * 8
+    avail = available_memory()
+    if avail is not None and need > 0.5 * avail:
+        raise SettingsError(f"{width}×{height} pixels over {opts['seeds']} seeds need about "
+                            f"{need / 2**30:.1f} GiB, more than half of the "
+                            f"{avail / 2**30:.1f} GiB available (fewer pixels or seeds)",
+                            "camera.resolution", scene.source)
+
+
+def settings_for(scene, spp: int | None = None, seeds: int | None = None,
+                 seed: int | None = None, rr_depth: int | None = None,
+                 integrator: str | None = None) -> dict:
+    """The reference's sampling settings of a request, validated.
+
+    Precedence: the defaults < the scene's ``[reference]`` table < the arguments given (not
+    None), all checked by the one settings vocabulary (:data:`scenes.settings.REFERENCE`).
+
+    Parameters
+    ----------
+    scene : scenes.Scene
+        A loaded scene (its ``[reference]`` table and source, for messages).
+    spp : int, optional
+        Samples per pixel in total over the seeds (a positive multiple of ``seeds``).
+    seeds : int, optional
+        Number K of independent renders.
+    seed : int, optional
+        Base seed; the renders use seeds ``seed·K … seed·K + K − 1``.
+    rr_depth : int, optional
+        Depth at which Russian roulette starts.
+    integrator : str, optional
+        ``"auto"``, ``"volpath"`` or ``"vl_volpath"`` (not resolved here).
+
+    Returns
+    -------
+    dict
+        ``spp``, ``seeds``, ``rr_depth``, ``integrator``, ``spp_per_seed`` (spp / K) and
+        ``seed_values`` (the K seeds).
+
+    Raises
+    ------
+    scenes.SettingsError
+        On a value out of range, naming its key.
+    """
+    given = {k: v for k, v in (("spp", spp), ("seeds", seeds), ("seed", seed),
+                               ("rr_depth", rr_depth), ("integrator", integrator))
+             if v is not None}
+    s = settings_mod.reference(scene.reference, validate(REFERENCE, given), source=scene.source)
+    return {"spp": s.spp, "seeds": s.seeds, "rr_depth": s.rr_depth, "integrator": s.integrator,
+            "spp_per_seed": s.spp // s.seeds,
+            "seed_values": [s.seed * s.seeds + i for i in range(s.seeds)]}
+
+
+def _integrator(scene, name: str, options: dict | None, variant: str) -> tuple[str, dict, str]:
+    """``(integrator, filled-in options, why)``: ``name`` resolved, its switches validated
+    and completed with their defaults (what the cache keys hold)."""
+    from .integrators import integrator_dict, resolve
+
+    try:
+        integrator, options, why = resolve(name, options, variant)
+        filled = {k: v for k, v in integrator_dict(integrator, -1, 1, options).items()
+                  if k not in ("type", "max_depth", "rr_depth", "hide_emitters")}
+    except ValueError as err:
+        raise SettingsError(str(err), "integrator", scene.source) from None
+    return integrator, filled, why
+
+
+@dataclass
+class Plan:
+    """A render request resolved without rendering: the scene, its sampling settings, the
+    variant and integrator options, and the cache key of every mode (:func:`prepare`)."""
+    scene: object
+    modes: tuple
+    opts: dict
+    grids: object
+    variant: str
+    variant_reason: str
+    integrator: str            # the one that runs ("auto" resolved)
+    integrator_options: dict
+    integrator_reason: str
+    request: dict
+    keys: dict
+
+
+def _request(scene, grids) -> dict:
+    """The request's own metadata (scene, its hash, the classification)."""
+    supersampled = (f" (reference grid supersampled x{grids.supersample})"
+                    if grids.supersample > 1 else "")
+    return {"scene": scene.describe(), "scene_hash": scene.hash(),
+            "classification": scene.transfer.classification + supersampled}
+
+
+def prepare(scene, modes, spp: int | None = None, seeds: int | None = None,
+            seed: int | None = None, variant: str | None = None, *, rr_depth: int | None = None,
+            integrator: str | None = None, integrator_options: dict | None = None) -> Plan:
+    """Validate a request as :func:`render_modes` would and resolve it into a :class:`Plan`
+    (loads Mitsuba to name the variant, renders nothing)."""
+    scene = scenes.load(scene)
+    for mode in modes:
+        _check_mode(scene, mode)
+    opts = settings_for(scene, spp, seeds, seed, rr_depth, integrator)
+    _check_memory(scene, opts)
+    variant_name, why = variant_mod.choose(variant)
+    import mitsuba as mi
+
+    name, int_opts, int_why = _integrator(scene, opts["integrator"], integrator_options,
+                                          variant_name)
+    grids = scene.optical()
+    keys = {}
+    for mode in modes:
+        identity = {"mode": mode, "spp_per_seed": opts["spp_per_seed"],
+                    "seeds": opts["seed_values"], "rr_depth": opts["rr_depth"],
+                    "variant": variant_name, "mitsuba": mi.__version__,
+                    "integrator": name, "integrator_options": int_opts}
+        keys[mode] = cache_mod.key(grids, scene, identity)
+    return Plan(scene, tuple(modes), opts, grids, variant_name, why, name, int_opts, int_why,
+                _request(scene, grids), keys)
+
+
+@dataclass
+class PassImage:
+    """One seed of one :class:`Pass`: ``pixels`` (H, W, 3) linear radiance as Mitsuba
+    rendered it (float32 on the ``*_rgb`` variants), ``wall_s`` the render's wall time in
+    seconds (JIT included, the scene load not), ``samples_per_s`` = pixels × spp / wall_s."""
+    pixels: np.ndarray
+    wall_s: float
+    samples_per_s: float
+
+
+class Pass:
+    """One render pass of a scene loaded into Mitsuba once: a ``max_depth`` with the scene's
+    light, or under the unit sky (``sky``), at ``spp`` samples per pixel; rendered once per
+    seed with :meth:`render`. The only place the reference calls ``mi.load_dict`` and
+    ``mi.render``; the dict comes from :func:`reference.translate.scene_dict`."""
+
+    def __init__(self, scene, grids, depth: int, sky: bool, spp: int, rr_depth: int,
+                 integrator: str, integrator_options: dict | None):
+        import mitsuba as mi
+
+        self.depth, self.sky, self.spp, self.rr_depth = depth, bool(sky), spp, rr_depth
+        self.integrator, self.integrator_options = integrator, integrator_options
+        width, height = scene.camera.resolution
+        self.pixel_count = width * height
+        self.mi_scene = mi.load_dict(scene_dict(scene, grids, depth, spp, rr_depth,
+                                                "transmittance" if sky else "scene",
+                                                integrator, integrator_options))
+
+    def render(self, seed: int) -> PassImage:
+        """Render with ``seed`` (same seed, same pixels); timed up to Dr.Jit's sync."""
+        import drjit as dr
+        import mitsuba as mi
+
+        start = time.perf_counter()
+        image = mi.render(self.mi_scene, seed=seed, spp=self.spp)
+        dr.sync_thread()
+        wall = time.perf_counter() - start
+        return PassImage(np.array(image)[..., :3], wall, self.pixel_count * self.spp / wall)
+
+
+def load_pass(scene, mode="multiple", spp: int | None = None, *, rr_depth: int | None = None,
+              integrator: str | None = None, integrator_options: dict | None = None,
+              variant: str | None = None, grids=None) -> Pass:
+    """One pass of a scene loaded into Mitsuba, to render seed by seed (benchmarks).
+
+    The same code path as :func:`render_modes`, without seeds, cache or standard error:
+    settings through :func:`settings_for`, the integrator through
+    :func:`reference.integrators.resolve`, the dict from :func:`reference.scene_dict`.
+
+    Parameters
+    ----------
+    scene : str, dict or scenes.Scene
+        Anything :func:`scenes.load` takes.
+    mode : str
+        A one-pass mode: ``"transmittance"``, ``"single"`` or ``"multiple"``.
+    spp : int, optional
+        Samples per pixel of each render (default: the scene's ``[reference]`` table, else
+        64).
+    rr_depth, integrator, integrator_options, variant
+        As for :func:`reference.render`.
+    grids : scenes.OpticalGrids, optional
+        ``scene.optical()`` if the caller has it already.
+
+    Returns
+    -------
+    Pass
+        ``Pass.render(seed)`` gives a :class:`PassImage` (pixels, wall seconds,
+        samples per second); ``Pass.integrator`` / ``integrator_options`` say what runs.
+    """
+    scene = scenes.load(scene)
+    _check_mode(scene, mode)
+    if len(passes_of(mode)) != 1:
+        raise SettingsError(f"load_pass renders one pass; {mode!r} is a difference of two",
+                            "mode", scene.source)
+    ((depth, sky),) = passes_of(mode)
+    opts = settings_for(scene, spp, 1, None, rr_depth, integrator)
+    variant_name, _ = variant_mod.choose(variant)
+    name, int_opts, _ = _integrator(scene, opts["integrator"], integrator_options, variant_name)
+    return Pass(scene, scene.optical() if grids is None else grids, depth, sky, opts["spp"],
+                opts["rr_depth"], name, int_opts)
+
+
+def _load(plan: Plan, depth: int, sky: bool) -> Pass:
+    return Pass(plan.scene, plan.grids, depth, sky, plan.opts["spp_per_seed"],
+                plan.opts["rr_depth"], plan.integrator, plan.integrator_options)
+
+
+# Per-seed entries: one seed of one pass (max_depth, unit sky), as Mitsuba rendered it
+# (float32, stored exactly). Written by distributed runs (reports/distributed.py); a mode's
+# image is then the same mean and std(ddof=1)/sqrt(K) over them that a serial render computes.
+SEED_RENDERER = "reference-seed"
+
+#: Per-seed passes :func:`render_modes` rendered itself in this process rather than finding
+#: them cached (a distributed run checks that it enumerated every one).
+STATS = {"local_renders": 0}
+
+
+def seed_key(plan: Plan, depth: int, sky: bool, seed_value: int) -> str:
+    """The cache key of one seed of one pass of ``plan``."""
+    import mitsuba as mi
+
+    identity = {"pass": [depth, bool(sky)], "seed": seed_value,
+                "spp_per_seed": plan.opts["spp_per_seed"], "rr_depth": plan.opts["rr_depth"],
+                "variant": plan.variant, "mitsuba": mi.__version__,
+                "integrator": plan.integrator, "integrator_options": plan.integrator_options}
+    return cache_mod.key(plan.grids, plan.scene, identity)
+
+
+def _seed_expected(plan, depth, sky, seed_value) -> dict:
+    return {"renderer": SEED_RENDERER, "max_depth": [depth], "seeds": [seed_value],
+            "spp_per_seed": plan.opts["spp_per_seed"], "rr_depth": plan.opts["rr_depth"],
+            "variant": plan.variant, "cache_key": seed_key(plan, depth, sky, seed_value)}
+
+
+def get_seed(plan: Plan, depth: int, sky: bool, seed_value: int) -> Image | None:
+    """The cached per-seed image of one pass, or None (absent, or corrupt and removed)."""
+    expected = _seed_expected(plan, depth, sky, seed_value)
+    return cache_mod.get(expected["cache_key"], expected)
+
+
+def render_seeds(plan: Plan, depth: int, sky: bool, seed_values) -> list:
+    """Render one pass for each of ``seed_values`` (the same calls :func:`render_modes`
+    makes), storing each as a per-seed cache entry as soon as it is done (atomically); seeds
+    already cached are skipped. Returns their cache keys."""
+    import drjit as dr
+    import mitsuba as mi
+
+    scene, loaded, done = plan.scene, None, []
+    for s in seed_values:
+        expected = _seed_expected(plan, depth, sky, s)
+        if cache_mod.get(expected["cache_key"], expected) is None:
+            start = time.perf_counter()
+            if loaded is None:
+                loaded = _load(plan, depth, sky)
+            raw = loaded.render(s).pixels
+            if raw.dtype != np.float32:
+                raise RenderError(f"per-seed cache entries hold float32; variant {plan.variant} "
+                                  f"renders {raw.dtype}", "variant", scene.source)
+            meta = {**plan.request, **expected, "sky": bool(sky), "integrator": plan.integrator,
+                    "integrator_options": plan.integrator_options, "mitsuba": mi.__version__,
+                    "drjit": dr.__version__, "drjit_threads": dr.thread_count(),
+                    "wall_s": time.perf_counter() - start}
+            cache_mod.put(expected["cache_key"], Image(raw, meta))
+        done.append(expected["cache_key"])
+    return done
+
+
+def render(scene, mode="multiple", spp: int | None = None, seeds: int | None = None,
+           seed: int | None = None, variant: str | None = None, *, rr_depth: int | None = None,
+           cache: bool = True, progress=None, cache_only: bool = False,
+           integrator: str | None = None, integrator_options: dict | None = None) -> Image | None:
+    """Render ``scene`` as ground truth in one mode.
+
+    Parameters
+    ----------
+    scene : str, dict or scenes.Scene
+        Anything :func:`scenes.load` takes.
+    mode : str or int
+        ``"transmittance"``, ``"single"``, ``"multiple"``, ``"higher"``, or a scattering
+        order n ≥ 1.
+    spp : int, optional
+        Samples per pixel in total, split over ``seeds`` independent renders (default: the
+        scene's ``[reference]`` table, then 64).
+    seeds : int, optional
+        Number K of independent renders (default: the table, then 4).
+    seed : int, optional
+        Base seed (default 0): the same seed gives the same pixels.
+    variant : str, optional
+        Mitsuba variant (default: :func:`reference.variant.choose`'s choice).
+    rr_depth : int, optional
+        Depth at which Russian roulette starts (default 64).
+    cache : bool
+        Read and write the content-addressed cache (:mod:`reference.cache`).
+    progress : bool or callable, optional
+        True/False for a progress bar on stderr (None: when it is a terminal), or a
+        callable ``progress(done, total)`` called after each pass.
+    cache_only : bool
+        Return the cached image, or None without rendering.
+    integrator : str, optional
+        Default: the scene's ``[reference]`` table, else ``"auto"`` = ``vl_volpath`` with
+        8³ brick majorants on a JIT variant (``volpath`` on the scalar one); ``"volpath"``
+        (Mitsuba's C++ plugin, one global majorant) or ``"vl_volpath"`` (the project's,
+        :mod:`reference.integrators.vl_volpath`).
+    integrator_options : dict, optional
+        ``vl_volpath`` switches, e.g. ``{"eye_indirect_phase": "isotropic"}``.
+
+    Returns
+    -------
+    scenes.Image or None
+        Linear RGB radiance (float32, (H, W, 3)), the ``stderr`` layer (K > 1) in the same
+        units; ``meta["integrator"]``, ``["integrator_options"]`` and
+        ``["integrator_reason"]`` say what ran, ``meta["wall_s"]`` and
+        ``["samples_per_s"]`` what it cost. None only with ``cache_only`` and a miss.
+    """
+    return render_modes(scene, [mode], spp, seeds, seed, variant, rr_depth=rr_depth,
+                        cache=cache, progress=progress, cache_only=cache_only,
+                        integrator=integrator, integrator_options=integrator_options).get(mode)
+
+
+def _render_pass(plan: Plan, depth: int, sky: bool, cache: bool, tick) -> tuple:
+    """Every seed of one pass as a float64 stack (K, H, W, 3), from per-seed cache entries
+    where a distributed run left them, and its wall time in seconds (theirs included)."""
+    import drjit as dr
+
+    start, stored, loaded, passes = time.perf_counter(), 0.0, None, []
+    for s in plan.opts["seed_values"]:
+        hit = get_seed(plan, depth, sky, s) if cache else None   # from a distributed run
+        if hit is not None:
+            passes.append(hit.pixels.astype(np.float64))
+            stored += float(hit.meta.get("wall_s", 0.0))
+        else:
+            if loaded is None:
+                loaded = _load(plan, depth, sky)
+            passes.append(loaded.render(s).pixels.astype(np.float64))
+            STATS["local_renders"] += 1
+        tick()
+    dr.sync_thread()
+    return np.stack(passes), time.perf_counter() - start + stored
+
+
+def _render_passes(plan: Plan, missing, cache: bool, progress) -> tuple[dict, dict]:
+    """Each pass the ``missing`` modes need, once: ``(stacks, walls)`` by (depth, sky)."""
+    needed = sorted({p for m in missing for p in passes_of(m)}, key=lambda p: (p[0] < 0, p))
+    report = progress if callable(progress) else None
+    total = len(needed) * len(plan.opts["seed_values"])
+    show = bool(progress) and not report if progress is not None else sys.stderr.isatty()
+    done = [0]
+    if report:
+        report(0, total)
+    from tqdm import tqdm
+
+    with tqdm(total=total, disable=not show, leave=False,
+              desc=f"reference {plan.scene.name}", unit="pass") as bar:
+        def tick():
+            bar.update()
+            if report:
+                done[0] += 1
+                report(done[0], total)
+
+        stacks, walls = {}, {}
+        for depth, sky in needed:
+            stacks[depth, sky], walls[depth, sky] = _render_pass(plan, depth, sky, cache, tick)
+    return stacks, walls
+
+
+def _mode_image(plan: Plan, mode, stacks: dict, walls: dict, cache: bool) -> Image:
+    """A mode's image from its passes' stacks: the mean over seeds, its standard error, and
+    the metadata that says what ran."""
+    import drjit as dr
+    import mitsuba as mi
+
+    opts, scene = plan.opts, plan.scene
+    width, height = scene.camera.resolution
+    parts = passes_of(mode)
+    samples = stacks[parts[0]] - stacks[parts[1]] if len(parts) == 2 else stacks[parts[0]]
+    k = samples.shape[0]
+    layers = {"stderr": samples.std(axis=0, ddof=1) / math.sqrt(k)} if k > 1 else {}
+    wall = sum(walls[p] for p in parts)
+    meta = {
+        "renderer": "reference",
+        "mode": mode,
+        "max_depth": [d for d, _ in parts],
+        "spp": opts["spp_per_seed"] * k,
+        "spp_per_seed": opts["spp_per_seed"],
+        "seeds": opts["seed_values"],
+        "rr_depth": opts["rr_depth"],
+        "integrator": plan.integrator,
+        "integrator_options": plan.integrator_options,
+        "integrator_reason": plan.integrator_reason,
+        "variant": plan.variant,
+        "variant_reason": plan.variant_reason,
+        "mitsuba": mi.__version__,
+        "drjit": dr.__version__,
+        "stderr_method": (f"std(ddof=1)/sqrt(K) over K={k} independent seeds" if k > 1
+                          else "none (one seed)"),
+        "wall_s": wall,
+        "samples_per_s": float(width * height * opts["spp_per_seed"] * k * len(parts) / wall),
+        **plan.request,
+        "cache_key": plan.keys[mode],
+        "cache": "miss" if cache else "off",
+    }
+    image = Image(samples.mean(axis=0).astype(np.float32), meta, layers)
+    if not (np.isfinite(image.pixels).all()
+            and all(np.isfinite(v).all() for v in layers.values())):
+        raise RenderError(f"the {mode} reference render is not finite (float32 overflow: "
+                          "lower medium.density_scale or the light's power)", "scene",
+                          scene.source)
+    return image
+
+
+def render_modes(scene, modes, spp: int | None = None, seeds: int | None = None,
+                 seed: int | None = None, variant: str | None = None, *,
+                 rr_depth: int | None = None, cache: bool = True, progress=None,
+                 cache_only: bool = False, integrator: str | None = None,
+                 integrator_options: dict | None = None) -> dict:
+    """Several modes of one scene, rendering each pass they need once (``single``,
+    ``multiple`` and ``higher`` together cost two renders, not four).
+
+    Parameters are those of :func:`render`, with ``modes`` a list of modes. Returns a dict
+    mode -> :class:`scenes.Image` (with ``cache_only``, only the cached ones).
+    """
+    plan = prepare(scene, modes, spp, seeds, seed, variant, rr_depth=rr_depth,
+                   integrator=integrator, integrator_options=integrator_options)
+    out = {}
+    for mode in modes:
+        expected = {**plan.request, "mode": mode, "cache_key": plan.keys[mode]}
+        hit = cache_mod.get(plan.keys[mode], expected) if cache else None
+        if hit is not None:
+            out[mode] = hit
+    missing = [m for m in modes if m not in out]
+    if not missing or cache_only:
+        return out
+    stacks, walls = _render_passes(plan, missing, cache, progress)
+    for mode in missing:
+        out[mode] = _mode_image(plan, mode, stacks, walls, cache)
+        if cache:
+            cache_mod.put(plan.keys[mode], out[mode])
+    return out
