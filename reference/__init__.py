@@ -4,13 +4,18 @@ The front doors: :func:`render` (one mode) and :func:`render_modes` (several, sh
 passes), :func:`settings_for` (a request's sampling settings, validated, without
 rendering), :func:`load_pass` (one pass loaded once and rendered seed by seed, timed: for
 benchmarks), :func:`scene_dict` (the Mitsuba scene dict, the only place one is built) and
-:func:`choose_variant`. Modules: :mod:`reference.rendering` (modes, seeds, standard error),
-:mod:`reference.translate`, :mod:`reference.integrators` (``volpath`` / ``vl_volpath``),
-:mod:`reference.cache`, :mod:`reference.variant`. Importing the package does not import
-Mitsuba.
+:func:`choose_variant`.
+
+Modules: :mod:`reference.rendering` (modes, seeds, standard error),
+:mod:`reference.request` (a request's settings checked), :mod:`reference.passes` (one
+Mitsuba pass), :mod:`reference.translate` (Scene → Mitsuba dict),
+:mod:`reference.integrators` (``volpath`` / ``vl_volpath``), :mod:`reference.cache`,
+:mod:`reference.variant`. Importing the package does not import Mitsuba.
 """
 
-from .rendering import Pass, PassImage, load_pass, render, render_modes, settings_for
+from .passes import Pass, PassImage, load_pass
+from .rendering import render, render_modes
+from .request import settings_for
 from .translate import DEPTHS, scene_dict
 from .variant import choose as choose_variant
 

@@ -56,7 +56,8 @@ def check_dir() -> Path:
         folder.mkdir(parents=True, exist_ok=True)
     except OSError as err:
         culprit = next((p for p in [folder, *folder.parents] if p.exists()), folder)
-        why = "is not a folder" if culprit.exists() and not culprit.is_dir() else (err.strerror or str(err))
+        why = ("is not a folder" if culprit.exists() and not culprit.is_dir()
+               else (err.strerror or str(err)))
         raise CacheError(f"{where}: cannot use {culprit} as the reference cache: {why}") from None
     if not os.access(folder, os.W_OK | os.X_OK):
         raise CacheError(f"{where}: {folder} is not writable")

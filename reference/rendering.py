@@ -15,8 +15,8 @@ majorants on a JIT variant and Mitsuba's ``volpath`` on ``scalar_rgb``
 (:func:`reference.integrators.resolve`).
 
 One pass — one ``max_depth``, with or without the unit sky — is loaded into Mitsuba once
-(:class:`Pass`) and rendered once per seed; :func:`render_modes`, :func:`render_seeds` and
-:func:`load_pass` (for benchmarks) all go through it.
+(:class:`reference.passes.Pass`) and rendered once per seed; :func:`render_modes`,
+:func:`render_seeds` and :func:`load_pass` (for benchmarks) all go through it.
 """
 
 from __future__ import annotations
@@ -29,99 +29,13 @@ from dataclasses import dataclass
 import numpy as np
 
 import scenes
-from scenes import Image, SettingsError
-from scenes import settings as settings_mod
+from scenes import Image
 from scenes.errors import RenderError
-from scenes.settings import REFERENCE, validate
-from scenes.volumes import available_memory
 
 from . import cache as cache_mod
 from . import variant as variant_mod
-from .translate import DEPTHS, scene_dict
-
-
-def passes_of(mode) -> tuple[tuple[int, bool], ...]:
-    """The ``(max_depth, unit sky)`` passes a mode is made of (one, or two to subtract)."""
-    depths = (mode + 1, mode) if isinstance(mode, int) else DEPTHS[mode]
-    return tuple((d, mode == "transmittance") for d in depths)
-
-
-def _check_mode(scene, mode):
-    if isinstance(mode, bool) or not (mode in DEPTHS
-                                      or (isinstance(mode, int) and 1 <= mode <= 1000)):
-        raise SettingsError(f"must be one of {', '.join(DEPTHS)} or a scattering order n in "
-                            f"[1, 1000], got {mode!r}", "mode", scene.source)
-    if scene.light.type == "environment" and mode == "transmittance":
-        raise SettingsError("transmittance mode brings its own unit sky", "mode", scene.source)
-
-
-def _check_memory(scene, opts):
-    """The K per-seed images are held in float64: refuse what would not fit."""
-    width, height = scene.camera.resolution
-    need = (opts["seeds"] * 2 + 4) * width * height * 3 * 8
-    avail = available_memory()
-    if avail is not None and need > 0.5 * avail:
-        raise SettingsError(f"{width}×{height} pixels over {opts['seeds']} seeds need about "
-                            f"{need / 2**30:.1f} GiB, more than half of the "
-                            f"{avail / 2**30:.1f} GiB available (fewer pixels or seeds)",
-                            "camera.resolution", scene.source)
-
-
-def settings_for(scene, spp: int | None = None, seeds: int | None = None,
-                 seed: int | None = None, rr_depth: int | None = None,
-                 integrator: str | None = None) -> dict:
-    """The reference's sampling settings of a request, validated.
-
-    Precedence: the defaults < the scene's ``[reference]`` table < the arguments given (not
-    None), all checked by the one settings vocabulary (:data:`scenes.settings.REFERENCE`).
-
-    Parameters
-    ----------
-    scene : scenes.Scene
-        A loaded scene (its ``[reference]`` table and source, for messages).
-    spp : int, optional
-        Samples per pixel in total over the seeds (a positive multiple of ``seeds``).
-    seeds : int, optional
-        Number K of independent renders.
-    seed : int, optional
-        Base seed; the renders use seeds ``seed·K … seed·K + K − 1``.
-    rr_depth : int, optional
-        Depth at which Russian roulette starts.
-    integrator : str, optional
-        ``"auto"``, ``"volpath"`` or ``"vl_volpath"`` (not resolved here).
-
-    Returns
-    -------
-    dict
-        ``spp``, ``seeds``, ``rr_depth``, ``integrator``, ``spp_per_seed`` (spp / K) and
-        ``seed_values`` (the K seeds).
-
-    Raises
-    ------
-    scenes.SettingsError
-        On a value out of range, naming its key.
-    """
-    given = {k: v for k, v in (("spp", spp), ("seeds", seeds), ("seed", seed),
-                               ("rr_depth", rr_depth), ("integrator", integrator))
-             if v is not None}
-    s = settings_mod.reference(scene.reference, validate(REFERENCE, given), source=scene.source)
-    return {"spp": s.spp, "seeds": s.seeds, "rr_depth": s.rr_depth, "integrator": s.integrator,
-            "spp_per_seed": s.spp // s.seeds,
-            "seed_values": [s.seed * s.seeds + i for i in range(s.seeds)]}
-
-
-def _integrator(scene, name: str, options: dict | None, variant: str) -> tuple[str, dict, str]:
-    """``(integrator, filled-in options, why)``: ``name`` resolved, its switches validated
-    and completed with their defaults (what the cache keys hold)."""
-    from .integrators import integrator_dict, resolve
-
-    try:
-        integrator, options, why = resolve(name, options, variant)
-        filled = {k: v for k, v in integrator_dict(integrator, -1, 1, options).items()
-                  if k not in ("type", "max_depth", "rr_depth", "hide_emitters")}
-    except ValueError as err:
-        raise SettingsError(str(err), "integrator", scene.source) from None
-    return integrator, filled, why
+from .passes import Pass
+from .request import check_memory, check_mode, passes_of, resolve_integrator, settings_for
 
 
 @dataclass
@@ -152,18 +66,26 @@ def _request(scene, grids) -> dict:
 def prepare(scene, modes, spp: int | None = None, seeds: int | None = None,
             seed: int | None = None, variant: str | None = None, *, rr_depth: int | None = None,
             integrator: str | None = None, integrator_options: dict | None = None) -> Plan:
-    """Validate a request as :func:`render_modes` would and resolve it into a :class:`Plan`
-    (loads Mitsuba to name the variant, renders nothing)."""
+    """Validate a request as :func:`render_modes` would and resolve it, rendering nothing.
+
+    Loads Mitsuba to name the variant. Parameters are those of :func:`render_modes`.
+
+    Returns
+    -------
+    Plan
+        The loaded scene, its settings (:func:`settings_for`), classified grids, variant,
+        the integrator that will run with its filled-in options, and each mode's cache key.
+    """
     scene = scenes.load(scene)
     for mode in modes:
-        _check_mode(scene, mode)
+        check_mode(scene, mode)
     opts = settings_for(scene, spp, seeds, seed, rr_depth, integrator)
-    _check_memory(scene, opts)
+    check_memory(scene, opts)
     variant_name, why = variant_mod.choose(variant)
     import mitsuba as mi
 
-    name, int_opts, int_why = _integrator(scene, opts["integrator"], integrator_options,
-                                          variant_name)
+    name, int_opts, int_why = resolve_integrator(scene, opts["integrator"], integrator_options,
+                                                 variant_name)
     grids = scene.optical()
     keys = {}
     for mode in modes:
@@ -174,88 +96,6 @@ def prepare(scene, modes, spp: int | None = None, seeds: int | None = None,
         keys[mode] = cache_mod.key(grids, scene, identity)
     return Plan(scene, tuple(modes), opts, grids, variant_name, why, name, int_opts, int_why,
                 _request(scene, grids), keys)
-
-
-@dataclass
-class PassImage:
-    """One seed of one :class:`Pass`: ``pixels`` (H, W, 3) linear radiance as Mitsuba
-    rendered it (float32 on the ``*_rgb`` variants), ``wall_s`` the render's wall time in
-    seconds (JIT included, the scene load not), ``samples_per_s`` = pixels × spp / wall_s."""
-    pixels: np.ndarray
-    wall_s: float
-    samples_per_s: float
-
-
-class Pass:
-    """One render pass of a scene loaded into Mitsuba once: a ``max_depth`` with the scene's
-    light, or under the unit sky (``sky``), at ``spp`` samples per pixel; rendered once per
-    seed with :meth:`render`. The only place the reference calls ``mi.load_dict`` and
-    ``mi.render``; the dict comes from :func:`reference.translate.scene_dict`."""
-
-    def __init__(self, scene, grids, depth: int, sky: bool, spp: int, rr_depth: int,
-                 integrator: str, integrator_options: dict | None):
-        import mitsuba as mi
-
-        self.depth, self.sky, self.spp, self.rr_depth = depth, bool(sky), spp, rr_depth
-        self.integrator, self.integrator_options = integrator, integrator_options
-        width, height = scene.camera.resolution
-        self.pixel_count = width * height
-        self.mi_scene = mi.load_dict(scene_dict(scene, grids, depth, spp, rr_depth,
-                                                "transmittance" if sky else "scene",
-                                                integrator, integrator_options))
-
-    def render(self, seed: int) -> PassImage:
-        """Render with ``seed`` (same seed, same pixels); timed up to Dr.Jit's sync."""
-        import drjit as dr
-        import mitsuba as mi
-
-        start = time.perf_counter()
-        image = mi.render(self.mi_scene, seed=seed, spp=self.spp)
-        dr.sync_thread()
-        wall = time.perf_counter() - start
-        return PassImage(np.array(image)[..., :3], wall, self.pixel_count * self.spp / wall)
-
-
-def load_pass(scene, mode="multiple", spp: int | None = None, *, rr_depth: int | None = None,
-              integrator: str | None = None, integrator_options: dict | None = None,
-              variant: str | None = None, grids=None) -> Pass:
-    """One pass of a scene loaded into Mitsuba, to render seed by seed (benchmarks).
-
-    The same code path as :func:`render_modes`, without seeds, cache or standard error:
-    settings through :func:`settings_for`, the integrator through
-    :func:`reference.integrators.resolve`, the dict from :func:`reference.scene_dict`.
-
-    Parameters
-    ----------
-    scene : str, dict or scenes.Scene
-        Anything :func:`scenes.load` takes.
-    mode : str
-        A one-pass mode: ``"transmittance"``, ``"single"`` or ``"multiple"``.
-    spp : int, optional
-        Samples per pixel of each render (default: the scene's ``[reference]`` table, else
-        64).
-    rr_depth, integrator, integrator_options, variant
-        As for :func:`reference.render`.
-    grids : scenes.OpticalGrids, optional
-        ``scene.optical()`` if the caller has it already.
-
-    Returns
-    -------
-    Pass
-        ``Pass.render(seed)`` gives a :class:`PassImage` (pixels, wall seconds,
-        samples per second); ``Pass.integrator`` / ``integrator_options`` say what runs.
-    """
-    scene = scenes.load(scene)
-    _check_mode(scene, mode)
-    if len(passes_of(mode)) != 1:
-        raise SettingsError(f"load_pass renders one pass; {mode!r} is a difference of two",
-                            "mode", scene.source)
-    ((depth, sky),) = passes_of(mode)
-    opts = settings_for(scene, spp, 1, None, rr_depth, integrator)
-    variant_name, _ = variant_mod.choose(variant)
-    name, int_opts, _ = _integrator(scene, opts["integrator"], integrator_options, variant_name)
-    return Pass(scene, scene.optical() if grids is None else grids, depth, sky, opts["spp"],
-                opts["rr_depth"], name, int_opts)
 
 
 def _load(plan: Plan, depth: int, sky: bool) -> Pass:
@@ -297,9 +137,27 @@ def get_seed(plan: Plan, depth: int, sky: bool, seed_value: int) -> Image | None
 
 
 def render_seeds(plan: Plan, depth: int, sky: bool, seed_values) -> list:
-    """Render one pass for each of ``seed_values`` (the same calls :func:`render_modes`
-    makes), storing each as a per-seed cache entry as soon as it is done (atomically); seeds
-    already cached are skipped. Returns their cache keys."""
+    """Render one pass for each of ``seed_values`` and store each as a per-seed cache entry.
+
+    The same renders :func:`render_modes` makes (:class:`reference.passes.Pass`), each stored
+    as soon as it is done (atomically); seeds already cached are skipped.
+
+    Parameters
+    ----------
+    plan : Plan
+        From :func:`prepare`.
+    depth : int
+        The pass's ``max_depth``.
+    sky : bool
+        The pass renders under the unit sky (transmittance).
+    seed_values : iterable of int
+        The seeds to render.
+
+    Returns
+    -------
+    list of str
+        The cache keys of the per-seed entries (:func:`seed_key`), in ``seed_values`` order.
+    """
     import drjit as dr
     import mitsuba as mi
 
@@ -471,11 +329,25 @@ def render_modes(scene, modes, spp: int | None = None, seeds: int | None = None,
                  rr_depth: int | None = None, cache: bool = True, progress=None,
                  cache_only: bool = False, integrator: str | None = None,
                  integrator_options: dict | None = None) -> dict:
-    """Several modes of one scene, rendering each pass they need once (``single``,
-    ``multiple`` and ``higher`` together cost two renders, not four).
+    """Several modes of one scene, rendering each pass they need once.
 
-    Parameters are those of :func:`render`, with ``modes`` a list of modes. Returns a dict
-    mode -> :class:`scenes.Image` (with ``cache_only``, only the cached ones).
+    ``single``, ``multiple`` and ``higher`` together cost two passes, not four.
+
+    Parameters
+    ----------
+    scene : str, dict or scenes.Scene
+        Anything :func:`scenes.load` takes.
+    modes : list
+        Modes as :func:`render` takes them.
+    spp, seeds, seed, variant, rr_depth, cache, progress, cache_only, integrator, \
+integrator_options
+        As for :func:`render`.
+
+    Returns
+    -------
+    dict
+        mode -> :class:`scenes.Image` (linear RGB radiance with its ``stderr`` layer); with
+        ``cache_only``, only the modes found cached.
     """
     plan = prepare(scene, modes, spp, seeds, seed, variant, rr_depth=rr_depth,
                    integrator=integrator, integrator_options=integrator_options)

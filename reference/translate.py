@@ -7,7 +7,8 @@ to (``vl_volpath`` with 8³ brick majorants on a JIT variant, ``volpath`` on ``s
 :func:`reference.integrators.resolve`) with an explicit ``rr_depth``; ``hdrfilm`` with a
 ``box`` filter and float32 components; ``fov_axis='y'``. The grids come from
 :meth:`scenes.Scene.optical`, the one classification step. This module is the only place
-that builds Mitsuba scene dicts (the integrator entry: :func:`reference.integrators.integrator_dict`).
+that builds Mitsuba scene dicts (its integrator entry:
+:func:`reference.integrators.integrator_dict`).
 """
 
 from __future__ import annotations

@@ -15,13 +15,15 @@ import re
 import sys
 
 MIN_LLVM = 16
-_LLVM_GLOBS = ("/usr/lib/*/libLLVM-*.so*", "/usr/lib/*/libLLVM.so.*", "/usr/lib/llvm-*/lib/libLLVM*.so*",
-               "/usr/lib64/libLLVM*.so*", "/usr/local/lib/libLLVM*.so*", "/opt/homebrew/opt/llvm/lib/libLLVM*.dylib")
+_LLVM_GLOBS = ("/usr/lib/*/libLLVM-*.so*", "/usr/lib/*/libLLVM.so.*",
+               "/usr/lib/llvm-*/lib/libLLVM*.so*", "/usr/lib64/libLLVM*.so*",
+               "/usr/local/lib/libLLVM*.so*", "/opt/homebrew/opt/llvm/lib/libLLVM*.dylib")
 _chosen: tuple[str, str] | None = None
 
 
 def _llvm_version(path: str) -> int | None:
-    m = re.search(r"LLVM[-.]?(?:so\.)?(\d+)", os.path.basename(path)) or re.search(r"llvm-(\d+)", path)
+    m = (re.search(r"LLVM[-.]?(?:so\.)?(\d+)", os.path.basename(path))
+         or re.search(r"llvm-(\d+)", path))
     return int(m.group(1)) if m else None
 
 
@@ -50,11 +52,29 @@ def _has_cuda_gpu() -> bool:
     except OSError:
         return False
     count = ctypes.c_int(0)
-    return cuda.cuInit(0) == 0 and cuda.cuDeviceGetCount(ctypes.byref(count)) == 0 and count.value > 0
+    return (cuda.cuInit(0) == 0 and cuda.cuDeviceGetCount(ctypes.byref(count)) == 0
+            and count.value > 0)
 
 
 def choose(variant: str | None = None) -> tuple[str, str]:
-    """Set and return ``(variant, why)``; the first choice in a process sticks unless overridden."""
+    """Choose and set the Mitsuba variant; the first choice in a process sticks.
+
+    Parameters
+    ----------
+    variant : str, optional
+        A variant to require (e.g. ``"llvm_ad_rgb"``); None: ``cuda_ad_rgb`` with a CUDA
+        GPU, else ``llvm_ad_rgb`` with libLLVM ≥ 16, else ``scalar_rgb`` (said on stderr).
+
+    Returns
+    -------
+    tuple of str
+        ``(variant, why)``: the variant set and the reason it was chosen.
+
+    Raises
+    ------
+    RuntimeError
+        If a requested variant cannot run here (no usable libLLVM, or not built).
+    """
     global _chosen
     if variant is None and _chosen is not None:
         return _chosen
