@@ -8,7 +8,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(Path(__file__).parent))
 
-os.environ.setdefault("VOLUMELIGHT_CACHE", tempfile.mkdtemp(prefix="volumelight-test-cache-"))
+# Always a fresh reference cache of this session's own (set, not setdefault): a developer's
+# $VOLUMELIGHT_CACHE would turn the first render of a cache test into a hit on a second run.
+os.environ["VOLUMELIGHT_CACHE"] = tempfile.mkdtemp(prefix="volumelight-test-cache-")
 # Never the user's download cache: a dataset found there would hide a missing one.
 os.environ["VOLUMELIGHT_DATA_CACHE"] = tempfile.mkdtemp(prefix="volumelight-test-data-cache-")
 _shared = ROOT.parent / "shared" / "datasets"

@@ -1,4 +1,8 @@
-"""The Mitsuba reference against closed forms, within its own reported standard error.
+"""The reference against closed forms, within its own reported standard error.
+
+The tests render with the reference's default integrator, ``integrator="auto"``: the
+project's ``vl_volpath`` with 8³ brick majorants on a JIT variant (Mitsuba's ``volpath`` only
+on ``scalar_rgb``); one test runs Mitsuba's ``volpath`` itself against the same closed form.
 
 Per-pixel checks use z = (x − exact) / stderr with stderr from K seeds, which follows a
 Student t with K − 1 degrees of freedom. Asserted over the N pixels: at most 5 % beyond 3σ
@@ -80,6 +84,23 @@ def test_single_scattering_of_a_cube_lit_at_90_degrees():
     inside[4:28, 4:28] = True                          # pixels wholly inside in x and y
     assert_within_noise(image, exact, inside)
     assert image.pixels[inside][:, 0].mean() == pytest.approx(exact[inside].mean(), rel=0.01)
+
+
+def test_mitsubas_own_volpath_single_scatters_a_cube_lit_at_90_degrees():
+    """Mitsuba's C++ ``volpath`` (not the default integrator) against the 90° cube's closed
+    form, L = ϖ p(90°) E e^{−σt(1−y)} (1 − e^{−2σt}) box-filtered per row; the tolerance is
+    the render's own standard error over K seeds (assert_within_noise)."""
+    n = 16
+    scene = scenes.load("cube-side-lit").with_({"camera.resolution": [n, n]})
+    image = reference.render(scene, "single", spp=512, seeds=SEEDS, cache=False,
+                             integrator="volpath")
+    assert image.meta["integrator"] == "volpath" and image.meta["integrator_options"] == {}
+    edges = pixel_edges(2.4, n)
+    exact = np.repeat(cube_side_lit_rows(1.0, 0.8, 1 / (4 * math.pi), 3.0, edges)[:, None],
+                      n, axis=1)
+    wholly = np.array([-1.0 <= y0 and y1 <= 1.0 for y0, y1 in edges])   # rows and columns
+    inside = wholly[:, None] & wholly[None, :]
+    assert_within_noise(image, exact, inside)
 
 
 def test_single_scattering_of_a_back_lit_sphere_is_tau_exp_minus_tau():
