@@ -1,4 +1,4 @@
-"""``vl_volpath`` (reference/integrator.py): the project's path tracer on Dr.Jit.
+"""``vl_volpath`` (reference/integrators/vl_volpath.py): the project's path tracer on Dr.Jit.
 
 Agreement tests are per-pixel Z-tests between two renders made with independent seeds,
 z = (a − b) / √(se_a² + se_b²), each se = std(ddof=1)/√K over K seeds. With estimated
