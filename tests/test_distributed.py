@@ -2,7 +2,6 @@
 serial build — with a worker that dies mid-task on the way."""
 
 import dataclasses
-import importlib
 import json
 import os
 import sys
@@ -16,7 +15,7 @@ import cloudpickle  # noqa: E402
 
 import scenes  # noqa: E402
 from reference import cache as cache_mod  # noqa: E402
-render_mod = importlib.import_module("reference.render")
+from reference import rendering as render_mod  # noqa: E402
 from reports.suites import cluster as dist  # noqa: E402
 from volumelight import cli  # noqa: E402
 from reports.suites import build as report  # noqa: E402

@@ -1,4 +1,4 @@
-"""``vl_volpath`` (reference/integrator.py): the project's path tracer on Dr.Jit.
+"""``vl_volpath`` (reference/integrators/vl_volpath.py): the project's path tracer on Dr.Jit.
 
 Agreement tests are per-pixel Z-tests between two renders made with independent seeds,
 z = (a − b) / √(se_a² + se_b²), each se = std(ddof=1)/√K over K seeds. With estimated
@@ -22,7 +22,7 @@ from scipy import stats
 import reference
 import scenes
 from closed_forms import hg, homogeneous
-from reference import integrator as vl
+from reference import integrators as vl
 from test_reference import assert_within_noise
 
 ALPHA = 1e-3          # family-wise false-alarm rate of each Z-test

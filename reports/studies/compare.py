@@ -23,7 +23,7 @@ import numpy as np
 
 import approx
 import scenes
-from reference.integrator import DEFAULT_MAJORANT_BRICK
+from reference.integrators import DEFAULT_MAJORANT_BRICK
 from scenes import Image
 from scenes.image import auto_exposure
 

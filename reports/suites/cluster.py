@@ -10,7 +10,7 @@ ADDRESS`` (an existing cluster whose workers see the same ``$VOLUMELIGHT_CACHE``
    seeds into blocks of ``seeds_per_task``; passes already cached are left out, and a pass
    shared by two requests is rendered once.
 3. Each task (:func:`render_task`) renders its seed block on a worker and writes one per-seed
-   cache entry per seed (``reference.render.render_seeds``: atomic, checksummed), exactly the
+   cache entry per seed (``reference.rendering.render_seeds``: atomic, checksummed), exactly the
    float32 image Mitsuba returned.
 4. The client runs the ordinary serial build (:func:`reports.suites.build.build`) of the same plan; ``reference.render_modes`` finds every
    per-seed entry and combines them with the same code a serial render uses (the mean and
@@ -30,14 +30,13 @@ the serial run uses every core), ``--seeds-per-task`` / ``$VOLUMELIGHT_SEEDS_PER
 
 from __future__ import annotations
 
-import importlib
 import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
 from reference import cache as cache_mod
-render_mod = importlib.import_module("reference.render")   # the package exports the function
+from reference import rendering as render_mod
 from scenes import SettingsError
 
 from reports.publish.output import check_output_dir
