@@ -17,11 +17,19 @@ from .geometry import UnsupportedGeometry
 from .renderer import Renderer, render
 from .support import check
 
-__all__ = ["GLUnavailable", "MODES", "Renderer", "Settings", "UnsupportedGeometry", "check", "info",
-           "render"]
+__all__ = [
+    "GLUnavailable",
+    "MODES",
+    "Renderer",
+    "Settings",
+    "UnsupportedGeometry",
+    "check",
+    "info",
+    "render",
+]
 
 
 def __getattr__(name: str) -> Any:
-    if name == "Settings":   # rebuilt when an indirect model with settings of its own registers
+    if name == "Settings":  # rebuilt when an indirect model with settings of its own registers
         return scenes.settings.ApproxSettings
     raise AttributeError(f"module 'approx' has no attribute {name!r}")

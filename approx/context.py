@@ -45,9 +45,11 @@ def create_context():
         return moderngl.create_standalone_context(backend="egl", require=GL_REQUIRED)
     except Exception as exc:
         message = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise GLUnavailable(f"no headless OpenGL {GL_REQUIRED // 100}.{GL_REQUIRED % 100 // 10} "
-                            f"context through EGL ({message}); install Mesa's EGL (Debian: "
-                            "libegl1 libegl-mesa0 libgl1-mesa-dri)") from None
+        raise GLUnavailable(
+            f"no headless OpenGL {GL_REQUIRED // 100}.{GL_REQUIRED % 100 // 10} "
+            f"context through EGL ({message}); install Mesa's EGL (Debian: "
+            "libegl1 libegl-mesa0 libgl1-mesa-dri)"
+        ) from None
 
 
 def info() -> dict:
@@ -112,10 +114,10 @@ def common_uniforms(plan: geo.FramePlan, scene, opts, table_size: int) -> dict:
         "u_table_size": float(table_size),
         "u_point_light": light.type == "point",
         "u_light_direction": tuple(map(float, geo.light_direction(light)))
-        if light.type != "environment" else (0.0, 0.0, 1.0),
+        if light.type != "environment"
+        else (0.0, 0.0, 1.0),
         "u_light_position": tuple(map(float, light.position or (0.0, 0.0, 0.0))),
-        "u_light_power": tuple(map(float, light.irradiance or light.intensity
-                                   or light.radiance)),
+        "u_light_power": tuple(map(float, light.irradiance or light.intensity or light.radiance)),
         "u_slice_axis": tuple(map(float, plan.slicing.h)),
         "u_slice_spacing": float(plan.slicing.spacing),
         "u_physical_opacity": opts.opacity == "physical",

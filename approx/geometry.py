@@ -43,17 +43,45 @@ from .proxy import (
 MACRO_BRICK = 32
 
 GOLDEN_ANGLE = math.pi * (3.0 - math.sqrt(5.0))
-ORIGIN = np.zeros(3)   # the box's centre
+ORIGIN = np.zeros(3)  # the box's centre
 
 
-__all__ = [   # the slicing plan, and the proxy geometry (approx.proxy) it draws with
-    "EDGES", "GOLDEN_ANGLE", "MACRO_BRICK", "MAX_TAPS", "FramePlan", "LightProjection", "Polytope",
-    "Slicing", "UnsupportedGeometry", "blur_taps_at", "box_corners", "brick_slices",
-    "camera_matrices", "check_eye_order", "choose_slicing", "convex_hull_2d", "expand_polygon",
-    "eye_footprint", "eye_triangles", "fan_triangles", "light_direction", "light_projection",
-    "light_resolution_for", "light_slab_triangles", "normalize", "occupied_hull",
-    "orthonormal_basis", "pack", "plan_frame", "plane_maps", "polytope_slices", "slice_polygons",
-    "slicing_for", "view_direction"]
+__all__ = [  # the slicing plan, and the proxy geometry (approx.proxy) it draws with
+    "EDGES",
+    "GOLDEN_ANGLE",
+    "MACRO_BRICK",
+    "MAX_TAPS",
+    "FramePlan",
+    "LightProjection",
+    "Polytope",
+    "Slicing",
+    "UnsupportedGeometry",
+    "blur_taps_at",
+    "box_corners",
+    "brick_slices",
+    "camera_matrices",
+    "check_eye_order",
+    "choose_slicing",
+    "convex_hull_2d",
+    "expand_polygon",
+    "eye_footprint",
+    "eye_triangles",
+    "fan_triangles",
+    "light_direction",
+    "light_projection",
+    "light_resolution_for",
+    "light_slab_triangles",
+    "normalize",
+    "occupied_hull",
+    "orthonormal_basis",
+    "pack",
+    "plan_frame",
+    "plane_maps",
+    "polytope_slices",
+    "slice_polygons",
+    "slicing_for",
+    "view_direction",
+]
 
 
 class UnsupportedGeometry(ValueError):
@@ -62,6 +90,7 @@ class UnsupportedGeometry(ValueError):
 
 # --------------------------------------------------------------------------------------------
 # Camera
+
 
 def camera_matrices(camera, extent) -> tuple[np.ndarray, np.ndarray | None]:
     """(view_proj 4×4, eye position or None) mapping world → clip for the eye pass."""
@@ -112,8 +141,9 @@ def plane_maps(camera, h, planes) -> tuple[np.ndarray, np.ndarray]:
     # x = O n + f (s − h·O n) / (h·f), O n the ray origin
     half_h = 0.5 * camera.height
     o = np.stack([eye, half_h * aspect * r, half_h * u], 1)
-    m = ((o - np.outer(f, h @ o) / (h @ f))[None]
-         + (s / (h @ f))[:, None, None] * np.outer(f, [1, 0, 0])[None])
+    m = (o - np.outer(f, h @ o) / (h @ f))[None] + (s / (h @ f))[:, None, None] * np.outer(
+        f, [1, 0, 0]
+    )[None]
     return m, np.broadcast_to(np.array([1.0, 0.0, 0.0]), (len(s), 3)).copy()
 
 
@@ -132,7 +162,7 @@ def eye_footprint(camera, extent, supersample: int = 1) -> float:
     view_proj, _ = camera_matrices(camera, extent)
     clip = np.c_[box_corners(extent), np.ones(8)] @ view_proj.T
     size = np.asarray(camera.resolution, dtype=np.float64) * supersample
-    if (clip[:, 3] <= 1e-9).any():            # a corner behind the eye: the whole image
+    if (clip[:, 3] <= 1e-9).any():  # a corner behind the eye: the whole image
         return float(size.max())
     ndc = np.clip(clip[:, :2] / clip[:, 3:4], -1.0, 1.0)
     return float(((ndc.max(axis=0) - ndc.min(axis=0)) / 2.0 * size).max())
@@ -155,9 +185,11 @@ def view_direction(camera, center=ORIGIN) -> np.ndarray:
     return normalize(center - np.asarray(camera.origin, dtype=np.float64))
 
 
-POINT_LIGHT_INSIDE = ("the point light is inside or too close to the volume: half-angle slicing "
-                      "cannot sweep every light ray front to back (render this scene with the "
-                      "reference only)")
+POINT_LIGHT_INSIDE = (
+    "the point light is inside or too close to the volume: half-angle slicing "
+    "cannot sweep every light ray front to back (render this scene with the "
+    "reference only)"
+)
 
 
 def light_direction(light, center=ORIGIN) -> np.ndarray:
@@ -173,12 +205,13 @@ def light_direction(light, center=ORIGIN) -> np.ndarray:
 # --------------------------------------------------------------------------------------------
 # Slices
 
+
 @dataclass
 class Slicing:
-    h: np.ndarray          # slice axis (unit)
-    back_lit: bool         # True: eye composites back to front ("over")
+    h: np.ndarray  # slice axis (unit)
+    back_lit: bool  # True: eye composites back to front ("over")
     s_min: float
-    spacing: float         # d, distance between slice planes along h
+    spacing: float  # d, distance between slice planes along h
     count: int
 
     def plane(self, k: int) -> float:
@@ -188,8 +221,9 @@ class Slicing:
         return [self.plane(k) for k in range(self.count)]
 
 
-def choose_slicing(v, ld, extent, slices: int, half_angle: str = "auto",
-                   lit: bool = True) -> Slicing:
+def choose_slicing(
+    v, ld, extent, slices: int, half_angle: str = "auto", lit: bool = True
+) -> Slicing:
     """Slice axis and spacing. ``half_angle``: 'auto', or force 'front' / 'back'."""
     v, ld = normalize(v), normalize(ld)
     if not lit:
@@ -198,8 +232,10 @@ def choose_slicing(v, ld, extent, slices: int, half_angle: str = "auto",
         back = {"auto": float(v @ ld) < 0.0, "front": False, "back": True}[half_angle]
         hv = ld - v if back else ld + v
         if np.linalg.norm(hv) < 1e-6:
-            raise UnsupportedGeometry("view and light directions are exactly opposed to the "
-                                      f"forced '{half_angle}' half-angle path")
+            raise UnsupportedGeometry(
+                "view and light directions are exactly opposed to the "
+                f"forced '{half_angle}' half-angle path"
+            )
         h = normalize(hv)
     s = box_corners(extent) @ h
     return Slicing(h, back, float(s.min()), float(s.max() - s.min()) / slices, slices)
@@ -217,11 +253,13 @@ def check_eye_order(camera, extent, slicing: Slicing) -> None:
         raise UnsupportedGeometry(
             "the camera is inside the volume or sees it at too wide an angle to the slice axis "
             f"(min cos = {float((sign * cos).min()):.3f}): half-angle slicing cannot order every "
-            "eye ray")
+            "eye ray"
+        )
 
 
 # --------------------------------------------------------------------------------------------
 # The light buffer's projection
+
 
 @dataclass
 class LightProjection:
@@ -231,13 +269,13 @@ class LightProjection:
     tangent plane at unit depth along ``axis`` (clip.w = (x − P)·axis).
     """
 
-    matrix: np.ndarray         # 4×4 world → clip
+    matrix: np.ndarray  # 4×4 world → clip
     axis: np.ndarray
     e1: np.ndarray
     e2: np.ndarray
     centre: tuple[float, float]
-    half: float                # world length of one NDC unit at clip.w = 1
-    point: np.ndarray | None   # light position for a point light
+    half: float  # world length of one NDC unit at clip.w = 1
+    point: np.ndarray | None  # light position for a point light
 
     def to_ndc(self, world: np.ndarray) -> np.ndarray:
         """Light-buffer NDC (n, 2) of world points (n, 3)."""
@@ -257,8 +295,9 @@ class LightProjection:
         return self.point + t[:, None] * dirs
 
 
-def light_projection(light, extent, slicing: Slicing, margin_world: float, resolution: int
-                     ) -> LightProjection:
+def light_projection(
+    light, extent, slicing: Slicing, margin_world: float, resolution: int
+) -> LightProjection:
     """Fit the light buffer to the box, with ``margin_world`` (blur reach) and a few texels
     spare."""
     corners = box_corners(extent)
@@ -304,33 +343,44 @@ def blur_taps_at(count: int, radius_world: float, k: int, half: float) -> np.nda
 # --------------------------------------------------------------------------------------------
 # The frame plan
 
+
 @dataclass(frozen=True)
 class FramePlan:
     """Everything a frame draws, as data. Vertex arrays are float32 world positions of
     triangle lists; ``*_ranges[k]`` = (first vertex, vertex count) of slice k's pass."""
 
     slicing: Slicing
-    view_proj: np.ndarray            # 4×4 world → eye clip
-    eye: np.ndarray | None           # perspective eye position
-    light: LightProjection | None    # None for unlit modes
-    plane_maps: tuple                # (slices, 3, 3), (slices, 3): pixel → slice plane (plane_maps)
+    view_proj: np.ndarray  # 4×4 world → eye clip
+    eye: np.ndarray | None  # perspective eye position
+    light: LightProjection | None  # None for unlit modes
+    plane_maps: tuple  # (slices, 3, 3), (slices, 3): pixel → slice plane (plane_maps)
     eye_vertices: np.ndarray
     eye_ranges: tuple
     light_vertices: np.ndarray | None
     light_ranges: tuple
-    taps: np.ndarray                 # (slices, MAX_TAPS, 2) light-buffer uv offsets
-    ring: int                        # light buffers in the ring (chunk + 1)
+    taps: np.ndarray  # (slices, MAX_TAPS, 2) light-buffer uv offsets
+    ring: int  # light buffers in the ring (chunk + 1)
 
     def chunks(self):
         """Slice ranges whose light passes run before their observer passes."""
         step = self.ring - 1
-        return [range(first, min(first + step, self.slicing.count))
-                for first in range(0, self.slicing.count, step)]
+        return [
+            range(first, min(first + step, self.slicing.count))
+            for first in range(0, self.slicing.count, step)
+        ]
 
 
-def slicing_for(camera, light, extent, *, slices: int, lit: bool, half_angle: str = "auto",
-                blur_radius: float = 0.25, light_resolution: int = 256
-                ) -> tuple[Slicing, LightProjection | None]:
+def slicing_for(
+    camera,
+    light,
+    extent,
+    *,
+    slices: int,
+    lit: bool,
+    half_angle: str = "auto",
+    blur_radius: float = 0.25,
+    light_resolution: int = 256,
+) -> tuple[Slicing, LightProjection | None]:
     """A frame's slicing and light-buffer projection — and with them every refusal of
     :func:`plan_frame` (:class:`UnsupportedGeometry`): a view exactly opposed to a forced
     half-angle path, eye rays the slices cannot order, a point light inside the box.
@@ -362,14 +412,27 @@ def slicing_for(camera, light, extent, *, slices: int, lit: bool, half_angle: st
     slicing = choose_slicing(v, ld, extent, slices, half_angle, lit)
     check_eye_order(camera, extent, slicing)
     blur_per_slice = blur_radius / math.sqrt(slices)
-    proj = (light_projection(light, extent, slicing, blur_per_slice, light_resolution)
-            if lit else None)
+    proj = (
+        light_projection(light, extent, slicing, blur_per_slice, light_resolution) if lit else None
+    )
     return slicing, proj
 
 
-def plan_frame(camera, light, extent, *, slices: int, lit: bool, half_angle: str = "auto",
-               blur_radius: float = 0.25, blur_taps: int = 4, light_resolution: int = 256,
-               ring: int = 17, occupied=None, tight: str = "off") -> FramePlan:
+def plan_frame(
+    camera,
+    light,
+    extent,
+    *,
+    slices: int,
+    lit: bool,
+    half_angle: str = "auto",
+    blur_radius: float = 0.25,
+    blur_taps: int = 4,
+    light_resolution: int = 256,
+    ring: int = 17,
+    occupied=None,
+    tight: str = "off",
+) -> FramePlan:
     """The plan of one frame: slicing, eye and light proxy geometry, blur taps — pure data.
 
     Parameters
@@ -409,23 +472,41 @@ def plan_frame(camera, light, extent, *, slices: int, lit: bool, half_angle: str
     they draw nothing σt = 0, and the observer pass's samples do not depend on the polygon.
     The light passes always cover the box: the blur spreads indirect light through empty
     space too."""
-    slicing, proj = slicing_for(camera, light, extent, slices=slices, lit=lit,
-                                half_angle=half_angle, blur_radius=blur_radius,
-                                light_resolution=light_resolution)
+    slicing, proj = slicing_for(
+        camera,
+        light,
+        extent,
+        slices=slices,
+        lit=lit,
+        half_angle=half_angle,
+        blur_radius=blur_radius,
+        light_resolution=light_resolution,
+    )
     view_proj, eye = camera_matrices(camera, extent)
     blur_per_slice = blur_radius / math.sqrt(slices)
     planes = slicing.planes()
     polygons = slice_polygons(extent, slicing.h, planes)
     eye_vertices, eye_ranges = pack(eye_triangles(extent, slicing, polygons, occupied, tight))
     light_vertices, light_ranges, taps = None, (), np.zeros((slices, MAX_TAPS, 2), dtype="f4")
-    if proj is not None:   # lit
+    if proj is not None:  # lit
         tris = light_slab_triangles(extent, slicing, polygons, proj, ring, light_resolution)
         light_vertices, light_ranges = pack(tris)
         for k in range(slices):
             taps[k, :blur_taps] = blur_taps_at(blur_taps, blur_per_slice, k, proj.half)
     maps = plane_maps(camera, slicing.h, planes)
-    return FramePlan(slicing, view_proj, eye, proj, maps, eye_vertices, eye_ranges, light_vertices,
-                     light_ranges, taps, ring)
+    return FramePlan(
+        slicing,
+        view_proj,
+        eye,
+        proj,
+        maps,
+        eye_vertices,
+        eye_ranges,
+        light_vertices,
+        light_ranges,
+        taps,
+        ring,
+    )
 
 
 def eye_triangles(extent, slicing: Slicing, polygons, occupied, tight: str) -> list[np.ndarray]:
@@ -436,17 +517,20 @@ def eye_triangles(extent, slicing: Slicing, polygons, occupied, tight: str) -> l
     margin = 1e-3 * float(np.linalg.norm(extent))
     if tight == "bricks":
         occupancy, block, shape = occupied
-        return brick_slices(occupancy, block, MACRO_BRICK, shape, extent, slicing.h, planes,
-                            margin)
+        return brick_slices(occupancy, block, MACRO_BRICK, shape, extent, slicing.h, planes, margin)
     eye_polygons = polygons
     if tight == "hull":
-        eye_polygons = ([np.zeros((0, 3))] * slicing.count if occupied is None
-                        else polytope_slices(occupied.vertices, occupied.edges, slicing.h, planes))
+        eye_polygons = (
+            [np.zeros((0, 3))] * slicing.count
+            if occupied is None
+            else polytope_slices(occupied.vertices, occupied.edges, slicing.h, planes)
+        )
     return [fan_triangles(expand_polygon(p, margin)) for p in eye_polygons]
 
 
-def light_slab_triangles(extent, slicing: Slicing, polygons, proj: LightProjection, ring: int,
-                         light_resolution: int) -> list[np.ndarray]:
+def light_slab_triangles(
+    extent, slicing: Slicing, polygons, proj: LightProjection, ring: int, light_resolution: int
+) -> list[np.ndarray]:
     """Light pass k writes the ring slot last written ``ring`` slices ago, so it must cover
     every texel whose light ray was inside the box at slices k − ring + 1 .. k: the hull of
     those polygons as seen from the light (a slab of the box), lifted onto plane k."""

@@ -13,18 +13,26 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from scenes.transfer import TABLE_CHANNELS
 from scenes.sampling import brick_extremum
+from scenes.transfer import TABLE_CHANNELS
 
-BLOCK = 8   # empty-space skipping brick, voxels per side
+BLOCK = 8  # empty-space skipping brick, voxels per side
 # The 12 edges of a box, as pairs of corner indices (corner i has bit 0 = x, 1 = y, 2 = z).
 EDGES = [(a, b) for a in range(8) for b in range(8) if a < b and bin(a ^ b).count("1") == 1]
 
 
 def box_corners(extent) -> np.ndarray:
     h = 0.5 * np.asarray(extent, dtype=np.float64)
-    return np.array([[(-1) ** (1 - (i & 1)) * h[0], (-1) ** (1 - ((i >> 1) & 1)) * h[1],
-                      (-1) ** (1 - ((i >> 2) & 1)) * h[2]] for i in range(8)])
+    return np.array(
+        [
+            [
+                (-1) ** (1 - (i & 1)) * h[0],
+                (-1) ** (1 - ((i >> 1) & 1)) * h[1],
+                (-1) ** (1 - ((i >> 2) & 1)) * h[2],
+            ]
+            for i in range(8)
+        ]
+    )
 
 
 def orthonormal_basis(axis) -> tuple[np.ndarray, np.ndarray]:
@@ -50,12 +58,12 @@ def polytope_slices(c: np.ndarray, edges, h, planes) -> list[np.ndarray]:
     """For every plane h·x = s in ``planes``: its intersection with the convex polytope of
     vertices ``c`` (n, 3) and ``edges`` (pairs of vertex indices), in convex order."""
     a, b = np.asarray(edges).T
-    d = (c @ h)[None, :] - np.asarray(planes, dtype=np.float64)[:, None]      # (slices, 8)
-    da, db = d[:, a], d[:, b]                                                 # (slices, edges)
+    d = (c @ h)[None, :] - np.asarray(planes, dtype=np.float64)[:, None]  # (slices, 8)
+    da, db = d[:, a], d[:, b]  # (slices, edges)
     crossing = (da < 0.0) != (db < 0.0)
     with np.errstate(divide="ignore", invalid="ignore"):
         t = np.where(crossing, da / (da - db), 0.0)
-    points = c[a] + t[..., None] * (c[b] - c[a])                              # (slices, edges, 3)
+    points = c[a] + t[..., None] * (c[b] - c[a])  # (slices, edges, 3)
     count = crossing.sum(axis=1)
     centre = (points * crossing[..., None]).sum(axis=1) / np.maximum(count, 1)[:, None]
     e1, e2 = orthonormal_basis(h)
@@ -92,13 +100,16 @@ def occupied_hull(occupancy: np.ndarray, block: int, shape_zyx, extent) -> Polyt
     keep = np.unique(np.concatenate([first, last]))
     lo = np.stack([bx[keep], by[keep], bz[keep]], axis=1) * block
     n = np.array(shape_zyx[::-1])
-    corners = np.concatenate([
-        np.minimum(lo + block * np.array([i & 1, (i >> 1) & 1, (i >> 2) & 1]), n)
-        for i in range(8)])
+    corners = np.concatenate(
+        [
+            np.minimum(lo + block * np.array([i & 1, (i >> 1) & 1, (i >> 2) & 1]), n)
+            for i in range(8)
+        ]
+    )
     world = (corners / n - 0.5) * np.asarray(extent, dtype=np.float64)
     try:
         hull = ConvexHull(world)
-    except QhullError:                       # flat or degenerate: the box itself
+    except QhullError:  # flat or degenerate: the box itself
         return Polytope(box_corners(extent), np.array(EDGES))
     tri = hull.simplices
     pairs = np.concatenate([tri[:, [0, 1]], tri[:, [1, 2]], tri[:, [0, 2]]])
@@ -109,8 +120,9 @@ def occupied_hull(occupancy: np.ndarray, block: int, shape_zyx, extent) -> Polyt
     return Polytope(world[used], remap[edges])
 
 
-def brick_slices(occupancy: np.ndarray, block: int, macro: int, shape_zyx, extent, h, planes,
-                 margin: float) -> list[np.ndarray]:
+def brick_slices(
+    occupancy: np.ndarray, block: int, macro: int, shape_zyx, extent, h, planes, margin: float
+) -> list[np.ndarray]:
     """Per plane h·x = s of ``planes``: triangles (n, 3) covering its intersection with every
     occupied macro-brick (``macro`` voxels per side, occupied where any ``block``³ brick of
     ``occupancy`` [bz, by, bx] is), world units. Watertight: a crossing point is computed from
@@ -134,13 +146,13 @@ def brick_slices(occupancy: np.ndarray, block: int, macro: int, shape_zyx, exten
         c[0], c[-1] = -hw - margin, hw + margin
         axes.append(c)
     bits = np.arange(8)
-    ix = cx[:, None] + (bits & 1)                       # (cells, 8) lattice indices of corners
+    ix = cx[:, None] + (bits & 1)  # (cells, 8) lattice indices of corners
     iy = cy[:, None] + ((bits >> 1) & 1)
     iz = cz[:, None] + ((bits >> 2) & 1)
-    corners = np.stack([axes[0][ix], axes[1][iy], axes[2][iz]], axis=-1)      # (cells, 8, 3)
+    corners = np.stack([axes[0][ix], axes[1][iy], axes[2][iz]], axis=-1)  # (cells, 8, 3)
     d = (corners @ h)[None] - np.asarray(planes, dtype=np.float64)[:, None, None]  # (K, cells, 8)
     a, b = np.asarray(EDGES).T
-    da, db = d[..., a], d[..., b]                                              # (K, cells, 12)
+    da, db = d[..., a], d[..., b]  # (K, cells, 12)
     crossing = (da < 0.0) != (db < 0.0)
     count = crossing.sum(axis=-1)
     k_idx, c_idx = np.nonzero(count >= 3)
@@ -149,7 +161,7 @@ def brick_slices(occupancy: np.ndarray, block: int, macro: int, shape_zyx, exten
     da, db, crossing = da[k_idx, c_idx], db[k_idx, c_idx], crossing[k_idx, c_idx]
     with np.errstate(divide="ignore", invalid="ignore"):
         t = np.where(crossing, da / (da - db), 0.0)
-    ca, cb = corners[c_idx][:, a], corners[c_idx][:, b]                       # (P, 12, 3)
+    ca, cb = corners[c_idx][:, a], corners[c_idx][:, b]  # (P, 12, 3)
     points = ca + t[..., None] * (cb - ca)
     n = count[k_idx, c_idx]
     centre = (points * crossing[..., None]).sum(axis=1) / n[:, None]
@@ -158,15 +170,16 @@ def brick_slices(occupancy: np.ndarray, block: int, macro: int, shape_zyx, exten
     angle = np.where(crossing, np.arctan2(rel @ e2, rel @ e1), np.inf)
     ordered = np.take_along_axis(points, np.argsort(angle, axis=1)[..., None], axis=1)[:, :6]
     i = np.arange(1, 5)
-    tris = np.stack([np.broadcast_to(ordered[:, :1], (len(n), 4, 3)), ordered[:, i],
-                     ordered[:, i + 1]], axis=2)                              # (P, 4, 3, 3)
+    tris = np.stack(
+        [np.broadcast_to(ordered[:, :1], (len(n), 4, 3)), ordered[:, i], ordered[:, i + 1]], axis=2
+    )  # (P, 4, 3, 3)
     valid = i[None] + 1 < n[:, None]
     tri_k = np.broadcast_to(k_idx[:, None], valid.shape)[valid]
     tris = tris[valid]
     order = np.argsort(tri_k, kind="stable")
     tris, tri_k = tris[order], tri_k[order]
     bounds = np.searchsorted(tri_k, np.arange(len(planes) + 1))
-    return [tris[bounds[k]:bounds[k + 1]].reshape(-1, 3) for k in range(len(planes))]
+    return [tris[bounds[k] : bounds[k + 1]].reshape(-1, 3) for k in range(len(planes))]
 
 
 def expand_polygon(poly: np.ndarray, margin: float) -> np.ndarray:
@@ -198,8 +211,14 @@ def convex_hull_2d(points: np.ndarray) -> np.ndarray:
     def half(seq):
         out = []
         for p in seq:
-            while len(out) >= 2 and ((out[-1][0] - out[-2][0]) * (p[1] - out[-2][1])
-                                     - (out[-1][1] - out[-2][1]) * (p[0] - out[-2][0])) <= 0:
+            while (
+                len(out) >= 2
+                and (
+                    (out[-1][0] - out[-2][0]) * (p[1] - out[-2][1])
+                    - (out[-1][1] - out[-2][1]) * (p[0] - out[-2][0])
+                )
+                <= 0
+            ):
                 out.pop()
             out.append(p)
         return out
@@ -220,6 +239,7 @@ def pack(triangle_lists) -> tuple[np.ndarray, tuple]:
 
 # --------------------------------------------------------------------------------------------
 # Empty-space skipping: which bricks can hold σt > 0
+
 
 def brick_ranges(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Per BLOCK³ brick of ``values``: (min, max) over the brick's voxels and one more on each

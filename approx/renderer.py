@@ -46,8 +46,10 @@ from .support import check, check_limits, settings_for
 
 TABLE_SIZE = 4096
 #: The two rows of the transfer-function texture, as common.glsl's ``table_row`` reads them.
-TABLE_ROWS = (("albedo_r", "albedo_g", "albedo_b", "extinction"),
-              ("indirect_r", "indirect_g", "indirect_b", "surface"))
+TABLE_ROWS = (
+    ("albedo_r", "albedo_g", "albedo_b", "extinction"),
+    ("indirect_r", "indirect_g", "indirect_b", "surface"),
+)
 #: The modes whose passes include the indirect model's GLSL (the others never call it).
 INDIRECT_MODES = ("full", "indirect")
 PASSES = ("eye", "light")
@@ -80,11 +82,11 @@ class Renderer:
         self.ctx = ctx or context()
         self.scene = scenes.load(scene)
         self.defaults = validate(APPROX, settings)
-        self._gl: dict = {}            # name -> GL object (textures, framebuffers, programs, …)
-        self._holds: dict = {}         # name -> identity of the content it holds
+        self._gl: dict = {}  # name -> GL object (textures, framebuffers, programs, …)
+        self._holds: dict = {}  # name -> identity of the content it holds
         self._brick_ranges: dict = {}  # volume key -> per-brick (min, max) values (one entry)
-        self._occupied = None          # (occupancy, grid shape, extent) of the last classification
-        self._hull = None              # (its world-space hull,), built when tight_geometry asks
+        self._occupied = None  # (occupancy, grid shape, extent) of the last classification
+        self._hull = None  # (its world-space hull,), built when tight_geometry asks
 
     # -- public ------------------------------------------------------------------------------
     def settings_for(self, scene, overrides: dict) -> scenes.settings.ApproxSettings:
@@ -150,17 +152,30 @@ class Renderer:
         upload_s = time.perf_counter() - t0
         self.ctx.finish()
         start, cpu_start = time.perf_counter(), time.process_time()
-        plan = geo.plan_frame(scene.camera, scene.light, scene.volume.extent, slices=opts.slices,
-                              lit=state["lit"], half_angle=opts.half_angle,
-                              blur_radius=opts.blur_radius, blur_taps=opts.blur_taps,
-                              light_resolution=opts.light_resolution, ring=state["ring"],
-                              occupied=state["occupied"], tight=state["tight"])
+        plan = geo.plan_frame(
+            scene.camera,
+            scene.light,
+            scene.volume.extent,
+            slices=opts.slices,
+            lit=state["lit"],
+            half_angle=opts.half_angle,
+            blur_radius=opts.blur_radius,
+            blur_taps=opts.blur_taps,
+            light_resolution=opts.light_resolution,
+            ring=state["ring"],
+            occupied=state["occupied"],
+            tight=state["tight"],
+        )
         programs = self._bind(plan, scene, opts, state)
         passes_s = self._run(plan, programs, passes)
         pixels = self._read(scene.camera, opts.mode, opts.supersample)
         if not np.isfinite(pixels).all():
-            raise RenderError("the approximation's image is not finite (float32 overflow: lower "
-                              "medium.density_scale or the light's power)", "scene", scene.source)
+            raise RenderError(
+                "the approximation's image is not finite (float32 overflow: lower "
+                "medium.density_scale or the light's power)",
+                "scene",
+                scene.source,
+            )
         return {
             "pixels": pixels,
             "renderer": "approx",
@@ -169,15 +184,16 @@ class Renderer:
             "gl": info(),
             "llvmpipe_threads": os.environ.get("LP_NUM_THREADS"),
             "upload_s": upload_s,
-            "frame_s": time.perf_counter() - start,   # geometry, passes, read-back
+            "frame_s": time.perf_counter() - start,  # geometry, passes, read-back
             # the CPU time of this process's threads (llvmpipe's too) over the same span: on a
             # shared machine it counts the work, not the wait
             "frame_cpu_s": time.process_time() - cpu_start,
             "passes_s": passes_s,
             "slice_axis": plan.slicing.h.tolist(),
             "slice_spacing": plan.slicing.spacing,
-            "compositing": ("over (back to front)" if plan.slicing.back_lit
-                            else "under (front to back)"),
+            "compositing": (
+                "over (back to front)" if plan.slicing.back_lit else "under (front to back)"
+            ),
             "scene": scene.describe(),
             "scene_hash": scene.hash(),
         }
@@ -227,8 +243,18 @@ class Renderer:
                 self._gl.pop(name).release()
                 self._holds.pop(name, None)
 
-    def _texture(self, name, size, components, data=None, dtype="f4", *, nearest=False,
-                 repeat=False, holds=None):
+    def _texture(
+        self,
+        name,
+        size,
+        components,
+        data=None,
+        dtype="f4",
+        *,
+        nearest=False,
+        repeat=False,
+        holds=None,
+    ):
         """Texture ``name`` (2D, or 3D for a 3-tuple ``size`` = (x, y, z)); linear (or nearest)
         filtering, clamp-to-edge (or repeat)."""
         import moderngl
@@ -250,7 +276,8 @@ class Renderer:
             else:
                 prog = self.ctx.program(
                     vertex_shader=shader_source("slice.vert", defines),
-                    fragment_shader=shader_source(f"{kind}.frag", defines, includes))
+                    fragment_shader=shader_source(f"{kind}.frag", defines, includes),
+                )
             self._put(name, prog)
         return self._gl[name]
 
@@ -258,8 +285,12 @@ class Renderer:
     def _upload(self, scene, opts) -> dict:
         classification = opts.classification or scene.transfer.classification
         lit = opts.mode not in UNLIT_MODES
-        surface = (opts.mode == "gradient"
-                   or opts.surface and lit and any(p.surface > 0 for p in scene.transfer.points))
+        surface = (
+            opts.mode == "gradient"
+            or opts.surface
+            and lit
+            and any(p.surface > 0 for p in scene.transfer.points)
+        )
         dtype = "f4" if opts.precision == "f32" else "f2"
         ring = min(opts.chunk, opts.slices) + 1
         check_limits(self.ctx.info, scene, opts, surface, ring)
@@ -271,26 +302,37 @@ class Renderer:
         table = scene.table(TABLE_SIZE)
         ckey = (vkey, table.tobytes(), classification, surface)
         if self._stale("table", ckey):
-            rows = np.stack([table[:, [TABLE_CHANNELS.index(c) for c in row]]
-                             for row in TABLE_ROWS])
+            rows = np.stack(
+                [table[:, [TABLE_CHANNELS.index(c) for c in row]] for row in TABLE_ROWS]
+            )
             self._texture("table", (TABLE_SIZE, 2), 4, rows.astype("f4").tobytes(), holds=ckey)
             self._classify(scene, classification, surface, dtype)
             occupancy = self._occupancy(values, table, scene.volume.key)
-            self._texture("occupancy", occupancy.shape[::-1], 1, occupancy.tobytes(), "f1",
-                          nearest=True)
+            self._texture(
+                "occupancy", occupancy.shape[::-1], 1, occupancy.tobytes(), "f1", nearest=True
+            )
             self._occupied = (occupancy, values.shape, scene.volume.extent)
             self._hull = None
         self._upload_small(scene.medium.phase, opts)
         width, height = scene.camera.resolution
         k = opts.supersample
         self._buffers((width * k, height * k), opts.light_resolution, dtype, ring)
-        tight = opts.tight_geometry if opts.perturb == 0 else "off"   # perturbed lookups move
-        if tight == "hull" and self._hull is None:   # only when asked for: a 3D hull per TF change
+        tight = opts.tight_geometry if opts.perturb == 0 else "off"  # perturbed lookups move
+        if tight == "hull" and self._hull is None:  # only when asked for: a 3D hull per TF change
             self._hull = (geo.occupied_hull(self._occupied[0], BLOCK, *self._occupied[1:]),)
-        occupied = {"off": None, "hull": self._hull[0] if tight == "hull" else None,
-                    "bricks": (self._occupied[0], BLOCK, self._occupied[1])}[tight]
-        return {"classification": classification, "lit": lit, "surface": surface, "ring": ring,
-                "occupied": occupied, "tight": tight}
+        occupied = {
+            "off": None,
+            "hull": self._hull[0] if tight == "hull" else None,
+            "bricks": (self._occupied[0], BLOCK, self._occupied[1]),
+        }[tight]
+        return {
+            "classification": classification,
+            "lit": lit,
+            "surface": surface,
+            "ring": ring,
+            "occupied": occupied,
+            "tight": tight,
+        }
 
     def _upload_small(self, phase, opts):
         table = phase.gl_table()
@@ -298,16 +340,18 @@ class Renderer:
             self._texture("phase_table", (len(table), 1), 1, table.tobytes(), holds=table.tobytes())
         if opts.perturb > 0 and self._stale("noise", opts.perturb_seed):
             noise = noise_texture(opts.perturb_seed)
-            self._texture("noise", (NOISE_SIZE,) * 3, 3, noise.tobytes(), repeat=True,
-                          holds=opts.perturb_seed)
+            self._texture(
+                "noise", (NOISE_SIZE,) * 3, 3, noise.tobytes(), repeat=True, holds=opts.perturb_seed
+            )
 
     def _buffers(self, resolution, light_resolution, dtype, ring):
         """The eye buffer and the ring of light buffers, re-made when their shape changes."""
         bkey = (tuple(resolution), light_resolution, dtype, ring)
         if not self._stale("eye_fbo", bkey):
             return
-        self._drop("eye", "eye_fbo", *[n for n in self._gl if isinstance(n, str)
-                                       and n.startswith("ring")])
+        self._drop(
+            "eye", "eye_fbo", *[n for n in self._gl if isinstance(n, str) and n.startswith("ring")]
+        )
         eye = self._put("eye", self.ctx.texture(tuple(resolution), 4, dtype=dtype))
         for i in range(ring):
             lt = self._texture(f"ring{i}", (light_resolution,) * 2, 4, dtype=dtype)
@@ -332,10 +376,14 @@ class Renderer:
         _set(cs, "u_table", 1)
         _set(cs, "u_table_size", float(TABLE_SIZE))
         nz, ny, nx = values.shape
-        _set(cs, "u_voxel_size", tuple(float(e) / n for e, n in zip(scene.volume.extent,
-                                                                      (nx, ny, nz), strict=True)))
-        outputs = (["eye_properties", "light_properties"] if classification == "pre" else []) \
-            + (["surface"] if surface else [])
+        _set(
+            cs,
+            "u_voxel_size",
+            tuple(float(e) / n for e, n in zip(scene.volume.extent, (nx, ny, nz), strict=True)),
+        )
+        outputs = (["eye_properties", "light_properties"] if classification == "pre" else []) + (
+            ["surface"] if surface else []
+        )
         for name in outputs:
             unit = ("eye_properties", "light_properties", "surface").index(name)
             tex = self._texture(name, values.shape[::-1], 4, dtype=dtype)
@@ -360,13 +408,18 @@ class Renderer:
         phase = scene.medium.phase
         model = (indirect_glsl(opts.indirect_model),) if opts.mode in INDIRECT_MODES else ()
         eye_defines = dict(defines, EYE_PASS=1, **({"SURFACE": 1} if state["surface"] else {}))
-        progs = {"eye": self._program("eye", eye_defines, (f"phase/{phase.type}.glsl",
-                                                           "phase_octave.glsl", *model))}
+        progs = {
+            "eye": self._program(
+                "eye", eye_defines, (f"phase/{phase.type}.glsl", "phase_octave.glsl", *model)
+            )
+        }
         if state["lit"]:
             progs["light"] = self._program("light", dict(defines, LIGHT_PASS=1), model)
         self._bind_textures(progs.values(), state["classification"])
-        uniforms = {**common_uniforms(plan, scene, opts, TABLE_SIZE),
-                    **INDIRECT_MODELS[opts.indirect_model].gl_uniforms(opts, phase)}
+        uniforms = {
+            **common_uniforms(plan, scene, opts, TABLE_SIZE),
+            **INDIRECT_MODELS[opts.indirect_model].gl_uniforms(opts, phase),
+        }
         for p in progs.values():
             for name, value in uniforms.items():
                 _set(p, name, value)
@@ -380,7 +433,7 @@ class Renderer:
         _set(eye, "u_blinn_phong", tuple(opts.blinn_phong))
         _set(eye, "u_phase_params", tuple(phase.gl_params()))
         vaos = {"eye": self._vertex_array("eye", eye, plan.eye_vertices)}
-        if plan.light is not None:   # lit
+        if plan.light is not None:  # lit
             _set(progs["light"], "u_mvp", plan.light.matrix)
             _set(progs["light"], "u_tap_count", opts.blur_taps)
             vaos["light"] = self._vertex_array("light", progs["light"], plan.light_vertices)
@@ -388,19 +441,26 @@ class Renderer:
 
     def _vertex_array(self, name, program, vertices):
         vbo = self._put(f"{name}_vbo", self.ctx.buffer(vertices.tobytes()))
-        return self._put(f"{name}_vao",
-                         self.ctx.vertex_array(program, [(vbo, "3f", "in_position")]))
+        return self._put(
+            f"{name}_vao", self.ctx.vertex_array(program, [(vbo, "3f", "in_position")])
+        )
 
     def _bind_textures(self, programs, classification):
         # Texture units: 0 light buffer, 1/2 properties (or 1 scalar), 3 table, 4 surface,
         # 5 noise, 6 phase table, 7 occupancy.
-        units = {"u_table": ("table", 3), "u_surface": ("surface", 4), "u_noise": ("noise", 5),
-                 "u_phase_table": ("phase_table", 6), "u_occupancy": ("occupancy", 7)}
+        units = {
+            "u_table": ("table", 3),
+            "u_surface": ("surface", 4),
+            "u_noise": ("noise", 5),
+            "u_phase_table": ("phase_table", 6),
+            "u_occupancy": ("occupancy", 7),
+        }
         if classification == "post":
             units["u_scalar"] = ("values", 1)
         else:
-            units.update(u_eye_properties=("eye_properties", 1),
-                         u_light_properties=("light_properties", 2))
+            units.update(
+                u_eye_properties=("eye_properties", 1), u_light_properties=("light_properties", 2)
+            )
         for uniform, (tex, unit) in units.items():
             if tex in self._gl:
                 self._gl[tex].use(unit)
@@ -419,8 +479,11 @@ class Renderer:
         eye_fbo.clear(0.0, 0.0, 0.0, 0.0)
         for _, fbo in ring:
             fbo.clear(1.0, 1.0, 1.0, 1.0)
-        eye_blend = (moderngl.ONE, moderngl.ONE_MINUS_SRC_ALPHA) if bound["back_lit"] \
+        eye_blend = (
+            (moderngl.ONE, moderngl.ONE_MINUS_SRC_ALPHA)
+            if bound["back_lit"]
             else (moderngl.ONE_MINUS_DST_ALPHA, moderngl.ONE)
+        )
         light_prog, eye_prog = bound["programs"].get("light"), bound["programs"]["eye"]
         vaos = bound["vaos"]
         # GL reads matrices by columns
@@ -461,8 +524,9 @@ class Renderer:
         width, height = camera.resolution
         raw = np.frombuffer(self._gl["eye_fbo"].read(components=4, dtype="f4"), dtype="f4")
         rgba = raw.reshape(height * k, width * k, 4)[::-1]
-        out = (np.repeat(1.0 - rgba[..., 3:4], 3, axis=2) if mode == "transmittance"
-               else rgba[..., :3])
+        out = (
+            np.repeat(1.0 - rgba[..., 3:4], 3, axis=2) if mode == "transmittance" else rgba[..., :3]
+        )
         if k == 1:
             return out.copy()
         boxed = out.reshape(height, k, width, k, 3).mean(axis=(1, 3), dtype=np.float64)

@@ -41,8 +41,11 @@ def settings_for(scene: scenes.Scene, *tables: dict) -> Any:
         Every setting, ``light_resolution`` in texels per side.
     """
     opts: Any = scenes.settings.approx(scene.approx, *tables)
-    return opts.replace(light_resolution=geo.light_resolution_for(
-        opts.light_resolution, scene.camera, scene.volume.extent, opts.supersample))
+    return opts.replace(
+        light_resolution=geo.light_resolution_for(
+            opts.light_resolution, scene.camera, scene.volume.extent, opts.supersample
+        )
+    )
 
 
 def check(scene: Any, settings: Any = None) -> None:
@@ -88,34 +91,49 @@ def check(scene: Any, settings: Any = None) -> None:
         opts = settings
     if scene.light.type == "environment" and opts.mode != "transmittance":
         raise geo.UnsupportedGeometry(ENVIRONMENT)
-    geo.slicing_for(scene.camera, scene.light, scene.volume.extent, slices=opts.slices,
-                    lit=opts.mode not in UNLIT_MODES, half_angle=opts.half_angle,
-                    blur_radius=opts.blur_radius, light_resolution=opts.light_resolution)
+    geo.slicing_for(
+        scene.camera,
+        scene.light,
+        scene.volume.extent,
+        slices=opts.slices,
+        lit=opts.mode not in UNLIT_MODES,
+        half_angle=opts.half_angle,
+        blur_radius=opts.blur_radius,
+        light_resolution=opts.light_resolution,
+    )
 
 
-def check_limits(limits: Mapping[str, Any], scene: Any, opts: Any, surface: bool,
-                 ring: int) -> None:
+def check_limits(
+    limits: Mapping[str, Any], scene: Any, opts: Any, surface: bool, ring: int
+) -> None:
     """Raise :class:`~approx.context.GLUnavailable` where a frame exceeds the GL's limits
     (``limits``: ``ctx.info``) or 80 % of the available memory: the volume texture's side, the
     eye or light buffer's side, the bytes of the textures and buffers."""
     shape = scene.values.shape
     if max(shape) > limits["GL_MAX_3D_TEXTURE_SIZE"]:
-        raise GLUnavailable(f"the volume's {max(shape)} voxels along one axis exceed "
-                            f"GL_MAX_3D_TEXTURE_SIZE = {limits['GL_MAX_3D_TEXTURE_SIZE']}")
+        raise GLUnavailable(
+            f"the volume's {max(shape)} voxels along one axis exceed "
+            f"GL_MAX_3D_TEXTURE_SIZE = {limits['GL_MAX_3D_TEXTURE_SIZE']}"
+        )
     eye_side = max(scene.camera.resolution) * opts.supersample
     side = max(eye_side, opts.light_resolution)
     viewport = min(limits["GL_MAX_TEXTURE_SIZE"], *limits["GL_MAX_VIEWPORT_DIMS"])
     if side > viewport:
-        which = ("camera.resolution × supersample" if eye_side == side else "light_resolution")
-        raise GLUnavailable(f"{which} {side} exceeds this GL's limit of {viewport} pixels "
-                            "per side "
-                            f"(GL_MAX_TEXTURE_SIZE {limits['GL_MAX_TEXTURE_SIZE']}, "
-                            f"GL_MAX_VIEWPORT_DIMS {list(limits['GL_MAX_VIEWPORT_DIMS'])})")
+        which = "camera.resolution × supersample" if eye_side == side else "light_resolution"
+        raise GLUnavailable(
+            f"{which} {side} exceeds this GL's limit of {viewport} pixels "
+            "per side "
+            f"(GL_MAX_TEXTURE_SIZE {limits['GL_MAX_TEXTURE_SIZE']}, "
+            f"GL_MAX_VIEWPORT_DIMS {list(limits['GL_MAX_VIEWPORT_DIMS'])})"
+        )
     bytes_per = 4 if opts.precision == "f32" else 2
     width, height = (n * opts.supersample for n in scene.camera.resolution)
-    need = (int(np.prod(shape)) * bytes_per * (1 + 4 * (2 + surface))
-            + bytes_per * 4 * (ring * opts.light_resolution ** 2 + width * height))
+    need = int(np.prod(shape)) * bytes_per * (1 + 4 * (2 + surface)) + bytes_per * 4 * (
+        ring * opts.light_resolution**2 + width * height
+    )
     avail = available_memory()
     if avail is not None and need > 0.8 * avail:
-        raise GLUnavailable(f"the volume and buffers need {need / 2**30:.1f} GiB, more "
-                            f"than 80% of the {avail / 2**30:.1f} GiB of memory available")
+        raise GLUnavailable(
+            f"the volume and buffers need {need / 2**30:.1f} GiB, more "
+            f"than 80% of the {avail / 2**30:.1f} GiB of memory available"
+        )

@@ -54,9 +54,9 @@ import scenes
 from scenes import Image, RenderError
 from scenes.transfer import TABLE_CHANNELS
 
-TABLE_SIZE = 256              # transfer-function samples handed to VTK
-SCATTERING_BLENDING = 2.0     # VTK: 2 = the volumetric scattering model only
-ILLUMINATION_REACH = 1.0      # VTK: 1 = shadows from the whole volume
+TABLE_SIZE = 256  # transfer-function samples handed to VTK
+SCATTERING_BLENDING = 2.0  # VTK: 2 = the volumetric scattering model only
+ILLUMINATION_REACH = 1.0  # VTK: 1 = shadows from the whole volume
 
 
 def available() -> str | None:
@@ -87,19 +87,32 @@ def job(scene, supersample: int = 1) -> dict:
     power = np.asarray(light.irradiance if light.type == "directional" else light.intensity, float)
     k = int(supersample)
     return {
-        "values": values, "spacing": spacing, "origin": -extent / 2 + spacing / 2,
-        "knots": np.linspace(0.0, 1.0, TABLE_SIZE), "opacity": 1.0 - np.exp(-sigma_t * unit),
+        "values": values,
+        "spacing": spacing,
+        "origin": -extent / 2 + spacing / 2,
+        "knots": np.linspace(0.0, 1.0, TABLE_SIZE),
+        "opacity": 1.0 - np.exp(-sigma_t * unit),
         "colour": table[:, [TABLE_CHANNELS.index(c) for c in ("albedo_r", "albedo_g", "albedo_b")]],
-        "unit": unit, "anisotropy": float(scene.medium.phase.mean_cosine()),
-        "light": {"positional": light.type == "point",
-                  "colour": power / power.max() if power.max() > 0 else power,   # black: stays black
-                  "position": (np.asarray(light.position, float) if light.type == "point"
-                               else -np.asarray(light.direction, float)
-                               / np.linalg.norm(light.direction))},
-        "camera": {"position": camera.origin, "focal_point": camera.target, "up": camera.up,
-                   "parallel_scale": camera.height / 2 if camera.type == "orthographic" else None,
-                   "view_angle": camera.fov},
-        "size": (camera.resolution[0] * k, camera.resolution[1] * k), "supersample": k,
+        "unit": unit,
+        "anisotropy": float(scene.medium.phase.mean_cosine()),
+        "light": {
+            "positional": light.type == "point",
+            "colour": power / power.max() if power.max() > 0 else power,  # black: stays black
+            "position": (
+                np.asarray(light.position, float)
+                if light.type == "point"
+                else -np.asarray(light.direction, float) / np.linalg.norm(light.direction)
+            ),
+        },
+        "camera": {
+            "position": camera.origin,
+            "focal_point": camera.target,
+            "up": camera.up,
+            "parallel_scale": camera.height / 2 if camera.type == "orthographic" else None,
+            "view_angle": camera.fov,
+        },
+        "size": (camera.resolution[0] * k, camera.resolution[1] * k),
+        "supersample": k,
     }
 
 
@@ -115,10 +128,17 @@ def render(scene, supersample: int = 1, frames: int = 2) -> Image:
     with tempfile.TemporaryDirectory(prefix="volumelight-vtk-") as tmp:
         request, answer = Path(tmp) / "job.pickle", Path(tmp) / "image.pickle"
         request.write_bytes(pickle.dumps((spec, frames)))
-        root = str(Path(__file__).resolve().parents[1])   # this copy of the packages, first
-        env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, (root, os.environ.get("PYTHONPATH"))))}
-        done = subprocess.run([sys.executable, "-m", "peers.vtk", str(request), str(answer)],
-                              env=env, capture_output=True, text=True)
+        root = str(Path(__file__).resolve().parents[1])  # this copy of the packages, first
+        env = {
+            **os.environ,
+            "PYTHONPATH": os.pathsep.join(filter(None, (root, os.environ.get("PYTHONPATH")))),
+        }
+        done = subprocess.run(
+            [sys.executable, "-m", "peers.vtk", str(request), str(answer)],
+            env=env,
+            capture_output=True,
+            text=True,
+        )
         if done.returncode != 0:
             last = (done.stderr.strip().splitlines() or [f"exit code {done.returncode}"])[-1]
             raise RenderError(f"VTK failed to render: {last}", "vtk", scenes.load(scene).source)
@@ -126,8 +146,10 @@ def render(scene, supersample: int = 1, frames: int = 2) -> Image:
     k = spec["supersample"]
     height, width = rgb8.shape[0] // k, rgb8.shape[1] // k
     rgb = (rgb8 / 255.0).reshape(height, k, width, k, 3).mean(axis=(1, 3))
-    return Image(rgb.astype(np.float32), {"renderer": "vtk", "frame_s": frame_s[-1],
-                                          "frames_s": frame_s, "supersample": k, **meta})
+    return Image(
+        rgb.astype(np.float32),
+        {"renderer": "vtk", "frame_s": frame_s[-1], "frames_s": frame_s, "supersample": k, **meta},
+    )
 
 
 def _volume(spec: dict):
@@ -140,7 +162,9 @@ def _volume(spec: dict):
     grid.SetDimensions(*values.shape[::-1])
     grid.SetSpacing(*spec["spacing"])
     grid.SetOrigin(*spec["origin"])
-    grid.GetPointData().SetScalars(numpy_support.numpy_to_vtk(values.ravel(), deep=True))  # x fastest
+    grid.GetPointData().SetScalars(
+        numpy_support.numpy_to_vtk(values.ravel(), deep=True)
+    )  # x fastest
     opacity = vtkCommonDataModel.vtkPiecewiseFunction()
     colour = vtkRenderingCore.vtkColorTransferFunction()
     for v, a, c in zip(spec["knots"], spec["opacity"], spec["colour"]):
@@ -208,7 +232,7 @@ def _draw(spec: dict, frames: int):
     from vtkmodules import vtkCommonCore, vtkRenderingCore
     from vtkmodules.util import numpy_support
 
-    vtkCommonCore.vtkObject.GlobalWarningDisplayOff()          # its X11 probe, before EGL
+    vtkCommonCore.vtkObject.GlobalWarningDisplayOff()  # its X11 probe, before EGL
     vtkCommonCore.vtkLogger.SetStderrVerbosity(vtkCommonCore.vtkLogger.VERBOSITY_ERROR)
     renderer = _renderer(spec, _volume(spec))
     window = vtkRenderingCore.vtkRenderWindow()

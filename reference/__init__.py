@@ -21,5 +21,14 @@ from .variant import choose as choose_variant
 
 MODES = tuple(DEPTHS)
 
-__all__ = ["MODES", "Pass", "PassImage", "choose_variant", "load_pass", "render",
-           "render_modes", "scene_dict", "settings_for"]
+__all__ = [
+    "MODES",
+    "Pass",
+    "PassImage",
+    "choose_variant",
+    "load_pass",
+    "render",
+    "render_modes",
+    "scene_dict",
+    "settings_for",
+]

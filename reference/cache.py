@@ -35,8 +35,18 @@ from scenes.image import json_default as _json_default
 
 CACHE_ENV = "VOLUMELIGHT_CACHE"
 CHECKSUM = "checksum"
-IDENTITY = ("renderer", "mode", "max_depth", "spp", "spp_per_seed", "seeds", "rr_depth",
-            "variant", "mitsuba", "cache_key")
+IDENTITY = (
+    "renderer",
+    "mode",
+    "max_depth",
+    "spp",
+    "spp_per_seed",
+    "seeds",
+    "rr_depth",
+    "variant",
+    "mitsuba",
+    "cache_key",
+)
 
 
 class CacheError(Exception):
@@ -56,8 +66,11 @@ def check_dir() -> Path:
         folder.mkdir(parents=True, exist_ok=True)
     except OSError as err:
         culprit = next((p for p in [folder, *folder.parents] if p.exists()), folder)
-        why = ("is not a folder" if culprit.exists() and not culprit.is_dir()
-               else (err.strerror or str(err)))
+        why = (
+            "is not a folder"
+            if culprit.exists() and not culprit.is_dir()
+            else (err.strerror or str(err))
+        )
         raise CacheError(f"{where}: cannot use {culprit} as the reference cache: {why}") from None
     if not os.access(folder, os.W_OK | os.X_OK):
         raise CacheError(f"{where}: {folder} is not writable")
@@ -84,9 +97,15 @@ def _seen(scene) -> dict:
     """What the reference sees of a scene beyond its grids, from the validated objects."""
     light = {k: v for k, v in dataclasses.asdict(scene.light).items() if v is not None}
     camera = {k: v for k, v in dataclasses.asdict(scene.camera).items() if v is not None}
-    return {"medium": {"density_scale": float(scene.medium.density_scale),
-                       "phase": scene.medium.phase.spec()},
-            "light": light, "camera": camera, "extent": list(scene.volume.extent)}
+    return {
+        "medium": {
+            "density_scale": float(scene.medium.density_scale),
+            "phase": scene.medium.phase.spec(),
+        },
+        "light": light,
+        "camera": camera,
+        "extent": list(scene.volume.extent),
+    }
 
 
 def key(grids, scene, settings: dict) -> str:
@@ -133,7 +152,7 @@ def get(entry_key: str, expected_meta: dict | None = None) -> Image | None:
     try:
         with _quiet_stderr():
             image = read_exr(path)
-    except Exception as err:                       # noqa: BLE001 - any damage means re-render
+    except Exception as err:  # noqa: BLE001 - any damage means re-render
         _reject(path, f"unreadable: {type(err).__name__}")
         return None
     if image.meta.get(CHECKSUM) != checksum(entry_key, image):
@@ -160,5 +179,6 @@ def put(entry_key: str, image: Image) -> Path:
     except CacheError:
         raise
     except OSError as err:
-        raise CacheError(f"cannot write the cache entry {cache_dir() / entry_key}.exr: "
-                         f"{err.strerror or err}") from None
+        raise CacheError(
+            f"cannot write the cache entry {cache_dir() / entry_key}.exr: {err.strerror or err}"
+        ) from None

@@ -24,6 +24,7 @@ class PassImage:
     """One seed of one :class:`Pass`: ``pixels`` (H, W, 3) linear radiance as Mitsuba
     rendered it (float32 on the ``*_rgb`` variants), ``wall_s`` the render's wall time in
     seconds (JIT included, the scene load not), ``samples_per_s`` = pixels × spp / wall_s."""
+
     pixels: np.ndarray
     wall_s: float
     samples_per_s: float
@@ -56,17 +57,35 @@ class Pass:
         ``vl_volpath`` switches.
     """
 
-    def __init__(self, scene, grids, depth: int, sky: bool, spp: int, rr_depth: int,
-                 integrator: str, integrator_options: dict | None):
+    def __init__(
+        self,
+        scene,
+        grids,
+        depth: int,
+        sky: bool,
+        spp: int,
+        rr_depth: int,
+        integrator: str,
+        integrator_options: dict | None,
+    ):
         import mitsuba as mi
 
         self.depth, self.sky, self.spp, self.rr_depth = depth, bool(sky), spp, rr_depth
         self.integrator, self.integrator_options = integrator, integrator_options
         width, height = scene.camera.resolution
         self.pixel_count = width * height
-        self.mi_scene = mi.load_dict(scene_dict(scene, grids, depth, spp, rr_depth,
-                                                "transmittance" if sky else "scene",
-                                                integrator, integrator_options))
+        self.mi_scene = mi.load_dict(
+            scene_dict(
+                scene,
+                grids,
+                depth,
+                spp,
+                rr_depth,
+                "transmittance" if sky else "scene",
+                integrator,
+                integrator_options,
+            )
+        )
 
     def render(self, seed: int) -> PassImage:
         """Render with ``seed`` (same seed, same pixels); timed up to Dr.Jit's sync."""
@@ -80,9 +99,17 @@ class Pass:
         return PassImage(np.array(image)[..., :3], wall, self.pixel_count * self.spp / wall)
 
 
-def load_pass(scene, mode="multiple", spp: int | None = None, *, rr_depth: int | None = None,
-              integrator: str | None = None, integrator_options: dict | None = None,
-              variant: str | None = None, grids=None) -> Pass:
+def load_pass(
+    scene,
+    mode="multiple",
+    spp: int | None = None,
+    *,
+    rr_depth: int | None = None,
+    integrator: str | None = None,
+    integrator_options: dict | None = None,
+    variant: str | None = None,
+    grids=None,
+) -> Pass:
     """One pass of a scene loaded into Mitsuba, to render seed by seed (benchmarks).
 
     The same code path as :func:`render_modes`, without seeds, cache or standard error:
@@ -112,12 +139,22 @@ def load_pass(scene, mode="multiple", spp: int | None = None, *, rr_depth: int |
     scene = scenes.load(scene)
     check_mode(scene, mode)
     if len(passes_of(mode)) != 1:
-        raise SettingsError(f"load_pass renders one pass; {mode!r} is a difference of two",
-                            "mode", scene.source)
+        raise SettingsError(
+            f"load_pass renders one pass; {mode!r} is a difference of two", "mode", scene.source
+        )
     ((depth, sky),) = passes_of(mode)
     opts = settings_for(scene, spp, 1, None, rr_depth, integrator)
     variant_name, _ = variant_mod.choose(variant)
-    name, int_opts, _ = resolve_integrator(scene, opts["integrator"], integrator_options,
-                                           variant_name)
-    return Pass(scene, scene.optical() if grids is None else grids, depth, sky, opts["spp"],
-                opts["rr_depth"], name, int_opts)
+    name, int_opts, _ = resolve_integrator(
+        scene, opts["integrator"], integrator_options, variant_name
+    )
+    return Pass(
+        scene,
+        scene.optical() if grids is None else grids,
+        depth,
+        sky,
+        opts["spp"],
+        opts["rr_depth"],
+        name,
+        int_opts,
+    )

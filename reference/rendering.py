@@ -42,13 +42,14 @@ from .request import check_memory, check_mode, passes_of, resolve_integrator, se
 class Plan:
     """A render request resolved without rendering: the scene, its sampling settings, the
     variant and integrator options, and the cache key of every mode (:func:`prepare`)."""
+
     scene: object
     modes: tuple
     opts: dict
     grids: object
     variant: str
     variant_reason: str
-    integrator: str            # the one that runs ("auto" resolved)
+    integrator: str  # the one that runs ("auto" resolved)
     integrator_options: dict
     integrator_reason: str
     request: dict
@@ -57,15 +58,28 @@ class Plan:
 
 def _request(scene, grids) -> dict:
     """The request's own metadata (scene, its hash, the classification)."""
-    supersampled = (f" (reference grid supersampled x{grids.supersample})"
-                    if grids.supersample > 1 else "")
-    return {"scene": scene.describe(), "scene_hash": scene.hash(),
-            "classification": scene.transfer.classification + supersampled}
+    supersampled = (
+        f" (reference grid supersampled x{grids.supersample})" if grids.supersample > 1 else ""
+    )
+    return {
+        "scene": scene.describe(),
+        "scene_hash": scene.hash(),
+        "classification": scene.transfer.classification + supersampled,
+    }
 
 
-def prepare(scene, modes, spp: int | None = None, seeds: int | None = None,
-            seed: int | None = None, variant: str | None = None, *, rr_depth: int | None = None,
-            integrator: str | None = None, integrator_options: dict | None = None) -> Plan:
+def prepare(
+    scene,
+    modes,
+    spp: int | None = None,
+    seeds: int | None = None,
+    seed: int | None = None,
+    variant: str | None = None,
+    *,
+    rr_depth: int | None = None,
+    integrator: str | None = None,
+    integrator_options: dict | None = None,
+) -> Plan:
     """Validate a request as :func:`render_modes` would and resolve it, rendering nothing.
 
     Loads Mitsuba to name the variant. Parameters are those of :func:`render_modes`.
@@ -84,23 +98,49 @@ def prepare(scene, modes, spp: int | None = None, seeds: int | None = None,
     variant_name, why = variant_mod.choose(variant)
     import mitsuba as mi
 
-    name, int_opts, int_why = resolve_integrator(scene, opts["integrator"], integrator_options,
-                                                 variant_name)
+    name, int_opts, int_why = resolve_integrator(
+        scene, opts["integrator"], integrator_options, variant_name
+    )
     grids = scene.optical()
     keys = {}
     for mode in modes:
-        identity = {"mode": mode, "spp_per_seed": opts["spp_per_seed"],
-                    "seeds": opts["seed_values"], "rr_depth": opts["rr_depth"],
-                    "variant": variant_name, "mitsuba": mi.__version__,
-                    "integrator": name, "integrator_options": int_opts}
+        identity = {
+            "mode": mode,
+            "spp_per_seed": opts["spp_per_seed"],
+            "seeds": opts["seed_values"],
+            "rr_depth": opts["rr_depth"],
+            "variant": variant_name,
+            "mitsuba": mi.__version__,
+            "integrator": name,
+            "integrator_options": int_opts,
+        }
         keys[mode] = cache_mod.key(grids, scene, identity)
-    return Plan(scene, tuple(modes), opts, grids, variant_name, why, name, int_opts, int_why,
-                _request(scene, grids), keys)
+    return Plan(
+        scene,
+        tuple(modes),
+        opts,
+        grids,
+        variant_name,
+        why,
+        name,
+        int_opts,
+        int_why,
+        _request(scene, grids),
+        keys,
+    )
 
 
 def _load(plan: Plan, depth: int, sky: bool) -> Pass:
-    return Pass(plan.scene, plan.grids, depth, sky, plan.opts["spp_per_seed"],
-                plan.opts["rr_depth"], plan.integrator, plan.integrator_options)
+    return Pass(
+        plan.scene,
+        plan.grids,
+        depth,
+        sky,
+        plan.opts["spp_per_seed"],
+        plan.opts["rr_depth"],
+        plan.integrator,
+        plan.integrator_options,
+    )
 
 
 # Per-seed entries: one seed of one pass (max_depth, unit sky), as Mitsuba rendered it
@@ -117,17 +157,29 @@ def seed_key(plan: Plan, depth: int, sky: bool, seed_value: int) -> str:
     """The cache key of one seed of one pass of ``plan``."""
     import mitsuba as mi
 
-    identity = {"pass": [depth, bool(sky)], "seed": seed_value,
-                "spp_per_seed": plan.opts["spp_per_seed"], "rr_depth": plan.opts["rr_depth"],
-                "variant": plan.variant, "mitsuba": mi.__version__,
-                "integrator": plan.integrator, "integrator_options": plan.integrator_options}
+    identity = {
+        "pass": [depth, bool(sky)],
+        "seed": seed_value,
+        "spp_per_seed": plan.opts["spp_per_seed"],
+        "rr_depth": plan.opts["rr_depth"],
+        "variant": plan.variant,
+        "mitsuba": mi.__version__,
+        "integrator": plan.integrator,
+        "integrator_options": plan.integrator_options,
+    }
     return cache_mod.key(plan.grids, plan.scene, identity)
 
 
 def _seed_expected(plan, depth, sky, seed_value) -> dict:
-    return {"renderer": SEED_RENDERER, "max_depth": [depth], "seeds": [seed_value],
-            "spp_per_seed": plan.opts["spp_per_seed"], "rr_depth": plan.opts["rr_depth"],
-            "variant": plan.variant, "cache_key": seed_key(plan, depth, sky, seed_value)}
+    return {
+        "renderer": SEED_RENDERER,
+        "max_depth": [depth],
+        "seeds": [seed_value],
+        "spp_per_seed": plan.opts["spp_per_seed"],
+        "rr_depth": plan.opts["rr_depth"],
+        "variant": plan.variant,
+        "cache_key": seed_key(plan, depth, sky, seed_value),
+    }
 
 
 def get_seed(plan: Plan, depth: int, sky: bool, seed_value: int) -> Image | None:
@@ -170,21 +222,43 @@ def render_seeds(plan: Plan, depth: int, sky: bool, seed_values) -> list:
                 loaded = _load(plan, depth, sky)
             raw = loaded.render(s).pixels
             if raw.dtype != np.float32:
-                raise RenderError(f"per-seed cache entries hold float32; variant {plan.variant} "
-                                  f"renders {raw.dtype}", "variant", scene.source)
-            meta = {**plan.request, **expected, "sky": bool(sky), "integrator": plan.integrator,
-                    "integrator_options": plan.integrator_options, "mitsuba": mi.__version__,
-                    "drjit": dr.__version__, "drjit_threads": dr.thread_count(),
-                    "wall_s": time.perf_counter() - start}
+                raise RenderError(
+                    f"per-seed cache entries hold float32; variant {plan.variant} "
+                    f"renders {raw.dtype}",
+                    "variant",
+                    scene.source,
+                )
+            meta = {
+                **plan.request,
+                **expected,
+                "sky": bool(sky),
+                "integrator": plan.integrator,
+                "integrator_options": plan.integrator_options,
+                "mitsuba": mi.__version__,
+                "drjit": dr.__version__,
+                "drjit_threads": dr.thread_count(),
+                "wall_s": time.perf_counter() - start,
+            }
             cache_mod.put(expected["cache_key"], Image(raw, meta))
         done.append(expected["cache_key"])
     return done
 
 
-def render(scene, mode="multiple", spp: int | None = None, seeds: int | None = None,
-           seed: int | None = None, variant: str | None = None, *, rr_depth: int | None = None,
-           cache: bool = True, progress=None, cache_only: bool = False,
-           integrator: str | None = None, integrator_options: dict | None = None) -> Image | None:
+def render(
+    scene,
+    mode="multiple",
+    spp: int | None = None,
+    seeds: int | None = None,
+    seed: int | None = None,
+    variant: str | None = None,
+    *,
+    rr_depth: int | None = None,
+    cache: bool = True,
+    progress=None,
+    cache_only: bool = False,
+    integrator: str | None = None,
+    integrator_options: dict | None = None,
+) -> Image | None:
     """Render ``scene`` as ground truth in one mode.
 
     Parameters
@@ -228,9 +302,20 @@ def render(scene, mode="multiple", spp: int | None = None, seeds: int | None = N
         ``["integrator_reason"]`` say what ran, ``meta["wall_s"]`` and
         ``["samples_per_s"]`` what it cost. None only with ``cache_only`` and a miss.
     """
-    return render_modes(scene, [mode], spp, seeds, seed, variant, rr_depth=rr_depth,
-                        cache=cache, progress=progress, cache_only=cache_only,
-                        integrator=integrator, integrator_options=integrator_options).get(mode)
+    return render_modes(
+        scene,
+        [mode],
+        spp,
+        seeds,
+        seed,
+        variant,
+        rr_depth=rr_depth,
+        cache=cache,
+        progress=progress,
+        cache_only=cache_only,
+        integrator=integrator,
+        integrator_options=integrator_options,
+    ).get(mode)
 
 
 def _render_pass(plan: Plan, depth: int, sky: bool, cache: bool, tick) -> tuple:
@@ -240,7 +325,7 @@ def _render_pass(plan: Plan, depth: int, sky: bool, cache: bool, tick) -> tuple:
 
     start, stored, loaded, passes = time.perf_counter(), 0.0, None, []
     for s in plan.opts["seed_values"]:
-        hit = get_seed(plan, depth, sky, s) if cache else None   # from a distributed run
+        hit = get_seed(plan, depth, sky, s) if cache else None  # from a distributed run
         if hit is not None:
             passes.append(hit.pixels.astype(np.float64))
             stored += float(hit.meta.get("wall_s", 0.0))
@@ -265,8 +350,10 @@ def _render_passes(plan: Plan, missing, cache: bool, progress) -> tuple[dict, di
         report(0, total)
     from tqdm import tqdm
 
-    with tqdm(total=total, disable=not show, leave=False,
-              desc=f"reference {plan.scene.name}", unit="pass") as bar:
+    with tqdm(
+        total=total, disable=not show, leave=False, desc=f"reference {plan.scene.name}", unit="pass"
+    ) as bar:
+
         def tick():
             bar.update()
             if report:
@@ -307,8 +394,9 @@ def _mode_image(plan: Plan, mode, stacks: dict, walls: dict, cache: bool) -> Ima
         "variant_reason": plan.variant_reason,
         "mitsuba": mi.__version__,
         "drjit": dr.__version__,
-        "stderr_method": (f"std(ddof=1)/sqrt(K) over K={k} independent seeds" if k > 1
-                          else "none (one seed)"),
+        "stderr_method": (
+            f"std(ddof=1)/sqrt(K) over K={k} independent seeds" if k > 1 else "none (one seed)"
+        ),
         "wall_s": wall,
         "samples_per_s": float(width * height * opts["spp_per_seed"] * k * len(parts) / wall),
         **plan.request,
@@ -316,19 +404,31 @@ def _mode_image(plan: Plan, mode, stacks: dict, walls: dict, cache: bool) -> Ima
         "cache": "miss" if cache else "off",
     }
     image = Image(samples.mean(axis=0).astype(np.float32), meta, layers)
-    if not (np.isfinite(image.pixels).all()
-            and all(np.isfinite(v).all() for v in layers.values())):
-        raise RenderError(f"the {mode} reference render is not finite (float32 overflow: "
-                          "lower medium.density_scale or the light's power)", "scene",
-                          scene.source)
+    if not (np.isfinite(image.pixels).all() and all(np.isfinite(v).all() for v in layers.values())):
+        raise RenderError(
+            f"the {mode} reference render is not finite (float32 overflow: "
+            "lower medium.density_scale or the light's power)",
+            "scene",
+            scene.source,
+        )
     return image
 
 
-def render_modes(scene, modes, spp: int | None = None, seeds: int | None = None,
-                 seed: int | None = None, variant: str | None = None, *,
-                 rr_depth: int | None = None, cache: bool = True, progress=None,
-                 cache_only: bool = False, integrator: str | None = None,
-                 integrator_options: dict | None = None) -> dict:
+def render_modes(
+    scene,
+    modes,
+    spp: int | None = None,
+    seeds: int | None = None,
+    seed: int | None = None,
+    variant: str | None = None,
+    *,
+    rr_depth: int | None = None,
+    cache: bool = True,
+    progress=None,
+    cache_only: bool = False,
+    integrator: str | None = None,
+    integrator_options: dict | None = None,
+) -> dict:
     """Several modes of one scene, rendering each pass they need once.
 
     ``single``, ``multiple`` and ``higher`` together cost two passes, not four.
@@ -349,8 +449,17 @@ integrator_options
         mode -> :class:`scenes.Image` (linear RGB radiance with its ``stderr`` layer); with
         ``cache_only``, only the modes found cached.
     """
-    plan = prepare(scene, modes, spp, seeds, seed, variant, rr_depth=rr_depth,
-                   integrator=integrator, integrator_options=integrator_options)
+    plan = prepare(
+        scene,
+        modes,
+        spp,
+        seeds,
+        seed,
+        variant,
+        rr_depth=rr_depth,
+        integrator=integrator,
+        integrator_options=integrator_options,
+    )
     out = {}
     for mode in modes:
         expected = {**plan.request, "mode": mode, "cache_key": plan.keys[mode]}

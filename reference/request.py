@@ -20,10 +20,15 @@ def passes_of(mode) -> tuple[tuple[int, bool], ...]:
 
 def check_mode(scene, mode):
     """SettingsError (key ``mode``) unless ``mode`` is a known mode or an order in [1, 1000]."""
-    if isinstance(mode, bool) or not (mode in DEPTHS
-                                      or (isinstance(mode, int) and 1 <= mode <= 1000)):
-        raise SettingsError(f"must be one of {', '.join(DEPTHS)} or a scattering order n in "
-                            f"[1, 1000], got {mode!r}", "mode", scene.source)
+    if isinstance(mode, bool) or not (
+        mode in DEPTHS or (isinstance(mode, int) and 1 <= mode <= 1000)
+    ):
+        raise SettingsError(
+            f"must be one of {', '.join(DEPTHS)} or a scattering order n in "
+            f"[1, 1000], got {mode!r}",
+            "mode",
+            scene.source,
+        )
     if scene.light.type == "environment" and mode == "transmittance":
         raise SettingsError("transmittance mode brings its own unit sky", "mode", scene.source)
 
@@ -34,15 +39,23 @@ def check_memory(scene, opts):
     need = (opts["seeds"] * 2 + 4) * width * height * 3 * 8
     avail = available_memory()
     if avail is not None and need > 0.5 * avail:
-        raise SettingsError(f"{width}×{height} pixels over {opts['seeds']} seeds need about "
-                            f"{need / 2**30:.1f} GiB, more than half of the "
-                            f"{avail / 2**30:.1f} GiB available (fewer pixels or seeds)",
-                            "camera.resolution", scene.source)
+        raise SettingsError(
+            f"{width}×{height} pixels over {opts['seeds']} seeds need about "
+            f"{need / 2**30:.1f} GiB, more than half of the "
+            f"{avail / 2**30:.1f} GiB available (fewer pixels or seeds)",
+            "camera.resolution",
+            scene.source,
+        )
 
 
-def settings_for(scene, spp: int | None = None, seeds: int | None = None,
-                 seed: int | None = None, rr_depth: int | None = None,
-                 integrator: str | None = None) -> dict:
+def settings_for(
+    scene,
+    spp: int | None = None,
+    seeds: int | None = None,
+    seed: int | None = None,
+    rr_depth: int | None = None,
+    integrator: str | None = None,
+) -> dict:
     """The reference's sampling settings of a request, validated.
 
     Precedence: the defaults < the scene's ``[reference]`` table < the arguments given (not
@@ -74,25 +87,42 @@ def settings_for(scene, spp: int | None = None, seeds: int | None = None,
     scenes.SettingsError
         On a value out of range, naming its key.
     """
-    given = {k: v for k, v in (("spp", spp), ("seeds", seeds), ("seed", seed),
-                               ("rr_depth", rr_depth), ("integrator", integrator))
-             if v is not None}
+    given = {
+        k: v
+        for k, v in (
+            ("spp", spp),
+            ("seeds", seeds),
+            ("seed", seed),
+            ("rr_depth", rr_depth),
+            ("integrator", integrator),
+        )
+        if v is not None
+    }
     s = settings_mod.reference(scene.reference, validate(REFERENCE, given), source=scene.source)
-    return {"spp": s.spp, "seeds": s.seeds, "rr_depth": s.rr_depth, "integrator": s.integrator,
-            "spp_per_seed": s.spp // s.seeds,
-            "seed_values": [s.seed * s.seeds + i for i in range(s.seeds)]}
+    return {
+        "spp": s.spp,
+        "seeds": s.seeds,
+        "rr_depth": s.rr_depth,
+        "integrator": s.integrator,
+        "spp_per_seed": s.spp // s.seeds,
+        "seed_values": [s.seed * s.seeds + i for i in range(s.seeds)],
+    }
 
 
-def resolve_integrator(scene, name: str, options: dict | None,
-                       variant: str) -> tuple[str, dict, str]:
+def resolve_integrator(
+    scene, name: str, options: dict | None, variant: str
+) -> tuple[str, dict, str]:
     """``(integrator, filled-in options, why)``: ``name`` resolved, its switches validated
     and completed with their defaults (what the cache keys hold)."""
     from .integrators import integrator_dict, resolve
 
     try:
         integrator, options, why = resolve(name, options, variant)
-        filled = {k: v for k, v in integrator_dict(integrator, -1, 1, options).items()
-                  if k not in ("type", "max_depth", "rr_depth", "hide_emitters")}
+        filled = {
+            k: v
+            for k, v in integrator_dict(integrator, -1, 1, options).items()
+            if k not in ("type", "max_depth", "rr_depth", "hide_emitters")
+        }
     except ValueError as err:
         raise SettingsError(str(err), "integrator", scene.source) from None
     return integrator, filled, why

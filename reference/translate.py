@@ -47,17 +47,28 @@ def sensor_dict(camera, spp: int) -> dict:
     import mitsuba as mi
 
     width, height = camera.resolution
-    to_world = mi.ScalarTransform4f().look_at(origin=list(camera.origin),
-                                              target=list(camera.target), up=list(camera.up))
+    to_world = mi.ScalarTransform4f().look_at(
+        origin=list(camera.origin), target=list(camera.target), up=list(camera.up)
+    )
     sensor = {
-        "film": {"type": "hdrfilm", "width": width, "height": height,
-                 "rfilter": {"type": "box"}, "component_format": "float32",
-                 "pixel_format": "rgb"},
+        "film": {
+            "type": "hdrfilm",
+            "width": width,
+            "height": height,
+            "rfilter": {"type": "box"},
+            "component_format": "float32",
+            "pixel_format": "rgb",
+        },
         "sampler": {"type": "independent", "sample_count": spp},
     }
     if camera.type == "perspective":
-        return {"type": "perspective", "fov": camera.fov, "fov_axis": "y",
-                "to_world": to_world, **sensor}
+        return {
+            "type": "perspective",
+            "fov": camera.fov,
+            "fov_axis": "y",
+            "to_world": to_world,
+            **sensor,
+        }
     # Mitsuba's orthographic sensor spans x ∈ [−1, 1] across the width before to_world.
     s = 0.5 * camera.height * width / height
     return {"type": "orthographic", "to_world": to_world.scale([s, s, 1.0]), **sensor}
@@ -71,17 +82,30 @@ def emitter_dict(scene: Scene, mode: str) -> dict:
     if mode == "transmittance":
         return {"type": "constant", "radiance": {"type": "rgb", "value": [1.0, 1.0, 1.0]}}
     if light.type == "directional":
-        return {"type": "directional", "direction": list(light.direction),
-                "irradiance": {"type": "rgb", "value": list(light.irradiance)}}
+        return {
+            "type": "directional",
+            "direction": list(light.direction),
+            "irradiance": {"type": "rgb", "value": list(light.irradiance)},
+        }
     if light.type == "point":
-        return {"type": "point", "position": list(light.position),
-                "intensity": {"type": "rgb", "value": list(light.intensity)}}
+        return {
+            "type": "point",
+            "position": list(light.position),
+            "intensity": {"type": "rgb", "value": list(light.intensity)},
+        }
     return {"type": "constant", "radiance": {"type": "rgb", "value": list(light.radiance)}}
 
 
-def scene_dict(scene: Scene, grids: OpticalGrids, max_depth: int, spp: int,
-               rr_depth: int, light_mode: str, integrator: str = "volpath",
-               integrator_options: dict | None = None) -> dict:
+def scene_dict(
+    scene: Scene,
+    grids: OpticalGrids,
+    max_depth: int,
+    spp: int,
+    rr_depth: int,
+    light_mode: str,
+    integrator: str = "volpath",
+    integrator_options: dict | None = None,
+) -> dict:
     """The complete Mitsuba scene dict of a Scene.
 
     Parameters
@@ -126,8 +150,12 @@ def scene_dict(scene: Scene, grids: OpticalGrids, max_depth: int, spp: int,
     return {
         "type": "scene",
         "integrator": integrator_dict(integrator, max_depth, rr_depth, integrator_options),
-        "volume": {"type": "cube", "to_world": mi.ScalarTransform4f().scale((0.5 * ext).tolist()),
-                   "bsdf": {"type": "null"}, "interior": medium},
+        "volume": {
+            "type": "cube",
+            "to_world": mi.ScalarTransform4f().scale((0.5 * ext).tolist()),
+            "bsdf": {"type": "null"},
+            "interior": medium,
+        },
         "light": emitter_dict(scene, light_mode),
         "sensor": sensor_dict(scene.camera, spp),
     }

@@ -15,15 +15,21 @@ import re
 import sys
 
 MIN_LLVM = 16
-_LLVM_GLOBS = ("/usr/lib/*/libLLVM-*.so*", "/usr/lib/*/libLLVM.so.*",
-               "/usr/lib/llvm-*/lib/libLLVM*.so*", "/usr/lib64/libLLVM*.so*",
-               "/usr/local/lib/libLLVM*.so*", "/opt/homebrew/opt/llvm/lib/libLLVM*.dylib")
+_LLVM_GLOBS = (
+    "/usr/lib/*/libLLVM-*.so*",
+    "/usr/lib/*/libLLVM.so.*",
+    "/usr/lib/llvm-*/lib/libLLVM*.so*",
+    "/usr/lib64/libLLVM*.so*",
+    "/usr/local/lib/libLLVM*.so*",
+    "/opt/homebrew/opt/llvm/lib/libLLVM*.dylib",
+)
 _chosen: tuple[str, str] | None = None
 
 
 def llvm_version(path: str) -> int | None:
-    m = (re.search(r"LLVM[-.]?(?:so\.)?(\d+)", os.path.basename(path))
-         or re.search(r"llvm-(\d+)", path))
+    m = re.search(r"LLVM[-.]?(?:so\.)?(\d+)", os.path.basename(path)) or re.search(
+        r"llvm-(\d+)", path
+    )
     return int(m.group(1)) if m else None
 
 
@@ -52,8 +58,9 @@ def _has_cuda_gpu() -> bool:
     except OSError:
         return False
     count = ctypes.c_int(0)
-    return (cuda.cuInit(0) == 0 and cuda.cuDeviceGetCount(ctypes.byref(count)) == 0
-            and count.value > 0)
+    return (
+        cuda.cuInit(0) == 0 and cuda.cuDeviceGetCount(ctypes.byref(count)) == 0 and count.value > 0
+    )
 
 
 def choose(variant: str | None = None) -> tuple[str, str]:
@@ -89,14 +96,18 @@ def choose(variant: str | None = None) -> tuple[str, str]:
                 variant, why = "llvm_ad_rgb", f"libLLVM {llvm[1]} at {llvm[0]}"
             else:
                 variant = "scalar_rgb"
-                why = (f"no libLLVM >= {MIN_LLVM} found (Dr.Jit aborts on older LLVM); install "
-                       "Debian's libllvm19 for the fast llvm_ad_rgb variant")
+                why = (
+                    f"no libLLVM >= {MIN_LLVM} found (Dr.Jit aborts on older LLVM); install "
+                    "Debian's libllvm19 for the fast llvm_ad_rgb variant"
+                )
                 print(f"reference: using scalar_rgb: {why}", file=sys.stderr)
     elif variant.startswith("llvm"):
         llvm = find_libllvm()
         if llvm is None:
-            raise RuntimeError(f"variant {variant} needs libLLVM >= {MIN_LLVM}; none found "
-                               "(apt-get install libllvm19)")
+            raise RuntimeError(
+                f"variant {variant} needs libLLVM >= {MIN_LLVM}; none found "
+                "(apt-get install libllvm19)"
+            )
         os.environ["DRJIT_LIBLLVM_PATH"] = llvm[0]
     import mitsuba as mi
 

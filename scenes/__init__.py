@@ -14,7 +14,23 @@ from .transfer import OpticalGrids, Transfer, classify, lookup_table
 from .volumes import Volume
 
 __all__ = [
-    "Camera", "Image", "Light", "Medium", "OpticalGrids", "PHASE_FUNCTIONS", "Scene",
-    "RenderError", "SceneError", "SettingsError", "Transfer", "Volume", "classify", "library",
-    "load", "lookup_table", "phase_from_spec", "read_exr", "settings",
+    "Camera",
+    "Image",
+    "Light",
+    "Medium",
+    "OpticalGrids",
+    "PHASE_FUNCTIONS",
+    "Scene",
+    "RenderError",
+    "SceneError",
+    "SettingsError",
+    "Transfer",
+    "Volume",
+    "classify",
+    "library",
+    "load",
+    "lookup_table",
+    "phase_from_spec",
+    "read_exr",
+    "settings",
 ]

@@ -35,9 +35,9 @@ from .errors import SceneError
 from .image import atomic_path, current_umask
 from .readers import OPENVDB_PYTHON_ENV
 
-DATA_ENV = "VOLUMELIGHT_DATA"          # folder of prepared files, looked in first
-CACHE_ENV = "VOLUMELIGHT_DATA_CACHE"   # download cache (default: pooch.os_cache)
-URL_ENV = "VOLUMELIGHT_DATA_URL"       # mirror serving the prepared files by name
+DATA_ENV = "VOLUMELIGHT_DATA"  # folder of prepared files, looked in first
+CACHE_ENV = "VOLUMELIGHT_DATA_CACHE"  # download cache (default: pooch.os_cache)
+URL_ENV = "VOLUMELIGHT_DATA_URL"  # mirror serving the prepared files by name
 
 
 class DataError(SceneError):
@@ -59,19 +59,19 @@ class Upstream:
 
 @dataclass(frozen=True)
 class Dataset:
-    file: str                       # the prepared file the scenes read
-    sha256: str                     # its SHA-256
-    key: str | None                 # array name inside an .npz
-    shape: tuple[int, int, int]     # [z, y, x] as read, before volume.axes
+    file: str  # the prepared file the scenes read
+    sha256: str  # its SHA-256
+    key: str | None  # array name inside an .npz
+    shape: tuple[int, int, int]  # [z, y, x] as read, before volume.axes
     description: str
-    size: int = 0                   # bytes of the prepared file
-    dtype: str = ""                 # numpy dtype of the grid as read
-    array_sha256: str = ""          # SHA-256 of that grid's C-order bytes
+    size: int = 0  # bytes of the prepared file
+    dtype: str = ""  # numpy dtype of the grid as read
+    array_sha256: str = ""  # SHA-256 of that grid's C-order bytes
     licence: str = ""
-    source: str = ""                # the public source, in words
+    source: str = ""  # the public source, in words
     upstream: tuple[Upstream, ...] = ()
-    conversion: str | None = None   # None: the upstream file is the prepared file
-    note: str = ""                  # what a user needs to know to get it
+    conversion: str | None = None  # None: the upstream file is the prepared file
+    note: str = ""  # what a user needs to know to get it
 
     @property
     def converted(self) -> bool:
@@ -80,82 +80,137 @@ class Dataset:
 
 _NEURO = "https://github.com/neurolabusc/VolumeRenderingData/raw/master/OpenSciVis/"
 _VTKJS = "https://github.com/Kitware/vtk-js/raw/master/Data/volume/LIDC2.vti/"
-_AT3D = ("https://github.com/CloudTomography/AT3D/raw/main/"
-         "at3d/data/synthetic_cloud_fields/jpl_les/")
+_AT3D = "https://github.com/CloudTomography/AT3D/raw/main/at3d/data/synthetic_cloud_fields/jpl_les/"
 _OPENVDB = "https://github.com/mjurczyk/openvdb/raw/main/examples/public/assets/"
-_OPENSCIVIS = ("repository MIT; data from volvis.org / Open SciVis datasets (research and "
-               "visualisation use, acknowledge the source)")
+_OPENSCIVIS = (
+    "repository MIT; data from volvis.org / Open SciVis datasets (research and "
+    "visualisation use, acknowledge the source)"
+)
 
 DATASETS: dict[str, Dataset] = {
     "bonsai": Dataset(
-        "bonsai.nii.gz", "8b8a817f6c6386810e15a4a2c24566e6c3a6f5ced9466a8274a11aba89b85013",
-        None, (256, 256, 256), "CT of a bonsai tree (Roettger)", size=2617407, dtype="uint8",
+        "bonsai.nii.gz",
+        "8b8a817f6c6386810e15a4a2c24566e6c3a6f5ced9466a8274a11aba89b85013",
+        None,
+        (256, 256, 256),
+        "CT of a bonsai tree (Roettger)",
+        size=2617407,
+        dtype="uint8",
         array_sha256="d5c346c6c7507e88ba2bb93700d1223188f0566a93956ede73ea2df9559c2e4e",
         licence=_OPENSCIVIS,
         source="GitHub neurolabusc/VolumeRenderingData, OpenSciVis/bonsai.nii.gz",
-        upstream=(Upstream(_NEURO + "bonsai.nii.gz",
-                           "8b8a817f6c6386810e15a4a2c24566e6c3a6f5ced9466a8274a11aba89b85013",
-                           2617407, "bonsai.nii.gz"),)),
+        upstream=(
+            Upstream(
+                _NEURO + "bonsai.nii.gz",
+                "8b8a817f6c6386810e15a4a2c24566e6c3a6f5ced9466a8274a11aba89b85013",
+                2617407,
+                "bonsai.nii.gz",
+            ),
+        ),
+    ),
     "engine": Dataset(
-        "engine.nii.gz", "da3e2935e329575cfda6b50e27f7ef5f1c8262c1738c77e6ebba039415842d5e",
-        None, (128, 256, 256), "industrial CT of an engine block (GE)", size=1365495,
+        "engine.nii.gz",
+        "da3e2935e329575cfda6b50e27f7ef5f1c8262c1738c77e6ebba039415842d5e",
+        None,
+        (128, 256, 256),
+        "industrial CT of an engine block (GE)",
+        size=1365495,
         dtype="uint8",
         array_sha256="0824611d5656143ee2d6fb4ad5cec3b6f64e1736b34e66217f5375da9fb63575",
         licence=_OPENSCIVIS,
         source="GitHub neurolabusc/VolumeRenderingData, OpenSciVis/engine.nii.gz",
-        upstream=(Upstream(_NEURO + "engine.nii.gz",
-                           "da3e2935e329575cfda6b50e27f7ef5f1c8262c1738c77e6ebba039415842d5e",
-                           1365495, "engine.nii.gz"),)),
+        upstream=(
+            Upstream(
+                _NEURO + "engine.nii.gz",
+                "da3e2935e329575cfda6b50e27f7ef5f1c8262c1738c77e6ebba039415842d5e",
+                1365495,
+                "engine.nii.gz",
+            ),
+        ),
+    ),
     "chest_ct": Dataset(
-        "chest_ct_lidc2.nrrd", "b4779115ff2f5dd2a0963701098401a377dd970c56b12dfadea607cff631fc1d",
-        None, (133, 256, 256), "thoracic CT, LIDC-IDRI (CC BY 3.0)", size=1461025,
+        "chest_ct_lidc2.nrrd",
+        "b4779115ff2f5dd2a0963701098401a377dd970c56b12dfadea607cff631fc1d",
+        None,
+        (133, 256, 256),
+        "thoracic CT, LIDC-IDRI (CC BY 3.0)",
+        size=1461025,
         dtype="uint8",
         array_sha256="d697a46dadafc1b2e08b9c088e7e78b905c3ddfa602f397992f54cd593ec8b25",
         licence="LIDC-IDRI (The Cancer Imaging Archive), CC BY 3.0; repository BSD-3",
         source="GitHub Kitware/vtk-js, Data/volume/LIDC2.vti (a vtk-js HttpDataSet folder)",
         upstream=(
-            Upstream(_VTKJS + "index.json",
-                     "edca2a4e15375a2c64cb25b0c8339e4a4042692f3ddb33745871f74db11109b4",
-                     1043, "index.json"),
-            Upstream(_VTKJS + "data/b1ad142a1ebc80f957fcdc329e876d51.gz",
-                     "dcfcad573a568d8a6baf606d77bec4d6e3d5c81da3a961511bdd831d947ff28f",
-                     1460715, "data/b1ad142a1ebc80f957fcdc329e876d51.gz")),
+            Upstream(
+                _VTKJS + "index.json",
+                "edca2a4e15375a2c64cb25b0c8339e4a4042692f3ddb33745871f74db11109b4",
+                1043,
+                "index.json",
+            ),
+            Upstream(
+                _VTKJS + "data/b1ad142a1ebc80f957fcdc329e876d51.gz",
+                "dcfcad573a568d8a6baf606d77bec4d6e3d5c81da3a961511bdd831d947ff28f",
+                1460715,
+                "data/b1ad142a1ebc80f957fcdc329e876d51.gz",
+            ),
+        ),
         conversion="vtkjs",
-        note="converted from vtk-js's index.json + gzipped raw uint8 to NRRD (values unchanged)"),
+        note="converted from vtk-js's index.json + gzipped raw uint8 to NRRD (values unchanged)",
+    ),
     "smoke1": Dataset(
-        "smoke1_density.npz", "0eff865bb341e018b443b293d10eb335f7e400754885316938e8897d597b0e75",
-        "density", (112, 222, 111), "OpenVDB smoke1 density (CC BY-SA)", size=2716673,
+        "smoke1_density.npz",
+        "0eff865bb341e018b443b293d10eb335f7e400754885316938e8897d597b0e75",
+        "density",
+        (112, 222, 111),
+        "OpenVDB smoke1 density (CC BY-SA)",
+        size=2716673,
         dtype="float32",
         array_sha256="d169b485322974f559e87f4b39fb2b0b76c4e9b564fe3a7055528faad0dcef4b",
         licence="openvdb.org sample models, CC BY-SA",
         source="GitHub mjurczyk/openvdb, examples/public/assets/smoke.vdb",
-        upstream=(Upstream(_OPENVDB + "smoke.vdb",
-                           "09e5727dab14d1ef46532b9b731a8d2de4c1de333a97c443516fd8ae8ca8c03b",
-                           2511715, "smoke.vdb"),),
+        upstream=(
+            Upstream(
+                _OPENVDB + "smoke.vdb",
+                "09e5727dab14d1ef46532b9b731a8d2de4c1de333a97c443516fd8ae8ca8c03b",
+                2511715,
+                "smoke.vdb",
+            ),
+        ),
         conversion="openvdb",
         note="converted from OpenVDB by OpenVDB's own Python module, run in a Python that has "
-             "it (Debian's python3-openvdb: /usr/bin/python3, or "
-             f"${OPENVDB_PYTHON_ENV}); no PyPI package reads it on Python 3.11 "
-             "(pyopenvdb: no wheel; tinyvdb 0.9.0 reads 2 % of its voxels); without one, "
-             f"fetch the prepared .npz from a mirror (${URL_ENV})"),
+        "it (Debian's python3-openvdb: /usr/bin/python3, or "
+        f"${OPENVDB_PYTHON_ENV}); no PyPI package reads it on Python 3.11 "
+        "(pyopenvdb: no wheel; tinyvdb 0.9.0 reads 2 % of its voxels); without one, "
+        f"fetch the prepared .npz from a mirror (${URL_ENV})",
+    ),
     "cumulus": Dataset(
-        "rico_cumulus_lwc.npz", "e6247b5bbe26c712318bd1c2e59d6ffa513ddec05c782878d1f0956eb3229e44",
-        "lwc", (39, 106, 122), "RICO trade-wind cumulus LWC, g/m³ (JPL LES)", size=69911,
+        "rico_cumulus_lwc.npz",
+        "e6247b5bbe26c712318bd1c2e59d6ffa513ddec05c782878d1f0956eb3229e44",
+        "lwc",
+        (39, 106, 122),
+        "RICO trade-wind cumulus LWC, g/m³ (JPL LES)",
+        size=69911,
         dtype="float32",
         array_sha256="6420810143ccbf65c8fc6decb394a27d02f6e6698ccb5f908e69efe99373253f",
         licence="repository GPL-3.0",
         source="GitHub CloudTomography/AT3D, "
-               "at3d/data/synthetic_cloud_fields/jpl_les/rico122x106x39.txt",
-        upstream=(Upstream(_AT3D + "rico122x106x39.txt",
-                           "117e39a633aa0df9ade71312b5bfa3d83e39f78811f46ce331a5172585e8d8d7",
-                           377303, "rico122x106x39.txt"),),
+        "at3d/data/synthetic_cloud_fields/jpl_les/rico122x106x39.txt",
+        upstream=(
+            Upstream(
+                _AT3D + "rico122x106x39.txt",
+                "117e39a633aa0df9ade71312b5bfa3d83e39f78811f46ce331a5172585e8d8d7",
+                377303,
+                "rico122x106x39.txt",
+            ),
+        ),
         conversion="at3d",
-        note="converted from AT3D's sparse text (i,j,k,lwc,reff rows) to a dense .npz"),
+        note="converted from AT3D's sparse text (i,j,k,lwc,reff rows) to a dense .npz",
+    ),
 }
 
 
 # --------------------------------------------------------------------------------------------
 # Where datasets are
+
 
 def data_dir() -> Path | None:
     value = os.environ.get(DATA_ENV)
@@ -204,7 +259,7 @@ def read_prepared(path: Path, ds: Dataset) -> np.ndarray:
         The grid ``[z, y, x]`` as the file stores it, before ``volume.axes`` and normalisation.
     """
     found = readers.reader_for(ds.file)
-    assert found is not None, f"no reader for {ds.file}"   # every registry file has one
+    assert found is not None, f"no reader for {ds.file}"  # every registry file has one
     return found[1].make(path, {"key": ds.key})
 
 
@@ -228,13 +283,18 @@ def check(name: str, path: Path) -> str | None:
     if not ok and ds.converted:
         try:
             grid = read_prepared(path, ds)
-            ok = (str(grid.dtype) == ds.dtype and tuple(grid.shape) == ds.shape
-                  and array_sha256(grid) == ds.array_sha256)
+            ok = (
+                str(grid.dtype) == ds.dtype
+                and tuple(grid.shape) == ds.shape
+                and array_sha256(grid) == ds.array_sha256
+            )
         except Exception:
             ok = False
     if not ok:
-        return (f"{path} has SHA-256 {digest[:16]}…, expected {ds.sha256[:16]}… "
-                "(wrong or corrupted file)")
+        return (
+            f"{path} has SHA-256 {digest[:16]}…, expected {ds.sha256[:16]}… "
+            "(wrong or corrupted file)"
+        )
     _verified[tag] = True
     return None
 
@@ -254,15 +314,18 @@ def locate(name: str) -> tuple[Path, str] | None:
 def dataset_path(name: str) -> Path:
     """Path of a dataset, its SHA-256 checked: ``$VOLUMELIGHT_DATA`` first, then the cache."""
     if name not in DATASETS:
-        raise SceneError(f"unknown dataset {name!r} (known: {', '.join(DATASETS)})",
-                         "volume.source")
+        raise SceneError(
+            f"unknown dataset {name!r} (known: {', '.join(DATASETS)})", "volume.source"
+        )
     found = locate(name)
     if found is None:
         root = data_dir()
         where = f"${DATA_ENV}={root}" if root is not None else f"${DATA_ENV} unset"
-        raise SceneError(f"dataset {name!r} is not on this machine ({where}, cache "
-                         f"{cache_dir()}): fetch it with `volumelight data fetch {name}`",
-                         "volume.source")
+        raise SceneError(
+            f"dataset {name!r} is not on this machine ({where}, cache "
+            f"{cache_dir()}): fetch it with `volumelight data fetch {name}`",
+            "volume.source",
+        )
     path, _ = found
     problem = check(name, path)
     if problem:
@@ -278,14 +341,18 @@ def read(name: str) -> np.ndarray:
 # --------------------------------------------------------------------------------------------
 # Converters: upstream files -> the prepared file (read by scenes.readers, written atomically)
 
+
 def _prepare_vtkjs(folder: Path, out: Path):
     import nrrd
 
     grid, meta = readers.read_vtkjs_image(folder / "index.json")
     sx, sy, sz = meta["spacing"]
-    header = {"space": "left-posterior-superior", "encoding": "gzip",
-              "space directions": np.diag([sx, sy, sz]).astype(float),
-              "space origin": np.asarray(meta["origin"], dtype=float)}
+    header = {
+        "space": "left-posterior-superior",
+        "encoding": "gzip",
+        "space directions": np.diag([sx, sy, sz]).astype(float),
+        "space origin": np.asarray(meta["origin"], dtype=float),
+    }
     with atomic_path(out) as tmp:
         nrrd.write(str(tmp), grid, header, index_order="C")
     return grid
@@ -306,11 +373,15 @@ def _prepare_openvdb(folder: Path, out: Path):
 
 
 CONVERTERS: dict[str, Callable[[Path, Path], np.ndarray]] = {
-    "vtkjs": _prepare_vtkjs, "at3d": _prepare_at3d, "openvdb": _prepare_openvdb}
+    "vtkjs": _prepare_vtkjs,
+    "at3d": _prepare_at3d,
+    "openvdb": _prepare_openvdb,
+}
 
 
 # --------------------------------------------------------------------------------------------
 # Fetching (pooch: download to a temporary file, check the SHA-256, then rename)
+
 
 def _reason(exc: BaseException) -> str:
     """A one-line reason for a failed download: the OS error if there is one."""
@@ -329,17 +400,22 @@ def _download(name: str, url: str, sha256: str, target: Path, progressbar: bool)
     pooch.get_logger().setLevel("WARNING")
     target.parent.mkdir(parents=True, exist_ok=True)
     try:
-        pooch.retrieve(url, known_hash=f"sha256:{sha256}", fname=target.name,
-                       path=target.parent,
-                       downloader=pooch.HTTPDownloader(progressbar=progressbar, timeout=60))
+        pooch.retrieve(
+            url,
+            known_hash=f"sha256:{sha256}",
+            fname=target.name,
+            path=target.parent,
+            downloader=pooch.HTTPDownloader(progressbar=progressbar, timeout=60),
+        )
     except ValueError as exc:  # pooch: the downloaded file's hash does not match
         if "hash" not in str(exc).lower():
             raise
-        raise DataError(name, f"{url} does not have the recorded SHA-256 {sha256[:16]}… "
-                        "(refused; nothing kept)") from None
+        raise DataError(
+            name, f"{url} does not have the recorded SHA-256 {sha256[:16]}… (refused; nothing kept)"
+        ) from None
     except (requests.exceptions.RequestException, OSError) as exc:
         raise DataError(name, f"cannot download {url}: {_reason(exc)}") from None
-    os.chmod(target, 0o666 & ~current_umask())   # pooch's temporary file is 0600
+    os.chmod(target, 0o666 & ~current_umask())  # pooch's temporary file is 0600
 
 
 def fetch(name: str, *, progressbar: bool = True, log: Callable[[str], None] = print) -> Path:
@@ -357,7 +433,7 @@ def fetch(name: str, *, progressbar: bool = True, log: Callable[[str], None] = p
         log(f"{name}: {mirror}{ds.file} -> {target}")
         _download(name, mirror + ds.file, ds.sha256, target, progressbar)
         return target
-    if ds.conversion is None:   # not ds.converted
+    if ds.conversion is None:  # not ds.converted
         up = ds.upstream[0]
         log(f"{name}: {up.url} -> {target}")
         _download(name, up.url, up.sha256, target, progressbar)
@@ -372,17 +448,24 @@ def fetch(name: str, *, progressbar: bool = True, log: Callable[[str], None] = p
         grid = CONVERTERS[ds.conversion](folder, target)
     except Exception as exc:
         raise DataError(name, f"cannot convert {folder}: {exc}") from None
-    if (str(grid.dtype), tuple(grid.shape), array_sha256(grid)) != (ds.dtype, ds.shape,
-                                                                    ds.array_sha256):
+    if (str(grid.dtype), tuple(grid.shape), array_sha256(grid)) != (
+        ds.dtype,
+        ds.shape,
+        ds.array_sha256,
+    ):
         target.unlink(missing_ok=True)
-        raise DataError(name, f"the grid converted from {folder} is not the recorded one "
-                        f"({grid.dtype} {grid.shape}; refused)")
+        raise DataError(
+            name,
+            f"the grid converted from {folder} is not the recorded one "
+            f"({grid.dtype} {grid.shape}; refused)",
+        )
     log(f"{name}: converted ({ds.conversion}) -> {target}")
     return target
 
 
 # --------------------------------------------------------------------------------------------
 # What `volumelight data list` prints
+
 
 def _size(n: int) -> str:
     return f"{n / 1e6:.1f} MB" if n >= 1e5 else f"{n / 1e3:.0f} kB"
@@ -400,21 +483,30 @@ def status(name: str) -> str:
 def listing() -> str:
     mirror = mirror_url()
     root = data_dir()
-    lines = [f"data folder  ${DATA_ENV}: {root if root is not None else '(unset)'}",
-             f"cache        {cache_dir()}  (${CACHE_ENV} to change)",
-             "fetches from " + (f"{mirror} (mirror, ${URL_ENV})" if mirror
-                                else f"the upstream sources (${URL_ENV} for a mirror)"),
-             ""]
+    lines = [
+        f"data folder  ${DATA_ENV}: {root if root is not None else '(unset)'}",
+        f"cache        {cache_dir()}  (${CACHE_ENV} to change)",
+        "fetches from "
+        + (
+            f"{mirror} (mirror, ${URL_ENV})"
+            if mirror
+            else f"the upstream sources (${URL_ENV} for a mirror)"
+        ),
+        "",
+    ]
     for name, ds in DATASETS.items():
         lines.append(f"{name:9s} {ds.file:22s} {_size(ds.size):>8s}  {status(name)}")
         lines.append(f"{'':9s} {ds.description}; licence: {ds.licence}")
         for up in ds.upstream:
-            lines.append(f"{'':9s} upstream: {up.url}  ({_size(up.size)}, "
-                         f"sha256 {up.sha256[:12]}…)")
+            lines.append(
+                f"{'':9s} upstream: {up.url}  ({_size(up.size)}, sha256 {up.sha256[:12]}…)"
+            )
         if ds.conversion == "openvdb":
             python = readers.openvdb_python()
-            lines.append(f"{'':9s} converter: "
-                         + (f"OpenVDB via {python}" if python else "NONE on this machine"))
+            lines.append(
+                f"{'':9s} converter: "
+                + (f"OpenVDB via {python}" if python else "NONE on this machine")
+            )
         if ds.converted:
             lines.append(f"{'':9s} {ds.note}")
     return "\n".join(lines)

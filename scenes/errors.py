@@ -17,13 +17,13 @@ from typing import Any, Literal, NoReturn, overload
 #: products (σt · distance, irradiance · phase · albedo) well beyond it.
 FLOAT_LIMIT = 1e15
 #: The largest seed that a setting or a procedural generator accepts (unsigned 32 bits).
-UINT32 = 2 ** 32 - 1
+UINT32 = 2**32 - 1
 
 
 class SceneError(ValueError):
     """Invalid scene input: ``"<file>: <key.path>: <problem>"``."""
 
-    source: str | None    # "<dict>" where unknown; a SettingsError from a call has None
+    source: str | None  # "<dict>" where unknown; a SettingsError from a call has None
 
     def __init__(self, problem: str, key: str = "", source: str | None = None):
         self.problem = problem
@@ -38,8 +38,9 @@ class SettingsError(SceneError):
     ``[reference]`` table): ``"<where>: <name>: <problem>"`` (no ``<where>`` for a call)."""
 
     def __init__(self, problem: str, name: str, source: str | None = None):
-        ValueError.__init__(self, f"{source}: {name}: {problem}" if source
-                            else f"{name}: {problem}")
+        ValueError.__init__(
+            self, f"{source}: {name}: {problem}" if source else f"{name}: {problem}"
+        )
         self.problem, self.key, self.source = problem, name, source
 
     @property
@@ -73,8 +74,16 @@ class Checker:
                 path = f"{key}.{name}" if key else name
                 self.fail(path, f"unknown {what} (allowed: {', '.join(sorted(allowed))})")
 
-    def number(self, value: Any, key: str, *, lo: float | None = None, hi: float | None = None,
-               lo_open: bool = False, hi_open: bool = False) -> float:
+    def number(
+        self,
+        value: Any,
+        key: str,
+        *,
+        lo: float | None = None,
+        hi: float | None = None,
+        lo_open: bool = False,
+        hi_open: bool = False,
+    ) -> float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             self.fail(key, f"must be a number, got {value!r}")
         try:
@@ -88,28 +97,41 @@ class Checker:
         if hi is not None and (x > hi or (hi_open and x == hi)):
             self.fail(key, f"must be {'<' if hi_open else '<='} {hi:g}, got {value!r}")
         if abs(x) > FLOAT_LIMIT:
-            self.fail(key, f"must be within ±{FLOAT_LIMIT:g} (float32 renders overflow), "
-                      f"got {value!r}")
+            self.fail(
+                key, f"must be within ±{FLOAT_LIMIT:g} (float32 renders overflow), got {value!r}"
+            )
         return x
 
-    def integer(self, value: Any, key: str, *, lo: float | None = None,
-                hi: float | None = None) -> int:
-        bound = ("" if lo is None and hi is None else f" >= {lo}" if hi is None
-                 else f" <= {hi}" if lo is None else f" in [{lo}, {hi}]")
+    def integer(
+        self, value: Any, key: str, *, lo: float | None = None, hi: float | None = None
+    ) -> int:
+        bound = (
+            ""
+            if lo is None and hi is None
+            else f" >= {lo}"
+            if hi is None
+            else f" <= {hi}"
+            if lo is None
+            else f" in [{lo}, {hi}]"
+        )
         if isinstance(value, bool) or not isinstance(value, int):
             self.fail(key, f"must be an integer{bound}, got {value!r}")
         if (lo is not None and value < lo) or (hi is not None and value > hi):
             self.fail(key, f"must be an integer{bound}, got {value!r}")
         return int(value)
 
-    def integer_or(self, value: Any, key: str, words: Sequence[str], *, lo: float,
-                   hi: float) -> int | str:
+    def integer_or(
+        self, value: Any, key: str, words: Sequence[str], *, lo: float, hi: float
+    ) -> int | str:
         """An integer in [lo, hi], or one of the strings ``words`` (e.g. "auto")."""
         if isinstance(value, str) and value in words:
             return value
         if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
-            self.fail(key, f"must be an integer in [{lo}, {hi}] or "
-                      f"{' or '.join(map(repr, words))}, got {value!r}")
+            self.fail(
+                key,
+                f"must be an integer in [{lo}, {hi}] or "
+                f"{' or '.join(map(repr, words))}, got {value!r}",
+            )
         return int(value)
 
     def boolean(self, value: Any, key: str) -> bool:
@@ -130,42 +152,82 @@ class Checker:
         return value
 
     @overload
-    def vector(self, value: Any, key: str, n: Literal[3] = 3, *, lo: float | None = None,
-               hi: float | None = None, lo_open: bool = False, scalar_ok: bool = False,
-               nonzero: bool = False) -> tuple[float, float, float]: ...
+    def vector(
+        self,
+        value: Any,
+        key: str,
+        n: Literal[3] = 3,
+        *,
+        lo: float | None = None,
+        hi: float | None = None,
+        lo_open: bool = False,
+        scalar_ok: bool = False,
+        nonzero: bool = False,
+    ) -> tuple[float, float, float]: ...
 
     @overload
-    def vector(self, value: Any, key: str, n: Literal[2], *, lo: float | None = None,
-               hi: float | None = None, lo_open: bool = False, scalar_ok: bool = False,
-               nonzero: bool = False) -> tuple[float, float]: ...
+    def vector(
+        self,
+        value: Any,
+        key: str,
+        n: Literal[2],
+        *,
+        lo: float | None = None,
+        hi: float | None = None,
+        lo_open: bool = False,
+        scalar_ok: bool = False,
+        nonzero: bool = False,
+    ) -> tuple[float, float]: ...
 
     @overload
-    def vector(self, value: Any, key: str, n: int, *, lo: float | None = None,
-               hi: float | None = None, lo_open: bool = False, scalar_ok: bool = False,
-               nonzero: bool = False) -> tuple[float, ...]: ...
+    def vector(
+        self,
+        value: Any,
+        key: str,
+        n: int,
+        *,
+        lo: float | None = None,
+        hi: float | None = None,
+        lo_open: bool = False,
+        scalar_ok: bool = False,
+        nonzero: bool = False,
+    ) -> tuple[float, ...]: ...
 
-    def vector(self, value: Any, key: str, n: int = 3, *, lo: float | None = None,
-               hi: float | None = None, lo_open: bool = False, scalar_ok: bool = False,
-               nonzero: bool = False) -> tuple[float, ...]:
+    def vector(
+        self,
+        value: Any,
+        key: str,
+        n: int = 3,
+        *,
+        lo: float | None = None,
+        hi: float | None = None,
+        lo_open: bool = False,
+        scalar_ok: bool = False,
+        nonzero: bool = False,
+    ) -> tuple[float, ...]:
         """A list of ``n`` finite numbers in [lo, hi] (``scalar_ok``: one number, repeated) as
         a tuple of ``n`` floats; ``nonzero`` refuses the zero vector."""
         if scalar_ok and isinstance(value, (int, float)) and not isinstance(value, bool):
             value = [value] * n
         if not isinstance(value, (list, tuple)) or len(value) != n:
             self.fail(key, f"must be a list of {n} numbers, got {_short(value)}")
-        out = tuple(self.number(v, f"{key}[{i}]", lo=lo, hi=hi, lo_open=lo_open)
-                    for i, v in enumerate(value))
+        out = tuple(
+            self.number(v, f"{key}[{i}]", lo=lo, hi=hi, lo_open=lo_open)
+            for i, v in enumerate(value)
+        )
         if nonzero and math.sqrt(sum(v * v for v in out)) < 1e-12:
             self.fail(key, "must not be the zero vector")
         return out
 
-    def fields(self, table: dict, schema: dict[str, Field], prefix: str = "",
-               what: str = "setting") -> dict:
+    def fields(
+        self, table: dict, schema: dict[str, Field], prefix: str = "", what: str = "setting"
+    ) -> dict:
         """Validate the entries of ``table`` that are present against ``schema`` (name → Field);
         unknown names fail. Returns the validated entries only (no defaults filled in)."""
         self.no_unknown(table, list(schema), prefix.rstrip("."), what)
-        return {name: schema[name].read(self, value, prefix + name)
-                for name, value in table.items()}
+        return {
+            name: schema[name].read(self, value, prefix + name) for name, value in table.items()
+        }
 
 
 @dataclass(frozen=True)

@@ -21,7 +21,7 @@ META_ATTRIBUTE = "volumelight"
 
 @dataclass
 class Image:
-    pixels: np.ndarray                       # (H, W, 3) float32 linear RGB radiance
+    pixels: np.ndarray  # (H, W, 3) float32 linear RGB radiance
     meta: dict = field(default_factory=dict)
     layers: dict = field(default_factory=dict)  # name -> (H, W, 3) float32
 
@@ -49,8 +49,11 @@ class Image:
         import OpenEXR
 
         path = Path(path)
-        header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage,
-                  META_ATTRIBUTE: json.dumps(self.meta, sort_keys=True, default=json_default)}
+        header = {
+            "compression": OpenEXR.ZIP_COMPRESSION,
+            "type": OpenEXR.scanlineimage,
+            META_ATTRIBUTE: json.dumps(self.meta, sort_keys=True, default=json_default),
+        }
         channels = {"RGB": self.pixels, **self.layers}
         with atomic_path(path) as tmp:
             OpenEXR.File(header, channels).write(str(tmp))
@@ -73,8 +76,9 @@ class Image:
         import matplotlib.image
 
         buffer = io.BytesIO()
-        matplotlib.image.imsave(buffer, preview(self.pixels, auto_exposure(self.pixels)),
-                                format="png")
+        matplotlib.image.imsave(
+            buffer, preview(self.pixels, auto_exposure(self.pixels)), format="png"
+        )
         return buffer.getvalue()
 
 
@@ -99,7 +103,7 @@ TONEMAPS = {
 }
 
 
-LUMINANCE = np.array([0.2126, 0.7152, 0.0722])   # Rec. 709 / linear sRGB
+LUMINANCE = np.array([0.2126, 0.7152, 0.0722])  # Rec. 709 / linear sRGB
 
 
 def auto_exposure(pixels: np.ndarray, percentile: float = 99.0, target: float = 0.8) -> float:
@@ -116,7 +120,7 @@ def preview(pixels: np.ndarray, exposure: float = 0.0, tonemap: str = "reinhard"
     """Display-encoded RGB in [0, 1]: exposure, tonemap, then the sRGB transfer function."""
     import colour
 
-    x = np.maximum(np.asarray(pixels, dtype=np.float64), 0.0) * 2.0 ** exposure
+    x = np.maximum(np.asarray(pixels, dtype=np.float64), 0.0) * 2.0**exposure
     return np.clip(colour.cctf_encoding(TONEMAPS[tonemap](x), function="sRGB"), 0.0, 1.0)
 
 
@@ -146,8 +150,9 @@ class atomic_path:
         if self.path.name in ("", ".", ".."):
             raise IsADirectoryError(21, "Is a directory", str(self.path))
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        fd, name = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=self.path.suffix,
-                                    dir=self.path.parent)
+        fd, name = tempfile.mkstemp(
+            prefix=f".{self.path.name}.", suffix=self.path.suffix, dir=self.path.parent
+        )
         self.tmp = Path(name)
         try:
             os.fchmod(fd, 0o666 & ~current_umask())

@@ -87,8 +87,10 @@ def register(cls: type[IndirectModel]) -> type[IndirectModel]:
     taken = parameters()
     for key, spec in cls.params.items():
         if key in taken and taken[key] is not spec:
-            raise ValueError(f"indirect model {cls.name!r}: setting {key!r} is already declared "
-                             "by another model with a different Field")
+            raise ValueError(
+                f"indirect model {cls.name!r}: setting {key!r} is already declared "
+                "by another model with a different Field"
+            )
     INDIRECT_MODELS[cls.name] = cls
     _changed()
     return cls
@@ -143,15 +145,30 @@ class View(Mapping):
 
 # -- the settings the built-in models share ------------------------------------------------------
 INDIRECT_SCALE = Field("number", 1.0, "multiplier on the indirect attenuation τᵢ", lo=0.0, hi=1e6)
-OCTAVES = Field("int", 3, "indirect_model = octaves: octaves including octave 0 (the direct "
-                "term); 1 = no indirect light", lo=1, hi=4)
+OCTAVES = Field(
+    "int",
+    3,
+    "indirect_model = octaves: octaves including octave 0 (the direct term); 1 = no indirect light",
+    lo=1,
+    hi=4,
+)
 OCTAVE_A = Field("number", 0.5, "octave i's weight aⁱ at the eye", lo=0.0, hi=1.0)
 OCTAVE_B = Field("number", 0.5, "octave i's extinction scale bⁱ", lo=0.0, hi=1.0)
-OCTAVE_C = Field("number", 0.5, "octave i's phase eccentricity (mean cosine) scale cⁱ "
-                 "(indirect_model = forward: c¹ for its scattered light)", lo=0.0, hi=1.0)
-OCTAVE_ALBEDO = Field("bool", False, "octave i also weighted by ϖⁱ (the sample's RGB albedo: "
-                      "light that scattered i more times kept ϖ of itself each time); "
-                      "false = Wrenninge's octaves")
+OCTAVE_C = Field(
+    "number",
+    0.5,
+    "octave i's phase eccentricity (mean cosine) scale cⁱ "
+    "(indirect_model = forward: c¹ for its scattered light)",
+    lo=0.0,
+    hi=1.0,
+)
+OCTAVE_ALBEDO = Field(
+    "bool",
+    False,
+    "octave i also weighted by ϖⁱ (the sample's RGB albedo: "
+    "light that scattered i more times kept ϖ of itself each time); "
+    "false = Wrenninge's octaves",
+)
 SCALE_FIT = ("indirect_scale", 1.0, 1e-3, 1e3)
 BLUR_FIT = ("blur_radius", 0.25, 1e-3, 10.0)
 
@@ -179,8 +196,10 @@ class Scattered(IndirectModel):
     counted twice, so the budget has no unscattered line."""
 
     name = "scattered"
-    summary = ("only light that has scattered at least once (what the direct beam loses to σs, "
-               "blurred and τᵢ-attenuated, seen isotropically)")
+    summary = (
+        "only light that has scattered at least once (what the direct beam loses to σs, "
+        "blurred and τᵢ-attenuated, seen isotropically)"
+    )
     params = {"indirect_scale": INDIRECT_SCALE}
     fit = (SCALE_FIT, BLUR_FIT)
     budget = ("reconstruction", "slicing", "phase", "diffusion", "total")
@@ -198,20 +217,28 @@ class Octaves(IndirectModel):
     has a phase of its own: no phase or unscattered budget line."""
 
     name = "octaves"
-    summary = ("Wrenninge's multiple-scattering octaves (extinction ×bⁱ, weight aⁱ, phase "
-               "eccentricity ×cⁱ)")
-    params = {"octaves": OCTAVES, "octave_a": OCTAVE_A, "octave_b": OCTAVE_B,
-              "octave_c": OCTAVE_C, "octave_albedo": OCTAVE_ALBEDO}
+    summary = (
+        "Wrenninge's multiple-scattering octaves (extinction ×bⁱ, weight aⁱ, phase "
+        "eccentricity ×cⁱ)"
+    )
+    params = {
+        "octaves": OCTAVES,
+        "octave_a": OCTAVE_A,
+        "octave_b": OCTAVE_B,
+        "octave_c": OCTAVE_C,
+        "octave_albedo": OCTAVE_ALBEDO,
+    }
     fit = (("octave_a", 0.5, 1e-3, 1.0), ("octave_b", 0.5, 1e-3, 1.0), ("octave_c", 0.5, 1e-3, 1.0))
 
     @classmethod
     def gl_uniforms(cls, settings, phase):
-        powers = (1, 2, 3)   # octaves 1..3 (octave 0 is the direct term)
+        powers = (1, 2, 3)  # octaves 1..3 (octave 0 is the direct term)
         return {
-            "u_octave_extinction": tuple(settings.octave_b ** i for i in powers),
-            "u_octave_weight": tuple(settings.octave_a ** i if i < settings.octaves else 0.0
-                                     for i in powers),
-            "u_octave_phase": tuple(settings.octave_c ** i for i in powers),
+            "u_octave_extinction": tuple(settings.octave_b**i for i in powers),
+            "u_octave_weight": tuple(
+                settings.octave_a**i if i < settings.octaves else 0.0 for i in powers
+            ),
+            "u_octave_phase": tuple(settings.octave_c**i for i in powers),
             "u_octave_albedo": bool(settings.octave_albedo),
         }
 
@@ -222,13 +249,17 @@ class Forward(IndirectModel):
     phase's mean cosine) and seen through the phase with its mean cosine scaled by c."""
 
     name = "forward"
-    summary = ("scattered, attenuated by the similarity-reduced τᵢσt(1 − ϖḡ) and seen through "
-               "the phase with its mean cosine ×octave_c")
+    summary = (
+        "scattered, attenuated by the similarity-reduced τᵢσt(1 − ϖḡ) and seen through "
+        "the phase with its mean cosine ×octave_c"
+    )
     params = {"indirect_scale": INDIRECT_SCALE, "octave_c": OCTAVE_C}
     fit = (SCALE_FIT, ("octave_c", 0.5, 1e-3, 1.0))
 
     @classmethod
     def gl_uniforms(cls, settings, phase):
-        return {"u_indirect_scale": float(settings.indirect_scale),
-                "u_mean_cosine": float(phase.mean_cosine()),
-                "u_octave_c": float(settings.octave_c)}
+        return {
+            "u_indirect_scale": float(settings.indirect_scale),
+            "u_mean_cosine": float(phase.mean_cosine()),
+            "u_octave_c": float(settings.octave_c),
+        }

@@ -29,20 +29,30 @@ from .transfer import OpticalGrids, Transfer, classify, lookup_table
 from .volumes import Volume
 
 LIBRARY_DIR = Path(__file__).with_name("library")
-TOP_KEYS = ("name", "description", "volume", "transfer", "medium", "light", "camera",
-            "approx", "reference")
-MAX_RESOLUTION = 16384        # pixels per side (GL_MAX_TEXTURE_SIZE of common GL drivers)
-MAX_DESCRIPTION = 1000        # characters: copied into every output's metadata
+TOP_KEYS = (
+    "name",
+    "description",
+    "volume",
+    "transfer",
+    "medium",
+    "light",
+    "camera",
+    "approx",
+    "reference",
+)
+MAX_RESOLUTION = 16384  # pixels per side (GL_MAX_TEXTURE_SIZE of common GL drivers)
+MAX_DESCRIPTION = 1000  # characters: copied into every output's metadata
 MAX_TOML_BYTES = 1 << 20
 
 
 # --------------------------------------------------------------------------------------------
 # Parts of a scene (the volume and the transfer function parse in their own modules)
 
+
 @dataclass(frozen=True)
 class Medium:
     density_scale: float  # sigma_t = density_scale · extinction(value), per world unit
-    phase: Any            # a scenes.phase function
+    phase: Any  # a scenes.phase function
 
 
 @dataclass(frozen=True)
@@ -51,22 +61,22 @@ class Light:
     ``point``: position + intensity (W/sr); ``environment``: uniform radiance (validation only)."""
 
     type: str
-    direction: tuple[float, float, float] | None = None   # unit, of propagation
+    direction: tuple[float, float, float] | None = None  # unit, of propagation
     position: tuple[float, float, float] | None = None
     irradiance: tuple[float, float, float] | None = None  # directional, RGB
-    intensity: tuple[float, float, float] | None = None   # point, RGB W/sr
-    radiance: tuple[float, float, float] | None = None    # environment, RGB
+    intensity: tuple[float, float, float] | None = None  # point, RGB W/sr
+    radiance: tuple[float, float, float] | None = None  # environment, RGB
 
 
 @dataclass(frozen=True)
 class Camera:
-    type: str                                 # perspective | orthographic
+    type: str  # perspective | orthographic
     origin: tuple[float, float, float]
     target: tuple[float, float, float]
     up: tuple[float, float, float]
-    resolution: tuple[int, int]               # width, height
-    fov: float | None = None                  # vertical, degrees (perspective)
-    height: float | None = None               # world-space view height (orthographic)
+    resolution: tuple[int, int]  # width, height
+    fov: float | None = None  # vertical, degrees (perspective)
+    height: float | None = None  # world-space view height (orthographic)
 
     @property
     def forward(self) -> np.ndarray:
@@ -84,6 +94,7 @@ class Camera:
 # --------------------------------------------------------------------------------------------
 # The Scene
 
+
 @dataclass(frozen=True)
 class Scene:
     name: str
@@ -95,8 +106,8 @@ class Scene:
     camera: Camera
     approx: dict
     reference: dict
-    spec: dict             # the validated input, as given (for with_ and to_dict)
-    source: str | None     # the scene file, or None for a dict
+    spec: dict  # the validated input, as given (for with_ and to_dict)
+    source: str | None  # the scene file, or None for a dict
     base: Path | None = None  # its folder, against which relative volume paths resolve
 
     # -- construction ------------------------------------------------------------------------
@@ -113,8 +124,11 @@ class Scene:
             check.fail("name", "must be 1 to 200 characters without '/', '\\' or NUL")
         description = check.string(spec.get("description", ""), "description")
         if len(description) > MAX_DESCRIPTION:
-            check.fail("description", f"must be at most {MAX_DESCRIPTION} characters (it is copied "
-                       f"into every output), got {len(description)}")
+            check.fail(
+                "description",
+                f"must be at most {MAX_DESCRIPTION} characters (it is copied "
+                f"into every output), got {len(description)}",
+            )
         medium = _medium(spec.get("medium", {}), check)
         return cls(
             name=name,
@@ -124,10 +138,12 @@ class Scene:
             medium=medium,
             light=_light(spec["light"], check),
             camera=_camera(spec["camera"], check),
-            approx=settings_mod.validate(settings_mod.APPROX, spec.get("approx", {}), source,
-                                         "approx."),
-            reference=settings_mod.validate(settings_mod.REFERENCE, spec.get("reference", {}),
-                                            source, "reference."),
+            approx=settings_mod.validate(
+                settings_mod.APPROX, spec.get("approx", {}), source, "approx."
+            ),
+            reference=settings_mod.validate(
+                settings_mod.REFERENCE, spec.get("reference", {}), source, "reference."
+            ),
             spec=spec,
             source=source,
             base=base,
@@ -177,45 +193,59 @@ class Scene:
 # --------------------------------------------------------------------------------------------
 # Section parsers
 
+
 def _medium(m, check: Checker) -> Medium:
     m = check.table(m, "medium")
     check.no_unknown(m, ["density_scale", "phase"], "medium")
     return Medium(
-        density_scale=check.number(m.get("density_scale", 1.0), "medium.density_scale", lo=0.0,
-                                   lo_open=True, hi=1e6),
+        density_scale=check.number(
+            m.get("density_scale", 1.0), "medium.density_scale", lo=0.0, lo_open=True, hi=1e6
+        ),
         phase=phase_mod.from_spec(m.get("phase"), check),
     )
 
 
 def _light(li, check: Checker) -> Light:
     li = check.table(li, "light")
-    kind = check.string(li.get("type", "directional"), "light.type",
-                        ["directional", "point", "environment"])
+    kind = check.string(
+        li.get("type", "directional"), "light.type", ["directional", "point", "environment"]
+    )
     if kind == "directional":
         check.no_unknown(li, ["type", "direction", "irradiance"], "light")
         if "direction" not in li:
             check.fail("light.direction", "is required for a directional light")
         d = np.array(check.vector(li["direction"], "light.direction", nonzero=True))
         x, y, z = d / np.linalg.norm(d)
-        return Light(kind, direction=(float(x), float(y), float(z)),
-                     irradiance=check.vector(li.get("irradiance", 1.0), "light.irradiance",
-                                             lo=0.0, scalar_ok=True))
+        return Light(
+            kind,
+            direction=(float(x), float(y), float(z)),
+            irradiance=check.vector(
+                li.get("irradiance", 1.0), "light.irradiance", lo=0.0, scalar_ok=True
+            ),
+        )
     if kind == "point":
         check.no_unknown(li, ["type", "position", "intensity"], "light")
         if "position" not in li:
             check.fail("light.position", "is required for a point light")
-        return Light(kind, position=check.vector(li["position"], "light.position"),
-                     intensity=check.vector(li.get("intensity", 1.0), "light.intensity",
-                                            lo=0.0, scalar_ok=True))
+        return Light(
+            kind,
+            position=check.vector(li["position"], "light.position"),
+            intensity=check.vector(
+                li.get("intensity", 1.0), "light.intensity", lo=0.0, scalar_ok=True
+            ),
+        )
     check.no_unknown(li, ["type", "radiance"], "light")
-    return Light(kind, radiance=check.vector(li.get("radiance", 1.0), "light.radiance", lo=0.0,
-                                             scalar_ok=True))
+    return Light(
+        kind,
+        radiance=check.vector(li.get("radiance", 1.0), "light.radiance", lo=0.0, scalar_ok=True),
+    )
 
 
 def _camera(c, check: Checker) -> Camera:
     c = check.table(c, "camera")
-    kind = check.string(c.get("type", "perspective"), "camera.type",
-                        ["perspective", "orthographic"])
+    kind = check.string(
+        c.get("type", "perspective"), "camera.type", ["perspective", "orthographic"]
+    )
     lens = "fov" if kind == "perspective" else "height"
     check.no_unknown(c, ["type", "origin", "target", "up", "resolution", lens], "camera")
     for required in ("origin", "target", "resolution", lens):
@@ -232,8 +262,10 @@ def _camera(c, check: Checker) -> Camera:
     res = c["resolution"]
     if not isinstance(res, list) or len(res) != 2:
         check.fail("camera.resolution", f"must be [width, height], got {res!r}")
-    resolution = (check.integer(res[0], "camera.resolution[0]", lo=1, hi=MAX_RESOLUTION),
-                  check.integer(res[1], "camera.resolution[1]", lo=1, hi=MAX_RESOLUTION))
+    resolution = (
+        check.integer(res[0], "camera.resolution[0]", lo=1, hi=MAX_RESOLUTION),
+        check.integer(res[1], "camera.resolution[1]", lo=1, hi=MAX_RESOLUTION),
+    )
     if kind == "perspective":
         fov = check.number(c["fov"], "camera.fov", lo=1e-3, hi=180.0, hi_open=True)
         return Camera(kind, origin, target, up, resolution, fov=fov)
@@ -243,6 +275,7 @@ def _camera(c, check: Checker) -> Camera:
 
 # --------------------------------------------------------------------------------------------
 # The one door in
+
 
 def library() -> dict[str, tuple[Path, str]]:
     """Built-in scenes: name → (TOML path, one-line description)."""
@@ -266,8 +299,7 @@ def load(scene: str | Path | dict | Scene) -> Scene:
         path = LIBRARY_DIR / f"{text}.toml"
     if not path.is_file():
         known = ", ".join(library())
-        raise SceneError(f"no such scene file or built-in scene (built-in: {known})",
-                         source=text)
+        raise SceneError(f"no such scene file or built-in scene (built-in: {known})", source=text)
     return Scene.from_dict(read_toml(path), str(path), path.parent)
 
 
@@ -280,13 +312,17 @@ def read_toml(path: Path) -> dict:
     except OSError as exc:
         raise SceneError(f"cannot read: {exc.strerror}", source=str(path)) from None
     if len(blob) > MAX_TOML_BYTES:
-        raise SceneError(f"larger than {MAX_TOML_BYTES >> 20} MiB: not a scene file",
-                         source=str(path))
+        raise SceneError(
+            f"larger than {MAX_TOML_BYTES >> 20} MiB: not a scene file", source=str(path)
+        )
     try:
         text = blob.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
-        raise SceneError(f"not UTF-8 text (byte {exc.start}: {blob[exc.start:exc.start + 1]!r}); "
-                         "save the scene file as UTF-8", source=str(path)) from None
+        raise SceneError(
+            f"not UTF-8 text (byte {exc.start}: {blob[exc.start : exc.start + 1]!r}); "
+            "save the scene file as UTF-8",
+            source=str(path),
+        ) from None
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

@@ -31,14 +31,20 @@ def sample_periodic(grid: np.ndarray, p: np.ndarray) -> np.ndarray:
     c = np.asarray(p, dtype=np.float64) * n - 0.5
     i0 = np.floor(c).astype(np.int64)
     f = c - i0
-    out: Any = 0.0   # an array from the first corner on
+    out: Any = 0.0  # an array from the first corner on
     for dz in (0, 1):
         for dy in (0, 1):
             for dx in (0, 1):
-                w = ((f[..., 0] if dx else 1 - f[..., 0]) * (f[..., 1] if dy else 1 - f[..., 1])
-                     * (f[..., 2] if dz else 1 - f[..., 2]))
-                out = out + w[..., None] * grid[(i0[..., 2] + dz) % n, (i0[..., 1] + dy) % n,
-                                                (i0[..., 0] + dx) % n]
+                w = (
+                    (f[..., 0] if dx else 1 - f[..., 0])
+                    * (f[..., 1] if dy else 1 - f[..., 1])
+                    * (f[..., 2] if dz else 1 - f[..., 2])
+                )
+                out = (
+                    out
+                    + w[..., None]
+                    * grid[(i0[..., 2] + dz) % n, (i0[..., 1] + dy) % n, (i0[..., 0] + dx) % n]
+                )
     return out
 
 

@@ -51,8 +51,7 @@ class PhaseFunction:
 
     def spec(self) -> dict:
         # fields(): every registered subclass is a dataclass (the base is not one).
-        return {"type": self.type, **{f.name: _plain(getattr(self, f.name))
-                                      for f in fields(self)}}  # type: ignore[arg-type]
+        return {"type": self.type, **{f.name: _plain(getattr(self, f.name)) for f in fields(self)}}  # type: ignore[arg-type]
 
     def mitsuba(self) -> dict:
         """The Mitsuba 3 phase plugin dict that renders this function."""
@@ -184,8 +183,11 @@ class Tabulated(PhaseFunction):
         vals = tuple(check.number(v, f"{key}.values[{i}]", lo=0.0) for i, v in enumerate(raw))
         for i, v in enumerate(vals):
             if 0.0 < v < FLOAT32_TINY:
-                check.fail(f"{key}.values[{i}]", f"must be 0 or at least {FLOAT32_TINY:.3g} "
-                           f"(float32 has no normal number below it), got {v!r}")
+                check.fail(
+                    f"{key}.values[{i}]",
+                    f"must be 0 or at least {FLOAT32_TINY:.3g} "
+                    f"(float32 has no normal number below it), got {v!r}",
+                )
         if max(vals) <= 0.0:
             check.fail(f"{key}.values", "must not be all zero")
         return {"values": vals}
@@ -204,11 +206,11 @@ def from_spec(spec: dict | None, check: Checker | None = None, key: str = "mediu
     for name, field in cls.params.items():
         if name not in spec:
             check.fail(f"{key}.{name}", f"is required for the {kind} phase function")
-        values[name] = spec[name] if field.kind == "list" else field.read(check, spec[name],
-                                                                          f"{key}.{name}")
+        values[name] = (
+            spec[name] if field.kind == "list" else field.read(check, spec[name], f"{key}.{name}")
+        )
     return cls(**cls.check(values, check, key))
 
 
 def _plain(value):
     return list(value) if isinstance(value, tuple) else value
-

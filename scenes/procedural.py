@@ -80,7 +80,7 @@ def _cloud(res, opt, rng):
     f = opt["frequency"]
     fbm, amp, total = 0.0, 1.0, 0.0
     for octave in range(opt["octaves"]):
-        fbm = fbm + amp * _value_noise(res, int(f * 2 ** octave), rng)
+        fbm = fbm + amp * _value_noise(res, int(f * 2**octave), rng)
         total += amp
         amp *= 0.5
     fbm = fbm / total
@@ -88,7 +88,7 @@ def _cloud(res, opt, rng):
     noise = (1.0 - opt["worley"]) * fbm + opt["worley"] * worley
     x, y, z = _coords(res)
     envelope = np.clip(1.0 - np.sqrt(x * x + y * y + z * z) / opt["radius"], 0.0, 1.0)
-    d = np.clip(noise * envelope ** 0.5 - opt["coverage"], 0.0, None)
+    d = np.clip(noise * envelope**0.5 - opt["coverage"], 0.0, None)
     return d.astype(np.float32)
 
 
@@ -96,26 +96,28 @@ def _plume(res, opt, rng):
     """A rising smoke plume: fBm-modulated density in a column that widens and meanders with
     height (y up), thinning toward the top and cut off at the floor of the box."""
     x, y, z = _coords(res)
-    t = 0.5 * (y + 1.0)                                   # height in [0, 1]
+    t = 0.5 * (y + 1.0)  # height in [0, 1]
     phase = rng.uniform(0.0, 2.0 * np.pi, 2)
     cx = opt["drift"] * np.sin(2.0 * np.pi * 1.3 * t + phase[0]) * t
     cz = opt["drift"] * np.cos(2.0 * np.pi * 0.9 * t + phase[1]) * t
-    width = opt["radius"] * (0.35 + 0.65 * t ** 0.7)
-    column = np.exp(-0.5 * ((x - cx) ** 2 + (z - cz) ** 2) / width ** 2)
+    width = opt["radius"] * (0.35 + 0.65 * t**0.7)
+    column = np.exp(-0.5 * ((x - cx) ** 2 + (z - cz) ** 2) / width**2)
     fbm, amp, total = 0.0, 1.0, 0.0
     for octave in range(opt["octaves"]):
-        fbm = fbm + amp * _value_noise(res, int(opt["frequency"] * 2 ** octave), rng)
+        fbm = fbm + amp * _value_noise(res, int(opt["frequency"] * 2**octave), rng)
         total += amp
         amp *= 0.5
-    noise = (fbm / total - 0.5) / max(float(np.std(fbm / total)), 1e-6)   # zero mean, unit sd
+    noise = (fbm / total - 0.5) / max(float(np.std(fbm / total)), 1e-6)  # zero mean, unit sd
     wisps = np.clip(column + 0.35 * noise - 0.25, 0.0, None) * column
     density = wisps * np.clip(1.15 - t, 0.0, 1.0) * np.clip(8.0 * t, 0.0, 1.0)
     return np.clip(density - opt["coverage"], 0.0, None).astype(np.float32)
 
 
 def _res(default=64):
-    return {"resolution": Field("resolution", default, "voxels: an integer or [x, y, z]"),
-            "seed": Field("int", 0, "seed of the generator", lo=0, hi=UINT32)}
+    return {
+        "resolution": Field("resolution", default, "voxels: an integer or [x, y, z]"),
+        "seed": Field("int", 0, "seed of the generator", lo=0, hi=UINT32),
+    }
 
 
 def _num(default, lo=-1e6, hi=1e6, doc=""):
@@ -124,24 +126,53 @@ def _num(default, lo=-1e6, hi=1e6, doc=""):
 
 PROCEDURAL = {
     "constant": Loader(_constant, {**_res(), "value": _num(1.0)}),
-    "sphere": Loader(_sphere, {**_res(),
-                               "radius": _num(0.8, 0.0, 1e3, "in units of the half-extent"),
-                               "value": _num(1.0)}),
-    "gaussian": Loader(_gaussian, {**_res(), "sigma": _num(0.35, 1e-6, 1e3),
-                                   "center": Field("vector", [0.0, 0.0, 0.0], lo=-1e3, hi=1e3)}),
+    "sphere": Loader(
+        _sphere,
+        {
+            **_res(),
+            "radius": _num(0.8, 0.0, 1e3, "in units of the half-extent"),
+            "value": _num(1.0),
+        },
+    ),
+    "gaussian": Loader(
+        _gaussian,
+        {
+            **_res(),
+            "sigma": _num(0.35, 1e-6, 1e3),
+            "center": Field("vector", [0.0, 0.0, 0.0], lo=-1e3, hi=1e3),
+        },
+    ),
     "shell": Loader(_shell, {**_res(), "inner": _num(0.5, 0.0, 1e3), "outer": _num(0.8, 0.0, 1e3)}),
-    "step": Loader(_step, {**_res(), "axis": Field("choice", "x", choices=("x", "y", "z")),
-                           "position": _num(0.0), "low": _num(0.0), "high": _num(1.0)}),
-    "cloud": Loader(_cloud, {**_res(), "octaves": Field("int", 4, "fBm octaves", lo=1, hi=8),
-                             "frequency": _num(3.0, 1.0, 16.0, "base lattice cells across the box"),
-                             "worley": _num(0.5, 0.0, 1.0), "coverage": _num(0.2, -1.0, 1.0),
-                             "radius": _num(0.95, 1e-3, 1e3)}),
-    "plume": Loader(_plume, {**_res(), "octaves": Field("int", 4, "fBm octaves", lo=1, hi=8),
-                             "frequency": _num(4.0, 1.0, 16.0, "base lattice cells across the box"),
-                             "radius": _num(0.3, 1e-3, 1e3,
-                                            "column width at the top, half-extents"),
-                             "drift": _num(0.25, 0.0, 1.0, "meander of the column's axis"),
-                             "coverage": _num(0.02, -1.0, 1.0,
-                                              "density cut below which air is clear")}),
+    "step": Loader(
+        _step,
+        {
+            **_res(),
+            "axis": Field("choice", "x", choices=("x", "y", "z")),
+            "position": _num(0.0),
+            "low": _num(0.0),
+            "high": _num(1.0),
+        },
+    ),
+    "cloud": Loader(
+        _cloud,
+        {
+            **_res(),
+            "octaves": Field("int", 4, "fBm octaves", lo=1, hi=8),
+            "frequency": _num(3.0, 1.0, 16.0, "base lattice cells across the box"),
+            "worley": _num(0.5, 0.0, 1.0),
+            "coverage": _num(0.2, -1.0, 1.0),
+            "radius": _num(0.95, 1e-3, 1e3),
+        },
+    ),
+    "plume": Loader(
+        _plume,
+        {
+            **_res(),
+            "octaves": Field("int", 4, "fBm octaves", lo=1, hi=8),
+            "frequency": _num(4.0, 1.0, 16.0, "base lattice cells across the box"),
+            "radius": _num(0.3, 1e-3, 1e3, "column width at the top, half-extents"),
+            "drift": _num(0.25, 0.0, 1.0, "meander of the column's axis"),
+            "coverage": _num(0.02, -1.0, 1.0, "density cut below which air is clear"),
+        },
+    ),
 }
-

@@ -32,6 +32,7 @@ OPENVDB_PYTHON_ENV = "VOLUMELIGHT_OPENVDB_PYTHON"  # a Python that can import py
 # --------------------------------------------------------------------------------------------
 # File readers: f(path, options) -> grid [z, y, x] (any numeric dtype)
 
+
 def _read_npy(path, opt):
     return np.load(path, allow_pickle=False)
 
@@ -41,8 +42,9 @@ def _read_npz(path, opt):
         key = opt.get("key")
         if key is None:
             if len(z.files) != 1:
-                raise SceneError(f"has arrays {z.files}: say which with volume.key", "volume.key",
-                                 str(path))
+                raise SceneError(
+                    f"has arrays {z.files}: say which with volume.key", "volume.key", str(path)
+                )
             key = z.files[0]
         if key not in z.files:
             raise SceneError(f"no array {key!r} in {path} (it has {z.files})", "volume.key")
@@ -66,14 +68,16 @@ def _read_nrrd(path, opt):
 def _read_raw(path, opt):
     shape, dtype = opt.get("shape"), opt.get("dtype")
     if shape is None or dtype is None:
-        raise SceneError("a .raw volume needs volume.shape [z, y, x] and volume.dtype",
-                         "volume.shape")
+        raise SceneError(
+            "a .raw volume needs volume.shape [z, y, x] and volume.dtype", "volume.shape"
+        )
     dt = np.dtype(dtype)
     count = int(np.prod(shape))
     data = np.fromfile(path, dtype=dt, count=count, offset=opt.get("offset", 0))
     if data.size != count:
-        raise SceneError(f"file holds {data.size} values of {dt}, shape {shape} needs {count}",
-                         "volume.shape")
+        raise SceneError(
+            f"file holds {data.size} values of {dt}, shape {shape} needs {count}", "volume.shape"
+        )
     return data.reshape(shape)
 
 
@@ -85,8 +89,11 @@ def _read_mitsuba_vol(path, opt):
             raise SceneError("not a Mitsuba .vol file (version 3)", "volume.source", str(path))
         encoding, nx, ny, nz, channels = struct.unpack("<5i", head[4:24])
         if encoding != 1:
-            raise SceneError(f"unsupported .vol encoding {encoding} (only 1 = float32)",
-                             "volume.source", str(path))
+            raise SceneError(
+                f"unsupported .vol encoding {encoding} (only 1 = float32)",
+                "volume.source",
+                str(path),
+            )
         data = np.fromfile(f, dtype="<f4", count=nx * ny * nz * channels)
     if data.size != nx * ny * nz * channels:
         raise SceneError("truncated .vol file", "volume.source", str(path))
@@ -101,9 +108,14 @@ READERS = {
     ".nii": Loader(_read_nifti),
     ".nii.gz": Loader(_read_nifti),
     ".nrrd": Loader(_read_nrrd),
-    ".raw": Loader(_read_raw, {"shape": Field("shape", None, "[z, y, x]"),
-                               "dtype": Field("dtype", None, "a numpy dtype, e.g. '<u2'"),
-                               "offset": Field("int", 0, "bytes to skip", lo=0, hi=2 ** 62)}),
+    ".raw": Loader(
+        _read_raw,
+        {
+            "shape": Field("shape", None, "[z, y, x]"),
+            "dtype": Field("dtype", None, "a numpy dtype, e.g. '<u2'"),
+            "offset": Field("int", 0, "bytes to skip", lo=0, hi=2**62),
+        },
+    ),
     ".vol": Loader(_read_mitsuba_vol),
 }
 
@@ -138,9 +150,16 @@ def reader_for(path: str) -> tuple[str, Loader] | None:
 # --------------------------------------------------------------------------------------------
 # Converters: the datasets' upstream formats -> grid
 
-_VTK_TYPES = {"Int8Array": "i1", "Uint8Array": "u1", "Int16Array": "i2", "Uint16Array": "u2",
-              "Int32Array": "i4", "Uint32Array": "u4", "Float32Array": "f4",
-              "Float64Array": "f8"}
+_VTK_TYPES = {
+    "Int8Array": "i1",
+    "Uint8Array": "u1",
+    "Int16Array": "i2",
+    "Uint16Array": "u2",
+    "Int32Array": "i4",
+    "Uint32Array": "u4",
+    "Float32Array": "f4",
+    "Float64Array": "f8",
+}
 
 
 def read_vtkjs_image(index_json: Path) -> tuple[np.ndarray, dict]:
@@ -194,7 +213,8 @@ def read_vtkjs_image(index_json: Path) -> tuple[np.ndarray, dict]:
         raise ValueError(f"{blob}: {grid.size} values, extent {e} needs {nx * ny * nz}")
     return grid.reshape(nz, ny, nx).astype(dtype.newbyteorder("="), copy=False), {
         "spacing": tuple(meta.get("spacing", (1, 1, 1))),
-        "origin": tuple(meta.get("origin", (0, 0, 0)))}
+        "origin": tuple(meta.get("origin", (0, 0, 0))),
+    }
 
 
 def read_at3d_sparse(path: Path) -> tuple[np.ndarray, dict]:
@@ -222,6 +242,7 @@ def read_at3d_sparse(path: Path) -> tuple[np.ndarray, dict]:
     ValueError
         Not an AT3D LES text file, or an index outside the grid.
     """
+
     def fields(line):
         return [t for t in line.split("#", 1)[0].replace(",", " ").split()]
 
@@ -232,12 +253,15 @@ def read_at3d_sparse(path: Path) -> tuple[np.ndarray, dict]:
     levels = np.array([float(t) for t in fields(lines[3])], dtype=np.float64)
     names = [t.strip().lower() for t in fields(lines[4])]
     if "lwc" not in names or len(levels) != nz:
-        raise ValueError(f"{path}: not an AT3D LES text file (columns {names}, "
-                         f"{len(levels)} levels for nz = {nz})")
+        raise ValueError(
+            f"{path}: not an AT3D LES text file (columns {names}, "
+            f"{len(levels)} levels for nz = {nz})"
+        )
     rows = np.loadtxt(lines[5:], delimiter=",", ndmin=2)
     i, j, k = (rows[:, c].astype(np.int64) for c in range(3))
-    if len(rows) and (i.min() < 0 or j.min() < 0 or k.min() < 0
-                      or i.max() >= nx or j.max() >= ny or k.max() >= nz):
+    if len(rows) and (
+        i.min() < 0 or j.min() < 0 or k.min() < 0 or i.max() >= nx or j.max() >= ny or k.max() >= nz
+    ):
         raise ValueError(f"{path}: an index lies outside {nx}×{ny}×{nz}")
     grid = np.zeros((nz, ny, nx), dtype=np.float32)
     grid[k, j, i] = rows[:, names.index("lwc")]
@@ -276,12 +300,19 @@ def openvdb_python() -> str | None:
     import shutil
     import subprocess
 
-    candidates = [os.environ.get(OPENVDB_PYTHON_ENV), sys.executable, "/usr/bin/python3",
-                  shutil.which("python3")]
+    candidates = [
+        os.environ.get(OPENVDB_PYTHON_ENV),
+        sys.executable,
+        "/usr/bin/python3",
+        shutil.which("python3"),
+    ]
     for exe in dict.fromkeys(c for c in candidates if c):
         try:
-            r = subprocess.run([exe, "-c", "try:\n import openvdb\nexcept ImportError:\n"
-                                " import pyopenvdb"], capture_output=True, timeout=60)
+            r = subprocess.run(
+                [exe, "-c", "try:\n import openvdb\nexcept ImportError:\n import pyopenvdb"],
+                capture_output=True,
+                timeout=60,
+            )
         except (OSError, subprocess.TimeoutExpired):
             continue
         if r.returncode == 0:
@@ -320,14 +351,19 @@ def read_openvdb_density(path: Path, python: str | None = None) -> tuple[np.ndar
 
     python = python or openvdb_python()
     if python is None:
-        raise ImportError("no Python with OpenVDB's module (pyopenvdb); install Debian's "
-                          f"python3-openvdb or set ${OPENVDB_PYTHON_ENV}")
+        raise ImportError(
+            "no Python with OpenVDB's module (pyopenvdb); install Debian's "
+            f"python3-openvdb or set ${OPENVDB_PYTHON_ENV}"
+        )
     with tempfile.TemporaryDirectory() as tmp:
         grid_npy, spacing_npy = Path(tmp) / "grid.npy", Path(tmp) / "spacing.npy"
-        r = subprocess.run([python, "-c", _VDB_SCRIPT, str(path), str(grid_npy),
-                            str(spacing_npy)], capture_output=True, text=True, timeout=600)
+        r = subprocess.run(
+            [python, "-c", _VDB_SCRIPT, str(path), str(grid_npy), str(spacing_npy)],
+            capture_output=True,
+            text=True,
+            timeout=600,
+        )
         if r.returncode != 0:
             last = (r.stderr.strip().splitlines() or [f"exit code {r.returncode}"])[-1]
             raise ValueError(f"{python} could not read {path}: {last}")
         return np.load(grid_npy), {"spacing": np.load(spacing_npy)}
-

@@ -46,12 +46,14 @@ def brick_extremum(grid: np.ndarray, brick: int, minimum: bool = False) -> np.nd
     op = np.minimum if minimum else np.maximum
     for axis in range(3):
         n = d.shape[axis]
-        p = np.take(d, np.clip(np.arange(-1, n + 1), 0, n - 1), axis=axis)   # clamp-dilate
-        d = op(op(np.take(p, range(0, n), axis=axis), np.take(p, range(1, n + 1), axis=axis)),
-               np.take(p, range(2, n + 2), axis=axis))
+        p = np.take(d, np.clip(np.arange(-1, n + 1), 0, n - 1), axis=axis)  # clamp-dilate
+        d = op(
+            op(np.take(p, range(0, n), axis=axis), np.take(p, range(1, n + 1), axis=axis)),
+            np.take(p, range(2, n + 2), axis=axis),
+        )
         nb = -(-n // brick)
-        d = np.take(d, np.minimum(np.arange(nb * brick), n - 1), axis=axis)   # pad with edge
-        shape = d.shape[:axis] + (nb, brick) + d.shape[axis + 1:]
+        d = np.take(d, np.minimum(np.arange(nb * brick), n - 1), axis=axis)  # pad with edge
+        shape = d.shape[:axis] + (nb, brick) + d.shape[axis + 1 :]
         d = (d.reshape(shape).min if minimum else d.reshape(shape).max)(axis=axis + 1)
     return d
 
@@ -149,5 +151,6 @@ def upsample(grid: np.ndarray, factor: int) -> np.ndarray:
     if factor == 1:
         return grid
     nz, ny, nx = grid.shape[:3]
-    return sample_trilinear(grid, voxel_centres((nx * factor, ny * factor, nz * factor))
-                            ).astype(np.float32)
+    return sample_trilinear(grid, voxel_centres((nx * factor, ny * factor, nz * factor))).astype(
+        np.float32
+    )

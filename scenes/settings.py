@@ -25,82 +25,155 @@ INDIRECT_MODELS = indirect.View("name")
 #: table), e.g. the parameters ``volumelight fit`` found; ``recommended`` is the README's.
 PRESET_DIR = Path(__file__).parent / "presets"
 PRESET_NAMES = tuple(sorted(p.stem for p in PRESET_DIR.glob("*.toml")))
-MAX_TAPS = 64          # the shaders' u_taps array
+MAX_TAPS = 64  # the shaders' u_taps array
 
 APPROX = {
-    "preset": Field("choice", None, "a named set of settings (scenes/presets/NAME.toml, e.g. "
-                    "'recommended'); it fills in the settings that no layer sets explicitly",
-                    choices=(None, *PRESET_NAMES)),
-    "mode": Field("choice", "full", "full = the paper's model (direct + indirect); direct = "
-                  "shadows and phase, no indirect; indirect = the indirect term alone "
-                  "(full − direct); transmittance = pixel is T along the eye ray; unlit = "
-                  "emission–absorption slicing without a light buffer (the speed baseline): each "
-                  "sample emits ϖ E p(θ), the direct term without shadows; gradient = unlit × "
-                  "Blinn-Phong from the scalar gradient everywhere (surface shading with S = 1: a "
-                  "gradient-only peer)",
-                  choices=MODES),
+    "preset": Field(
+        "choice",
+        None,
+        "a named set of settings (scenes/presets/NAME.toml, e.g. "
+        "'recommended'); it fills in the settings that no layer sets explicitly",
+        choices=(None, *PRESET_NAMES),
+    ),
+    "mode": Field(
+        "choice",
+        "full",
+        "full = the paper's model (direct + indirect); direct = "
+        "shadows and phase, no indirect; indirect = the indirect term alone "
+        "(full − direct); transmittance = pixel is T along the eye ray; unlit = "
+        "emission–absorption slicing without a light buffer (the speed baseline): each "
+        "sample emits ϖ E p(θ), the direct term without shadows; gradient = unlit × "
+        "Blinn-Phong from the scalar gradient everywhere (surface shading with S = 1: a "
+        "gradient-only peer)",
+        choices=MODES,
+    ),
     "slices": Field("int", 256, "slices across the box along the slice axis", lo=1, hi=16384),
-    "opacity": Field("choice", "physical", "physical: α = 1 − exp(−σt Δs), Δs the distance the eye "
-                     "(light) ray travels between slices, d/|cos|; paper: one α = 1 − exp(−σt d)",
-                     choices=("physical", "paper")),
-    "precision": Field("choice", "f32", "f32 or f16 buffers and volume textures (never 8-bit)",
-                       choices=("f32", "f16")),
-    "supersample": Field("int", 1, "k: k×k samples per pixel, box-filtered (the footprint "
-                         "Mitsuba's box filter integrates); 1 = the pixel centre", lo=1, hi=8),
-    "light_resolution": Field("int", "auto", "light-buffer texels per side; auto = half the eye "
-                              "buffer's footprint of the volume in pixels (approx.geometry."
-                              "light_resolution_for; 256–1024)", lo=2, hi=16384, choices=("auto",)),
-    "chunk": Field("int", 16, "slices whose light passes run before their observer passes (a ring "
-                   "of chunk + 1 light buffers); 1 = the paper's alternation; same result", lo=1,
-                   hi=16384),
-    "blur_taps": Field("int", 4, "perturbed taps per slice in the indirect blur (the paper: 4)",
-                       lo=1, hi=MAX_TAPS),
-    "blur_radius": Field("number", 0.25, "world-space spread of the indirect blur over the "
-                         "volume's depth; each slice blurs with radius/√slices", lo=0.0, hi=1e6),
+    "opacity": Field(
+        "choice",
+        "physical",
+        "physical: α = 1 − exp(−σt Δs), Δs the distance the eye "
+        "(light) ray travels between slices, d/|cos|; paper: one α = 1 − exp(−σt d)",
+        choices=("physical", "paper"),
+    ),
+    "precision": Field(
+        "choice",
+        "f32",
+        "f32 or f16 buffers and volume textures (never 8-bit)",
+        choices=("f32", "f16"),
+    ),
+    "supersample": Field(
+        "int",
+        1,
+        "k: k×k samples per pixel, box-filtered (the footprint "
+        "Mitsuba's box filter integrates); 1 = the pixel centre",
+        lo=1,
+        hi=8,
+    ),
+    "light_resolution": Field(
+        "int",
+        "auto",
+        "light-buffer texels per side; auto = half the eye "
+        "buffer's footprint of the volume in pixels (approx.geometry."
+        "light_resolution_for; 256–1024)",
+        lo=2,
+        hi=16384,
+        choices=("auto",),
+    ),
+    "chunk": Field(
+        "int",
+        16,
+        "slices whose light passes run before their observer passes (a ring "
+        "of chunk + 1 light buffers); 1 = the paper's alternation; same result",
+        lo=1,
+        hi=16384,
+    ),
+    "blur_taps": Field(
+        "int", 4, "perturbed taps per slice in the indirect blur (the paper: 4)", lo=1, hi=MAX_TAPS
+    ),
+    "blur_radius": Field(
+        "number",
+        0.25,
+        "world-space spread of the indirect blur over the "
+        "volume's depth; each slice blurs with radius/√slices",
+        lo=0.0,
+        hi=1e6,
+    ),
     "indirect_model": indirect.model_field(),
     **indirect.parameters(),
     "phase": Field("bool", True, "the phase function on the direct term (false: isotropic 1/4π)"),
-    "surface": Field("bool", True, "Blinn-Phong surface shading blended in by the transfer "
-                     "function's surface weight S"),
-    "blinn_phong": Field("vector", (0.1, 0.9, 0.3, 32.0), "Blinn-Phong ambient, diffuse, "
-                         "specular, shininess", lo=0.0, hi=1e4, n=4),
-    "classification": Field("choice", None, "None: the scene's; or force 'pre' / 'post'",
-                            choices=(None, "pre", "post")),
-    "tight_geometry": Field("choice", "bricks", "observer passes draw each slice as: bricks = its "
-                            "pieces inside the occupied 32³-voxel bricks; hull = clipped to the "
-                            "convex hull of the non-empty bricks; off = the whole box (exact: the "
-                            "same image)",
-                            choices=("bricks", "hull", "off")),
-    "half_angle": Field("choice", "auto", "auto, or force the 'front' (under) or 'back' (over) "
-                        "half-angle path", choices=("auto", "front", "back")),
-    "perturb": Field("number", 0.0, "volume perturbation amplitude, a fraction of the box "
-                     "(0 = off)", lo=0.0, hi=10.0),
+    "surface": Field(
+        "bool",
+        True,
+        "Blinn-Phong surface shading blended in by the transfer function's surface weight S",
+    ),
+    "blinn_phong": Field(
+        "vector",
+        (0.1, 0.9, 0.3, 32.0),
+        "Blinn-Phong ambient, diffuse, specular, shininess",
+        lo=0.0,
+        hi=1e4,
+        n=4,
+    ),
+    "classification": Field(
+        "choice", None, "None: the scene's; or force 'pre' / 'post'", choices=(None, "pre", "post")
+    ),
+    "tight_geometry": Field(
+        "choice",
+        "bricks",
+        "observer passes draw each slice as: bricks = its "
+        "pieces inside the occupied 32³-voxel bricks; hull = clipped to the "
+        "convex hull of the non-empty bricks; off = the whole box (exact: the "
+        "same image)",
+        choices=("bricks", "hull", "off"),
+    ),
+    "half_angle": Field(
+        "choice",
+        "auto",
+        "auto, or force the 'front' (under) or 'back' (over) half-angle path",
+        choices=("auto", "front", "back"),
+    ),
+    "perturb": Field(
+        "number",
+        0.0,
+        "volume perturbation amplitude, a fraction of the box (0 = off)",
+        lo=0.0,
+        hi=10.0,
+    ),
     "perturb_frequency": Field("number", 1.0, "noise periods across the box", lo=0.0, hi=1e4),
     "perturb_seed": Field("int", 0, "seed of the perturbation noise", lo=0, hi=UINT32),
 }
 
 REFERENCE = {
-    "spp": Field("int", 64, "samples per pixel, in total over the seeds", lo=1, hi=2 ** 24),
-    "seeds": Field("int", 4, "independent renders (the standard error comes from their spread)",
-                   lo=1, hi=4096),
-    "rr_depth": Field("int", 64, "depth at which Russian roulette starts", lo=1, hi=2 ** 16),
-    "seed": Field("int", 0, "base seed: the renders use seeds seed·K … seed·K + K − 1", lo=0,
-                  hi=UINT32),
-    "integrator": Field("choice", "auto", "auto = vl_volpath with 8³ brick majorants (volpath on "
-                        "the scalar variant) | volpath (Mitsuba's, one global majorant) | "
-                        "vl_volpath",
-                        choices=("auto", "volpath", "vl_volpath")),
+    "spp": Field("int", 64, "samples per pixel, in total over the seeds", lo=1, hi=2**24),
+    "seeds": Field(
+        "int", 4, "independent renders (the standard error comes from their spread)", lo=1, hi=4096
+    ),
+    "rr_depth": Field("int", 64, "depth at which Russian roulette starts", lo=1, hi=2**16),
+    "seed": Field(
+        "int", 0, "base seed: the renders use seeds seed·K … seed·K + K − 1", lo=0, hi=UINT32
+    ),
+    "integrator": Field(
+        "choice",
+        "auto",
+        "auto = vl_volpath with 8³ brick majorants (volpath on "
+        "the scalar variant) | volpath (Mitsuba's, one global majorant) | "
+        "vl_volpath",
+        choices=("auto", "volpath", "vl_volpath"),
+    ),
 }
 
 
 def _settings_class(name: str, schema: dict, doc: str):
     cls = dataclasses.make_dataclass(
-        name, [(n, Any, dataclasses.field(default=f.default)) for n, f in schema.items()],
-        frozen=True, namespace={
+        name,
+        [(n, Any, dataclasses.field(default=f.default)) for n, f in schema.items()],
+        frozen=True,
+        namespace={
             "__doc__": doc,
             "as_dict": lambda self: dataclasses.asdict(self),
             "replace": lambda self, **kw: dataclasses.replace(self, **validate(schema, kw)),
-        })
+        },
+    )
     cls.__module__ = __name__
     return cls
 
@@ -115,8 +188,12 @@ def validate(schema: dict, table: dict, source: str | None = None, prefix: str =
     return out
 
 
-ApproxSettings = _settings_class("ApproxSettings", APPROX, "The approximation's settings: every "
-                                 "approximation of the model is a switch (see the README's table).")
+ApproxSettings = _settings_class(
+    "ApproxSettings",
+    APPROX,
+    "The approximation's settings: every "
+    "approximation of the model is a switch (see the README's table).",
+)
 _MODEL_KEYS = set(indirect.parameters())
 
 
@@ -137,15 +214,17 @@ def _follow_the_registry() -> None:
 
 
 indirect.on_change(_follow_the_registry)
-ReferenceSettings = _settings_class("ReferenceSettings", REFERENCE, "The reference's sampling "
-                                    "settings.")
+ReferenceSettings = _settings_class(
+    "ReferenceSettings", REFERENCE, "The reference's sampling settings."
+)
 
 
 def preset(name: str) -> dict:
     """The settings of preset ``name`` (validated; a preset does not name another)."""
     if name not in PRESET_NAMES:
-        raise SettingsError(f"unknown preset {name!r} (known: {', '.join(PRESET_NAMES) or 'none'})",
-                            "preset")
+        raise SettingsError(
+            f"unknown preset {name!r} (known: {', '.join(PRESET_NAMES) or 'none'})", "preset"
+        )
     path = PRESET_DIR / f"{name}.toml"
     table = tomllib.loads(path.read_text()).get("approx", {})
     out = validate(APPROX, table, str(path), "approx.")
@@ -211,10 +290,18 @@ def reference(*tables: dict, source: str | None = None) -> Any:
         merged.update(table)
     out = ReferenceSettings(**merged)
     if out.spp % out.seeds:
-        raise SettingsError(f"must be a positive multiple of seeds ({out.seeds}), got {out.spp} "
-                            f"(each of the {out.seeds} seeds renders spp / seeds samples per "
-                            "pixel)", "spp", source)
+        raise SettingsError(
+            f"must be a positive multiple of seeds ({out.seeds}), got {out.spp} "
+            f"(each of the {out.seeds} seeds renders spp / seeds samples per "
+            "pixel)",
+            "spp",
+            source,
+        )
     if (out.seed + 1) * out.seeds - 1 > UINT32:
-        raise SettingsError(f"seed · seeds + seeds − 1 must fit in 32 bits, got seed {out.seed} "
-                            f"with {out.seeds} seeds", "seed", source)
+        raise SettingsError(
+            f"seed · seeds + seeds − 1 must fit in 32 bits, got seed {out.seed} "
+            f"with {out.seeds} seeds",
+            "seed",
+            source,
+        )
     return out

@@ -60,8 +60,9 @@ class Procedural(Source):
 
     def raw(self):
         res = tuple(self.options["resolution"])
-        return PROCEDURAL[self.name].make(res, self.options,
-                                          np.random.default_rng(self.options["seed"]))
+        return PROCEDURAL[self.name].make(
+            res, self.options, np.random.default_rng(self.options["seed"])
+        )
 
 
 @dataclass(frozen=True)
@@ -81,8 +82,8 @@ class DatasetFile(Source):
 
 @dataclass(frozen=True)
 class File(Source):
-    path: Path           # as resolved against the scene file's folder
-    given: str           # as written in the scene
+    path: Path  # as resolved against the scene file's folder
+    given: str  # as written in the scene
     options: dict
 
     @property
@@ -99,7 +100,7 @@ class File(Source):
     def raw(self):
         self.verify()
         found = reader_for(str(self.path))
-        if found is None:   # parse_source makes a File only for a readable extension
+        if found is None:  # parse_source makes a File only for a readable extension
             raise SceneError(f"unknown file type {self.given!r}", "volume.source")
         try:
             return found[1].make(self.path, self.options)
@@ -154,8 +155,10 @@ def parse_source(v: dict, check: Checker, base: Path | None) -> tuple[Source, li
     kind, _, name = src.partition(":")
     if kind == "procedural":
         if name not in PROCEDURAL:
-            check.fail("volume.source", f"unknown procedural volume {name!r} (known: "
-                       f"{', '.join(PROCEDURAL)})")
+            check.fail(
+                "volume.source",
+                f"unknown procedural volume {name!r} (known: {', '.join(PROCEDURAL)})",
+            )
         loader = PROCEDURAL[name]
     elif kind == "dataset":
         if name not in DATASETS:
@@ -164,8 +167,9 @@ def parse_source(v: dict, check: Checker, base: Path | None) -> tuple[Source, li
     else:
         found = reader_for(src)
         if found is None:
-            check.fail("volume.source", f"unknown file type {src!r} (readable: "
-                       f"{', '.join(READERS)})")
+            check.fail(
+                "volume.source", f"unknown file type {src!r} (readable: {', '.join(READERS)})"
+            )
         loader = found[1]
     given = {k: v[k] for k in v if k in loader.options}
     options = check_options(loader.options, given, check)
@@ -177,8 +181,9 @@ def parse_source(v: dict, check: Checker, base: Path | None) -> tuple[Source, li
     return File(path, src, options), list(loader.options)
 
 
-def check_options(options: dict[str, Field], given: dict, check: Checker,
-                  key: str = "volume") -> dict:
+def check_options(
+    options: dict[str, Field], given: dict, check: Checker, key: str = "volume"
+) -> dict:
     """Validate a source's options against its schema and fill in the defaults.
 
     Parameters
@@ -237,7 +242,7 @@ def check_options(options: dict[str, Field], given: dict, check: Checker,
     return out
 
 
-BYTES_PER_GENERATED_VOXEL = 64   # float64 coordinates and temporaries while generating
+BYTES_PER_GENERATED_VOXEL = 64  # float64 coordinates and temporaries while generating
 
 
 def _check_memory(resolution, key, check):
@@ -245,8 +250,11 @@ def _check_memory(resolution, key, check):
     need = voxels * BYTES_PER_GENERATED_VOXEL
     avail = available_memory()
     if avail is not None and need > 0.5 * avail:
-        check.fail(key, f"{resolution} = {voxels:.3g} voxels needs about {need / 2**30:.1f} GiB to "
-                   f"generate, more than half of the {avail / 2**30:.1f} GiB available")
+        check.fail(
+            key,
+            f"{resolution} = {voxels:.3g} voxels needs about {need / 2**30:.1f} GiB to "
+            f"generate, more than half of the {avail / 2**30:.1f} GiB available",
+        )
 
 
 def available_memory() -> int | None:
@@ -294,4 +302,3 @@ def read(source: str, options: dict, base: Path | None = None) -> np.ndarray:
     """
     src, _ = parse_source({"source": source, **options}, Checker(None), base)
     return src.raw()
-

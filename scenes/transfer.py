@@ -25,8 +25,16 @@ from .errors import Checker
 from .sampling import upsample
 
 # Channel layout of lookup_table(): one row per table entry.
-TABLE_CHANNELS = ("albedo_r", "albedo_g", "albedo_b", "extinction",
-                  "indirect_r", "indirect_g", "indirect_b", "surface")
+TABLE_CHANNELS = (
+    "albedo_r",
+    "albedo_g",
+    "albedo_b",
+    "extinction",
+    "indirect_r",
+    "indirect_g",
+    "indirect_b",
+    "surface",
+)
 
 
 @dataclass(frozen=True)
@@ -105,9 +113,11 @@ def _point(p, key: str, check: Checker, mean_cosine: float) -> TransferPoint:
         indirect = check.vector(p["indirect"], f"{key}.indirect", lo=0.0, hi=1e6, scalar_ok=True)
     else:
         red, green, blue = albedo
-        indirect = (diffusion_attenuation(red, mean_cosine),
-                    diffusion_attenuation(green, mean_cosine),
-                    diffusion_attenuation(blue, mean_cosine))
+        indirect = (
+            diffusion_attenuation(red, mean_cosine),
+            diffusion_attenuation(green, mean_cosine),
+            diffusion_attenuation(blue, mean_cosine),
+        )
     return TransferPoint(
         value=check.number(p["value"], f"{key}.value", lo=0.0, hi=1.0),
         extinction=check.number(p["extinction"], f"{key}.extinction", lo=0.0, hi=1e6),
@@ -121,11 +131,11 @@ def _point(p, key: str, check: Checker, mean_cosine: float) -> TransferPoint:
 class OpticalGrids:
     """Classified grids ``[z, y, x(, c)]``, float32: what the reference renders."""
 
-    sigma_t: np.ndarray   # 1/world unit
-    albedo: np.ndarray    # RGB in [0, 1]
+    sigma_t: np.ndarray  # 1/world unit
+    albedo: np.ndarray  # RGB in [0, 1]
     indirect: np.ndarray  # RGB, fraction of sigma_t (Kniss only)
-    surface: np.ndarray   # S in [0, 1] (Kniss only)
-    supersample: int      # 1 for pre classification
+    surface: np.ndarray  # S in [0, 1] (Kniss only)
+    supersample: int  # 1 for pre classification
 
 
 def classify_values(values: np.ndarray, transfer: Transfer, density_scale: float) -> OpticalGrids:
@@ -151,8 +161,9 @@ def classify(values: np.ndarray, transfer: Transfer, density_scale: float) -> Op
         return classify_values(values, transfer, density_scale)
     fine = upsample(values, transfer.supersample)
     grids = classify_values(fine, transfer, density_scale)
-    return OpticalGrids(grids.sigma_t, grids.albedo, grids.indirect, grids.surface,
-                        transfer.supersample)
+    return OpticalGrids(
+        grids.sigma_t, grids.albedo, grids.indirect, grids.surface, transfer.supersample
+    )
 
 
 def lookup_table(transfer: Transfer, size: int = 4096) -> np.ndarray:
@@ -164,5 +175,12 @@ def lookup_table(transfer: Transfer, size: int = 4096) -> np.ndarray:
     table knots, and within ``|Δslope| / (4 (size − 1))`` in the cell holding a TF point.
     """
     props = transfer.evaluate(np.linspace(0.0, 1.0, size))
-    return np.concatenate([props["albedo"], props["extinction"][:, None], props["indirect"],
-                           props["surface"][:, None]], axis=1).astype(np.float32)
+    return np.concatenate(
+        [
+            props["albedo"],
+            props["extinction"][:, None],
+            props["indirect"],
+            props["surface"][:, None],
+        ],
+        axis=1,
+    ).astype(np.float32)

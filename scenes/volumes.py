@@ -29,6 +29,7 @@ from .sources import Source, parse_source
 # --------------------------------------------------------------------------------------------
 # The scalar field: a source, oriented and normalised
 
+
 def orient(raw: np.ndarray, axes: tuple[str, str, str]) -> np.ndarray:
     """Apply ``volume.axes``: world axis x, y, z takes data axis ``axes[i]`` ('-y' flips).
 
@@ -93,18 +94,24 @@ def normalise(data: np.ndarray, how) -> np.ndarray:
         return np.clip((data - lo) / (hi - lo), 0.0, 1.0).astype(np.float32)
     if (data < 0).any():
         at = tuple(int(i) for i in np.argwhere(data < 0)[0])
-        raise SceneError(f"negative value {data[at]} at voxel [z, y, x] = {list(at)} (use "
-                         "volume.normalize = [lo, hi] to window signed data)", "volume.source")
+        raise SceneError(
+            f"negative value {data[at]} at voxel [z, y, x] = {list(at)} (use "
+            "volume.normalize = [lo, hi] to window signed data)",
+            "volume.source",
+        )
     if how == "none":
         if data.max() > 1.0:
-            raise SceneError(f"values reach {data.max():g} > 1 with normalize = 'none'",
-                             "volume.normalize")
+            raise SceneError(
+                f"values reach {data.max():g} > 1 with normalize = 'none'", "volume.normalize"
+            )
         return data
     hi = float(data.max())
     lo = float(data.min()) if how == "range" else 0.0
     if hi <= lo:
-        raise SceneError(f"degenerate grid: all values equal {hi:g}, nothing to normalise by "
-                         f"{how!r}", "volume.normalize")
+        raise SceneError(
+            f"degenerate grid: all values equal {hi:g}, nothing to normalise by {how!r}",
+            "volume.normalize",
+        )
     return ((data - lo) / (hi - lo)).astype(np.float32)
 
 
@@ -142,15 +149,16 @@ class Volume:
 
     source: Source
     extent: tuple[float, float, float]
-    normalize: Any                # "max" | "range" | "none" | (lo, hi)
+    normalize: Any  # "max" | "range" | "none" | (lo, hi)
     axes: tuple[str, str, str]
-    origin: str | None            # the scene file, for messages
+    origin: str | None  # the scene file, for messages
 
     @property
     def key(self) -> str:
         """Stable identity of the values this volume loads to."""
-        return json.dumps([self.source.key, self.normalize, self.axes], sort_keys=True,
-                          default=list)
+        return json.dumps(
+            [self.source.key, self.normalize, self.axes], sort_keys=True, default=list
+        )
 
     def load(self) -> np.ndarray:
         """Normalised float32 grid ``[z, y, x]`` in [0, 1] (through :data:`GRIDS`)."""
@@ -164,16 +172,20 @@ class Volume:
         try:
             return action()
         except SceneError as err:
-            raise SceneError(err.problem, err.key or "volume.source",
-                             self.origin if err.source == "<dict>" else err.source) from None
+            raise SceneError(
+                err.problem,
+                err.key or "volume.source",
+                self.origin if err.source == "<dict>" else err.source,
+            ) from None
 
     def _load(self) -> np.ndarray:
         raw = np.asarray(self.source.raw())
         if raw.ndim == 4 and raw.shape[-1] == 1:
             raw = raw[..., 0]
         if raw.ndim != 3 or raw.size == 0 or min(raw.shape) < 1:
-            raise SceneError(f"must be a non-empty 3D grid [z, y, x], got shape {raw.shape}",
-                             "volume.source")
+            raise SceneError(
+                f"must be a non-empty 3D grid [z, y, x], got shape {raw.shape}", "volume.source"
+            )
         if not np.issubdtype(raw.dtype, np.number) or np.issubdtype(raw.dtype, np.complexfloating):
             raise SceneError(f"must hold real numbers, got dtype {raw.dtype}", "volume.source")
         with np.errstate(over="ignore", invalid="ignore"):
@@ -181,12 +193,15 @@ class Volume:
             bad = ~np.isfinite(data)
             if bad.any():
                 at = tuple(int(i) for i in np.argwhere(bad)[0])
-                raise SceneError(f"non-finite value {data[at]} at voxel [z, y, x] = {list(at)} "
-                                 "(as float32)", "volume.source")
+                raise SceneError(
+                    f"non-finite value {data[at]} at voxel [z, y, x] = {list(at)} (as float32)",
+                    "volume.source",
+                )
             out = normalise(data, self.normalize)
         if not np.isfinite(out).all():
-            raise SceneError("normalisation overflows float32 (narrow volume.normalize)",
-                             "volume.normalize")
+            raise SceneError(
+                "normalisation overflows float32 (narrow volume.normalize)", "volume.normalize"
+            )
         return out
 
 
@@ -225,10 +240,17 @@ def parse(v, check: Checker, base: Path | None, source: str | None) -> Volume:
     else:
         check.string(norm, "volume.normalize", ["max", "range", "none"])
     axes = v.get("axes", ["x", "y", "z"])
-    if (not isinstance(axes, list) or len(axes) != 3
-            or not all(isinstance(a, str) and a.lstrip("-") in ("x", "y", "z") and len(a) <= 2
-                       for a in axes)
-            or sorted(a[-1] for a in axes) != ["x", "y", "z"]):
-        check.fail("volume.axes", f"must be a permutation of ['x', 'y', 'z'], each optionally "
-                   f"negated like '-y', got {axes!r}")
+    if (
+        not isinstance(axes, list)
+        or len(axes) != 3
+        or not all(
+            isinstance(a, str) and a.lstrip("-") in ("x", "y", "z") and len(a) <= 2 for a in axes
+        )
+        or sorted(a[-1] for a in axes) != ["x", "y", "z"]
+    ):
+        check.fail(
+            "volume.axes",
+            f"must be a permutation of ['x', 'y', 'z'], each optionally "
+            f"negated like '-y', got {axes!r}",
+        )
     return Volume(src, extent, norm, tuple(axes), source)

@@ -20,8 +20,10 @@ def chromium_path() -> str:
         path = shutil.which(name)
         if path:
             return path
-    raise RuntimeError("no chromium on PATH: `make test` installs Debian's chromium (as root), "
-                       "or run: sudo apt-get install chromium")
+    raise RuntimeError(
+        "no chromium on PATH: `make test` installs Debian's chromium (as root), "
+        "or run: sudo apt-get install chromium"
+    )
 
 
 class Chromium:
@@ -30,11 +32,26 @@ class Chromium:
             s.bind(("127.0.0.1", 0))
             port = s.getsockname()[1]
         self.proc = subprocess.Popen(
-            [chromium_path(), "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
-             "--no-first-run", "--disable-background-networking", "--disable-component-update",
-             "--disable-sync", "--allow-file-access-from-files", f"--user-data-dir={user_data_dir}",
-             f"--remote-debugging-port={port}", "--remote-allow-origins=*", "--window-size=1280,1400",
-             "about:blank"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            [
+                chromium_path(),
+                "--headless",
+                "--no-sandbox",
+                "--disable-gpu",
+                "--disable-quic",
+                "--no-first-run",
+                "--disable-background-networking",
+                "--disable-component-update",
+                "--disable-sync",
+                "--allow-file-access-from-files",
+                f"--user-data-dir={user_data_dir}",
+                f"--remote-debugging-port={port}",
+                "--remote-allow-origins=*",
+                "--window-size=1280,1400",
+                "about:blank",
+            ],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
         deadline = time.time() + 60
         while True:
             try:
@@ -88,7 +105,9 @@ class Chromium:
 
     def key(self, key):
         for kind in ("keyDown", "keyUp"):
-            self.send("Input.dispatchKeyEvent", type=kind, key=key, text=key if kind == "keyDown" else "")
+            self.send(
+                "Input.dispatchKeyEvent", type=kind, key=key, text=key if kind == "keyDown" else ""
+            )
 
     def screenshot(self, path):
         data = self.send("Page.captureScreenshot", format="png")["data"]

@@ -23,14 +23,22 @@ def cube_side_lit_rows(sigma_t, albedo, phase_value, irradiance, y_edges):
             out.append(0.0)
             continue
         integral = (math.exp(-sigma_t * (1 - b)) - math.exp(-sigma_t * (1 - a))) / sigma_t
-        out.append(albedo * phase_value * irradiance * (1 - math.exp(-2 * sigma_t)) * integral / (y1 - y0))
+        out.append(
+            albedo * phase_value * irradiance * (1 - math.exp(-2 * sigma_t)) * integral / (y1 - y0)
+        )
     return np.array(out)
 
 
 def cube_side_lit_point(sigma_t, albedo, phase_value, irradiance, y):
     """The same, point-sampled at height ``y`` (zero outside the cube)."""
     y = np.asarray(y, dtype=float)
-    L = albedo * phase_value * irradiance * np.exp(-sigma_t * (1 - y)) * (1 - math.exp(-2 * sigma_t))
+    L = (
+        albedo
+        * phase_value
+        * irradiance
+        * np.exp(-sigma_t * (1 - y))
+        * (1 - math.exp(-2 * sigma_t))
+    )
     return np.where(np.abs(y) <= 1.0, L, 0.0)
 
 
@@ -60,8 +68,16 @@ def orthographic_subpixels(height_world, width_px, height_px, n):
     sx = (np.arange(width_px * n) + 0.5) / (width_px * n) * w_world - w_world / 2
     sy = height_world / 2 - (np.arange(height_px * n) + 0.5) / (height_px * n) * height_world
     X, Y = np.meshgrid(sx, sy)
-    X = X.reshape(height_px, n, width_px, n).transpose(0, 2, 1, 3).reshape(height_px, width_px, n * n)
-    Y = Y.reshape(height_px, n, width_px, n).transpose(0, 2, 1, 3).reshape(height_px, width_px, n * n)
+    X = (
+        X.reshape(height_px, n, width_px, n)
+        .transpose(0, 2, 1, 3)
+        .reshape(height_px, width_px, n * n)
+    )
+    Y = (
+        Y.reshape(height_px, n, width_px, n)
+        .transpose(0, 2, 1, 3)
+        .reshape(height_px, width_px, n * n)
+    )
     return X, Y
 
 
@@ -69,20 +85,44 @@ def hg(g, cos_theta):
     return (1 - g * g) / (4 * math.pi * (1 + g * g - 2 * g * cos_theta) ** 1.5)
 
 
-def homogeneous(source="procedural:constant", density=1.0, albedo=0.8, light=None, camera=None,
-                phase=None, extent=(2.0, 2.0, 2.0), **volume):
+def homogeneous(
+    source="procedural:constant",
+    density=1.0,
+    albedo=0.8,
+    light=None,
+    camera=None,
+    phase=None,
+    extent=(2.0, 2.0, 2.0),
+    **volume,
+):
     """A scene with a linear transfer function (σt = density × value, constant albedo): by
     default a homogeneous box lit from above and seen orthographically along −z."""
     import scenes
 
-    return scenes.load({
-        "name": "h",
-        "volume": {"source": source, "resolution": volume.pop("resolution", 4), "extent": list(extent),
-                   **volume},
-        "transfer": {"points": [{"value": 0.0, "extinction": 0.0, "albedo": albedo},
-                                {"value": 1.0, "extinction": 1.0, "albedo": albedo}]},
-        "medium": {"density_scale": density, "phase": phase or {"type": "isotropic"}},
-        "light": light or {"type": "directional", "direction": [0, -1, 0], "irradiance": 3.0},
-        "camera": camera or {"type": "orthographic", "origin": [0, 0, 4], "target": [0, 0, 0],
-                             "height": 2.5, "resolution": [40, 40]},
-    })
+    return scenes.load(
+        {
+            "name": "h",
+            "volume": {
+                "source": source,
+                "resolution": volume.pop("resolution", 4),
+                "extent": list(extent),
+                **volume,
+            },
+            "transfer": {
+                "points": [
+                    {"value": 0.0, "extinction": 0.0, "albedo": albedo},
+                    {"value": 1.0, "extinction": 1.0, "albedo": albedo},
+                ]
+            },
+            "medium": {"density_scale": density, "phase": phase or {"type": "isotropic"}},
+            "light": light or {"type": "directional", "direction": [0, -1, 0], "irradiance": 3.0},
+            "camera": camera
+            or {
+                "type": "orthographic",
+                "origin": [0, 0, 4],
+                "target": [0, 0, 0],
+                "height": 2.5,
+                "resolution": [40, 40],
+            },
+        }
+    )

@@ -24,13 +24,13 @@ and ``gradient`` multiplies that by Blinn-Phong on the gradient with S = 1.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from types import SimpleNamespace
-from typing import Callable
 
 import numpy as np
 
-from approx.geometry import light_projection, Slicing
+from approx.geometry import Slicing, light_projection
 from scenes.indirect import INDIRECT_MODELS, parameters
 from scenes.perturb import displace
 from scenes.sampling import sample_trilinear
@@ -70,34 +70,49 @@ def _scattered_light(blurred, prev, sigma_t, dl, albedo, tau):
 
 
 ORACLES["paper"] = Oracle(
-    light=lambda blurred, prev, sigma_t, dl, albedo, indirect, m:
-        _attenuated(blurred, sigma_t, dl, m.indirect_scale * indirect),
-    eye=lambda channels, albedo, cos_theta, m: channels * INV_4PI)
+    light=lambda blurred, prev, sigma_t, dl, albedo, indirect, m: _attenuated(
+        blurred, sigma_t, dl, m.indirect_scale * indirect
+    ),
+    eye=lambda channels, albedo, cos_theta, m: channels * INV_4PI,
+)
 ORACLES["scattered"] = Oracle(
-    light=lambda blurred, prev, sigma_t, dl, albedo, indirect, m:
-        _scattered_light(blurred, prev, sigma_t, dl, albedo, m.indirect_scale * indirect),
-    eye=lambda channels, albedo, cos_theta, m: channels * INV_4PI, start=0.0)
+    light=lambda blurred, prev, sigma_t, dl, albedo, indirect, m: _scattered_light(
+        blurred, prev, sigma_t, dl, albedo, m.indirect_scale * indirect
+    ),
+    eye=lambda channels, albedo, cos_theta, m: channels * INV_4PI,
+    start=0.0,
+)
 ORACLES["forward"] = Oracle(
     light=lambda blurred, prev, sigma_t, dl, albedo, indirect, m: _scattered_light(
-        blurred, prev, sigma_t, dl, albedo,
-        m.indirect_scale * indirect * (1 - albedo * m.phase_fn.mean_cosine())),
-    eye=lambda channels, albedo, cos_theta, m:
-        channels * m.scaled_phase(cos_theta, m.octave_c)[..., None], start=0.0)
+        blurred,
+        prev,
+        sigma_t,
+        dl,
+        albedo,
+        m.indirect_scale * indirect * (1 - albedo * m.phase_fn.mean_cosine()),
+    ),
+    eye=lambda channels, albedo, cos_theta, m: (
+        channels * m.scaled_phase(cos_theta, m.octave_c)[..., None]
+    ),
+    start=0.0,
+)
 
 
 def _octaves_eye(channels, albedo, cos_theta, m):
     out = 0.0
     for i in range(1, m.octaves):
-        p_i = m.scaled_phase(cos_theta, m.octave_c ** i)
-        weight = (m.octave_a ** i * p_i * channels[..., i - 1])[..., None]
-        out = out + weight * (albedo ** i if m.octave_albedo else 1.0)
+        p_i = m.scaled_phase(cos_theta, m.octave_c**i)
+        weight = (m.octave_a**i * p_i * channels[..., i - 1])[..., None]
+        out = out + weight * (albedo**i if m.octave_albedo else 1.0)
     return out
 
 
 ORACLES["octaves"] = Oracle(
-    light=lambda blurred, prev, sigma_t, dl, albedo, indirect, m:
-        _attenuated(blurred, sigma_t, dl, m.octave_b ** np.arange(1, 4)),
-    eye=_octaves_eye)
+    light=lambda blurred, prev, sigma_t, dl, albedo, indirect, m: _attenuated(
+        blurred, sigma_t, dl, m.octave_b ** np.arange(1, 4)
+    ),
+    eye=_octaves_eye,
+)
 
 
 def _unit(v):
@@ -120,7 +135,11 @@ def eye_rays(camera):
         t = math.tan(math.radians(camera.fov) / 2)
         d = f + (X * t * aspect)[..., None] * r + (Y * t)[..., None] * u
         return np.broadcast_to(eye, d.shape), _unit(d)
-    o = eye + (X * camera.height * aspect / 2)[..., None] * r + (Y * camera.height / 2)[..., None] * u
+    o = (
+        eye
+        + (X * camera.height * aspect / 2)[..., None] * r
+        + (Y * camera.height / 2)[..., None] * u
+    )
     return o, np.broadcast_to(f, o.shape)
 
 
@@ -132,14 +151,30 @@ def bilinear(buffer, uv):
     x0 = np.minimum(np.floor(cx).astype(int), n - 2)
     y0 = np.minimum(np.floor(cy).astype(int), n - 2)
     fx, fy = (cx - x0)[..., None], (cy - y0)[..., None]
-    return ((buffer[y0, x0] * (1 - fx) + buffer[y0, x0 + 1] * fx) * (1 - fy)
-            + (buffer[y0 + 1, x0] * (1 - fx) + buffer[y0 + 1, x0 + 1] * fx) * fy)
+    return (buffer[y0, x0] * (1 - fx) + buffer[y0, x0 + 1] * fx) * (1 - fy) + (
+        buffer[y0 + 1, x0] * (1 - fx) + buffer[y0 + 1, x0 + 1] * fx
+    ) * fy
 
 
-def render(scene, mode="full", slices=8, opacity="physical", light_resolution=16, blur_taps=4,
-           blur_radius=0.25, phase=True, classification=None, perturb=0.0,
-           perturb_frequency=4.0, perturb_seed=0, half_angle="auto", surface=True,
-           blinn_phong=(0.1, 0.9, 0.3, 32.0), indirect_model="paper", **model_settings):
+def render(
+    scene,
+    mode="full",
+    slices=8,
+    opacity="physical",
+    light_resolution=16,
+    blur_taps=4,
+    blur_radius=0.25,
+    phase=True,
+    classification=None,
+    perturb=0.0,
+    perturb_frequency=4.0,
+    perturb_seed=0,
+    half_angle="auto",
+    surface=True,
+    blinn_phong=(0.1, 0.9, 0.3, 32.0),
+    indirect_model="paper",
+    **model_settings,
+):
     """The image (H, W, 3) the slicing algorithm gives; ``model_settings``: the indirect
     models' settings (scenes.indirect.parameters(), their defaults where not given)."""
     unknown = set(model_settings) - set(parameters())
@@ -163,17 +198,21 @@ def render(scene, mode="full", slices=8, opacity="physical", light_resolution=16
     def properties(tc):
         """(albedo (…, 3), extinction, indirect (…, 3)) at volume coordinates."""
         if classification == "pre":
-            return (sample_trilinear(grids.albedo, tc), sample_trilinear(grids.sigma_t, tc),
-                    sample_trilinear(grids.indirect, tc))
+            return (
+                sample_trilinear(grids.albedo, tc),
+                sample_trilinear(grids.sigma_t, tc),
+                sample_trilinear(grids.indirect, tc),
+            )
         props = scene.transfer.evaluate(sample_trilinear(values, tc))
         return props["albedo"], props["extinction"], props["indirect"]
 
-    unlit = ("transmittance", "unlit", "gradient")    # no light buffer
-    shaded = mode == "gradient" or (surface and any(p.surface > 0 for p in scene.transfer.points)
-                                    and mode not in unlit)
+    unlit = ("transmittance", "unlit", "gradient")  # no light buffer
+    shaded = mode == "gradient" or (
+        surface and any(p.surface > 0 for p in scene.transfer.points) and mode not in unlit
+    )
     if shaded:
         # central differences with clamped neighbours, per world unit (as classify.comp)
-        voxel = extent / np.array(values.shape[::-1], dtype=np.float64)   # (x, y, z) sizes
+        voxel = extent / np.array(values.shape[::-1], dtype=np.float64)  # (x, y, z) sizes
         gradient = np.zeros(values.shape + (3,))
         for c, axis in enumerate((2, 1, 0)):
             n = values.shape[axis]
@@ -195,8 +234,11 @@ def render(scene, mode="full", slices=8, opacity="physical", light_resolution=16
         n = np.where(np.sum(n * to_eye, -1, keepdims=True) < 0, -n, n)
         half = _unit(to_light + to_eye)
         ka, kd, ks, shininess = blinn_phong
-        f = (ka + kd * np.maximum(np.sum(n * to_light, -1), 0)
-             + ks * np.maximum(np.sum(n * half, -1), 0) ** shininess)
+        f = (
+            ka
+            + kd * np.maximum(np.sum(n * to_light, -1), 0)
+            + ks * np.maximum(np.sum(n * half, -1), 0) ** shininess
+        )
         f = np.where(m[..., 0] < 1e-6, 1.0, f)
         return (1 - S) + S * f
 
@@ -216,13 +258,22 @@ def render(scene, mode="full", slices=8, opacity="physical", light_resolution=16
 
     # Slice axis and spacing: the definitions in the README ("The approximation").
     cam = scene.camera
-    centre_view = _unit(np.subtract(cam.target, cam.origin)) if cam.type == "orthographic" \
+    centre_view = (
+        _unit(np.subtract(cam.target, cam.origin))
+        if cam.type == "orthographic"
         else _unit(-np.asarray(cam.origin, dtype=float))
+    )
     lit = mode not in unlit
-    lc = _unit(light.direction) if light.type == "directional" else _unit(-np.asarray(light.position, float))
+    lc = (
+        _unit(light.direction)
+        if light.type == "directional"
+        else _unit(-np.asarray(light.position, float))
+    )
     back = lit and (float(centre_view @ lc) < 0 if half_angle == "auto" else half_angle == "back")
     h = centre_view if not lit else _unit(lc - centre_view if back else lc + centre_view)
-    corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * half_extent
+    corners = (
+        np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * half_extent
+    )
     s_min, s_max = (corners @ h).min(), (corners @ h).max()
     d = (s_max - s_min) / slices
 
@@ -233,15 +284,17 @@ def render(scene, mode="full", slices=8, opacity="physical", light_resolution=16
 
     n = light_resolution
     if lit:
-        proj = light_projection(light, extent, Slicing(h, back, s_min, d, slices),
-                                blur_radius / math.sqrt(slices), n)
+        proj = light_projection(
+            light, extent, Slicing(h, back, s_min, d, slices), blur_radius / math.sqrt(slices), n
+        )
         m = proj.matrix
         # (indirect channels, T_d), row = texel y. paper: T_i.rgb; scattered: S.rgb;
         # octaves: (T_1, T_2, T_3)
         buffer = np.ones((n, n, 4))
         buffer[..., :3] = oracle.start
-        ty, tx = np.meshgrid((np.arange(n) + 0.5) / n * 2 - 1, (np.arange(n) + 0.5) / n * 2 - 1,
-                             indexing="ij")
+        ty, tx = np.meshgrid(
+            (np.arange(n) + 0.5) / n * 2 - 1, (np.arange(n) + 0.5) / n * 2 - 1, indexing="ij"
+        )
 
     def scaled_phase(cos_theta, c):
         """The phase with its mean cosine scaled by c (HG: eccentricity g c)."""
@@ -252,8 +305,11 @@ def render(scene, mode="full", slices=8, opacity="physical", light_resolution=16
             return (1 - gc * gc) * INV_4PI / (1 + gc * gc - 2 * gc * cos_theta) ** 1.5
         return c * phase_fn(cos_theta) + (1 - c) * INV_4PI
 
-    model = SimpleNamespace(**{**{k: f.default for k, f in parameters().items()}, **model_settings},
-                            phase_fn=phase_fn, scaled_phase=scaled_phase)
+    model = SimpleNamespace(
+        **{**{k: f.default for k, f in parameters().items()}, **model_settings},
+        phase_fn=phase_fn,
+        scaled_phase=scaled_phase,
+    )
 
     for k in range(slices):
         s = s_min + (k + 0.5) * d
@@ -273,7 +329,7 @@ def render(scene, mode="full", slices=8, opacity="physical", light_resolution=16
             E = irradiance(p)
             cos_theta = np.sum(light_dir(p) * -dirs, axis=-1)
             pv = phase_fn(cos_theta) if phase else np.full((H, W), INV_4PI)
-            if mode in ("unlit", "gradient"):   # the direct term without shadows
+            if mode in ("unlit", "gradient"):  # the direct term without shadows
                 c = alpha[..., None] * albedo * E * pv[..., None]
             else:
                 clip = np.c_[p.reshape(-1, 3), np.ones(H * W)] @ m.T
@@ -288,10 +344,10 @@ def render(scene, mode="full", slices=8, opacity="physical", light_resolution=16
             if shaded:
                 c = c * shading(tc, -light_dir(p), -dirs)[..., None]
         c[~ok], alpha[~ok] = 0, 0
-        if back:   # over: src + dst (1 − src.a)
+        if back:  # over: src + dst (1 − src.a)
             colour = c + colour * (1 - alpha[..., None])
             alpha_acc = alpha + alpha_acc * (1 - alpha)
-        else:      # under: src (1 − dst.a) + dst
+        else:  # under: src (1 − dst.a) + dst
             colour = colour + c * (1 - alpha_acc[..., None])
             alpha_acc = alpha_acc + alpha * (1 - alpha_acc)
         if not lit:

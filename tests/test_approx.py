@@ -3,14 +3,21 @@
 import math
 from pathlib import Path
 
+import kniss_numpy
 import numpy as np
 import pytest
+from closed_forms import (
+    cube_side_lit_point,
+    cube_side_lit_rows,
+    hg,
+    homogeneous,
+    optical_depth,
+    pixel_edges,
+)
 
 import approx
-from approx.renderer import brick_ranges
-import kniss_numpy
 import scenes
-from closed_forms import cube_side_lit_point, cube_side_lit_rows, hg, homogeneous, optical_depth, pixel_edges
+from approx.renderer import brick_ranges
 from scenes import SettingsError
 from scenes.errors import Field
 from scenes.indirect import IndirectModel, register, unregister
@@ -21,24 +28,62 @@ RNG_VOLUME = np.random.default_rng(3).random((5, 6, 7)).astype(np.float32)
 TINY = {
     "name": "tiny",
     "volume": {"source": RNG_VOLUME, "extent": [1.6, 1.2, 1.4], "normalize": "none"},
-    "transfer": {"points": [
-        {"value": 0.0, "extinction": 0.2, "albedo": [0.9, 0.6, 0.3], "indirect": [0.2, 0.4, 0.6]},
-        {"value": 0.6, "extinction": 2.5, "albedo": [0.3, 0.9, 0.5], "indirect": [0.1, 0.2, 0.3]},
-        {"value": 1.0, "extinction": 1.0, "albedo": [0.5, 0.8, 0.9], "indirect": [0.5, 0.3, 0.1]}]},
+    "transfer": {
+        "points": [
+            {
+                "value": 0.0,
+                "extinction": 0.2,
+                "albedo": [0.9, 0.6, 0.3],
+                "indirect": [0.2, 0.4, 0.6],
+            },
+            {
+                "value": 0.6,
+                "extinction": 2.5,
+                "albedo": [0.3, 0.9, 0.5],
+                "indirect": [0.1, 0.2, 0.3],
+            },
+            {
+                "value": 1.0,
+                "extinction": 1.0,
+                "albedo": [0.5, 0.8, 0.9],
+                "indirect": [0.5, 0.3, 0.1],
+            },
+        ]
+    },
     "medium": {"density_scale": 1.5, "phase": {"type": "hg", "g": 0.4}},
     "light": {"type": "directional", "direction": [-0.4, -1.0, -0.3], "irradiance": [2, 3, 4]},
-    "camera": {"type": "perspective", "origin": [0.7, 0.9, 3.1], "target": [0.05, -0.02, 0],
-               "fov": 38.0, "resolution": [13, 11]},
+    "camera": {
+        "type": "perspective",
+        "origin": [0.7, 0.9, 3.1],
+        "target": [0.05, -0.02, 0],
+        "fov": 38.0,
+        "resolution": [13, 11],
+    },
 }
 VARIANTS = {
     "perspective": {},
-    "orthographic": {"camera": {"type": "orthographic", "origin": [0.7, 0.9, 3.1],
-                                "target": [0.05, -0.02, 0], "height": 2.3, "resolution": [13, 11]}},
-    "point-light": {"light": {"type": "point", "position": [-1.5, 2.5, 1.8], "intensity": [20, 30, 40]}},
-    "back-lit": {"light": {"type": "directional", "direction": [-1.0, 0.2, 0.3], "irradiance": [2, 3, 4]}},
+    "orthographic": {
+        "camera": {
+            "type": "orthographic",
+            "origin": [0.7, 0.9, 3.1],
+            "target": [0.05, -0.02, 0],
+            "height": 2.3,
+            "resolution": [13, 11],
+        }
+    },
+    "point-light": {
+        "light": {"type": "point", "position": [-1.5, 2.5, 1.8], "intensity": [20, 30, 40]}
+    },
+    "back-lit": {
+        "light": {"type": "directional", "direction": [-1.0, 0.2, 0.3], "irradiance": [2, 3, 4]}
+    },
     "rayleigh": {"medium": {"density_scale": 1.5, "phase": {"type": "rayleigh"}}},
-    "tabulated": {"medium": {"density_scale": 1.5, "phase": {"type": "tabulated",
-                                                             "values": [0.2, 0.5, 1, 3, 9]}}},
+    "tabulated": {
+        "medium": {
+            "density_scale": 1.5,
+            "phase": {"type": "tabulated", "values": [0.2, 0.5, 1, 3, 9]},
+        }
+    },
 }
 SETTINGS = {
     "full": dict(mode="full"),
@@ -50,17 +95,26 @@ SETTINGS = {
     "paper-opacity": dict(mode="full", opacity="paper", indirect_scale=2.0, phase=False),
     "perturbed": dict(mode="full", perturb=0.05, perturb_frequency=3.0, perturb_seed=2),
     "scattered": dict(mode="full", indirect_model="scattered", indirect_scale=1.5),
-    "scattered-indirect-post": dict(mode="indirect", indirect_model="scattered", classification="post"),
-    "octaves": dict(mode="full", indirect_model="octaves", octaves=4, octave_a=0.6, octave_b=0.4,
-                    octave_c=0.7),
+    "scattered-indirect-post": dict(
+        mode="indirect", indirect_model="scattered", classification="post"
+    ),
+    "octaves": dict(
+        mode="full", indirect_model="octaves", octaves=4, octave_a=0.6, octave_b=0.4, octave_c=0.7
+    ),
     "forward": dict(mode="full", indirect_model="forward", octave_c=0.6, indirect_scale=1.3),
-    "octaves-indirect": dict(mode="indirect", indirect_model="octaves", octaves=3, phase=False,
-                             octave_albedo=True),
+    "octaves-indirect": dict(
+        mode="indirect", indirect_model="octaves", octaves=3, phase=False, octave_albedo=True
+    ),
 }
-SURFACE_TF = {"transfer": {"points": [
-    {"value": 0.0, "extinction": 0.2, "albedo": [0.9, 0.6, 0.3], "surface": 0.0},
-    {"value": 0.6, "extinction": 2.5, "albedo": [0.3, 0.9, 0.5], "surface": 1.0},
-    {"value": 1.0, "extinction": 1.0, "albedo": [0.5, 0.8, 0.9], "surface": 0.4}]}}
+SURFACE_TF = {
+    "transfer": {
+        "points": [
+            {"value": 0.0, "extinction": 0.2, "albedo": [0.9, 0.6, 0.3], "surface": 0.0},
+            {"value": 0.6, "extinction": 2.5, "albedo": [0.3, 0.9, 0.5], "surface": 1.0},
+            {"value": 1.0, "extinction": 1.0, "albedo": [0.5, 0.8, 0.9], "surface": 0.4},
+        ]
+    }
+}
 
 
 @pytest.mark.parametrize("classification", ["pre", "post"])
@@ -68,12 +122,17 @@ SURFACE_TF = {"transfer": {"points": [
 def test_surface_shading_matches_the_oracle(classification, mode):
     """Blinn-Phong on the scalar gradient, blended by the transfer function's S."""
     scene = scenes.load(TINY).with_(SURFACE_TF)
-    kw = dict(mode=mode, classification=classification, slices=9, light_resolution=16,
-              blinn_phong=(0.05, 0.8, 0.5, 12.0))
+    kw = dict(
+        mode=mode,
+        classification=classification,
+        slices=9,
+        light_resolution=16,
+        blinn_phong=(0.05, 0.8, 0.5, 12.0),
+    )
     glsl = approx.render(scene, **kw).pixels
     oracle = kniss_numpy.render(scene, **kw)
     plain = kniss_numpy.render(scene, **kw, surface=False)
-    assert np.abs(oracle - plain).max() > 0.05 * np.abs(plain).max()   # shading matters here
+    assert np.abs(oracle - plain).max() > 0.05 * np.abs(plain).max()  # shading matters here
     assert np.abs(glsl - oracle).max() <= 2e-5 * np.abs(oracle).max()
 
 
@@ -99,7 +158,7 @@ def test_post_classification_differs_from_pre_as_the_oracle_says():
     post = approx.render(scene, **kw, classification="post")
     oracle = {c: kniss_numpy.render(scene, **kw, classification=c) for c in ("pre", "post")}
     expected = oracle["post"] - oracle["pre"]
-    assert np.abs(expected).max() > 0.05 * np.abs(oracle["pre"]).max()   # a real difference
+    assert np.abs(expected).max() > 0.05 * np.abs(oracle["pre"]).max()  # a real difference
     assert np.abs((post.pixels - pre.pixels) - expected).max() <= 4e-5 * np.abs(oracle["pre"]).max()
     assert post.meta["classification"] == "post" and pre.meta["classification"] == "pre"
 
@@ -113,38 +172,54 @@ def test_empty_space_skipping_keeps_what_interpolation_reaches_across_brick_face
     nothing."""
     values = np.zeros((24, 24, 24), np.float32)
     values[:, :, 16:] = 1.0
-    scene = scenes.load(TINY).with_({
-        "volume": {"source": values, "extent": [1.2, 1.2, 1.2], "normalize": "none"},
-        "transfer": {"points": [{"value": 0.0, "extinction": 0.0, "albedo": 0.9},
-                                {"value": 0.5, "extinction": 6.0, "albedo": 0.9},
-                                {"value": 1.0, "extinction": 0.0, "albedo": 0.9}]}})
+    scene = scenes.load(TINY).with_(
+        {
+            "volume": {"source": values, "extent": [1.2, 1.2, 1.2], "normalize": "none"},
+            "transfer": {
+                "points": [
+                    {"value": 0.0, "extinction": 0.0, "albedo": 0.9},
+                    {"value": 0.5, "extinction": 6.0, "albedo": 0.9},
+                    {"value": 1.0, "extinction": 0.0, "albedo": 0.9},
+                ]
+            },
+        }
+    )
     kw = dict(mode="direct", classification=classification, slices=24, light_resolution=32)
     glsl = approx.render(scene, **kw).pixels
     oracle = kniss_numpy.render(scene, **kw)
     if classification == "post":
-        assert oracle.max() > 0.01                          # the face glows
+        assert oracle.max() > 0.01  # the face glows
     else:
-        assert oracle.max() == 0.0                          # classified voxels are all empty
+        assert oracle.max() == 0.0  # classified voxels are all empty
     assert np.abs(glsl - oracle).max() <= 2e-5 * max(np.abs(oracle).max(), 1e-6)
     lo, hi = brick_ranges(values)
-    assert lo[0, 0, 1] == 0.0 and hi[0, 0, 1] == 1.0       # brick x 8..15 reaches voxel 16
-    assert lo[0, 0, 0] == hi[0, 0, 0] == 0.0                # brick x 0..7 reaches voxel 8 only
+    assert lo[0, 0, 1] == 0.0 and hi[0, 0, 1] == 1.0  # brick x 8..15 reaches voxel 16
+    assert lo[0, 0, 0] == hi[0, 0, 0] == 0.0  # brick x 0..7 reaches voxel 8 only
 
 
 def _depth_ramp_box(sigma_t, albedo, g, direction, n=8):
     """Cube [−1,1]³ of constant σt and albedo whose scalar grows with depth along −z (its
     gradient points away from an eye on +z: the normal n = −∇v/|∇v| = +z), HG phase g,
     irradiance 3, seen orthographically along −z."""
-    ramp = 1.0 - (np.arange(n) + 0.5) / n                  # v[z]: z index 0 at world z = −1
+    ramp = 1.0 - (np.arange(n) + 0.5) / n  # v[z]: z index 0 at world z = −1
     values = np.broadcast_to(ramp[:, None, None], (n, n, n)).astype(np.float32)
     point = {"extinction": sigma_t, "albedo": [albedo] * 3, "surface": 0.0}
-    return scenes.load({
-        "name": "ramp", "volume": {"source": values, "extent": [2.0, 2.0, 2.0], "normalize": "none"},
-        "transfer": {"points": [{"value": 0.0, **point}, {"value": 1.0, **point}]},
-        "medium": {"density_scale": 1.0, "phase": {"type": "hg", "g": g}},
-        "light": {"type": "directional", "direction": list(direction), "irradiance": [3.0] * 3},
-        "camera": {"type": "orthographic", "origin": [0, 0, 4], "target": [0, 0, 0], "height": 2.4,
-                   "resolution": [12, 12]}})
+    return scenes.load(
+        {
+            "name": "ramp",
+            "volume": {"source": values, "extent": [2.0, 2.0, 2.0], "normalize": "none"},
+            "transfer": {"points": [{"value": 0.0, **point}, {"value": 1.0, **point}]},
+            "medium": {"density_scale": 1.0, "phase": {"type": "hg", "g": g}},
+            "light": {"type": "directional", "direction": list(direction), "irradiance": [3.0] * 3},
+            "camera": {
+                "type": "orthographic",
+                "origin": [0, 0, 4],
+                "target": [0, 0, 0],
+                "height": 2.4,
+                "resolution": [12, 12],
+            },
+        }
+    )
 
 
 def test_unlit_and_gradient_modes_are_the_closed_form_of_a_shaded_emitting_slab():
@@ -161,13 +236,15 @@ def test_unlit_and_gradient_modes_are_the_closed_form_of_a_shaded_emitting_slab(
     shading = ka + kd * normal @ to_light + ks * (normal @ half) ** m
     unlit = albedo * hg(g, -to_light @ to_eye) * E * (1 - math.exp(-2 * sigma_t))
     inside = (slice(2, 10), slice(2, 10))
-    got = {mode: approx.render(scene, mode=mode, slices=16, blinn_phong=(ka, kd, ks, m)).pixels
-           for mode in ("unlit", "gradient")}
+    got = {
+        mode: approx.render(scene, mode=mode, slices=16, blinn_phong=(ka, kd, ks, m)).pixels
+        for mode in ("unlit", "gradient")
+    }
     assert shading == pytest.approx(0.05 + 0.8 / math.sqrt(2) + 0.5 * math.cos(math.pi / 8) ** 12)
     # float32 over 16 slices: a few ulps of the sum
     assert np.allclose(got["unlit"][inside], unlit, rtol=1e-5)
     assert np.allclose(got["gradient"][inside], shading * unlit, rtol=1e-5)
-    assert np.all(got["gradient"][0] == 0.0)                  # rays that miss the box
+    assert np.all(got["gradient"][0] == 0.0)  # rays that miss the box
 
 
 def test_transmittance_of_a_homogeneous_box_is_beer_lambert():
@@ -194,7 +271,7 @@ def assert_converges(errors, finest=0.01):
 
 def test_direct_mode_converges_to_the_cube_lit_at_90_degrees():
     scene = scenes.load("cube-side-lit").with_({"camera.resolution": [48, 48]})
-    y = 1.2 - (np.arange(48) + 0.5) * 2.4 / 48                 # pixel-centre heights
+    y = 1.2 - (np.arange(48) + 0.5) * 2.4 / 48  # pixel-centre heights
     exact = np.repeat(cube_side_lit_point(1.0, 0.8, 1 / (4 * math.pi), 3.0, y)[:, None], 48, 1)
     mask = np.zeros((48, 48), bool)
     mask[6:42, 6:42] = True
@@ -208,23 +285,34 @@ def test_supersampling_integrates_the_pixel_footprint_like_the_reference():
     rows = 32
     scene = scenes.load("cube-side-lit").with_({"camera.resolution": [rows, rows]})
     exact = cube_side_lit_rows(1.0, 0.8, 1 / (4 * math.pi), 3.0, pixel_edges(2.4, rows))
-    columns = slice(8, 24)                                   # wholly inside the cube in x
+    columns = slice(8, 24)  # wholly inside the cube in x
     edge = [j for j, (y0, y1) in enumerate(pixel_edges(2.4, rows)) if y0 < 1.0 < y1]
     errors = {}
     for k in (1, 2, 8):
         image = approx.render(scene, mode="direct", slices=256, supersample=k).pixels[:, columns, 0]
         errors[k] = float(np.abs(image[edge].mean(axis=1) - exact[edge]).max() / exact.max())
-    assert errors[1] > 0.1                                   # the straddling row is badly wrong
+    assert errors[1] > 0.1  # the straddling row is badly wrong
     # the partial row's coverage is resolved to 1/k of a pixel: error ≈ errors[1] / k
     assert all(errors[k] <= 1.5 * errors[1] / k for k in (2, 8)), errors
 
 
 def _sphere(light_direction, g=0.5):
-    return homogeneous("procedural:sphere", density=1.5, albedo=0.9, resolution=32, radius=0.8,
-                       phase={"type": "hg", "g": g},
-                       light={"type": "directional", "direction": light_direction, "irradiance": 2.0},
-                       camera={"type": "orthographic", "origin": [0, 0, 4], "target": [0, 0, 0],
-                               "height": 2.2, "resolution": [32, 32]})
+    return homogeneous(
+        "procedural:sphere",
+        density=1.5,
+        albedo=0.9,
+        resolution=32,
+        radius=0.8,
+        phase={"type": "hg", "g": g},
+        light={"type": "directional", "direction": light_direction, "irradiance": 2.0},
+        camera={
+            "type": "orthographic",
+            "origin": [0, 0, 4],
+            "target": [0, 0, 0],
+            "height": 2.2,
+            "resolution": [32, 32],
+        },
+    )
 
 
 def _tau_at_pixel_centres(scene, n=32, height=2.2):
@@ -254,14 +342,26 @@ def test_front_and_back_lit_paths_agree_on_a_flip_symmetric_configuration():
     'under' path (h = v + l) and the 'over' path (h = l − v) sample mirrored points with the
     same light, so the images agree to float32 rounding."""
     pattern = np.random.default_rng(5).random((1, 24, 24)).astype(np.float32)
-    volume = np.repeat(pattern, 4, axis=0)                 # constant along z
-    scene = scenes.load({**TINY, "volume": {"source": volume, "extent": [2.0, 2.0, 0.02]},
-                         "light": {"type": "directional", "direction": [0, -1, 0], "irradiance": 3.0},
-                         "camera": {"type": "orthographic", "origin": [0, 0, 4], "target": [0, 0, 0],
-                                    "height": 2.2, "resolution": [32, 32]}})
+    volume = np.repeat(pattern, 4, axis=0)  # constant along z
+    scene = scenes.load(
+        {
+            **TINY,
+            "volume": {"source": volume, "extent": [2.0, 2.0, 0.02]},
+            "light": {"type": "directional", "direction": [0, -1, 0], "irradiance": 3.0},
+            "camera": {
+                "type": "orthographic",
+                "origin": [0, 0, 4],
+                "target": [0, 0, 0],
+                "height": 2.2,
+                "resolution": [32, 32],
+            },
+        }
+    )
     front = approx.render(scene, mode="direct", slices=48, half_angle="front")
     back = approx.render(scene, mode="direct", slices=48, half_angle="back")
-    assert front.meta["compositing"].startswith("under") and back.meta["compositing"].startswith("over")
+    assert front.meta["compositing"].startswith("under") and back.meta["compositing"].startswith(
+        "over"
+    )
     assert front.pixels.max() > 0.01
     # float32 rounding of mirrored light-buffer coordinates: ~1e-5 of the peak (slicing
     # differences would be ~1e-2)
@@ -272,10 +372,18 @@ def test_point_light_irradiance_falls_as_one_over_r_squared():
     """A thin front-lit slab: the centre pixel's radiance × r² is the same at r = 1.5 and 3."""
     values = []
     for r in (1.5, 3.0):
-        scene = homogeneous(density=2.0, extent=(2.0, 2.0, 0.02),
-                            light={"type": "point", "position": [0, 0, r], "intensity": 10.0},
-                            camera={"type": "orthographic", "origin": [0, 0, 5], "target": [0, 0, 0],
-                                    "height": 2.2, "resolution": [33, 33]})
+        scene = homogeneous(
+            density=2.0,
+            extent=(2.0, 2.0, 0.02),
+            light={"type": "point", "position": [0, 0, r], "intensity": 10.0},
+            camera={
+                "type": "orthographic",
+                "origin": [0, 0, 5],
+                "target": [0, 0, 0],
+                "height": 2.2,
+                "resolution": [33, 33],
+            },
+        )
         image = approx.render(scene, mode="direct", slices=64)
         values.append(float(image.pixels[16, 16, 0]) * r * r)
     # the slab's half-thickness 0.01 changes 1/r² by < 1.4 % at r = 1.5
@@ -288,11 +396,19 @@ def test_renderer_reuses_the_uploaded_volume_across_frames():
     with approx.Renderer(scene, slices=32) as r:
         first = r.render()
         texture = r.gl["values"]
-        moved = scene.with_({"light.direction": [1.0, -0.2, 0.0], "medium.phase": {"type": "hg", "g": 0.3}})
+        moved = scene.with_(
+            {"light.direction": [1.0, -0.2, 0.0], "medium.phase": {"type": "hg", "g": 0.3}}
+        )
         second = r.render(moved, mode="direct")
         assert r.gl["values"] is texture
-        recoloured = moved.with_({"transfer.points": [
-            {"value": 0.0, "extinction": 0.0, "albedo": 0.5}, {"value": 1.0, "extinction": 2.0, "albedo": 0.5}]})
+        recoloured = moved.with_(
+            {
+                "transfer.points": [
+                    {"value": 0.0, "extinction": 0.0, "albedo": 0.5},
+                    {"value": 1.0, "extinction": 2.0, "albedo": 0.5},
+                ]
+            }
+        )
         third = r.render(recoloured)
         assert r.gl["values"] is texture
     assert np.array_equal(second.pixels, approx.render(moved, slices=32, mode="direct").pixels)
@@ -301,8 +417,9 @@ def test_renderer_reuses_the_uploaded_volume_across_frames():
 
 
 def test_same_settings_give_bit_identical_images():
-    scene = scenes.load("cloud-procedural").with_({"camera.resolution": [32, 32],
-                                                   "volume.resolution": 32})
+    scene = scenes.load("cloud-procedural").with_(
+        {"camera.resolution": [32, 32], "volume.resolution": 32}
+    )
     a = approx.render(scene, slices=64)
     b = approx.render(scene, slices=64)
     assert a.pixels.tobytes() == b.pixels.tobytes()
@@ -320,31 +437,44 @@ def test_float16_buffers_stay_close_to_float32():
 def test_perturbation_converges_to_its_baked_grid():
     """The reference renders the perturbed field through bake(); the baked grid, finer and
     finer, approaches what the shader displaces on the fly."""
-    scene = scenes.load("sphere-thin").with_({"camera.resolution": [32, 32], "volume.resolution": 32})
-    live = approx.render(scene, mode="transmittance", slices=128, perturb=0.04, perturb_frequency=1.0)
+    scene = scenes.load("sphere-thin").with_(
+        {"camera.resolution": [32, 32], "volume.resolution": 32}
+    )
+    live = approx.render(
+        scene, mode="transmittance", slices=128, perturb=0.04, perturb_frequency=1.0
+    )
     plain = approx.render(scene, mode="transmittance", slices=128)
     moved = np.abs(live.pixels - plain.pixels).mean()
     assert moved > 0.005
-    gaps = [np.abs(live.pixels - approx.render(bake(scene, 0.04, 1.0, 0, supersample=ss),
-                                               mode="transmittance", slices=128).pixels).mean()
-            for ss in (2, 4)]
+    gaps = [
+        np.abs(
+            live.pixels
+            - approx.render(
+                bake(scene, 0.04, 1.0, 0, supersample=ss), mode="transmittance", slices=128
+            ).pixels
+        ).mean()
+        for ss in (2, 4)
+    ]
     assert gaps[0] <= 0.15 * moved and gaps[1] <= 0.05 * moved
 
 
-@pytest.mark.parametrize("settings, name", [
-    (dict(slices=0), "slices"),
-    (dict(slices=-3), "slices"),
-    (dict(blur_taps=0), "blur_taps"),
-    (dict(blur_taps=65), "blur_taps"),
-    (dict(mode="shiny"), "mode"),
-    (dict(opacity="alpha"), "opacity"),
-    (dict(precision="f8"), "precision"),
-    (dict(blur_radius=-1.0), "blur_radius"),
-    (dict(colour=1), "colour"),
-    (dict(light_resolution="big"), "light_resolution"),
-    (dict(light_resolution=1), "light_resolution"),
-    (dict(light_resolution=True), "light_resolution"),
-])
+@pytest.mark.parametrize(
+    "settings, name",
+    [
+        (dict(slices=0), "slices"),
+        (dict(slices=-3), "slices"),
+        (dict(blur_taps=0), "blur_taps"),
+        (dict(blur_taps=65), "blur_taps"),
+        (dict(mode="shiny"), "mode"),
+        (dict(opacity="alpha"), "opacity"),
+        (dict(precision="f8"), "precision"),
+        (dict(blur_radius=-1.0), "blur_radius"),
+        (dict(colour=1), "colour"),
+        (dict(light_resolution="big"), "light_resolution"),
+        (dict(light_resolution=1), "light_resolution"),
+        (dict(light_resolution=True), "light_resolution"),
+    ],
+)
 def test_bad_settings_give_one_clear_error(settings, name):
     with pytest.raises(SettingsError) as err:
         approx.render(scenes.load("sphere-thin"), **settings)
@@ -368,8 +498,15 @@ def test_unsupported_configurations_say_why():
     env = homogeneous(light={"type": "environment", "radiance": 1.0})
     with pytest.raises(approx.UnsupportedGeometry, match="environment"):
         approx.render(env, slices=8)
-    inside = homogeneous(camera={"type": "perspective", "origin": [0, 0, 0.5], "target": [0, 0, -1],
-                                 "fov": 40.0, "resolution": [8, 8]})
+    inside = homogeneous(
+        camera={
+            "type": "perspective",
+            "origin": [0, 0, 0.5],
+            "target": [0, 0, -1],
+            "fov": 40.0,
+            "resolution": [8, 8],
+        }
+    )
     with pytest.raises(approx.UnsupportedGeometry, match="camera is inside"):
         approx.render(inside, slices=8)
 
@@ -415,39 +552,66 @@ def test_auto_light_resolution_is_half_the_eye_footprint_of_the_box():
 
     scene = scenes.load("cube-side-lit")
     for pixels, k, texels in ((2000, 1, 512), (500, 4, 512), (1000, 1, 256), (48, 1, 256)):
-        camera = scene.with_({"camera": {"type": "orthographic", "origin": [0, 0, 4], "target": [0, 0, 0],
-                                         "height": 4.0, "resolution": [pixels, pixels]}}).camera
+        camera = scene.with_(
+            {
+                "camera": {
+                    "type": "orthographic",
+                    "origin": [0, 0, 4],
+                    "target": [0, 0, 0],
+                    "height": 4.0,
+                    "resolution": [pixels, pixels],
+                }
+            }
+        ).camera
         assert eye_footprint(camera, scene.volume.extent, k) == pytest.approx(pixels * k / 2)
         assert light_resolution_for("auto", camera, scene.volume.extent, k) == texels
         assert light_resolution_for(96, camera, scene.volume.extent, k) == 96
     image = approx.render(scene.with_({"camera.resolution": [16, 16]}), slices=8)
-    assert image.meta["settings"]["light_resolution"] == 256       # outputs record the size
+    assert image.meta["settings"]["light_resolution"] == 256  # outputs record the size
 
 
 #: An isolated blob that pokes through the box's top face, seen from above: σt > 0 on the face
 #: (the case where an interpolated sample position decided box coverage by its last bit).
 BLOB = {
     "name": "blob-at-the-top",
-    "volume": {"source": "procedural:gaussian", "resolution": 40, "sigma": 0.15,
-               "center": [0.35, 0.9, 0.2], "extent": [2.0, 2.0, 2.0]},
-    "transfer": {"points": [{"value": 0.0, "extinction": 0.0, "albedo": 0.9},
-                            {"value": 0.3, "extinction": 0.0, "albedo": 0.9},
-                            {"value": 1.0, "extinction": 1.0, "albedo": [0.9, 0.7, 0.5]}]},
+    "volume": {
+        "source": "procedural:gaussian",
+        "resolution": 40,
+        "sigma": 0.15,
+        "center": [0.35, 0.9, 0.2],
+        "extent": [2.0, 2.0, 2.0],
+    },
+    "transfer": {
+        "points": [
+            {"value": 0.0, "extinction": 0.0, "albedo": 0.9},
+            {"value": 0.3, "extinction": 0.0, "albedo": 0.9},
+            {"value": 1.0, "extinction": 1.0, "albedo": [0.9, 0.7, 0.5]},
+        ]
+    },
     "medium": {"density_scale": 30.0, "phase": {"type": "hg", "g": 0.3}},
     "light": {"type": "directional", "direction": [0.5, -0.6, -0.55], "irradiance": 5.0},
-    "camera": {"type": "perspective", "origin": [0.3, 2.6, 4.0], "target": [0, 0, 0], "fov": 32.0,
-               "resolution": [64, 64]},
+    "camera": {
+        "type": "perspective",
+        "origin": [0.3, 2.6, 4.0],
+        "target": [0, 0, 0],
+        "fov": 32.0,
+        "resolution": [64, 64],
+    },
 }
 
 
-@pytest.mark.parametrize("scene_name", ["cloud-procedural", "smoke-procedural", "sphere-thin", "blob"])
+@pytest.mark.parametrize(
+    "scene_name", ["cloud-procedural", "smoke-procedural", "sphere-thin", "blob"]
+)
 def test_tight_proxy_geometry_leaves_the_image_unchanged(scene_name):
     """Observer passes clipped to the hull of the non-empty bricks, or drawn as the slices'
     pieces in the occupied bricks: outside them σt = 0, and each sample is the pixel's eye ray
     on the slice plane whichever polygon covers the pixel, so the image is the whole-box image
     bit for bit (a gap or a doubly covered pixel between two bricks' pieces would show: the
     eye pass blends), while the hull covers less than the box."""
-    scene = scenes.load(BLOB if scene_name == "blob" else scene_name).with_({"camera.resolution": [48, 48]})
+    scene = scenes.load(BLOB if scene_name == "blob" else scene_name).with_(
+        {"camera.resolution": [48, 48]}
+    )
     with approx.Renderer(scene) as r:
         box = r.frame(slices=64, tight_geometry="off")
         tight = r.frame(slices=64, tight_geometry="hull")
@@ -457,9 +621,10 @@ def test_tight_proxy_geometry_leaves_the_image_unchanged(scene_name):
     assert np.array_equal(tight["pixels"], box["pixels"])
     assert np.array_equal(bricks["pixels"], box["pixels"])
     half = 0.5 * np.asarray(scene.volume.extent)
-    assert np.all(np.abs(hull.vertices) <= half + 1e-9)          # inside the box
-    if scene_name in ("smoke-procedural", "blob"):                # less than the box
+    assert np.all(np.abs(hull.vertices) <= half + 1e-9)  # inside the box
+    if scene_name in ("smoke-procedural", "blob"):  # less than the box
         from scipy.spatial import ConvexHull
+
         assert ConvexHull(hull.vertices).volume < 0.9 * np.prod(2 * half)
 
 
@@ -484,8 +649,13 @@ def test_scattered_indirect_light_vanishes_with_the_albedo():
         full, _ = _indirect_over_direct(_scaled_albedo(1.0), indirect_model=model)
         half, _ = _indirect_over_direct(_scaled_albedo(0.5), indirect_model=model)
         assert full / half == pytest.approx(expected, rel=1e-5), model
-    zero = approx.render(_scaled_albedo(0.0), mode="indirect", indirect_model="scattered",
-                         slices=9, light_resolution=16).pixels
+    zero = approx.render(
+        _scaled_albedo(0.0),
+        mode="indirect",
+        indirect_model="scattered",
+        slices=9,
+        light_resolution=16,
+    ).pixels
     assert np.all(zero == 0.0)
 
 
@@ -497,8 +667,12 @@ def test_scattered_indirect_light_is_first_order_in_the_optical_depth():
     whose T_i ≈ 1 does not vanish, gives ≈ 1 (the check can fail)."""
     ratios = {}
     for model in ("scattered", "paper"):
-        r = [_indirect_over_direct(scenes.load(TINY).with_({"medium.density_scale": 1.5 * f}),
-                                   indirect_model=model)[0] for f in (0.02, 0.01)]
+        r = [
+            _indirect_over_direct(
+                scenes.load(TINY).with_({"medium.density_scale": 1.5 * f}), indirect_model=model
+            )[0]
+            for f in (0.02, 0.01)
+        ]
         ratios[model] = r[0] / r[1]
     assert ratios["scattered"] == pytest.approx(2.0, rel=0.08)
     assert ratios["paper"] == pytest.approx(1.0, rel=0.08)
@@ -520,13 +694,16 @@ def test_octave_zero_is_the_direct_term():
 def test_a_preset_fills_in_what_no_layer_sets():
     """preset = NAME: the preset's settings sit between the defaults and every explicit table
     (scene, renderer, call); an explicit setting wins; an unknown name is one clear error."""
-    from scenes.settings import PRESET_NAMES, approx as merge, preset
+    from scenes.settings import PRESET_NAMES, preset
+    from scenes.settings import approx as merge
 
     assert "recommended" in PRESET_NAMES
     values = preset("recommended")
     assert values and "preset" not in values
     merged = merge({}, {"preset": "recommended"})
-    assert all(getattr(merged, k) == v for k, v in values.items()) and merged.preset == "recommended"
+    assert (
+        all(getattr(merged, k) == v for k, v in values.items()) and merged.preset == "recommended"
+    )
     key = next(iter(values))
     mine = {"indirect_model": "paper", "indirect_scale": 7.0, "octave_a": 0.11, "blur_radius": 0.9}
     explicit = merge({key: mine.get(key, values[key])}, {"preset": "recommended"})
@@ -571,9 +748,11 @@ class Constant(IndirectModel):
 
 
 CONSTANT_ORACLE = kniss_numpy.Oracle(
-    light=lambda blurred, prev, sigma_t, dl, albedo, indirect, m:
-        np.repeat(m.constant_fraction * prev[..., 3:4], 3, axis=-1),
-    eye=lambda channels, albedo, cos_theta, m: channels * INV_4PI)
+    light=lambda blurred, prev, sigma_t, dl, albedo, indirect, m: np.repeat(
+        m.constant_fraction * prev[..., 3:4], 3, axis=-1
+    ),
+    eye=lambda channels, albedo, cos_theta, m: channels * INV_4PI,
+)
 
 
 @pytest.fixture
@@ -594,8 +773,12 @@ def test_an_indirect_model_registered_from_outside_renders_as_its_oracle(constan
     what its oracle says, to the oracle tests' float32 tolerance."""
     from reports import budget, fit
 
-    scene = scenes.load({**TINY, "approx": {"indirect_model": "constant", "constant_fraction": 0.4}})
-    assert fit.PARAMETERS["constant"] == Constant.fit and budget.APPLIES["constant"] == Constant.budget
+    scene = scenes.load(
+        {**TINY, "approx": {"indirect_model": "constant", "constant_fraction": 0.4}}
+    )
+    assert (
+        fit.PARAMETERS["constant"] == Constant.fit and budget.APPLIES["constant"] == Constant.budget
+    )
     kw = dict(slices=9, light_resolution=16, blur_taps=5, blur_radius=0.3)
     glsl = approx.render(scene, **kw).pixels
     assert approx.render(scene, **kw).meta["settings"]["constant_fraction"] == 0.4
@@ -621,7 +804,9 @@ def test_check_refuses_what_the_renderer_refuses_without_gl():
     approx.check(scenes.load(TINY), {"slices": 9})
     env = homogeneous(light={"type": "environment", "radiance": 1.0})
     approx.check(env, {"mode": "transmittance"})
-    for scene, match in ((scenes.load("point-light-inside"), "point light is inside"),
-                         (env, "environment")):
+    for scene, match in (
+        (scenes.load("point-light-inside"), "point light is inside"),
+        (env, "environment"),
+    ):
         with pytest.raises(approx.UnsupportedGeometry, match=match):
             approx.check(scene, {"slices": 8})

@@ -24,20 +24,32 @@ def test_bench_quick_runs_and_its_table_shows_its_json(tmp_path, capsys):
     lines = (tmp_path / "bench.md").read_text().splitlines()
     header = next(l for l in lines if l.startswith("| volume |"))
     row = next(l for l in lines if l.startswith(f"| {config['volume']}³ |"))
-    cells = dict(zip([c.strip() for c in header.strip("|").split("|")],
-                     [c.strip() for c in row.strip("|").split("|")]))
+    cells = dict(
+        zip(
+            [c.strip() for c in header.strip("|").split("|")],
+            [c.strip() for c in row.strip("|").split("|")],
+        )
+    )
     assert float(cells["full s"]) == round(config["frame_s"]["full"], 3)
     assert float(cells["unlit s"]) == round(config["frame_s"]["unlit"], 3)
     assert float(cells["full / unlit"]) == round(config["lit_unlit_ratio"], 2)
     rates = written["integrators"][0]["multiple"]
     assert rates["vl_volpath_samples_per_s"] > 0
-    assert written["reference"][0]["multiple"]["integrator"] == "vl_volpath"     # the default
+    assert written["reference"][0]["multiple"]["integrator"] == "vl_volpath"  # the default
     # equal noise: (variance × seconds per sample) of volpath over the majorants'
-    assert rates["volpath_variance_per_sample"] > 0 and rates["vl_volpath_majorants_variance_per_sample"] > 0
-    assert np.isclose(rates["vl_volpath_majorants_efficiency_over_volpath"],
-                      rates["volpath_variance_per_sample"] / rates["volpath_samples_per_s"]
-                      / (rates["vl_volpath_majorants_variance_per_sample"]
-                         / rates["vl_volpath_majorants_samples_per_s"]))
+    assert (
+        rates["volpath_variance_per_sample"] > 0
+        and rates["vl_volpath_majorants_variance_per_sample"] > 0
+    )
+    assert np.isclose(
+        rates["vl_volpath_majorants_efficiency_over_volpath"],
+        rates["volpath_variance_per_sample"]
+        / rates["volpath_samples_per_s"]
+        / (
+            rates["vl_volpath_majorants_variance_per_sample"]
+            / rates["vl_volpath_majorants_samples_per_s"]
+        ),
+    )
 
 
 def test_bench_frames_are_the_renders_it_names():

@@ -12,8 +12,9 @@ SMALL = {"camera.resolution": [24, 24]}
 
 def _budget(name, changes=None, **kw):
     scene = scenes.load(name).with_({**SMALL, **(changes or {})})
-    return compare.run(scene, {"slices": 32, "supersample": 2}, spp=64, seeds=8, budget=True,
-                       progress=False, **kw)
+    return compare.run(
+        scene, {"slices": 32, "supersample": 2}, spp=64, seeds=8, budget=True, progress=False, **kw
+    )
 
 
 @pytest.fixture(scope="module")
@@ -31,10 +32,14 @@ def test_the_lines_add_up_to_the_total_energy_error():
     rng = np.random.default_rng(7)
     shape = (16, 16, 3)
     ref = rng.uniform(0.2, 1.0, shape)
-    images = {"reference": _image(ref, np.full(shape, 0.01)),
-              "reference_iso": _image(ref * 0.97, np.full(shape, 0.01)),
-              "approx": _image(ref * 1.2 + 0.01), "approx_1spp": _image(ref * 1.25),
-              "approx_fine": _image(ref * 1.15), "unscattered": _image(ref * 0.3)}
+    images = {
+        "reference": _image(ref, np.full(shape, 0.01)),
+        "reference_iso": _image(ref * 0.97, np.full(shape, 0.01)),
+        "approx": _image(ref * 1.2 + 0.01),
+        "approx_1spp": _image(ref * 1.25),
+        "approx_fine": _image(ref * 1.15),
+        "unscattered": _image(ref * 0.3),
+    }
     b = budget.compute(images)
     a, r = images["approx"].pixels, images["reference"].pixels
     parts = sum(b[p]["energy"] for p in budget.PARTS)
@@ -44,10 +49,13 @@ def test_the_lines_add_up_to_the_total_energy_error():
     assert b["sum_of_lines"]["energy"] == parts
     assert b["total"]["energy"] == pytest.approx((a.mean() - r.mean()) / r.mean(), rel=1e-5)
     assert b["total"]["relmse"] == pytest.approx(
-        metrics.compare(a, r, images["reference"].stderr)["relmse"]["value"], rel=1e-5)
+        metrics.compare(a, r, images["reference"].stderr)["relmse"]["value"], rel=1e-5
+    )
 
 
-def test_with_an_isotropic_phase_the_phase_line_vanishes_and_the_unscattered_line_is_the_direct_term(thin):
+def test_with_an_isotropic_phase_the_phase_line_vanishes_and_the_unscattered_line_is_the_direct_term(
+    thin,
+):
     b = thin.budget
     assert abs(b["phase"]["energy"]) <= 4 * b["phase"]["energy_noise"] + 1e-12
     # sphere-thin is isotropic: the light counted twice is exactly the direct term's energy

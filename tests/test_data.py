@@ -17,14 +17,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from volumelight import cli
 from scenes import SceneError, data, readers
 from scenes.sources import read
+from volumelight import cli
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared" / "datasets"
-needs_shared = pytest.mark.skipif(not (SHARED / "README.md").is_file(),
-                                  reason=f"the shared datasets are not here ({SHARED}); CI has them")
+needs_shared = pytest.mark.skipif(
+    not (SHARED / "README.md").is_file(),
+    reason=f"the shared datasets are not here ({SHARED}); CI has them",
+)
 
 
 def sha256(path):
@@ -100,6 +102,7 @@ def shared_grid(name):
 # --------------------------------------------------------------------------------------------
 # The registry
 
+
 @needs_shared
 @pytest.mark.parametrize("name", list(data.DATASETS))
 def test_registry_records_the_shared_files(name):
@@ -127,6 +130,7 @@ def test_missing_dataset_is_one_line_naming_the_fetch_command(cache):
 
 # --------------------------------------------------------------------------------------------
 # From a mirror of the prepared files
+
 
 @needs_shared
 def test_fetch_from_mirror_then_list_and_load(cache, mirror, serve, monkeypatch, capsys):
@@ -178,16 +182,24 @@ def test_no_network_is_one_line_exit_2_and_leaves_nothing(cache, monkeypatch, ca
     monkeypatch.setenv(data.URL_ENV, url)
     code, out, err = run(capsys, "data", "fetch", "bonsai")
     assert code == 2
-    assert err == (f"volumelight: data fetch bonsai: cannot download {url}bonsai.nii.gz: "
-                   "[Errno 111] Connection refused\n")
+    assert err == (
+        f"volumelight: data fetch bonsai: cannot download {url}bonsai.nii.gz: "
+        "[Errno 111] Connection refused\n"
+    )
     assert not cache.exists() or files_under(cache) == []
 
 
 def test_no_network_from_the_command_line(cache, tmp_path):
     """The real process: one line on stderr, exit 2, no traceback (default progress bar on)."""
     env = {**os.environ, data.URL_ENV: f"http://127.0.0.1:{closed_port()}"}
-    r = subprocess.run([sys.executable, "-m", "volumelight.cli", "data", "fetch", "cumulus"],
-                       cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
+    r = subprocess.run(
+        [sys.executable, "-m", "volumelight.cli", "data", "fetch", "cumulus"],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert r.returncode == 2
     assert r.stderr.count("\n") == 1, r.stderr
     assert r.stderr.startswith("volumelight: data fetch cumulus: cannot download http://127.0.0.1:")
@@ -203,11 +215,19 @@ def test_fetch_needs_a_name_or_all(cache, capsys):
 # --------------------------------------------------------------------------------------------
 # From upstream files, converted (upstream-format files generated here from the shared data)
 
+
 def _upstream_here(monkeypatch, name, folder, base_url):
     """Point dataset ``name``'s upstream URLs at ``base_url`` (files in ``folder``)."""
     ds = data.DATASETS[name]
-    ups = tuple(dataclasses.replace(u, url=base_url + u.path, sha256=sha256(folder / u.path),
-                                    size=(folder / u.path).stat().st_size) for u in ds.upstream)
+    ups = tuple(
+        dataclasses.replace(
+            u,
+            url=base_url + u.path,
+            sha256=sha256(folder / u.path),
+            size=(folder / u.path).stat().st_size,
+        )
+        for u in ds.upstream
+    )
     monkeypatch.setitem(data.DATASETS, name, dataclasses.replace(ds, upstream=ups))
 
 
@@ -220,15 +240,38 @@ def test_chest_ct_converted_from_vtkjs_dataset(cache, tmp_path, serve, monkeypat
     (up / "data").mkdir(parents=True)
     blob_id = "b1ad142a1ebc80f957fcdc329e876d51"
     (up / "data" / f"{blob_id}.gz").write_bytes(gzip.compress(grid.tobytes(), mtime=0))
-    (up / "index.json").write_text(json.dumps({
-        "origin": [0.0, 0.0, 0.0], "spacing": [1.40625, 1.40625, 2.5],
-        "extent": [0, nx - 1, 0, ny - 1, 0, nz - 1], "vtkClass": "vtkImageData",
-        "pointData": {"vtkClass": "vtkDataSetAttributes", "arrays": [{"data": {
-            "numberOfComponents": 1, "name": "ImageScalars", "vtkClass": "vtkDataArray",
-            "dataType": "Uint8Array", "size": grid.size,
-            "ref": {"registration": "setScalars", "encode": "LittleEndian",
-                    "basepath": "data", "id": blob_id}}}]},
-        "metadata": {"name": "LIDC2.vti"}}, indent=2))
+    (up / "index.json").write_text(
+        json.dumps(
+            {
+                "origin": [0.0, 0.0, 0.0],
+                "spacing": [1.40625, 1.40625, 2.5],
+                "extent": [0, nx - 1, 0, ny - 1, 0, nz - 1],
+                "vtkClass": "vtkImageData",
+                "pointData": {
+                    "vtkClass": "vtkDataSetAttributes",
+                    "arrays": [
+                        {
+                            "data": {
+                                "numberOfComponents": 1,
+                                "name": "ImageScalars",
+                                "vtkClass": "vtkDataArray",
+                                "dataType": "Uint8Array",
+                                "size": grid.size,
+                                "ref": {
+                                    "registration": "setScalars",
+                                    "encode": "LittleEndian",
+                                    "basepath": "data",
+                                    "id": blob_id,
+                                },
+                            }
+                        }
+                    ],
+                },
+                "metadata": {"name": "LIDC2.vti"},
+            },
+            indent=2,
+        )
+    )
     _upstream_here(monkeypatch, "chest_ct", up, serve(up))
 
     code, out, err = run(capsys, "data", "fetch", "chest_ct", "--no-progress")
@@ -239,6 +282,7 @@ def test_chest_ct_converted_from_vtkjs_dataset(cache, tmp_path, serve, monkeypat
     got = read("dataset:chest_ct", {}, None)
     assert got.dtype == grid.dtype and np.array_equal(got, grid)
     import nrrd
+
     header = nrrd.read_header(str(path))
     assert np.allclose(np.diag(header["space directions"]), [1.40625, 1.40625, 2.5])
 
@@ -287,8 +331,10 @@ def test_cumulus_converted_from_at3d_sparse_text(cache, tmp_path, serve, monkeyp
 
 def test_at3d_reader_indices_are_zero_based_i_j_k(tmp_path):
     """Row ``i, j, k`` lands at grid[k, j, i] (x = i fastest), as at3d.util.load_from_csv."""
-    text = ("# c\n3,2,2      # nx,ny,nz\n0.020,0.020\n0.440,0.480   # levels\nx,y,z,lwc,reff\n"
-            "2,1,0,0.5,10\n0,0,1,0.25,10\n")
+    text = (
+        "# c\n3,2,2      # nx,ny,nz\n0.020,0.020\n0.440,0.480   # levels\nx,y,z,lwc,reff\n"
+        "2,1,0,0.5,10\n0,0,1,0.25,10\n"
+    )
     (tmp_path / "c.txt").write_text(text)
     grid, meta = readers.read_at3d_sparse(tmp_path / "c.txt")
     want = np.zeros((2, 2, 3), np.float32)
@@ -297,15 +343,21 @@ def test_at3d_reader_indices_are_zero_based_i_j_k(tmp_path):
     assert meta["spacing_km"] == pytest.approx((0.04, 0.02, 0.02))
 
 
-def test_corrupted_upstream_file_is_refused_before_conversion(cache, tmp_path, serve,
-                                                              monkeypatch, capsys):
+def test_corrupted_upstream_file_is_refused_before_conversion(
+    cache, tmp_path, serve, monkeypatch, capsys
+):
     up = tmp_path / "at3d"
     up.mkdir()
     (up / "rico122x106x39.txt").write_text("# c\n1,1,1\n0.02,0.02\n0.44\ni,j,k,lwc,reff\n")
     ds = data.DATASETS["cumulus"]
     base = serve(up)
-    monkeypatch.setitem(data.DATASETS, "cumulus", dataclasses.replace(ds, upstream=(
-        dataclasses.replace(ds.upstream[0], url=base + "rico122x106x39.txt"),)))
+    monkeypatch.setitem(
+        data.DATASETS,
+        "cumulus",
+        dataclasses.replace(
+            ds, upstream=(dataclasses.replace(ds.upstream[0], url=base + "rico122x106x39.txt"),)
+        ),
+    )
     code, out, err = run(capsys, "data", "fetch", "cumulus", "--no-progress")
     assert code == 2 and "SHA-256" in err and err.count("\n") == 1
     assert not (cache / ds.file).exists()
@@ -337,15 +389,28 @@ vdb.write(sys.argv[2], grids=[grid])
 def test_smoke_converted_from_openvdb(cache, tmp_path, serve, monkeypatch, capsys):
     python = readers.openvdb_python()
     if python is None:
-        pytest.skip("no Python with OpenVDB's module here (Debian: apt-get install python3-openvdb)")
+        pytest.skip(
+            "no Python with OpenVDB's module here (Debian: apt-get install python3-openvdb)"
+        )
     ds = data.DATASETS["smoke1"]
     with np.load(SHARED / ds.file) as z:
         density, spacing = z["density"], z["spacing"]
     up = tmp_path / "vdb"
     up.mkdir()
     np.save(tmp_path / "smoke.npy", density)
-    subprocess.run([python, "-c", _WRITE_VDB, str(tmp_path / "smoke.npy"), str(up / "smoke.vdb"),
-                    repr(float(spacing[0]))], check=True, capture_output=True, timeout=120)
+    subprocess.run(
+        [
+            python,
+            "-c",
+            _WRITE_VDB,
+            str(tmp_path / "smoke.npy"),
+            str(up / "smoke.vdb"),
+            repr(float(spacing[0])),
+        ],
+        check=True,
+        capture_output=True,
+        timeout=120,
+    )
     _upstream_here(monkeypatch, "smoke1", up, serve(up))
     code, out, err = run(capsys, "data", "fetch", "smoke1", "--no-progress")
     assert code == 0, err

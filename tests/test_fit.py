@@ -14,12 +14,18 @@ SMALL = dict(size=16, spp=16, seeds=2)
 def test_fit_improves_on_its_start_and_saves_a_valid_preset(tmp_path):
     """Nelder–Mead keeps its best vertex and x0 is one: the fitted mean relMSE on the training
     scene is ≤ the starting one (exactly, the same renders). The saved preset is valid."""
-    result = fit.fit("paper", train=("sphere-low-albedo",), test=("sphere-thin",),
-                     max_evaluations=6, fixed={"slices": 32, "light_resolution": 32}, **SMALL)
+    result = fit.fit(
+        "paper",
+        train=("sphere-low-albedo",),
+        test=("sphere-thin",),
+        max_evaluations=6,
+        fixed={"slices": 32, "light_resolution": 32},
+        **SMALL,
+    )
     s = result.summary()
     assert set(s["train"]) == {"sphere-low-albedo"} and set(s["test"]) == {"sphere-thin"}
     assert s["mean_train"] <= s["initial_mean_train"]
-    assert s["evaluations"] <= 6 + 2   # scipy may overshoot maxfev by a simplex step
+    assert s["evaluations"] <= 6 + 2  # scipy may overshoot maxfev by a simplex step
     path = fit.save_preset("unit-test", result, tmp_path)
     table = tomllib.loads(path.read_text())["approx"]
     assert validate(APPROX, table)["indirect_model"] == "paper" and table["slices"] == 32

@@ -17,16 +17,20 @@ def test_example_notebook_runs(tmp_path, monkeypatch):
     from nbclient import NotebookClient
 
     monkeypatch.setenv("VOLUMELIGHT_CACHE", str(tmp_path / "cache"))
-    monkeypatch.setenv("PYTHONPATH", str(ROOT))          # the kernel imports this tree
+    monkeypatch.setenv("PYTHONPATH", str(ROOT))  # the kernel imports this tree
     monkeypatch.setenv("MPLBACKEND", "Agg")
     nb = nbformat.read(NOTEBOOK, as_version=4)
-    NotebookClient(nb, timeout=120, kernel_name="python3",
-                   resources={"metadata": {"path": str(tmp_path)}}).execute()
+    NotebookClient(
+        nb, timeout=120, kernel_name="python3", resources={"metadata": {"path": str(tmp_path)}}
+    ).execute()
     outputs = [o for cell in nb.cells if cell.cell_type == "code" for o in cell.outputs]
     assert not [o for o in outputs if o.output_type == "error"]
-    pngs = [o["data"]["image/png"] for o in outputs
-            if o.output_type in ("display_data", "execute_result") and "image/png" in o.get("data", {})]
-    assert len(pngs) >= 3, [o.output_type for o in outputs]     # approx, reference, side by side
+    pngs = [
+        o["data"]["image/png"]
+        for o in outputs
+        if o.output_type in ("display_data", "execute_result") and "image/png" in o.get("data", {})
+    ]
+    assert len(pngs) >= 3, [o.output_type for o in outputs]  # approx, reference, side by side
     for data in pngs:
         assert base64.b64decode(data)[:8] == b"\x89PNG\r\n\x1a\n"
     assert (tmp_path / "side_by_side.png").is_file()
@@ -49,7 +53,7 @@ def test_image_repr_png_is_exposure_normalised():
     assert shown.shape == (16, 12, 3)
     exposure = auto_exposure(pixels)
     lum = pixels.astype(float) @ [0.2126, 0.7152, 0.0722]
-    assert abs(np.percentile(lum, 99) * 2 ** exposure - 0.8) < 1e-9   # 99th percentile → 0.8
+    assert abs(np.percentile(lum, 99) * 2**exposure - 0.8) < 1e-9  # 99th percentile → 0.8
     assert np.abs(shown - preview(pixels, exposure)).max() <= 1 / 255 + 1e-6
-    assert shown.max() > 0.5                                  # dim data is brightened for display
+    assert shown.max() > 0.5  # dim data is brightened for display
     assert auto_exposure(np.zeros((4, 4, 3))) == 0.0

@@ -17,14 +17,20 @@ import sys
 
 import numpy as np
 import pytest
+from closed_forms import (
+    cube_side_lit_rows,
+    hg,
+    homogeneous,
+    optical_depth,
+    orthographic_subpixels,
+    pixel_edges,
+)
 from scipy import stats
 
 import reference
 import scenes
-from closed_forms import (cube_side_lit_rows, hg, homogeneous, optical_depth,
-                          orthographic_subpixels, pixel_edges)
 from reference import cache as cache_mod
-from reference.variant import llvm_version, find_libllvm
+from reference.variant import find_libllvm, llvm_version
 
 SEEDS = 8
 
@@ -47,7 +53,9 @@ def assert_within_noise(image, exact, mask=None, frac=0.05):
     # test, not the mean of z², whose heavy tail (z² ~ F(1, K−1)) lets one pixel whose K
     # seeds happen to agree (p ≈ 1e-4 per pixel) fail a 5σ normal bound.
     p = stats.kstest(z, stats.t(k - 1).cdf).pvalue
-    assert p > 1e-3, f"z over {n} pixels is not t_{k - 1} (KS p = {p:.2g}; mean z² = {np.mean(z * z):.3f}, t: {t2:.3f})"
+    assert p > 1e-3, (
+        f"z over {n} pixels is not t_{k - 1} (KS p = {p:.2g}; mean z² = {np.mean(z * z):.3f}, t: {t2:.3f})"
+    )
 
 
 def test_transmittance_through_a_homogeneous_box_is_beer_lambert():
@@ -59,13 +67,23 @@ def test_transmittance_through_a_homogeneous_box_is_beer_lambert():
     assert_within_noise(image, exact)
     mean = image.pixels[4:36, 4:36, 0].mean()
     assert mean == pytest.approx(math.exp(-1.0), rel=0.005)
-    assert np.all(image.pixels[:4] == 1.0)   # rays that miss the box see the unit sky
+    assert np.all(image.pixels[:4] == 1.0)  # rays that miss the box see the unit sky
 
 
 def test_transmittance_through_a_gridded_sphere_matches_the_integrated_field():
-    scene = homogeneous("procedural:sphere", density=1.5, resolution=32, radius=0.8,
-                        camera={"type": "orthographic", "origin": [0, 0, 4], "target": [0, 0, 0],
-                                "height": 2.2, "resolution": [24, 24]})
+    scene = homogeneous(
+        "procedural:sphere",
+        density=1.5,
+        resolution=32,
+        radius=0.8,
+        camera={
+            "type": "orthographic",
+            "origin": [0, 0, 4],
+            "target": [0, 0, 0],
+            "height": 2.2,
+            "resolution": [24, 24],
+        },
+    )
     image = reference.render(scene, "transmittance", spp=1024, seeds=SEEDS, cache=False)
     X, Y = orthographic_subpixels(2.2, 24, 24, 6)
     exact = np.exp(-optical_depth(scene.optical().sigma_t, scene.volume.extent, X, Y, 256)).mean(-1)
@@ -79,9 +97,9 @@ def test_single_scattering_of_a_cube_lit_at_90_degrees():
     image = reference.render(scene, "single", spp=1024, seeds=SEEDS, cache=False)
     rows = cube_side_lit_rows(1.0, 0.8, 1 / (4 * math.pi), 3.0, pixel_edges(2.4, 32))
     exact = np.repeat(rows[:, None], 32, axis=1)
-    exact[:, :3] = exact[:, -3:] = 0.0                  # |x| > 1: outside the cube (3.2 px)
+    exact[:, :3] = exact[:, -3:] = 0.0  # |x| > 1: outside the cube (3.2 px)
     inside = np.zeros((32, 32), bool)
-    inside[4:28, 4:28] = True                          # pixels wholly inside in x and y
+    inside[4:28, 4:28] = True  # pixels wholly inside in x and y
     assert_within_noise(image, exact, inside)
     assert image.pixels[inside][:, 0].mean() == pytest.approx(exact[inside].mean(), rel=0.01)
 
@@ -92,13 +110,15 @@ def test_mitsubas_own_volpath_single_scatters_a_cube_lit_at_90_degrees():
     the render's own standard error over K seeds (assert_within_noise)."""
     n = 16
     scene = scenes.load("cube-side-lit").with_({"camera.resolution": [n, n]})
-    image = reference.render(scene, "single", spp=512, seeds=SEEDS, cache=False,
-                             integrator="volpath")
+    image = reference.render(
+        scene, "single", spp=512, seeds=SEEDS, cache=False, integrator="volpath"
+    )
     assert image.meta["integrator"] == "volpath" and image.meta["integrator_options"] == {}
     edges = pixel_edges(2.4, n)
-    exact = np.repeat(cube_side_lit_rows(1.0, 0.8, 1 / (4 * math.pi), 3.0, edges)[:, None],
-                      n, axis=1)
-    wholly = np.array([-1.0 <= y0 and y1 <= 1.0 for y0, y1 in edges])   # rows and columns
+    exact = np.repeat(
+        cube_side_lit_rows(1.0, 0.8, 1 / (4 * math.pi), 3.0, edges)[:, None], n, axis=1
+    )
+    wholly = np.array([-1.0 <= y0 and y1 <= 1.0 for y0, y1 in edges])  # rows and columns
     inside = wholly[:, None] & wholly[None, :]
     assert_within_noise(image, exact, inside)
 
@@ -106,11 +126,22 @@ def test_mitsubas_own_volpath_single_scatters_a_cube_lit_at_90_degrees():
 def test_single_scattering_of_a_back_lit_sphere_is_tau_exp_minus_tau():
     """Light along the view axis toward the eye: L = ϖ p(0) E τ e^{−τ} for any σt profile."""
     g, albedo, E = 0.5, 0.9, 2.0
-    scene = homogeneous("procedural:sphere", density=1.5, albedo=albedo, resolution=32, radius=0.8,
-                        phase={"type": "hg", "g": g},
-                        light={"type": "directional", "direction": [0, 0, 1], "irradiance": E},
-                        camera={"type": "orthographic", "origin": [0, 0, 4], "target": [0, 0, 0],
-                                "height": 2.2, "resolution": [24, 24]})
+    scene = homogeneous(
+        "procedural:sphere",
+        density=1.5,
+        albedo=albedo,
+        resolution=32,
+        radius=0.8,
+        phase={"type": "hg", "g": g},
+        light={"type": "directional", "direction": [0, 0, 1], "irradiance": E},
+        camera={
+            "type": "orthographic",
+            "origin": [0, 0, 4],
+            "target": [0, 0, 0],
+            "height": 2.2,
+            "resolution": [24, 24],
+        },
+    )
     image = reference.render(scene, "single", spp=1024, seeds=SEEDS, cache=False)
     X, Y = orthographic_subpixels(2.2, 24, 24, 6)
     tau = optical_depth(scene.optical().sigma_t, scene.volume.extent, X, Y, 256)
@@ -121,9 +152,20 @@ def test_single_scattering_of_a_back_lit_sphere_is_tau_exp_minus_tau():
 def test_single_is_exactly_linear_in_albedo():
     scene = homogeneous(albedo=0.9, density=2.0)
     full = reference.render(scene, "single", spp=16, seeds=1, cache=False)
-    half = reference.render(scene.with_({"transfer.points": [
-        {"value": 0.0, "extinction": 0.0, "albedo": 0.45},
-        {"value": 1.0, "extinction": 1.0, "albedo": 0.45}]}), "single", spp=16, seeds=1, cache=False)
+    half = reference.render(
+        scene.with_(
+            {
+                "transfer.points": [
+                    {"value": 0.0, "extinction": 0.0, "albedo": 0.45},
+                    {"value": 1.0, "extinction": 1.0, "albedo": 0.45},
+                ]
+            }
+        ),
+        "single",
+        spp=16,
+        seeds=1,
+        cache=False,
+    )
     assert np.allclose(half.pixels * 2.0, full.pixels, rtol=1e-5, atol=1e-7)
 
 
@@ -140,10 +182,20 @@ def test_scattering_orders_are_non_negative_and_order_one_is_single():
 
 def test_white_furnace_returns_the_environment():
     radiance = 0.7
-    scene = homogeneous("procedural:sphere", density=3.0, albedo=1.0, resolution=16,
-                        light={"type": "environment", "radiance": radiance},
-                        camera={"type": "perspective", "origin": [0, 0, 3], "target": [0, 0, 0],
-                                "fov": 45.0, "resolution": [24, 24]})
+    scene = homogeneous(
+        "procedural:sphere",
+        density=3.0,
+        albedo=1.0,
+        resolution=16,
+        light={"type": "environment", "radiance": radiance},
+        camera={
+            "type": "perspective",
+            "origin": [0, 0, 3],
+            "target": [0, 0, 0],
+            "fov": 45.0,
+            "resolution": [24, 24],
+        },
+    )
     image = reference.render(scene, "multiple", spp=256, seeds=SEEDS, cache=False)
     assert_within_noise(image, np.full((24, 24), radiance))
     mean_stderr = float(np.sqrt(np.mean(image.stderr[..., 0] ** 2) / image.stderr[..., 0].size))
@@ -171,12 +223,12 @@ def test_cache_hits_are_identical_and_corrupt_entries_are_re_rendered():
     assert again.stderr.tobytes() == first.stderr.tobytes()
     path = cache_mod.cache_dir() / f"{first.meta['cache_key']}.exr"
     entry = scenes.read_exr(path)
-    entry.pixels[3, 3, 1] += 1.0                 # tampered data, stale checksum
+    entry.pixels[3, 3, 1] += 1.0  # tampered data, stale checksum
     entry.write_exr(path)
     redone = reference.render(scene, "single", spp=8, seeds=2)
     assert redone.meta["cache"] == "miss"
     assert redone.pixels.tobytes() == first.pixels.tobytes()
-    path.write_bytes(path.read_bytes()[:100])    # truncated file
+    path.write_bytes(path.read_bytes()[:100])  # truncated file
     assert reference.render(scene, "single", spp=8, seeds=2).meta["cache"] == "miss"
     other = reference.render(scene, "single", spp=16, seeds=2)
     assert other.meta["cache_key"] != first.meta["cache_key"]
@@ -228,21 +280,35 @@ def test_libllvm_detection_and_the_scalar_fallback():
     assert llvm_version("libLLVM-15.so.1") == 15
     found = find_libllvm()
     assert found is not None and found[1] >= 16
-    code = ("from reference import variant; variant.find_libllvm = lambda: None; "
-            "print(variant.choose()[0])")
-    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
-                         env={"PATH": "/usr/bin:/bin", "HOME": "/tmp"})
+    code = (
+        "from reference import variant; variant.find_libllvm = lambda: None; "
+        "print(variant.choose()[0])"
+    )
+    run = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env={"PATH": "/usr/bin:/bin", "HOME": "/tmp"},
+    )
     assert run.returncode == 0 and run.stdout.strip() == "scalar_rgb"
     assert run.stderr.count("\n") == 1 and "libLLVM" in run.stderr
 
 
 def test_modes_rendered_together_share_their_depths_and_agree():
     scene = homogeneous(albedo=0.9, density=2.0).with_({"camera.resolution": [16, 16]})
-    together = reference.render_modes(scene, ["single", "multiple", "higher"], spp=32, seeds=4,
-                                      cache=False)
+    together = reference.render_modes(
+        scene, ["single", "multiple", "higher"], spp=32, seeds=4, cache=False
+    )
     alone = reference.render(scene, "higher", spp=32, seeds=4, cache=False)
     assert together["higher"].pixels.tobytes() == alone.pixels.tobytes()
-    assert np.allclose(together["single"].pixels + together["higher"].pixels,
-                       together["multiple"].pixels, atol=1e-6)
+    assert np.allclose(
+        together["single"].pixels + together["higher"].pixels,
+        together["multiple"].pixels,
+        atol=1e-6,
+    )
     # the difference's noise is that of the per-seed differences, not a sum of the two
-    assert together["higher"].stderr.mean() < (together["single"].stderr + together["multiple"].stderr).mean()
+    assert (
+        together["higher"].stderr.mean()
+        < (together["single"].stderr + together["multiple"].stderr).mean()
+    )

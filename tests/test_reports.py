@@ -6,31 +6,50 @@ import re
 
 import numpy as np
 import pytest
+from browser import Chromium
 
 import scenes
-from browser import Chromium
 from reports.measures import budget
-from volumelight import cli
-from reports.publish import figures
-from reports.publish import html
+from reports.publish import figures, html
 from reports.studies import models
 from reports.suites import build as report
 from reports.suites.plan import Suite
+from volumelight import cli
 
 TINY = {"camera.resolution": [24, 24]}
 
 
 def test_compare_writes_every_promised_file_with_consistent_numbers(tmp_path, capsys):
     out = tmp_path / "cmp"
-    code = cli.main(["compare", "cube-side-lit", "--scene-set", "camera.resolution=[24, 24]",
-                     "--slices", "64", "--spp", "32", "--seeds", "4", "--json", "-o", str(out)])
+    code = cli.main(
+        [
+            "compare",
+            "cube-side-lit",
+            "--scene-set",
+            "camera.resolution=[24, 24]",
+            "--slices",
+            "64",
+            "--spp",
+            "32",
+            "--seeds",
+            "4",
+            "--json",
+            "-o",
+            str(out),
+        ]
+    )
     assert code == 0
     printed = json.loads(capsys.readouterr().out)
     written = json.loads((out / "metrics.json").read_text())
     assert printed == written
     for row in ("transmittance", "direct", "indirect", "full"):
-        for name in (f"{row}_approx.exr", f"{row}_reference.exr", f"{row}_approx.png",
-                     f"{row}_reference.png", f"{row}_side_by_side.png"):
+        for name in (
+            f"{row}_approx.exr",
+            f"{row}_reference.exr",
+            f"{row}_approx.png",
+            f"{row}_reference.png",
+            f"{row}_side_by_side.png",
+        ):
             assert (out / name).stat().st_size > 0, name
     for name in ("side_by_side.png", "index.html", "data.js", "viewer.js", "style.css"):
         assert (out / name).is_file(), name
@@ -47,18 +66,28 @@ def test_compare_writes_every_promised_file_with_consistent_numbers(tmp_path, ca
 
 
 def tiny_suite():
-    return Suite("test", scenes=("cube-side-lit", "point-light-inside"), spp=16, seeds=2,
-                 sweeps={"cube-side-lit": ("blur_radius",)}, sweep_spp=16, sweep_resolution=(16, 16),
-                 approx={"slices": 32})
+    return Suite(
+        "test",
+        scenes=("cube-side-lit", "point-light-inside"),
+        spp=16,
+        seeds=2,
+        sweeps={"cube-side-lit": ("blur_radius",)},
+        sweep_spp=16,
+        sweep_resolution=(16, 16),
+        approx={"slices": 32},
+    )
 
 
 @pytest.fixture(scope="module")
 def built_report(tmp_path_factory, monkeypatch_module):
     out = tmp_path_factory.mktemp("report") / "report"
-    small = {name: scenes.load(name).with_(TINY) for name in ("cube-side-lit", "point-light-inside")}
+    small = {
+        name: scenes.load(name).with_(TINY) for name in ("cube-side-lit", "point-light-inside")
+    }
     load = scenes.load
-    monkeypatch_module.setattr(scenes, "load",
-                               lambda x: small[x] if isinstance(x, str) and x in small else load(x))
+    monkeypatch_module.setattr(
+        scenes, "load", lambda x: small[x] if isinstance(x, str) and x in small else load(x)
+    )
     index = report.build(tiny_suite(), out, progress=False)
     return out, index
 
@@ -78,9 +107,11 @@ def test_report_has_an_index_scene_pages_and_sweep_data(built_report):
     # every lighting model on every compared scene; the paper's default is the headline itself
     models = data["models"]["cube-side-lit"]
     assert set(models) == {*report.models.MODELS, *report.models.PEERS}
-    assert models["paper (default)"]["relmse"] == pytest.approx(data["scenes"][0]["headline"]["relmse"], rel=1e-12)
+    assert models["paper (default)"]["relmse"] == pytest.approx(
+        data["scenes"][0]["headline"]["relmse"], rel=1e-12
+    )
     assert models["recommended"]["settings"]["indirect_model"] == "octaves"
-    assert len({round(m["relmse"], 9) for m in models.values()}) >= 7   # the models differ
+    assert len({round(m["relmse"], 9) for m in models.values()}) >= 7  # the models differ
     assert (out / "models.png").is_file()
     sweep = json.loads((out / "scenes/cube-side-lit/sweep_blur_radius.json").read_text())
     assert sweep["values"] == [0.0, 0.1, 0.25, 0.5, 1.0] and len(sweep["points"]) == 5
@@ -117,20 +148,29 @@ def test_report_in_headless_chromium(built_report, tmp_path):
         assert browser.evaluate("document.querySelectorAll('table tr').length") > 2
         # at a glance: a loaded approx | reference | error strip per compared scene, the budget
         # bars and the sweep plots; nothing wider than a 1280-px window
-        strips = browser.evaluate("Array.from(document.querySelectorAll('figure.strip img'))"
-                                  ".map(i => i.naturalWidth)")
+        strips = browser.evaluate(
+            "Array.from(document.querySelectorAll('figure.strip img')).map(i => i.naturalWidth)"
+        )
         assert len(strips) == 1 and all(w > 300 for w in strips)
-        assert browser.evaluate("Array.from(document.images).filter(i => i.src.endsWith('budget.png'))"
-                                ".every(i => i.naturalWidth > 0)")
-        assert browser.evaluate("Array.from(document.images).filter(i => i.src.includes('sweep_'))"
-                                ".filter(i => i.naturalWidth > 0).length") >= 1
+        assert browser.evaluate(
+            "Array.from(document.images).filter(i => i.src.endsWith('budget.png'))"
+            ".every(i => i.naturalWidth > 0)"
+        )
+        assert (
+            browser.evaluate(
+                "Array.from(document.images).filter(i => i.src.includes('sweep_'))"
+                ".filter(i => i.naturalWidth > 0).length"
+            )
+            >= 1
+        )
         assert browser.evaluate("document.documentElement.scrollWidth") <= 1280
         browser.screenshot(tmp_path / "index.png")
         assert (tmp_path / "index.png").stat().st_size > 20_000
         page = out / "scenes/cube-side-lit/index.html"
         browser.open(page.as_uri())
         broken = browser.evaluate(
-            "Array.from(document.images).filter(i => !i.complete || i.naturalWidth === 0).map(i => i.src)")
+            "Array.from(document.images).filter(i => !i.complete || i.naturalWidth === 0).map(i => i.src)"
+        )
         assert broken == []
         assert browser.evaluate("document.images.length") >= 5
         assert browser.evaluate("document.getElementById('view').dataset.state") == "full:approx"
@@ -142,7 +182,8 @@ def test_report_in_headless_chromium(built_report, tmp_path):
         # the canvas shows the data: some non-black pixel in the error view
         assert browser.evaluate(
             "Array.from(document.getElementById('view').getContext('2d')"
-            ".getImageData(0, 0, 24, 24).data).some(v => v > 0 && v < 255)")
+            ".getImageData(0, 0, 24, 24).data).some(v => v > 0 && v < 255)"
+        )
         shot = tmp_path / "report.png"
         browser.screenshot(shot)
         assert shot.stat().st_size > 10_000
@@ -153,25 +194,47 @@ def test_report_in_headless_chromium(built_report, tmp_path):
         browser.close()
 
 
-def test_the_models_table_marks_lines_that_do_not_apply_and_peers_not_measured(tmp_path, monkeypatch):
+def test_the_models_table_marks_lines_that_do_not_apply_and_peers_not_measured(
+    tmp_path, monkeypatch
+):
     """A peer without VTK says so (no crash, no number); a line that does not apply to a
     model is "—", never a number; the plot leaves out what was not measured."""
-    monkeypatch.setattr(models.vtk_peer, "available", lambda: "VTK not installed (pip install '.[vtk]')")
+    monkeypatch.setattr(
+        models.vtk_peer, "available", lambda: "VTK not installed (pip install '.[vtk]')"
+    )
     rng = np.random.default_rng(0)
     ref = scenes.Image(rng.uniform(0.1, 1.0, (8, 8, 3)).astype(np.float32), {})
     ref.layers["stderr"] = np.full((8, 8, 3), 0.01, np.float32)
-    images = {n: scenes.Image(ref.pixels * f, {}) for n, f in
-              (("approx", 1.1), ("approx_1spp", 1.12), ("approx_fine", 1.05), ("unscattered", 0.3))}
+    images = {
+        n: scenes.Image(ref.pixels * f, {})
+        for n, f in (
+            ("approx", 1.1),
+            ("approx_1spp", 1.12),
+            ("approx_fine", 1.05),
+            ("unscattered", 0.3),
+        )
+    }
     images["reference"] = images["reference_iso"] = ref
 
     def entry(kind, relmse):
-        return {"relmse": relmse, "flip": 0.1, "energy": 0.1, "frame_s": relmse, "kind": kind,
-                "budget": budget.compute(images, budget.APPLIES[kind])}
+        return {
+            "relmse": relmse,
+            "flip": 0.1,
+            "energy": 0.1,
+            "frame_s": relmse,
+            "kind": kind,
+            "budget": budget.compute(images, budget.APPLIES[kind]),
+        }
 
-    table = {"s": {"paper (default)": entry("paper", 0.02), "unlit slicing": entry("unlit", 0.2),
-                   "VTK scattering": models._vtk(None, ref, None, 1)}}
+    table = {
+        "s": {
+            "paper (default)": entry("paper", 0.02),
+            "unlit slicing": entry("unlit", 0.2),
+            "VTK scattering": models._vtk(None, ref, None, 1),
+        }
+    }
     page = html.models_section({"models": table, "models_plot": "models.png"})
-    assert page.count("VTK not installed") == 2                 # the summary and the scene's row
+    assert page.count("VTK not installed") == 2  # the summary and the scene's row
     rows = re.findall(r"<tr><td>s</td><td>([^<]+)</td>(.*?)</tr>", page)
     dashes = {label: cells.count("<td>—</td>") for label, cells in rows}
     # unlit: no phase, unscattered, diffusion line; VTK not measured: one note across its row

@@ -19,7 +19,9 @@ LIBRARY = Path(scenes.library()["sphere-thin"][0])
 
 
 def _ok_text(resolution=32, name="ok", irradiance=None):
-    text = LIBRARY.read_text().replace("resolution = [128, 128]", f"resolution = [{resolution}, {resolution}]")
+    text = LIBRARY.read_text().replace(
+        "resolution = [128, 128]", f"resolution = [{resolution}, {resolution}]"
+    )
     text = text.replace('name = "sphere-thin"', f'name = "{name}"')
     if irradiance is not None:
         text = text.replace("irradiance = [4.0, 4.0, 4.0]", f"irradiance = {irradiance}")
@@ -78,8 +80,11 @@ def test_output_onto_a_foreign_folder_is_refused_and_kept(tmp_path, capsys, ok, 
 def test_output_folder_onto_a_file_is_refused_and_kept(tmp_path, capsys, ok, command):
     f = tmp_path / "f"
     f.write_text("keep")
-    argv = {"compare": ["compare", ok, "-o", f], "report": ["report", "-o", f],
-            "bench": ["bench", "--quick", "-o", f]}[command]
+    argv = {
+        "compare": ["compare", ok, "-o", f],
+        "report": ["report", "-o", f],
+        "bench": ["bench", "--quick", "-o", f],
+    }[command]
     code, _, err = run(capsys, *argv)
     one_line_exit_2(code, err, str(f), "not a folder")
     assert f.read_text() == "keep"
@@ -90,12 +95,12 @@ def test_replace_dir_marks_its_output_and_replaces_only_its_own(tmp_path):
     from reports.publish.output import MARKER, OutputError, replace_dir
 
     out = tmp_path / "out"
-    out.mkdir()                                   # an empty folder may be used
+    out.mkdir()  # an empty folder may be used
     with replace_dir(out, "test") as tmp:
         (tmp / "a.txt").write_text("1")
     marker = json.loads((out / MARKER).read_text())
     assert marker["tool"] == "volumelight" and marker["command"] == "test"
-    with replace_dir(out, "test") as tmp:         # our own output: replaced whole
+    with replace_dir(out, "test") as tmp:  # our own output: replaced whole
         (tmp / "b.txt").write_text("2")
     assert sorted(os.listdir(out)) == sorted([MARKER, "b.txt"])
     (tmp_path / "foreign").mkdir()
@@ -103,7 +108,7 @@ def test_replace_dir_marks_its_output_and_replaces_only_its_own(tmp_path):
     with pytest.raises(OutputError, match="not a volumelight output"):
         with replace_dir(tmp_path / "foreign", "test"):
             pass
-    (out / MARKER).write_text("not json")         # a damaged marker is not ours
+    (out / MARKER).write_text("not json")  # a damaged marker is not ours
     with pytest.raises(OutputError):
         with replace_dir(out, "test"):
             pass
@@ -133,7 +138,7 @@ def test_compare_writes_a_marked_folder_and_rewrites_it(tmp_path, capsys, ok, mo
     code, out, err = run(capsys, "compare", ok, "-o", d)
     assert code == 0, err
     assert (d / MARKER).is_file() and (d / "metrics.json").is_file()
-    code, out, err = run(capsys, "compare", ok, "-o", d)      # our own output: replaced
+    code, out, err = run(capsys, "compare", ok, "-o", d)  # our own output: replaced
     assert code == 0, err
     assert (d / "index.html").is_file()
     # "-o ." is the working folder: refused, and no "..tmp-PID" left behind
@@ -160,7 +165,7 @@ def test_flip_of_a_black_reference_is_none_with_a_reason():
     later = metrics.compare(test, test + 0.5, flip_range=tuple(m["_context"]["flip_exposure"]))
     assert later["flip"]["value"] > 0 and len(later["_context"]["flip_exposure"]) == 2
     assert np.isfinite(m["relmse"]["value"]) and m["rmse"]["value"] > 0
-    tiny = np.full_like(test, 1e-9)               # below FLIP's luminance floor: also black
+    tiny = np.full_like(test, 1e-9)  # below FLIP's luminance floor: also black
     assert metrics.compare(test, tiny)["flip"]["value"] is None
     nan = test.copy()
     nan[2, 2, 1] = np.nan
@@ -182,11 +187,14 @@ def test_compare_of_a_black_scene_says_so(tmp_path, capsys, black):
 
 
 def test_report_with_a_black_scene_is_built(tmp_path, black):
-    from reports.suites.plan import Suite
     from reports.suites.build import build
+    from reports.suites.plan import Suite
 
-    index = build(Suite("t", scenes=(str(black),), spp=16, seeds=2, approx={"slices": 32}),
-                  tmp_path / "rep", progress=False)
+    index = build(
+        Suite("t", scenes=(str(black),), spp=16, seeds=2, approx={"slices": 32}),
+        tmp_path / "rep",
+        progress=False,
+    )
     assert index.is_file() and "black" in index.read_text()
 
 
@@ -213,17 +221,32 @@ def test_render_writes_the_exr_and_a_png_beside_it_once(tmp_path, capsys, ok):
 # 5. one line and exit code 2 where a traceback used to be
 
 
-@pytest.mark.parametrize("argv, needle", [
-    (["render", "{ok}", "--renderer", "reference", "--seed", "5000000000", "-o", "{tmp}/a.exr"], "seed"),
-    (["compare", "{ok}", "--seed", "-1", "-o", "{tmp}/c"], "seed"),
-    (["render", "{ok}", "-o", "{tmp}/file/a.exr"], "{tmp}/file"),
-    (["render", "{ok}", "-o", "{tmp}/dir.exr"], "{tmp}/dir.exr"),
-    (["compare", "{ok}", "-o", "{tmp}/file/c"], "{tmp}/file"),
-    (["render", "{ok}", "-o", ""], "empty"),
-    (["render", "{ok}", "--spp", "x", "-o", "{tmp}/a.exr"], "--spp"),      # argparse, one line too
-])
+@pytest.mark.parametrize(
+    "argv, needle",
+    [
+        (
+            [
+                "render",
+                "{ok}",
+                "--renderer",
+                "reference",
+                "--seed",
+                "5000000000",
+                "-o",
+                "{tmp}/a.exr",
+            ],
+            "seed",
+        ),
+        (["compare", "{ok}", "--seed", "-1", "-o", "{tmp}/c"], "seed"),
+        (["render", "{ok}", "-o", "{tmp}/file/a.exr"], "{tmp}/file"),
+        (["render", "{ok}", "-o", "{tmp}/dir.exr"], "{tmp}/dir.exr"),
+        (["compare", "{ok}", "-o", "{tmp}/file/c"], "{tmp}/file"),
+        (["render", "{ok}", "-o", ""], "empty"),
+        (["render", "{ok}", "--spp", "x", "-o", "{tmp}/a.exr"], "--spp"),  # argparse, one line too
+    ],
+)
 def test_bad_paths_and_values_are_one_line(tmp_path, capsys, ok, argv, needle, monkeypatch):
-    monkeypatch.chdir(tmp_path)               # "-o ''" used to leave "..XXXX" temp files here
+    monkeypatch.chdir(tmp_path)  # "-o ''" used to leave "..XXXX" temp files here
     (tmp_path / "file").write_text("keep")
     (tmp_path / "dir.exr").mkdir()
     argv = [a.format(ok=ok, tmp=tmp_path) for a in argv]
@@ -236,8 +259,17 @@ def test_bad_paths_and_values_are_one_line(tmp_path, capsys, ok, argv, needle, m
 def test_cache_pointing_at_a_file_is_one_line(tmp_path, capsys, ok, monkeypatch):
     (tmp_path / "cachefile").write_text("x")
     monkeypatch.setenv("VOLUMELIGHT_CACHE", str(tmp_path / "cachefile"))
-    code, _, err = run(capsys, "render", ok, "--renderer", "reference", "--mode", "single",
-                       "-o", tmp_path / "a.exr")
+    code, _, err = run(
+        capsys,
+        "render",
+        ok,
+        "--renderer",
+        "reference",
+        "--mode",
+        "single",
+        "-o",
+        tmp_path / "a.exr",
+    )
     one_line_exit_2(code, err, "VOLUMELIGHT_CACHE", str(tmp_path / "cachefile"))
     assert not (tmp_path / "a.exr").exists()
 
@@ -245,7 +277,7 @@ def test_cache_pointing_at_a_file_is_one_line(tmp_path, capsys, ok, monkeypatch)
 def test_an_unwritable_output_says_which_path_and_why(tmp_path, capsys, ok, monkeypatch):
     import tempfile
 
-    def refuse(*a, **k):    # root ignores file modes, so make the OS say no
+    def refuse(*a, **k):  # root ignores file modes, so make the OS say no
         raise PermissionError(13, "Permission denied", k.get("dir"))
 
     monkeypatch.setattr(tempfile, "mkstemp", refuse)
@@ -296,9 +328,11 @@ def test_sigterm_unwinds_and_cleans_up(tmp_path, capsys, ok, monkeypatch):
 
 
 def _entry(name="first", spp=16):
-    img = scenes.Image(np.arange(12, dtype=np.float32).reshape(2, 2, 3),
-                       {"mode": "single", "spp": spp, "scene": {"name": name}, "scene_hash": name},
-                       {"stderr": np.ones((2, 2, 3), np.float32)})
+    img = scenes.Image(
+        np.arange(12, dtype=np.float32).reshape(2, 2, 3),
+        {"mode": "single", "spp": spp, "scene": {"name": name}, "scene_hash": name},
+        {"stderr": np.ones((2, 2, 3), np.float32)},
+    )
     return img
 
 
@@ -310,12 +344,14 @@ def test_cache_checksum_covers_header_and_key(tmp_path, monkeypatch):
     assert cache.get("a" * 64) is not None
     path = cache.cache_dir() / f"{'a' * 64}.exr"
     entry = scenes.read_exr(path)
-    entry.meta["spp"] = 96                         # an edited header, checksum kept
+    entry.meta["spp"] = 96  # an edited header, checksum kept
     entry.write_exr(path)
     assert cache.get("a" * 64) is None
     cache.put("b" * 64, _entry())
-    (cache.cache_dir() / f"{'c' * 64}.exr").write_bytes((cache.cache_dir() / f"{'b' * 64}.exr").read_bytes())
-    assert cache.get("c" * 64) is None             # an entry copied over another key
+    (cache.cache_dir() / f"{'c' * 64}.exr").write_bytes(
+        (cache.cache_dir() / f"{'b' * 64}.exr").read_bytes()
+    )
+    assert cache.get("c" * 64) is None  # an entry copied over another key
     assert cache.get("b" * 64, {"spp": 32}) is None  # says it is something else than asked
 
 
@@ -335,7 +371,7 @@ def test_corrupt_cache_entry_says_so_in_one_line(tmp_path, monkeypatch, capfd):
     monkeypatch.setenv("VOLUMELIGHT_CACHE", str(tmp_path))
     cache.put("a" * 64, _entry())
     path = cache.cache_dir() / f"{'a' * 64}.exr"
-    path.write_bytes(path.read_bytes()[:-25])      # damaged pixel data: OpenEXR itself prints
+    path.write_bytes(path.read_bytes()[:-25])  # damaged pixel data: OpenEXR itself prints
     capfd.readouterr()
     assert cache.get("a" * 64) is None
     err = capfd.readouterr().err
@@ -364,7 +400,9 @@ def test_reference_render_with_cache_of_a_scene_without_medium(tmp_path, monkeyp
     import reference
 
     monkeypatch.setenv("VOLUMELIGHT_CACHE", str(tmp_path))
-    image = reference.render(scenes.load(_no_medium_spec()), "single", spp=2, seeds=1, progress=False)
+    image = reference.render(
+        scenes.load(_no_medium_spec()), "single", spp=2, seeds=1, progress=False
+    )
     assert image.meta["cache"] == "miss" and image.pixels.shape == (8, 8, 3)
 
 
@@ -409,15 +447,34 @@ def test_outputs_respect_the_umask(tmp_path, umask_022):
 # 9. no silent substitution of reference settings
 
 
-@pytest.mark.parametrize("argv, needle", [
-    (["report", "--spp", "0", "-o", "{tmp}/r"], "spp"),
-    (["report", "--spp", "3", "-o", "{tmp}/r"], "multiple of seeds (8)"),
-    (["compare", "{ok}", "--spp", "3", "--seeds", "2", "-o", "{tmp}/c"], "multiple of seeds (2)"),
-    (["render", "{ok}", "--renderer", "reference", "--spp", "3", "--seeds", "2", "-o", "{tmp}/a.exr"],
-     "multiple of seeds (2)"),
-    (["compare", "{ok}", "--spp", "0", "-o", "{tmp}/c"], "spp"),
-    (["compare", "{ok}", "--seeds", "0", "-o", "{tmp}/c"], "seeds"),
-])
+@pytest.mark.parametrize(
+    "argv, needle",
+    [
+        (["report", "--spp", "0", "-o", "{tmp}/r"], "spp"),
+        (["report", "--spp", "3", "-o", "{tmp}/r"], "multiple of seeds (8)"),
+        (
+            ["compare", "{ok}", "--spp", "3", "--seeds", "2", "-o", "{tmp}/c"],
+            "multiple of seeds (2)",
+        ),
+        (
+            [
+                "render",
+                "{ok}",
+                "--renderer",
+                "reference",
+                "--spp",
+                "3",
+                "--seeds",
+                "2",
+                "-o",
+                "{tmp}/a.exr",
+            ],
+            "multiple of seeds (2)",
+        ),
+        (["compare", "{ok}", "--spp", "0", "-o", "{tmp}/c"], "spp"),
+        (["compare", "{ok}", "--seeds", "0", "-o", "{tmp}/c"], "seeds"),
+    ],
+)
 def test_reference_settings_are_never_substituted(tmp_path, capsys, ok, argv, needle):
     argv = [a.format(ok=ok, tmp=tmp_path) for a in argv]
     code, _, err = run(capsys, *argv)
@@ -430,8 +487,12 @@ def test_a_sweep_over_a_black_scene_is_measured(tmp_path, black):
     from reports.studies import sweeps
 
     scene = scenes.load(str(black)).with_({"camera.resolution": [16, 16]})
-    result = pages.write_sweep(sweeps.run(sweeps.SWEEPS["blur_radius"], scene, {"slices": 16}, spp=4,
-                                          seeds=2, progress=False), tmp_path)
+    result = pages.write_sweep(
+        sweeps.run(
+            sweeps.SWEEPS["blur_radius"], scene, {"slices": 16}, spp=4, seeds=2, progress=False
+        ),
+        tmp_path,
+    )
     assert all(p["rows"]["full"]["flip"]["value"] is None for p in result["points"])
     assert (tmp_path / "sweep_blur_radius.png").is_file()
 
@@ -442,7 +503,7 @@ def test_replace_dir_without_an_atomic_exchange_still_replaces_cleanly(tmp_path,
     out = tmp_path / "out"
     with report.replace_dir(out, "test") as tmp:
         (tmp / "a.txt").write_text("1")
-    monkeypatch.setattr(report, "_exchange", lambda a, b: False)   # e.g. not Linux: two renames
+    monkeypatch.setattr(report, "_exchange", lambda a, b: False)  # e.g. not Linux: two renames
     with report.replace_dir(out, "test") as tmp:
         (tmp / "b.txt").write_text("2")
     assert sorted(os.listdir(out)) == sorted([report.MARKER, "b.txt"])
@@ -454,7 +515,9 @@ def test_an_unwritable_place_is_refused_before_any_work(tmp_path, capsys, ok, mo
     ro = tmp_path / "ro"
     ro.mkdir()
     real = os.access
-    monkeypatch.setattr(os, "access", lambda p, mode, **k: False if Path(p) == ro else real(p, mode, **k))
+    monkeypatch.setattr(
+        os, "access", lambda p, mode, **k: False if Path(p) == ro else real(p, mode, **k)
+    )
     target = ro / ("a.exr" if command == "render" else "c")
     code, _, err = run(capsys, command, ok, "-o", target)
     one_line_exit_2(code, err, f"{ro} is not writable")

@@ -11,23 +11,32 @@ import pytest
 
 import scenes
 from scenes import SceneError, read_exr
-from scenes.image import Image
-from scenes.transfer import lookup_table
 from scenes.data import DATASETS
+from scenes.image import Image
 from scenes.sampling import sample_trilinear
 from scenes.sources import read
+from scenes.transfer import lookup_table
 
 ROOT = Path(__file__).resolve().parents[1]
 
 BASE = {
     "name": "t",
     "volume": {"source": "procedural:sphere", "resolution": 8, "extent": [2.0, 2.0, 2.0]},
-    "transfer": {"points": [{"value": 0.0, "extinction": 0.0, "albedo": 0.9},
-                            {"value": 1.0, "extinction": 1.0, "albedo": [0.9, 0.8, 0.7]}]},
+    "transfer": {
+        "points": [
+            {"value": 0.0, "extinction": 0.0, "albedo": 0.9},
+            {"value": 1.0, "extinction": 1.0, "albedo": [0.9, 0.8, 0.7]},
+        ]
+    },
     "medium": {"density_scale": 4.0, "phase": {"type": "hg", "g": 0.5}},
     "light": {"type": "directional", "direction": [0.0, -1.0, 0.3], "irradiance": [4, 4, 4]},
-    "camera": {"type": "perspective", "origin": [0, 0, 3], "target": [0, 0, 0], "fov": 35.0,
-               "resolution": [16, 16]},
+    "camera": {
+        "type": "perspective",
+        "origin": [0, 0, 3],
+        "target": [0, 0, 0],
+        "fov": 35.0,
+        "resolution": [16, 16],
+    },
 }
 
 
@@ -47,34 +56,37 @@ def with_change(path, value):
 DELETE = object()
 
 
-@pytest.mark.parametrize("path, value, key", [
-    ("colour", 1, "colour"),                                     # unknown top-level key
-    ("light.colour", [1, 1, 1], "light.colour"),                 # unknown nested key
-    ("volume.resolution", "big", "volume.resolution"),           # wrong type
-    ("medium.density_scale", "4", "medium.density_scale"),       # wrong type
-    ("transfer.points.1.albedo", [0.9, 1.2, 0.7], "transfer.points[1].albedo[1]"),
-    ("transfer.points.0.albedo", -0.1, "transfer.points[0].albedo[0]"),
-    ("medium.phase", {"type": "hg", "g": 1.0}, "medium.phase.g"),
-    ("medium.phase", {"type": "hg", "g": -1.5}, "medium.phase.g"),
-    ("volume.extent", [2.0, 0.0, 2.0], "volume.extent[1]"),
-    ("volume.extent", [2.0, -1.0, 2.0], "volume.extent[1]"),
-    ("light.direction", [0.0, 0.0, 0.0], "light.direction"),
-    ("camera.target", [0, 0, 3], "camera.target"),               # origin == target
-    ("camera.up", [0, 0, 1], "camera.up"),                       # up parallel to view
-    ("camera.fov", 180.0, "camera.fov"),
-    ("camera.resolution", [16], "camera.resolution"),
-    ("medium.density_scale", 0.0, "medium.density_scale"),
-    ("medium.density_scale", float("nan"), "medium.density_scale"),
-    ("transfer.points", [], "transfer.points"),
-    ("transfer.points.1.value", 0.0, "transfer.points[1].value"),  # not increasing
-    ("transfer.classification", "mid", "transfer.classification"),
-    ("volume.source", "procedural:teapot", "volume.source"),
-    ("volume.source", "dataset:teapot", "volume.source"),
-    ("volume.source", "volume.xyz", "volume.source"),
-    ("volume.normalize", [1.0, 0.5], "volume.normalize"),
-    ("volume.axes", ["x", "x", "z"], "volume.axes"),
-    ("camera", DELETE, "camera"),
-])
+@pytest.mark.parametrize(
+    "path, value, key",
+    [
+        ("colour", 1, "colour"),  # unknown top-level key
+        ("light.colour", [1, 1, 1], "light.colour"),  # unknown nested key
+        ("volume.resolution", "big", "volume.resolution"),  # wrong type
+        ("medium.density_scale", "4", "medium.density_scale"),  # wrong type
+        ("transfer.points.1.albedo", [0.9, 1.2, 0.7], "transfer.points[1].albedo[1]"),
+        ("transfer.points.0.albedo", -0.1, "transfer.points[0].albedo[0]"),
+        ("medium.phase", {"type": "hg", "g": 1.0}, "medium.phase.g"),
+        ("medium.phase", {"type": "hg", "g": -1.5}, "medium.phase.g"),
+        ("volume.extent", [2.0, 0.0, 2.0], "volume.extent[1]"),
+        ("volume.extent", [2.0, -1.0, 2.0], "volume.extent[1]"),
+        ("light.direction", [0.0, 0.0, 0.0], "light.direction"),
+        ("camera.target", [0, 0, 3], "camera.target"),  # origin == target
+        ("camera.up", [0, 0, 1], "camera.up"),  # up parallel to view
+        ("camera.fov", 180.0, "camera.fov"),
+        ("camera.resolution", [16], "camera.resolution"),
+        ("medium.density_scale", 0.0, "medium.density_scale"),
+        ("medium.density_scale", float("nan"), "medium.density_scale"),
+        ("transfer.points", [], "transfer.points"),
+        ("transfer.points.1.value", 0.0, "transfer.points[1].value"),  # not increasing
+        ("transfer.classification", "mid", "transfer.classification"),
+        ("volume.source", "procedural:teapot", "volume.source"),
+        ("volume.source", "dataset:teapot", "volume.source"),
+        ("volume.source", "volume.xyz", "volume.source"),
+        ("volume.normalize", [1.0, 0.5], "volume.normalize"),
+        ("volume.axes", ["x", "x", "z"], "volume.axes"),
+        ("camera", DELETE, "camera"),
+    ],
+)
 def test_validation_error_names_the_key(path, value, key):
     with pytest.raises(SceneError) as err:
         scenes.load(with_change(path, value))
@@ -82,14 +94,17 @@ def test_validation_error_names_the_key(path, value, key):
     assert str(err.value).startswith("<dict>: ")
 
 
-@pytest.mark.parametrize("array, problem", [
-    (np.full((4, 4, 4), np.nan, dtype=np.float32), "non-finite"),
-    (np.full((4, 4, 4), np.inf, dtype=np.float32), "non-finite"),
-    (np.concatenate([np.ones((2, 4, 4)), -np.ones((2, 4, 4))]).astype(np.float32), "negative"),
-    (np.zeros((0, 4, 4), dtype=np.float32), "non-empty"),
-    (np.ones((4, 4), dtype=np.float32), "3D grid"),
-    (np.zeros((4, 4, 4), dtype=np.float32), "degenerate"),
-])
+@pytest.mark.parametrize(
+    "array, problem",
+    [
+        (np.full((4, 4, 4), np.nan, dtype=np.float32), "non-finite"),
+        (np.full((4, 4, 4), np.inf, dtype=np.float32), "non-finite"),
+        (np.concatenate([np.ones((2, 4, 4)), -np.ones((2, 4, 4))]).astype(np.float32), "negative"),
+        (np.zeros((0, 4, 4), dtype=np.float32), "non-empty"),
+        (np.ones((4, 4), dtype=np.float32), "3D grid"),
+        (np.zeros((4, 4, 4), dtype=np.float32), "degenerate"),
+    ],
+)
 def test_bad_volume_values_are_rejected_with_the_key(array, problem):
     scene = scenes.load(with_change("volume", {"source": array}))
     with pytest.raises(SceneError) as err:
@@ -165,6 +180,7 @@ def test_library_has_exactly_the_scenes_the_readme_promises_and_all_load():
 
 # ---- volume sources ------------------------------------------------------------------------
 
+
 @pytest.mark.parametrize("name", ["bonsai", "engine", "chest_ct", "smoke1", "cumulus"])
 def test_dataset_loaders_shape_dtype_and_orientation(name):
     """Each dataset reads as [z, y, x]; a known voxel agrees with the library's own reader."""
@@ -178,13 +194,13 @@ def test_dataset_loaders_shape_dtype_and_orientation(name):
     assert grid.shape == ds.shape
     path = scenes.data.dataset_path(name)
     if ds.file.endswith(".nii.gz"):
-        xyz = np.asarray(nibabel.load(str(path)).dataobj)        # [x, y, z]
+        xyz = np.asarray(nibabel.load(str(path)).dataobj)  # [x, y, z]
         assert grid.dtype == np.uint8
     elif ds.file.endswith(".nrrd"):
-        xyz, _ = nrrd.read(str(path))                             # Fortran order: [x, y, z]
+        xyz, _ = nrrd.read(str(path))  # Fortran order: [x, y, z]
         assert grid.dtype == np.uint8
     else:
-        xyz = np.load(path)[ds.key].transpose(2, 1, 0)            # stored [z, y, x]
+        xyz = np.load(path)[ds.key].transpose(2, 1, 0)  # stored [z, y, x]
         assert grid.dtype == np.float32
     x, y, z = np.unravel_index(np.argmax(xyz), xyz.shape)
     assert grid[z, y, x] == xyz[x, y, z] == grid.max()
@@ -213,10 +229,15 @@ def test_file_readers_agree_on_orientation(tmp_path):
     np.save(tmp_path / "v.npy", zyx)
     np.savez(tmp_path / "v.npz", other=np.zeros(2), density=zyx)
     nibabel.save(nibabel.Nifti1Image(zyx.transpose(2, 1, 0), np.eye(4)), tmp_path / "v.nii.gz")
-    nrrd.write(str(tmp_path / "v.nrrd"), zyx.transpose(2, 1, 0))   # pynrrd's default is [x, y, z]
+    nrrd.write(str(tmp_path / "v.nrrd"), zyx.transpose(2, 1, 0))  # pynrrd's default is [x, y, z]
     zyx.astype("<u2").tofile(tmp_path / "v.raw")
-    with open(tmp_path / "v.vol", "wb") as f:                      # Mitsuba: x fastest
-        f.write(b"VOL" + bytes([3]) + struct.pack("<5i", 1, 5, 4, 3, 1) + struct.pack("<6f", 0, 0, 0, 1, 1, 1))
+    with open(tmp_path / "v.vol", "wb") as f:  # Mitsuba: x fastest
+        f.write(
+            b"VOL"
+            + bytes([3])
+            + struct.pack("<5i", 1, 5, 4, 3, 1)
+            + struct.pack("<6f", 0, 0, 0, 1, 1, 1)
+        )
         f.write(zyx.astype("<f4").tobytes())
     options = {"v.npz": {"key": "density"}, "v.raw": {"shape": [3, 4, 5], "dtype": "<u2"}}
     for name in ["v.npy", "v.npz", "v.nii.gz", "v.nrrd", "v.raw", "v.vol"]:
@@ -226,21 +247,36 @@ def test_file_readers_agree_on_orientation(tmp_path):
 
 def test_axes_option_maps_data_axes_to_world_axes():
     zyx = np.zeros((3, 4, 5), dtype=np.float32)
-    zyx[2, 0, 1] = 1.0                                   # data z=2, y=0, x=1
+    zyx[2, 0, 1] = 1.0  # data z=2, y=0, x=1
     s = scenes.load(with_change("volume", {"source": zyx, "axes": ["x", "z", "-y"]}))
-    g = s.values                                         # world [z, y, x] = [−y, z, x]
+    g = s.values  # world [z, y, x] = [−y, z, x]
     assert g.shape == (4, 3, 5)
-    assert g[3, 2, 1] == 1.0                             # world z = flipped y=0 → 3
+    assert g[3, 2, 1] == 1.0  # world z = flipped y=0 → 3
 
 
 def test_procedural_volumes_are_deterministic_per_seed():
-    a = scenes.load(with_change("volume", {"source": "procedural:cloud", "resolution": 16, "seed": 3}))
-    b = scenes.load(with_change("volume", {"source": "procedural:cloud", "resolution": 16, "seed": 3}))
-    c = scenes.load(with_change("volume", {"source": "procedural:cloud", "resolution": 16, "seed": 4}))
+    a = scenes.load(
+        with_change("volume", {"source": "procedural:cloud", "resolution": 16, "seed": 3})
+    )
+    b = scenes.load(
+        with_change("volume", {"source": "procedural:cloud", "resolution": 16, "seed": 3})
+    )
+    c = scenes.load(
+        with_change("volume", {"source": "procedural:cloud", "resolution": 16, "seed": 4})
+    )
     assert np.array_equal(a.values, b.values)
     assert not np.array_equal(a.values, c.values)
-    step = scenes.load(with_change("volume", {"source": "procedural:step", "resolution": [8, 2, 2],
-                                              "axis": "x", "normalize": "none"})).values
+    step = scenes.load(
+        with_change(
+            "volume",
+            {
+                "source": "procedural:step",
+                "resolution": [8, 2, 2],
+                "axis": "x",
+                "normalize": "none",
+            },
+        )
+    ).values
     assert np.array_equal(step[0, 0], [0, 0, 0, 0, 1, 1, 1, 1])
 
 
@@ -248,23 +284,28 @@ def test_trilinear_sampler_is_exact_on_linear_fields_and_clamps():
     zz, yy, xx = np.meshgrid(np.arange(5), np.arange(6), np.arange(7), indexing="ij")
     g = (xx + 10 * yy + 100 * zz).astype(float)
     rng = np.random.default_rng(0)
-    idx = rng.uniform([0, 0, 0], [6, 5, 4], size=(50, 3))    # continuous (x, y, z) voxel index
+    idx = rng.uniform([0, 0, 0], [6, 5, 4], size=(50, 3))  # continuous (x, y, z) voxel index
     p = (idx + 0.5) / np.array([7, 6, 5])
     assert np.allclose(sample_trilinear(g, p), idx[:, 0] + 10 * idx[:, 1] + 100 * idx[:, 2])
-    assert sample_trilinear(g, np.array([0.0, 0.0, 0.0])) == 0.0          # clamp to edge
+    assert sample_trilinear(g, np.array([0.0, 0.0, 0.0])) == 0.0  # clamp to edge
     assert sample_trilinear(g, np.array([1.0, 1.0, 1.0])) == 6 + 50 + 400
 
 
 # ---- classification -------------------------------------------------------------------------
 
+
 def test_pre_and_post_classification_on_two_voxels():
     """Values 0 and 1 in two voxels, TF peaked at 0.5: pre interpolates classified voxels (0
     everywhere), post classifies the interpolated value (1 half way)."""
-    grid = np.array([[[0.0, 1.0]]], dtype=np.float32)   # [z, y, x], x = 0, 1
+    grid = np.array([[[0.0, 1.0]]], dtype=np.float32)  # [z, y, x], x = 0, 1
     spec = with_change("volume", {"source": grid, "normalize": "none"})
-    spec["transfer"] = {"points": [{"value": 0.0, "extinction": 0.0, "albedo": 0.5},
-                                   {"value": 0.5, "extinction": 1.0, "albedo": 0.5},
-                                   {"value": 1.0, "extinction": 0.0, "albedo": 0.5}]}
+    spec["transfer"] = {
+        "points": [
+            {"value": 0.0, "extinction": 0.0, "albedo": 0.5},
+            {"value": 0.5, "extinction": 1.0, "albedo": 0.5},
+            {"value": 1.0, "extinction": 0.0, "albedo": 0.5},
+        ]
+    }
     spec["medium"]["density_scale"] = 2.0
     pre = scenes.load(spec)
     g = pre.optical()
@@ -290,17 +331,25 @@ def test_default_indirect_attenuation_is_the_diffusion_coefficient():
 # (spec, mean cosine in closed form). Tabulated tables are piecewise linear in μ = cos θ:
 # [1, 3] is p ∝ 2 + μ (mean cosine 1/6); [0, 1, 2] is p ∝ 1 + μ (1/3); [1, 0, 1] is p ∝ |μ| (0);
 # [0, 0, 1] is p ∝ max(μ, 0) (2/3).
-PHASES = [({"type": "isotropic"}, 0.0), ({"type": "hg", "g": 0.0}, 0.0),
-          ({"type": "hg", "g": 0.6}, 0.6), ({"type": "hg", "g": -0.3}, -0.3),
-          ({"type": "hg", "g": 0.9}, 0.9), ({"type": "rayleigh"}, 0.0),
-          ({"type": "tabulated", "values": [1.0, 3.0]}, 1 / 6),
-          ({"type": "tabulated", "values": [0.0, 1.0, 2.0]}, 1 / 3),
-          ({"type": "tabulated", "values": [1.0, 0.0, 1.0]}, 0.0),
-          ({"type": "tabulated", "values": [0.0, 0.0, 1.0]}, 2 / 3)]
+PHASES = [
+    ({"type": "isotropic"}, 0.0),
+    ({"type": "hg", "g": 0.0}, 0.0),
+    ({"type": "hg", "g": 0.6}, 0.6),
+    ({"type": "hg", "g": -0.3}, -0.3),
+    ({"type": "hg", "g": 0.9}, 0.9),
+    ({"type": "rayleigh"}, 0.0),
+    ({"type": "tabulated", "values": [1.0, 3.0]}, 1 / 6),
+    ({"type": "tabulated", "values": [0.0, 1.0, 2.0]}, 1 / 3),
+    ({"type": "tabulated", "values": [1.0, 0.0, 1.0]}, 0.0),
+    ({"type": "tabulated", "values": [0.0, 0.0, 1.0]}, 2 / 3),
+]
 
 
-@pytest.mark.parametrize("spec, mean_cosine", PHASES,
-                         ids=lambda s: f"{s['type']}{s.get('g', s.get('values', ''))}" if isinstance(s, dict) else "")
+@pytest.mark.parametrize(
+    "spec, mean_cosine",
+    PHASES,
+    ids=lambda s: f"{s['type']}{s.get('g', s.get('values', ''))}" if isinstance(s, dict) else "",
+)
 def test_phase_functions_are_normalised_with_the_right_mean_cosine(spec, mean_cosine):
     p = scenes.phase_from_spec(spec)
     mu = np.linspace(-1, 1, 200001)
@@ -312,10 +361,11 @@ def test_phase_functions_are_normalised_with_the_right_mean_cosine(spec, mean_co
 def test_isotropic_is_one_over_four_pi_and_hg_peaks_forward():
     assert scenes.phase_from_spec({"type": "isotropic"})(0.3) == pytest.approx(1 / (4 * math.pi))
     hg = scenes.phase_from_spec({"type": "hg", "g": 0.7})
-    assert hg(1.0) > hg(0.0) > hg(-1.0)   # cos θ = 1: light continuing toward the eye
+    assert hg(1.0) > hg(0.0) > hg(-1.0)  # cos θ = 1: light continuing toward the eye
 
 
 # ---- images --------------------------------------------------------------------------------
+
 
 def test_exr_round_trip_is_bit_exact_with_metadata(tmp_path):
     rng = np.random.default_rng(1)
@@ -329,7 +379,7 @@ def test_exr_round_trip_is_bit_exact_with_metadata(tmp_path):
     assert back.pixels.tobytes() == pixels.tobytes()
     assert back.stderr.tobytes() == err.tobytes()
     assert back.meta == meta
-    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]   # no temporary left
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temporary left
 
 
 def test_png_preview_is_written_beside_the_data(tmp_path):

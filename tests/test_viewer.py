@@ -26,7 +26,7 @@ import scenes
 from scenes import read_exr
 
 ROOT = Path(__file__).resolve().parents[1]
-SCENE = "sphere-thin"          # 128 × 128
+SCENE = "sphere-thin"  # 128 × 128
 SLICES = 64
 
 
@@ -43,8 +43,11 @@ def display():
         if shutil.which(tool) is None:
             pytest.skip(f"{tool} is not installed (tools/bootstrap.sh --viewer installs it)")
     n = _free_display()
-    proc = subprocess.Popen(["Xvfb", f":{n}", "-screen", "0", "800x600x24", "-nolisten", "tcp"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    proc = subprocess.Popen(
+        ["Xvfb", f":{n}", "-screen", "0", "800x600x24", "-nolisten", "tcp"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
     deadline = time.time() + 10
     while not Path(f"/tmp/.X11-unix/X{n}").exists():
         if proc.poll() is not None or time.time() > deadline:
@@ -65,9 +68,30 @@ class Session:
         self.out = tmp / "out"
         self.log = open(self.log_path, "w")
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "volumelight.cli", "view", SCENE, "--scale", "1", "--log",
-             "--slices", str(SLICES), "--spp", "4", "--seeds", "2", "-o", str(self.out), *args],
-            cwd=ROOT, env=self.env, stdout=self.log, stderr=subprocess.STDOUT)
+            [
+                sys.executable,
+                "-m",
+                "volumelight.cli",
+                "view",
+                SCENE,
+                "--scale",
+                "1",
+                "--log",
+                "--slices",
+                str(SLICES),
+                "--spp",
+                "4",
+                "--seeds",
+                "2",
+                "-o",
+                str(self.out),
+                *args,
+            ],
+            cwd=ROOT,
+            env=self.env,
+            stdout=self.log,
+            stderr=subprocess.STDOUT,
+        )
         self.wait_for("frame full", 1, timeout=60)
         self.window = self.xdo("search", "--name", "volumelight view").split()[0]
 
@@ -81,9 +105,13 @@ class Session:
             if len(found) >= count:
                 return found
             if self.proc.poll() is not None:
-                raise AssertionError(f"viewer exited ({self.proc.returncode}):\n" + self.log_path.read_text())
+                raise AssertionError(
+                    f"viewer exited ({self.proc.returncode}):\n" + self.log_path.read_text()
+                )
             if time.time() > deadline:
-                raise AssertionError(f"no {count}× {prefix!r} within {timeout} s:\n" + self.log_path.read_text())
+                raise AssertionError(
+                    f"no {count}× {prefix!r} within {timeout} s:\n" + self.log_path.read_text()
+                )
             time.sleep(0.05)
 
     def settle(self, quiet=0.6, timeout=30.0):
@@ -98,8 +126,9 @@ class Session:
         raise AssertionError("the viewer did not settle:\n" + self.log_path.read_text())
 
     def xdo(self, *args) -> str:
-        return subprocess.run(["xdotool", *args], env=self.env, check=True, capture_output=True,
-                              text=True).stdout
+        return subprocess.run(
+            ["xdotool", *args], env=self.env, check=True, capture_output=True, text=True
+        ).stdout
 
     def drag(self, x0, y0, dx, dy, steps=12, modifier=None):
         if modifier:
@@ -138,24 +167,27 @@ def test_viewer_drag_keys_save_reference(display, tmp_path, monkeypatch):
     import reference
 
     monkeypatch.setenv("VOLUMELIGHT_CACHE", str(tmp_path / "cache"))
-    reference.render(SCENE, "multiple", spp=4, seeds=2, progress=False)   # the opening view, cached
+    reference.render(SCENE, "multiple", spp=4, seeds=2, progress=False)  # the opening view, cached
     s = Session(display, tmp_path)
     try:
-        s.key("R")                                      # cached: shown without rendering
+        s.key("R")  # cached: shown without rendering
         s.wait_for("reference cached", timeout=60)
-        s.key("R")                                      # back to the approximation
-        s.drag(64, 64, 50, 12)                          # orbit
-        s.drag(64, 64, -30, 25, modifier="shift")       # the light
-        s.key("2", "D", "G", "b")                       # direct mode, density ×1.25, g + 0.1, blur − 0.05
-        s.settle()                                      # refined: a full frame, then quiet
+        s.key("R")  # back to the approximation
+        s.drag(64, 64, 50, 12)  # orbit
+        s.drag(64, 64, -30, 25, modifier="shift")  # the light
+        s.key("2", "D", "G", "b")  # direct mode, density ×1.25, g + 0.1, blur − 0.05
+        s.settle()  # refined: a full frame, then quiet
         s.key("S")
         saved = Path(s.wait_for("saved ")[0].split(" ", 1)[1])
         time.sleep(0.3)
         screen = s.screenshot(tmp_path / "screen.png")
-        s.key("R")                                      # the reference of this view, rendered now
+        s.key("R")  # the reference of this view, rendered now
         s.wait_for("reference rendered", timeout=90)
-        assert s.wait_for("reference progress") == ["reference progress 0/2", "reference progress 1/2",
-                                                    "reference progress 2/2"]
+        assert s.wait_for("reference progress") == [
+            "reference progress 0/2",
+            "reference progress 1/2",
+            "reference progress 2/2",
+        ]
         time.sleep(0.3)
         shown = s.screenshot(tmp_path / "reference-screen.png")
     finally:
@@ -182,8 +214,10 @@ def test_viewer_drag_keys_save_reference(display, tmp_path, monkeypatch):
     assert scene.medium.phase.type == "hg"
     moved = np.linalg.norm(np.subtract(view["camera"]["origin"], base.camera.origin))
     assert moved > 0.1, view["camera"]
-    a, b = (np.asarray(d, float) / np.linalg.norm(d) for d in (base.light.direction,
-                                                                view["light"]["direction"]))
+    a, b = (
+        np.asarray(d, float) / np.linalg.norm(d)
+        for d in (base.light.direction, view["light"]["direction"])
+    )
     assert math.degrees(math.acos(np.clip(a @ b, -1.0, 1.0))) > 2.0, view["light"]
     again = approx.render(scene, **settings)
     peak = float(again.pixels.max())
@@ -196,7 +230,9 @@ def test_viewer_drag_keys_save_reference(display, tmp_path, monkeypatch):
     png = np.asarray(Image.open(saved.with_suffix(".png")).convert("RGB")).astype(int)
     h, w = png.shape[:2]
     assert np.abs(screen[:h, :w] - png).max() <= 2
-    own = np.asarray(Image.open(str(saved.with_suffix("")) + "-screen.png").convert("RGB")).astype(int)
+    own = np.asarray(Image.open(str(saved.with_suffix("")) + "-screen.png").convert("RGB")).astype(
+        int
+    )
     assert np.abs(own - png).max() <= 2
 
     # R showed something else (the path-traced reference), and cached it for this very view
@@ -208,8 +244,14 @@ def test_viewer_drag_keys_save_reference(display, tmp_path, monkeypatch):
 
 def test_view_without_display_is_one_line():
     env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
-    r = subprocess.run([sys.executable, "-m", "volumelight.cli", "view", SCENE], cwd=ROOT, env=env,
-                       capture_output=True, text=True, timeout=60)
+    r = subprocess.run(
+        [sys.executable, "-m", "volumelight.cli", "view", SCENE],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert r.returncode == 2
     assert r.stderr.strip().startswith("volumelight: view needs a display")
     assert len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
@@ -227,11 +269,13 @@ def test_view_math_and_refinement():
     view.orbit(0.5, 0.2)
     view.zoom(0.5)
     origin = np.array(view.overrides()["camera.origin"])
-    assert np.linalg.norm(origin - np.array(view.target)) == pytest.approx(max(d0 * 0.5, view.min_distance))
-    view.zoom(1e-6)                       # never inside the volume
+    assert np.linalg.norm(origin - np.array(view.target)) == pytest.approx(
+        max(d0 * 0.5, view.min_distance)
+    )
+    view.zoom(1e-6)  # never inside the volume
     assert view.distance == pytest.approx(view.min_distance)
     r = Refiner(target_s=0.05)
     (w, h), extra = r.preview((128, 160), {"slices": 256, "light_resolution": 256})
     assert (w, h) == (64, 80) and extra["slices"] == 32 and extra["light_resolution"] == 128
-    r.measured(0.2)                       # too slow: fewer slices
+    r.measured(0.2)  # too slow: fewer slices
     assert r.preview((128, 160), {"slices": 256, "light_resolution": 256})[1]["slices"] < 32

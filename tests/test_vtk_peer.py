@@ -9,8 +9,8 @@ pytest.importorskip("vtk")
 import approx
 import reference
 import scenes
-from reports.measures import metrics
 from peers import vtk as vtk_peer
+from reports.measures import metrics
 
 OFF_CENTRE = {"camera.resolution": [40, 30], "camera.target": [0.5, -0.3, 0.0]}
 
@@ -27,8 +27,15 @@ def test_vtk_renders_headless_beside_our_gl_context():
 
 
 def test_an_empty_volume_is_the_black_background():
-    scene = scenes.load("sphere-thin").with_({**OFF_CENTRE, "transfer.points": [
-        {"value": 0.0, "extinction": 0.0, "albedo": 0.9}, {"value": 1.0, "extinction": 0.0, "albedo": 0.9}]})
+    scene = scenes.load("sphere-thin").with_(
+        {
+            **OFF_CENTRE,
+            "transfer.points": [
+                {"value": 0.0, "extinction": 0.0, "albedo": 0.9},
+                {"value": 1.0, "extinction": 0.0, "albedo": 0.9},
+            ],
+        }
+    )
     assert np.all(vtk_peer.render(scene).pixels == 0.0)
 
 
@@ -40,9 +47,13 @@ def test_the_vtk_camera_covers_the_pixels_ours_covers():
     scene = scenes.load("sphere-thin").with_(OFF_CENTRE)
     ours = metrics.coverage_mask(approx.render(scene, mode="transmittance", slices=128).pixels)
     theirs = vtk_peer.render(scene).pixels.max(axis=2) > 0
-    assert ours.sum() > 300 and not ours[:, 0].any()           # off centre: the left column is empty
-    silhouette = ours ^ np.roll(ours, 1, 0) | ours ^ np.roll(ours, 1, 1) \
-        | ours ^ np.roll(ours, -1, 0) | ours ^ np.roll(ours, -1, 1)
+    assert ours.sum() > 300 and not ours[:, 0].any()  # off centre: the left column is empty
+    silhouette = (
+        ours ^ np.roll(ours, 1, 0)
+        | ours ^ np.roll(ours, 1, 1)
+        | ours ^ np.roll(ours, -1, 0)
+        | ours ^ np.roll(ours, -1, 1)
+    )
     assert np.all((theirs == ours) | silhouette)
     assert (theirs != ours).sum() <= 0.25 * silhouette.sum()
 
@@ -53,7 +64,9 @@ def test_the_scale_fit_recovers_a_known_factor_exactly():
     mask = image.max(axis=2) > 0
     assert mask.sum() > 100
     # float32 image, float64 sums: the least-squares factor of an exact multiple is exact
-    assert vtk_peer.fit_scale(image, 0.37 * image.astype(np.float64), mask) == pytest.approx(0.37, rel=1e-12)
+    assert vtk_peer.fit_scale(image, 0.37 * image.astype(np.float64), mask) == pytest.approx(
+        0.37, rel=1e-12
+    )
     assert vtk_peer.fit_scale(np.zeros_like(image), image, mask) == 0.0
 
 

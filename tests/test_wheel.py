@@ -32,15 +32,33 @@ print(json.dumps({"codes": codes, "home": home, "scenes": scenes.__file__,
 
 
 def test_the_wheel_installs_and_renders_away_from_the_checkout(tmp_path):
-    build = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation",
-                            "-q", "-w", str(tmp_path / "dist"), str(ROOT)], capture_output=True, text=True)
+    build = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "wheel",
+            "--no-deps",
+            "--no-build-isolation",
+            "-q",
+            "-w",
+            str(tmp_path / "dist"),
+            str(ROOT),
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert build.returncode == 0, build.stderr
     (wheel,) = (tmp_path / "dist").glob("volumelight-*.whl")
     names = set(zipfile.ZipFile(wheel).namelist())
     # every data file of every package is inside the wheel
     for package in PACKAGES:
         for path in (ROOT / package).rglob("*"):
-            if path.is_file() and path.suffix not in (".py", ".pyc") and "__pycache__" not in path.parts:
+            if (
+                path.is_file()
+                and path.suffix not in (".py", ".pyc")
+                and "__pycache__" not in path.parts
+            ):
                 assert path.relative_to(ROOT).as_posix() in names, f"{path} is not in the wheel"
 
     # a fresh environment: the wheel itself, and this environment's dependencies on a path
@@ -48,26 +66,45 @@ def test_the_wheel_installs_and_renders_away_from_the_checkout(tmp_path):
     env_dir = tmp_path / "env"
     subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(env_dir)], check=True)
     python = env_dir / "bin" / "python"
-    site = Path(subprocess.check_output([str(python), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
-                                        text=True).strip())
+    site = Path(
+        subprocess.check_output(
+            [str(python), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
+            text=True,
+        ).strip()
+    )
     deps = [p for p in sys.path if p.endswith("site-packages")]
     (site / "dependencies.pth").write_text("\n".join(deps) + "\n")
-    install = subprocess.run([sys.executable, "-m", "pip", "--python", str(python), "install",
-                              "--no-deps", "--no-index", "-q", str(wheel)], capture_output=True, text=True)
+    install = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "--python",
+            str(python),
+            "install",
+            "--no-deps",
+            "--no-index",
+            "-q",
+            str(wheel),
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert install.returncode == 0, install.stderr
 
     work = tmp_path / "work"
     work.mkdir()
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH",)}
-    run = subprocess.run([str(python), "-c", PROBE], cwd=work, capture_output=True, text=True, env=env,
-                         timeout=300)
+    run = subprocess.run(
+        [str(python), "-c", PROBE], cwd=work, capture_output=True, text=True, env=env, timeout=300
+    )
     assert run.returncode == 0, run.stderr
     result = json.loads(run.stdout.strip().splitlines()[-1])
     assert result["codes"] == [0, 0]
     assert result["scenes"].startswith(str(site)), "imported the checkout, not the wheel"
     assert (work / "out" / "s.exr").is_file() and (work / "out" / "cmp" / "index.html").is_file()
     opened = [Path(p).relative_to(result["home"]).as_posix() for p in result["opened"]]
-    assert any(p.startswith("approx/shaders/") for p in opened)        # the shaders were read
+    assert any(p.startswith("approx/shaders/") for p in opened)  # the shaders were read
     assert "scenes/library/sphere-thin.toml" in opened
     assert any(p.startswith("reports/publish/templates/") for p in opened)
     missing = [p for p in opened if not p.endswith((".py", ".pyc")) and p not in names]

@@ -25,8 +25,15 @@ ALLOWED = {
     "reports.measures": {"scenes"},
     "reports.publish": {"scenes", "reports.measures"},
     "reports.studies": {"scenes", "approx", "reference", "peers", "reports.measures"},
-    "reports.suites": {"scenes", "approx", "reference", "peers", "reports.measures",
-                       "reports.studies", "reports.publish"},
+    "reports.suites": {
+        "scenes",
+        "approx",
+        "reference",
+        "peers",
+        "reports.measures",
+        "reports.studies",
+        "reports.publish",
+    },
     "reports": {"scenes", "approx", "reference", "peers"},
     "volumelight": {"scenes", "approx", "reference", "peers", "reports"},
     "tests": set(PACKAGES),
@@ -61,7 +68,7 @@ def imports(tree: ast.AST, module: str, is_package: bool) -> list[tuple[str, lis
             if node.level:
                 anchor = module.split(".")
                 anchor = anchor if is_package else anchor[:-1]
-                anchor = anchor[:len(anchor) - (node.level - 1)]
+                anchor = anchor[: len(anchor) - (node.level - 1)]
                 base = ".".join(anchor + ([base] if base else []))
             out.append((base, [a.name for a in node.names], node.lineno))
     return out
@@ -91,11 +98,15 @@ def check() -> list[str]:
         if not rel.startswith("tests/") and lines > MAX_MODULE:
             problems.append(f"{rel}: {lines} lines (at most {MAX_MODULE})")
         for node in ast.walk(tree):
-            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)) and not rel.startswith("tests/"):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)) and not rel.startswith(
+                "tests/"
+            ):
                 length = node.end_lineno - node.lineno + 1
                 if length > MAX_FUNCTION and f"{rel}:{node.name}" not in LONG_FUNCTIONS:
-                    problems.append(f"{rel}:{node.lineno}: {node.name} is {length} lines "
-                                    f"(at most {MAX_FUNCTION})")
+                    problems.append(
+                        f"{rel}:{node.lineno}: {node.name} is {length} lines "
+                        f"(at most {MAX_FUNCTION})"
+                    )
         for target, names, line in imports(tree, module, path.name == "__init__.py"):
             if target.split(".")[0] not in PACKAGES:
                 continue
@@ -103,19 +114,26 @@ def check() -> list[str]:
             if ours is None:
                 continue
             submodules = [f"{target}.{n}" for n in names if f"{target}.{n}" in known]
-            graph[module].update(submodules)          # `from pkg import module` imports it
+            graph[module].update(submodules)  # `from pkg import module` imports it
             if ours != module and (not names or len(submodules) < len(names)):
-                graph[module].add(ours)               # a name defined in (or re-exported by) ours
+                graph[module].add(ours)  # a name defined in (or re-exported by) ours
             here, there = room(module), room(ours)
-            if here != there and there not in ALLOWED.get(here, set()) and \
-                    there.split(".")[0] not in ALLOWED.get(here, set()):
-                problems.append(f"{rel}:{line}: {here} imports {there} (allowed: "
-                                f"{', '.join(sorted(ALLOWED.get(here, ()))) or 'nothing of ours'})")
+            if (
+                here != there
+                and there not in ALLOWED.get(here, set())
+                and there.split(".")[0] not in ALLOWED.get(here, set())
+            ):
+                problems.append(
+                    f"{rel}:{line}: {here} imports {there} (allowed: "
+                    f"{', '.join(sorted(ALLOWED.get(here, ()))) or 'nothing of ours'})"
+                )
             if target.split(".")[0] != module.split(".")[0]:
                 for name in names:
                     if name.startswith("_") and not name.startswith("__"):
-                        problems.append(f"{rel}:{line}: imports {target}.{name}, a private name "
-                                        "of another package")
+                        problems.append(
+                            f"{rel}:{line}: imports {target}.{name}, a private name "
+                            "of another package"
+                        )
     problems += [f"import circle: {' → '.join(c)}" for c in _cycles(graph)]
     return problems
 

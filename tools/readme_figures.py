@@ -24,16 +24,32 @@ def bonsai():
         direct = r.render(mode="direct").pixels
         full = r.render(mode="full").pixels
     gap = np.zeros((320, 8, 3), np.float32)
-    Image(np.concatenate([direct, gap, full], axis=1)).save_png(DOCS / "bonsai-direct-full.png", exposure=0.5)
+    Image(np.concatenate([direct, gap, full], axis=1)).save_png(
+        DOCS / "bonsai-direct-full.png", exposure=0.5
+    )
 
 
 def screenshot(page: Path, out: Path, height: int):
     with tempfile.TemporaryDirectory() as profile:
-        subprocess.run(["chromium", "--headless", "--no-sandbox", "--disable-gpu", "--no-first-run",
-                        "--disable-background-networking", "--disable-component-update", "--disable-sync",
-                        f"--user-data-dir={profile}", f"--window-size=1280,{height}",
-                        f"--screenshot={out}", page.resolve().as_uri()],
-                       check=True, capture_output=True, timeout=120)
+        subprocess.run(
+            [
+                "chromium",
+                "--headless",
+                "--no-sandbox",
+                "--disable-gpu",
+                "--no-first-run",
+                "--disable-background-networking",
+                "--disable-component-update",
+                "--disable-sync",
+                f"--user-data-dir={profile}",
+                f"--window-size=1280,{height}",
+                f"--screenshot={out}",
+                page.resolve().as_uri(),
+            ],
+            check=True,
+            capture_output=True,
+            timeout=120,
+        )
 
 
 if __name__ == "__main__":
@@ -42,4 +58,6 @@ if __name__ == "__main__":
     report = Path(sys.argv[1] if len(sys.argv) > 1 else "build/report")
     if (report / "index.html").is_file():
         screenshot(report / "index.html", DOCS / "report-index.png", 1500)
-        screenshot(report / "scenes" / "smoke-procedural" / "index.html", DOCS / "report-scene.png", 1300)
+        screenshot(
+            report / "scenes" / "smoke-procedural" / "index.html", DOCS / "report-scene.png", 1300
+        )

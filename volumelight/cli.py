@@ -35,7 +35,7 @@ class Terminated(BaseException):
     like KeyboardInterrupt, so that no ``except Exception`` swallows it)."""
 
 
-_signalled = []                # SIGTERM received in this run (a library may wrap the exception)
+_signalled = []  # SIGTERM received in this run (a library may wrap the exception)
 
 
 def _on_sigterm(signum, frame):
@@ -51,7 +51,7 @@ def fail(message) -> int:
 
 
 class _Parser(argparse.ArgumentParser):
-    def error(self, message):                 # argparse's usage + error: one line too
+    def error(self, message):  # argparse's usage + error: one line too
         raise CLIError(f"{self.prog}: {message}")
 
 
@@ -71,7 +71,9 @@ def exr_output(text: str) -> Path:
         raise CLIError("-o: the output path is empty")
     path = Path(text)
     if path.suffix.lower() != ".exr":
-        raise CLIError(f"{text}: render -o must name an .exr file (the PNG preview is written beside it)")
+        raise CLIError(
+            f"{text}: render -o must name an .exr file (the PNG preview is written beside it)"
+        )
     for target in (path, path.with_suffix(".png")):
         if target.is_dir():
             raise CLIError(f"{target}: is a folder; render -o names an .exr file")
@@ -145,6 +147,7 @@ def approx_settings(args) -> dict:
 # --------------------------------------------------------------------------------------------
 # Commands
 
+
 def cmd_scenes(args):
     import scenes
 
@@ -166,8 +169,15 @@ def cmd_render(args):
         mode = int(mode) if str(mode).isdigit() else mode
         check_reference_settings(scene, args.spp, args.seeds, args.seed)
         check_cache(args)
-        image = reference.render(scene, mode=mode, spp=args.spp, seeds=args.seeds, seed=args.seed,
-                                 cache=not args.no_cache, progress=None)
+        image = reference.render(
+            scene,
+            mode=mode,
+            spp=args.spp,
+            seeds=args.seeds,
+            seed=args.seed,
+            cache=not args.no_cache,
+            progress=None,
+        )
     png = out.with_suffix(".png")
     with _writing(out):
         image.write_exr(out)
@@ -176,8 +186,10 @@ def cmd_render(args):
     print(f"wrote {out}")
     print(f"wrote {png}")
     if image.stderr is not None:
-        print(f"mean per-pixel standard error {float(image.stderr.mean()):.3g} "
-              f"(relative {float(image.stderr.mean() / max(image.pixels.mean(), 1e-12)):.2%})")
+        print(
+            f"mean per-pixel standard error {float(image.stderr.mean()):.3g} "
+            f"(relative {float(image.stderr.mean() / max(image.pixels.mean(), 1e-12)):.2%})"
+        )
 
 
 def _metric_text(row: dict, name: str, label: str, spec: str) -> str:
@@ -196,16 +208,24 @@ def cmd_compare(args):
     check_reference_settings(scene, args.spp, args.seeds, args.seed)
     out = output_dir(args.output)
     check_cache(args)
-    comp = compare.run(scene, approx_settings(args), spp=args.spp, seeds=args.seeds, seed=args.seed,
-                       cache=not args.no_cache)
+    comp = compare.run(
+        scene,
+        approx_settings(args),
+        spp=args.spp,
+        seeds=args.seeds,
+        seed=args.seed,
+        cache=not args.no_cache,
+    )
     with _writing(out), replace_dir(out, "compare") as tmp:
         summary = pages.write_comparison(comp, tmp)
     if args.json:
         print(json.dumps(summary, indent=1))
     else:
         full = summary["rows"]["full"]["metrics"]
-        print(f"{scene.name}: full vs multiple {_metric_text(full, 'relmse', 'relMSE', '.4g')} "
-              f"{_metric_text(full, 'flip', 'FLIP', '.4g')} {_metric_text(full, 'ciede2000', 'ΔE00', '.3g')}")
+        print(
+            f"{scene.name}: full vs multiple {_metric_text(full, 'relmse', 'relMSE', '.4g')} "
+            f"{_metric_text(full, 'flip', 'FLIP', '.4g')} {_metric_text(full, 'ciede2000', 'ΔE00', '.3g')}"
+        )
         print(f"wrote {out / 'index.html'}")
 
 
@@ -214,10 +234,17 @@ def cmd_report(args):
 
     out = output_dir(args.output)
     check_cache(args)
-    index = distributed.build(args.suite, out, cache=not args.no_cache, spp=args.spp,
-                              workers=args.workers, scheduler=args.scheduler,
-                              threads=args.worker_threads, seeds_per_task=args.seeds_per_task,
-                              integrator=args.integrator)
+    index = distributed.build(
+        args.suite,
+        out,
+        cache=not args.no_cache,
+        spp=args.spp,
+        workers=args.workers,
+        scheduler=args.scheduler,
+        threads=args.worker_threads,
+        seeds_per_task=args.seeds_per_task,
+        integrator=args.integrator,
+    )
     print(f"report: {index.resolve()}")
 
 
@@ -228,10 +255,14 @@ def cmd_bench(args):
 
     out = output_dir(args.output)
     if not args.quick:
-        check_cache(args)       # the equal-error part reads and fills the reference cache
+        check_cache(args)  # the equal-error part reads and fills the reference cache
     config = _pairs(args.config, "--config") if args.config else None
-    result = bench.run(quick=args.quick, save=lambda r: bench_files.write(r, out), config=config,
-                       equal_error_suite=SUITES["quick"])
+    result = bench.run(
+        quick=args.quick,
+        save=lambda r: bench_files.write(r, out),
+        config=config,
+        equal_error_suite=SUITES["quick"],
+    )
     if args.json:
         print(json.dumps(result, indent=1))
     else:
@@ -242,10 +273,19 @@ def cmd_bench(args):
 def cmd_fit(args):
     from reports.studies import fit
 
-    result = fit.fit(args.model, args.train or fit.TRAIN, args.test or fit.TEST,
-                     fixed=_pairs(args.set, "--set"), max_evaluations=args.evaluations, size=args.size, spp=args.spp, seeds=args.seeds,
-                     progress=None if args.json else
-                     lambda n, s, v: print(f"  {n:3d} {fit.params_text(s)} mean relMSE {v:.5f}"))
+    result = fit.fit(
+        args.model,
+        args.train or fit.TRAIN,
+        args.test or fit.TEST,
+        fixed=_pairs(args.set, "--set"),
+        max_evaluations=args.evaluations,
+        size=args.size,
+        spp=args.spp,
+        seeds=args.seeds,
+        progress=None
+        if args.json
+        else lambda n, s, v: print(f"  {n:3d} {fit.params_text(s)} mean relMSE {v:.5f}"),
+    )
     summary = result.summary()
     if args.save:
         summary["preset"] = str(fit.save_preset(args.save, result))
@@ -262,8 +302,10 @@ def cmd_data_fetch(args):
     from scenes import data
 
     if args.all == bool(args.names):
-        raise data.DataError(" ".join(args.names) or "", "name one or more datasets, or --all "
-                             f"(known: {', '.join(data.DATASETS)})")
+        raise data.DataError(
+            " ".join(args.names) or "",
+            f"name one or more datasets, or --all (known: {', '.join(data.DATASETS)})",
+        )
     for name in list(data.DATASETS) if args.all else args.names:
         data.fetch(name, progressbar=not args.no_progress)
 
@@ -274,9 +316,18 @@ def cmd_view(args):
     scene = _load_scene(args)
     source = str(Path(args.scene).resolve()) if Path(args.scene).is_file() else args.scene
     try:
-        viewer.run(scene, source=source, scene_overrides=_pairs(args.scene_set, "--scene-set"),
-                   settings=approx_settings(args), scale=args.scale, output_dir=args.output,
-                   spp=args.spp, seeds=args.seeds, exposure=args.exposure, log=args.log)
+        viewer.run(
+            scene,
+            source=source,
+            scene_overrides=_pairs(args.scene_set, "--scene-set"),
+            settings=approx_settings(args),
+            scale=args.scale,
+            output_dir=args.output,
+            spp=args.spp,
+            seeds=args.seeds,
+            exposure=args.exposure,
+            log=args.log,
+        )
     except viewer.ViewerUnavailable as err:
         print(f"volumelight: {err}", file=sys.stderr)
         raise SystemExit(EXIT_BAD_INPUT) from None
@@ -285,16 +336,26 @@ def cmd_view(args):
 def _add_approx_flags(p):
     p.add_argument("--slices", type=int, help="approx: slices across the volume")
     p.add_argument("--opacity", choices=APPROX["opacity"].choices, help="approx: opacity model")
-    p.add_argument("--precision", choices=APPROX["precision"].choices, help="approx: buffer precision")
+    p.add_argument(
+        "--precision", choices=APPROX["precision"].choices, help="approx: buffer precision"
+    )
     p.add_argument("--preset", help="approx: a named set of settings, e.g. recommended")
-    p.add_argument("--set", action="append", metavar="NAME=VALUE",
-                   help="approx: any other setting, e.g. --set blur_radius=0.3 (repeatable)")
+    p.add_argument(
+        "--set",
+        action="append",
+        metavar="NAME=VALUE",
+        help="approx: any other setting, e.g. --set blur_radius=0.3 (repeatable)",
+    )
 
 
 def _add_scene_flags(p):
     p.add_argument("scene", help="built-in scene name, or a .toml scene file")
-    p.add_argument("--scene-set", action="append", metavar="KEY=VALUE",
-                   help="override a scene key, e.g. --scene-set medium.density_scale=4")
+    p.add_argument(
+        "--scene-set",
+        action="append",
+        metavar="KEY=VALUE",
+        help="override a scene key, e.g. --scene-set medium.density_scale=4",
+    )
 
 
 def _add_render(sub):
@@ -303,16 +364,25 @@ def _add_render(sub):
     p = sub.add_parser("render", help="render a scene to EXR (and a PNG preview)")
     _add_scene_flags(p)
     p.add_argument("--renderer", choices=["approx", "reference"], default="approx")
-    p.add_argument("--mode", help=f"approx: {'|'.join(APPROX['mode'].choices)}; "
-                   f"reference: {'|'.join(DEPTHS)}|N (scattering order)")
+    p.add_argument(
+        "--mode",
+        help=f"approx: {'|'.join(APPROX['mode'].choices)}; "
+        f"reference: {'|'.join(DEPTHS)}|N (scattering order)",
+    )
     _add_approx_flags(p)
     p.add_argument("--spp", type=int, help="reference: samples per pixel (total over seeds)")
-    p.add_argument("--seeds", type=int, help="reference: independent renders for the noise estimate")
+    p.add_argument(
+        "--seeds", type=int, help="reference: independent renders for the noise estimate"
+    )
     p.add_argument("--seed", type=int, default=0, help="reference: base seed")
     p.add_argument("--no-cache", action="store_true", help="reference: bypass the render cache")
     p.add_argument("--exposure", type=float, default=0.0, help="PNG preview exposure (stops)")
-    p.add_argument("-o", "--output", required=True,
-                   help="output .exr file (the PNG preview is written beside it, same name)")
+    p.add_argument(
+        "-o",
+        "--output",
+        required=True,
+        help="output .exr file (the PNG preview is written beside it, same name)",
+    )
     p.set_defaults(func=cmd_render)
 
 
@@ -321,7 +391,9 @@ def _add_compare(sub):
     _add_scene_flags(p)
     _add_approx_flags(p)
     p.add_argument("--spp", type=int, help="reference samples per pixel (total over seeds)")
-    p.add_argument("--seeds", type=int, help="reference: independent renders for the noise estimate")
+    p.add_argument(
+        "--seeds", type=int, help="reference: independent renders for the noise estimate"
+    )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--no-cache", action="store_true", help="re-render the reference")
     p.add_argument("--json", action="store_true", help="print metrics.json to stdout")
@@ -330,11 +402,17 @@ def _add_compare(sub):
 
 
 def _add_view(sub):
-    p = sub.add_parser("view", help="an interactive window: the approximation live, the reference on R")
+    p = sub.add_parser(
+        "view", help="an interactive window: the approximation live, the reference on R"
+    )
     _add_scene_flags(p)
     _add_approx_flags(p)
-    p.add_argument("--scale", type=int, help="screen pixels per image pixel (default: up to 512 px)")
-    p.add_argument("--spp", type=int, help="reference (R): samples per pixel (default: the scene's)")
+    p.add_argument(
+        "--scale", type=int, help="screen pixels per image pixel (default: up to 512 px)"
+    )
+    p.add_argument(
+        "--spp", type=int, help="reference (R): samples per pixel (default: the scene's)"
+    )
     p.add_argument("--seeds", type=int, help="reference (R): independent renders")
     p.add_argument("--exposure", type=float, default=0.0, help="display exposure (stops)")
     p.add_argument("--log", action="store_true", help="print a line per frame (size, slices, time)")
@@ -347,30 +425,57 @@ def _add_report(sub):
 
     p = sub.add_parser("report", help="the comparison report: every scene and sweep of a suite")
     p.add_argument("--suite", choices=tuple(SUITES), default="quick")
-    p.add_argument("--spp", type=int, help="override the suite's reference samples per pixel "
-                   "(scenes and sweeps)")
+    p.add_argument(
+        "--spp",
+        type=int,
+        help="override the suite's reference samples per pixel (scenes and sweeps)",
+    )
     p.add_argument("--no-cache", action="store_true", help="re-render every reference")
-    p.add_argument("--integrator", choices=REFERENCE["integrator"].choices,
-                   help="the reference integrator for every scene (default: each scene's "
-                   "[reference] integrator, else auto = vl_volpath with brick majorants)")
-    p.add_argument("--workers", type=int, help="render the references on a local Dask cluster of N "
-                   "worker processes ($VOLUMELIGHT_WORKERS; default: in this process)")
-    p.add_argument("--scheduler", metavar="ADDRESS", help="render the references on an existing Dask "
-                   "cluster whose workers share $VOLUMELIGHT_CACHE ($VOLUMELIGHT_SCHEDULER)")
-    p.add_argument("--worker-threads", type=int, help="Dr.Jit threads per worker "
-                   "($VOLUMELIGHT_WORKER_THREADS; default: cores / workers, at least 2)")
-    p.add_argument("--seeds-per-task", type=int, help="seeds each task renders "
-                   "($VOLUMELIGHT_SEEDS_PER_TASK; default 1)")
+    p.add_argument(
+        "--integrator",
+        choices=REFERENCE["integrator"].choices,
+        help="the reference integrator for every scene (default: each scene's "
+        "[reference] integrator, else auto = vl_volpath with brick majorants)",
+    )
+    p.add_argument(
+        "--workers",
+        type=int,
+        help="render the references on a local Dask cluster of N "
+        "worker processes ($VOLUMELIGHT_WORKERS; default: in this process)",
+    )
+    p.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="render the references on an existing Dask "
+        "cluster whose workers share $VOLUMELIGHT_CACHE ($VOLUMELIGHT_SCHEDULER)",
+    )
+    p.add_argument(
+        "--worker-threads",
+        type=int,
+        help="Dr.Jit threads per worker "
+        "($VOLUMELIGHT_WORKER_THREADS; default: cores / workers, at least 2)",
+    )
+    p.add_argument(
+        "--seeds-per-task",
+        type=int,
+        help="seeds each task renders ($VOLUMELIGHT_SEEDS_PER_TASK; default 1)",
+    )
     p.add_argument("-o", "--output", default="build/report", help=OUTPUT_HELP)
     p.set_defaults(func=cmd_report)
 
 
 def _add_bench(sub):
-    p = sub.add_parser("bench", help="frame times, lit/unlit ratios, reference rates, equal-error speed-up")
+    p = sub.add_parser(
+        "bench", help="frame times, lit/unlit ratios, reference rates, equal-error speed-up"
+    )
     p.add_argument("--quick", action="store_true", help="one small configuration (seconds)")
-    p.add_argument("--config", action="append", metavar="NAME=VALUE",
-                   help="measure only this configuration: volume=256, image=512, slices=256, "
-                        "precision=f32 (repeatable; skips the equal-error phase)")
+    p.add_argument(
+        "--config",
+        action="append",
+        metavar="NAME=VALUE",
+        help="measure only this configuration: volume=256, image=512, slices=256, "
+        "precision=f32 (repeatable; skips the equal-error phase)",
+    )
     p.add_argument("--json", action="store_true", help="print the JSON to stdout")
     p.add_argument("-o", "--output", default="build/bench", help=OUTPUT_HELP)
     p.set_defaults(func=cmd_bench)
@@ -379,19 +484,31 @@ def _add_bench(sub):
 def _add_fit(sub):
     from reports.studies import fit
 
-    p = sub.add_parser("fit", help="fit an indirect model's free parameters to cached references "
-                       "(mean relMSE on training scenes, reported on disjoint test scenes)")
+    p = sub.add_parser(
+        "fit",
+        help="fit an indirect model's free parameters to cached references "
+        "(mean relMSE on training scenes, reported on disjoint test scenes)",
+    )
     p.add_argument("model", choices=tuple(fit.PARAMETERS))
-    p.add_argument("--train", nargs="+", metavar="SCENE",
-                   help=f"training scenes (default: {' '.join(fit.TRAIN)})")
-    p.add_argument("--test", nargs="+", metavar="SCENE",
-                   help=f"test scenes (default: {' '.join(fit.TEST)})")
+    p.add_argument(
+        "--train",
+        nargs="+",
+        metavar="SCENE",
+        help=f"training scenes (default: {' '.join(fit.TRAIN)})",
+    )
+    p.add_argument(
+        "--test", nargs="+", metavar="SCENE", help=f"test scenes (default: {' '.join(fit.TEST)})"
+    )
     p.add_argument("--evaluations", type=int, default=40, help="Nelder–Mead evaluations at most")
     p.add_argument("--size", type=int, default=64, help="camera pixels per side")
     p.add_argument("--spp", type=int, default=256, help="reference samples per pixel")
     p.add_argument("--seeds", type=int, default=8, help="reference seeds")
-    p.add_argument("--set", action="append", metavar="NAME=VALUE",
-                   help="an approx setting held fixed while fitting, e.g. --set octaves=4 (repeatable)")
+    p.add_argument(
+        "--set",
+        action="append",
+        metavar="NAME=VALUE",
+        help="an approx setting held fixed while fitting, e.g. --set octaves=4 (repeatable)",
+    )
     p.add_argument("--save", metavar="NAME", help="save the fitted settings as preset NAME")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=cmd_fit)
@@ -402,8 +519,11 @@ def _add_data(sub):
     data_sub = p.add_subparsers(dest="data_command", required=True)
     q = data_sub.add_parser("list", help="each dataset: where it is, its size, licence, source")
     q.set_defaults(func=cmd_data_list)
-    q = data_sub.add_parser("fetch", help="download (and convert) datasets into the cache; "
-                            "$VOLUMELIGHT_DATA_URL names a mirror of the prepared files")
+    q = data_sub.add_parser(
+        "fetch",
+        help="download (and convert) datasets into the cache; "
+        "$VOLUMELIGHT_DATA_URL names a mirror of the prepared files",
+    )
     q.add_argument("names", nargs="*", metavar="NAME", help="dataset name(s)")
     q.add_argument("--all", action="store_true", help="every dataset")
     q.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -430,7 +550,7 @@ def main(argv=None) -> int:
     """Run the command line; return the exit code (0, 2 for bad input, 130 Ctrl-C, 143 SIGTERM)."""
     try:
         previous = signal.signal(signal.SIGTERM, _on_sigterm)
-    except ValueError:                       # not the main thread: leave signals alone
+    except ValueError:  # not the main thread: leave signals alone
         previous = None
     _signalled.clear()
     try:
@@ -450,28 +570,33 @@ def _run(argv) -> int:
     except Terminated:
         return _terminated()
     except Exception:
-        if _signalled:                       # e.g. Mitsuba's import turns it into an ImportError
+        if _signalled:  # e.g. Mitsuba's import turns it into an ImportError
             return _terminated()
         raise
 
 
 def _dispatch(argv) -> int:
-    from scenes import SceneError, SettingsError
-
     import approx
     from reference.cache import CacheError
-
     from reports.publish.output import OutputError
+    from scenes import SceneError, SettingsError
 
     try:
         args = parser().parse_args(argv)
         args.func(args)
-    except (CLIError, SceneError, SettingsError, OutputError, CacheError,
-            approx.UnsupportedGeometry, approx.GLUnavailable) as err:
+    except (
+        CLIError,
+        SceneError,
+        SettingsError,
+        OutputError,
+        CacheError,
+        approx.UnsupportedGeometry,
+        approx.GLUnavailable,
+    ) as err:
         if _signalled:
             raise
         return fail(err)
-    except OSError as err:                   # a path the commands did not wrap: still one line
+    except OSError as err:  # a path the commands did not wrap: still one line
         if _signalled:
             raise
         where = f"{err.filename} -> {err.filename2}" if err.filename2 else err.filename

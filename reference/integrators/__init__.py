@@ -18,8 +18,10 @@ from ..variant import choose as _choose_variant
 NAME = "vl_volpath"
 #: String switches of ``vl_volpath``: name -> allowed values, the first the default. Always
 #: recorded in the filled-in options.
-OPTIONS = {"eye_indirect_phase": ("exact", "isotropic"),
-           "eye_indirect_sampling": ("uniform", "phase")}
+OPTIONS = {
+    "eye_indirect_phase": ("exact", "isotropic"),
+    "eye_indirect_sampling": ("uniform", "phase"),
+}
 #: Integer switches: name -> default. The default is left out of the filled-in options, so
 #: renders made before the switch existed keep their cache keys.
 INT_OPTIONS = {"majorant_brick": 0}
@@ -30,15 +32,16 @@ MAX_BRICK = 256
 #: The default reference integrator (``integrator="auto"``): ``vl_volpath`` tracking against
 #: 8³-voxel brick majorants, on a JIT variant; Mitsuba's ``volpath`` on the scalar one.
 DEFAULT_MAJORANT_BRICK = 8
-INTEGRATORS = REFERENCE["integrator"].choices      # ("auto", "volpath", NAME)
+INTEGRATORS = REFERENCE["integrator"].choices  # ("auto", "volpath", NAME)
 _registered: set[str] = set()
 _classes: dict[str, type] = {}
 
 
 def _check_brick(name: str, value) -> None:
     if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= MAX_BRICK:
-        raise ValueError(f"{NAME} option {name} must be an integer in [0, {MAX_BRICK}], "
-                         f"got {value!r}")
+        raise ValueError(
+            f"{NAME} option {name} must be an integer in [0, {MAX_BRICK}], got {value!r}"
+        )
 
 
 def check_options(options: dict | None) -> dict:
@@ -75,8 +78,9 @@ def check_options(options: dict | None) -> dict:
             known = ", ".join([*OPTIONS, *INT_OPTIONS, *SPARSE_OPTIONS])
             raise ValueError(f"unknown {NAME} option {name!r} (known: {known})")
         if value not in values:
-            raise ValueError(f"{NAME} option {name} must be one of {', '.join(values)}, "
-                             f"got {value!r}")
+            raise ValueError(
+                f"{NAME} option {name} must be one of {', '.join(values)}, got {value!r}"
+            )
         if name in OPTIONS or value != values[0]:
             out[name] = value
     return out
@@ -178,11 +182,15 @@ def resolve(name: str, options: dict | None, variant: str) -> tuple[str, dict | 
         return name, options, "requested"
     if variant.startswith("scalar"):
         if options:
-            raise ValueError(f"integrator_options need {NAME}, which needs a JIT variant "
-                             f"(not {variant})")
+            raise ValueError(
+                f"integrator_options need {NAME}, which needs a JIT variant (not {variant})"
+            )
         return "volpath", None, f"auto: {variant} cannot run {NAME}"
-    return NAME, {"majorant_brick": DEFAULT_MAJORANT_BRICK, **(options or {})}, \
-        f"auto: {NAME} with {DEFAULT_MAJORANT_BRICK}³ brick majorants on {variant}"
+    return (
+        NAME,
+        {"majorant_brick": DEFAULT_MAJORANT_BRICK, **(options or {})},
+        f"auto: {NAME} with {DEFAULT_MAJORANT_BRICK}³ brick majorants on {variant}",
+    )
 
 
 def integrator_dict(name: str, max_depth: int, rr_depth: int, options: dict | None = None) -> dict:
@@ -213,15 +221,25 @@ def integrator_dict(name: str, max_depth: int, rr_depth: int, options: dict | No
     if name == "volpath":
         if options:
             raise ValueError("integrator_options need integrator='vl_volpath'")
-        return {"type": "volpath", "max_depth": max_depth, "rr_depth": rr_depth,
-                "hide_emitters": False}
+        return {
+            "type": "volpath",
+            "max_depth": max_depth,
+            "rr_depth": rr_depth,
+            "hide_emitters": False,
+        }
     if name == NAME:
         import mitsuba as mi
 
         if mi.variant() is None or mi.variant().startswith("scalar"):
-            raise ValueError(f"{NAME} needs a JIT variant (llvm_ad_rgb or cuda_ad_rgb), "
-                             f"not {mi.variant()}")
+            raise ValueError(
+                f"{NAME} needs a JIT variant (llvm_ad_rgb or cuda_ad_rgb), not {mi.variant()}"
+            )
         register()
-        return {"type": NAME, "max_depth": max_depth, "rr_depth": rr_depth,
-                "hide_emitters": False, **check_options(options)}
+        return {
+            "type": NAME,
+            "max_depth": max_depth,
+            "rr_depth": rr_depth,
+            "hide_emitters": False,
+            **check_options(options),
+        }
     raise ValueError(f"integrator must be 'volpath' or '{NAME}', got {name!r}")

@@ -32,8 +32,9 @@ RR_TRANSMITTANCE = 0.05
 #: Non-zero majorants are raised (and controls lowered) by this relative margin against
 #: float32 rounding of the trilinear weights, which may overshoot a maximum by an ulp or so.
 MARGIN = 1e-5
-_AXES = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]],
-                 dtype=np.float32)
+_AXES = np.array(
+    [[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], dtype=np.float32
+)
 
 
 def find_medium(scene) -> tuple:
@@ -45,9 +46,10 @@ def find_medium(scene) -> tuple:
             if medium is not None:
                 found.setdefault(id(medium), (medium, shape))
     if len(found) != 1:
-        raise NotImplementedError(f"{NAME} majorant_brick needs exactly one medium, "
-                                  f"found {len(found)}")
-    (medium, shape), = found.values()
+        raise NotImplementedError(
+            f"{NAME} majorant_brick needs exactly one medium, found {len(found)}"
+        )
+    ((medium, shape),) = found.values()
     return medium, shape
 
 
@@ -56,8 +58,7 @@ def medium_box(medium, shape) -> tuple[np.ndarray, np.ndarray]:
     from the centre of ``shape`` (six axis rays)."""
     bbox = shape.bbox()
     c = [0.5 * (bbox.min[i] + bbox.max[i]) for i in range(3)]
-    probe = mi.Ray3f(mi.Point3f(*[np.full(6, v, np.float32) for v in c]),
-                     mi.Vector3f(*_AXES.T))
+    probe = mi.Ray3f(mi.Point3f(*[np.full(6, v, np.float32) for v in c]), mi.Vector3f(*_AXES.T))
     ok, _, maxt = medium.intersect_aabb(probe)
     maxt = np.array(maxt, dtype=np.float64)
     if not np.all(np.array(ok)) or not np.all(np.isfinite(maxt)):
@@ -108,13 +109,16 @@ class BrickGrid:
         self.lo = mi.ScalarPoint3f(*lo.tolist())
         self.hi = mi.ScalarPoint3f(*hi.tolist())
         # brick units per unit length along each axis
-        self.to_brick = mi.ScalarVector3f(
-            *(np.array([nx, ny, nz]) / (brick * (hi - lo))).tolist())
+        self.to_brick = mi.ScalarVector3f(*(np.array([nx, ny, nz]) / (brick * (hi - lo))).tolist())
         self.medium = medium
         self.medium_ptr = mi.MediumPtr(medium)
-        self.stats = {"bricks": [bx, by, bz], "empty": float(np.mean(maj == 0)),
-                      "global": float(maj.max()), "mean": float(maj.mean()),
-                      "box": [lo.tolist(), hi.tolist()]}
+        self.stats = {
+            "bricks": [bx, by, bz],
+            "empty": float(np.mean(maj == 0)),
+            "global": float(maj.max()),
+            "mean": float(maj.mean()),
+            "box": [lo.tolist(), hi.tolist()],
+        }
 
     @classmethod
     def of_scene(cls, scene, brick: int, residual: bool) -> BrickGrid:
@@ -148,8 +152,9 @@ class BrickGrid:
         """The majorant (or, with ``grid=self.ctl``, the control) of brick ``idx``."""
         nbx, nby, nbz = self.nb
         c = dr.clip(idx, 0, mi.ScalarVector3i(nbx - 1, nby - 1, nbz - 1))
-        return dr.gather(mi.Float, self.maj if grid is None else grid,
-                         c.x + nbx * (c.y + nby * c.z), active)
+        return dr.gather(
+            mi.Float, self.maj if grid is None else grid, c.x + nbx * (c.y + nby * c.z), active
+        )
 
     def _interaction(self, ray, t):
         mei = dr.zeros(mi.MediumInteraction3f)
@@ -186,12 +191,16 @@ class BrickGrid:
         ax = adv & (t_next.x <= t_next.y) & (t_next.x <= t_next.z)
         ay = adv & ~ax & (t_next.y <= t_next.z)
         az = adv & ~ax & ~ay
-        idx = mi.Vector3i(dr.select(ax, idx.x + step.x, idx.x),
-                          dr.select(ay, idx.y + step.y, idx.y),
-                          dr.select(az, idx.z + step.z, idx.z))
-        t_next = mi.Vector3f(dr.select(ax, t_next.x + t_delta.x, t_next.x),
-                             dr.select(ay, t_next.y + t_delta.y, t_next.y),
-                             dr.select(az, t_next.z + t_delta.z, t_next.z))
+        idx = mi.Vector3i(
+            dr.select(ax, idx.x + step.x, idx.x),
+            dr.select(ay, idx.y + step.y, idx.y),
+            dr.select(az, idx.z + step.z, idx.z),
+        )
+        t_next = mi.Vector3f(
+            dr.select(ax, t_next.x + t_delta.x, t_next.x),
+            dr.select(ay, t_next.y + t_delta.y, t_next.y),
+            dr.select(az, t_next.z + t_delta.z, t_next.z),
+        )
         return idx, t_next
 
     @dr.syntax

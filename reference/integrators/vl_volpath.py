@@ -113,8 +113,9 @@ from . import INT_OPTIONS, NAME, OPTIONS, SPARSE_OPTIONS, check_options
 from .majorants import BrickGrid
 
 if mi.variant() is None:
-    raise ImportError(f"{__name__} builds on a Mitsuba variant: choose one first "
-                      "(reference.variant.choose)")
+    raise ImportError(
+        f"{__name__} builds on a Mitsuba variant: choose one first (reference.variant.choose)"
+    )
 #: The variant whose ``SamplingIntegrator`` this module's class extends.
 VARIANT = mi.variant()
 INV_FOUR_PI = 1.0 / (4.0 * math.pi)
@@ -136,8 +137,9 @@ def _check_media(scene) -> None:
             if medium.is_homogeneous():
                 raise NotImplementedError(f"{NAME} tracks heterogeneous media only")
             if medium.has_spectral_extinction():
-                raise NotImplementedError(f"{NAME} needs an achromatic sigma_t "
-                                          "(has_spectral_extinction=False)")
+                raise NotImplementedError(
+                    f"{NAME} needs an achromatic sigma_t (has_spectral_extinction=False)"
+                )
 
 
 class VolumePathTracer(mi.SamplingIntegrator):
@@ -190,7 +192,7 @@ class VolumePathTracer(mi.SamplingIntegrator):
         needs_intersection = mi.Bool(True)
         last_scatter_event = dr.zeros(mi.Interaction3f)
         last_scatter_direction_pdf = mi.Float(1.0)
-        direct_scale = mi.Spectrum(1.0)    # p(θ)/(1/4π) of the depth-1 continuation (isotropic)
+        direct_scale = mi.Spectrum(1.0)  # p(θ)/(1/4π) of the depth-1 continuation (isotropic)
         # the medium the camera sits in (none for the project's scenes)
         medium = dr.zeros(mi.MediumPtr) if medium is None else mi.MediumPtr(medium)
         specular_chain = mi.Bool(active & (not self.hide_emitters))
@@ -223,8 +225,9 @@ class VolumePathTracer(mi.SamplingIntegrator):
                 active_medium &= mei.is_valid()
                 act_scatter = mi.Bool(active_medium)
             else:
-                mei = medium.sample_interaction(ray, sampler.next_1d(active_medium), channel,
-                                                active_medium)
+                mei = medium.sample_interaction(
+                    ray, sampler.next_1d(active_medium), channel, active_medium
+                )
                 intersect = needs_intersection & active_medium
                 si[intersect] = scene.ray_intersect(ray, intersect)
                 needs_intersection &= ~active_medium
@@ -246,7 +249,8 @@ class VolumePathTracer(mi.SamplingIntegrator):
             act_scatter &= active
             # real collision, chosen with probability σt/μ: weight σs/σt (the albedo)
             throughput[act_scatter] = throughput * dr.select(
-                mei.sigma_t > 0, mei.sigma_s / dr.maximum(mei.sigma_t, 1e-30), 0.0)
+                mei.sigma_t > 0, mei.sigma_s / dr.maximum(mei.sigma_t, 1e-30), 0.0
+            )
 
             phase = mei.medium.phase_function()
             phase[~act_scatter] = dr.zeros(mi.PhaseFunctionPtr)
@@ -260,7 +264,8 @@ class VolumePathTracer(mi.SamplingIntegrator):
                 # MIS against the strategy actually used: uniform continuation at depth 1
                 phase_pdf[depth == 1] = INV_FOUR_PI
             L[act_scatter] = L + throughput * phase_val * emitted * mis_weight(
-                ds.pdf, dr.select(ds.delta, 0.0, phase_pdf))
+                ds.pdf, dr.select(ds.delta, 0.0, phase_pdf)
+            )
 
             # --- continuation: phase sampling (uniform at the eye vertex if isotropic) ---
             # volpath's compiled C++ evaluates these two arguments right to left
@@ -293,18 +298,25 @@ class VolumePathTracer(mi.SamplingIntegrator):
                 active_e &= depth != 0
             count_direct = (depth == 0) | specular_chain
             ds_hit = mi.DirectionSample3f(scene, si, last_scatter_event)
-            emitter_pdf = scene.pdf_emitter_direction(last_scatter_event, ds_hit,
-                                                      active_e & ~count_direct)
-            weight = dr.select(count_direct, 1.0,
-                               mis_weight(last_scatter_direction_pdf, emitter_pdf))
+            emitter_pdf = scene.pdf_emitter_direction(
+                last_scatter_event, ds_hit, active_e & ~count_direct
+            )
+            weight = dr.select(
+                count_direct, 1.0, mis_weight(last_scatter_direction_pdf, emitter_pdf)
+            )
             if dr.hint(eye_iso, mode="scalar"):
                 weight *= dr.select(depth == 1, direct_scale, 1.0)
             L[active_e] = L + throughput * weight * emitter.eval(si, active_e)
 
             active_surface &= si.is_valid()
             bsdf = si.bsdf(ray)
-            bs, bsdf_weight = bsdf.sample(bsdf_ctx, si, sampler.next_1d(active_surface),
-                                          sampler.next_2d(active_surface), active_surface)
+            bs, bsdf_weight = bsdf.sample(
+                bsdf_ctx,
+                si,
+                sampler.next_1d(active_surface),
+                sampler.next_2d(active_surface),
+                active_surface,
+            )
             throughput[active_surface] = throughput * bsdf_weight
             ray[active_surface] = si.spawn_ray(si.to_world(bs.wo))
             needs_intersection |= active_surface
@@ -325,8 +337,9 @@ class VolumePathTracer(mi.SamplingIntegrator):
     def _sample_emitter(self, scene, sampler, mei, medium, channel, active):
         """One emitter sample from a medium vertex: (its value × transmittance, the sample)."""
         active = mi.Bool(active)
-        ds, emitter_val = scene.sample_emitter_direction(mei, sampler.next_2d(active), False,
-                                                         active)
+        ds, emitter_val = scene.sample_emitter_direction(
+            mei, sampler.next_2d(active), False, active
+        )
         emitter_val[ds.pdf == 0.0] = 0.0
         active &= ds.pdf != 0.0
         medium = dr.select(active, medium, dr.zeros(mi.MediumPtr))
@@ -350,13 +363,15 @@ class VolumePathTracer(mi.SamplingIntegrator):
             if dr.hint(self.brick > 0, mode="scalar"):
                 # the whole segment in the medium at once: ratio tracking over the bricks
                 transmittance[active_medium] = transmittance * self._grid.ratio_track(
-                    ray, dr.minimum(si.t, remaining), sampler, active_medium)
+                    ray, dr.minimum(si.t, remaining), sampler, active_medium
+                )
                 escaped = mi.Bool(active_medium)
                 active_medium &= False
                 step_t = mi.Float(si.t)
             else:
-                m = medium.sample_interaction(ray, sampler.next_1d(active_medium), channel,
-                                              active_medium)
+                m = medium.sample_interaction(
+                    ray, sampler.next_1d(active_medium), channel, active_medium
+                )
                 m.t[active_medium & (si.t < m.t)] = dr.inf
                 escaped = active_medium & ~m.is_valid()
                 active_medium &= m.is_valid()
@@ -369,7 +384,8 @@ class VolumePathTracer(mi.SamplingIntegrator):
             active_surface &= si.is_valid() & ~active_medium
             bsdf = si.bsdf(ray)
             transmittance[active_surface] = transmittance * bsdf.eval_null_transmission(
-                si, active_surface)
+                si, active_surface
+            )
             ray[active_surface] = si.spawn_ray(mi.Vector3f(ray.d))
             needs_intersection |= active_surface
 
@@ -381,5 +397,7 @@ class VolumePathTracer(mi.SamplingIntegrator):
         return emitter_val * transmittance, ds
 
     def to_string(self):
-        return (f"VolumePathTracer[max_depth={self.max_depth}, rr_depth={self.rr_depth}, "
-                f"options={self.options}]")
+        return (
+            f"VolumePathTracer[max_depth={self.max_depth}, rr_depth={self.rr_depth}, "
+            f"options={self.options}]"
+        )

@@ -42,12 +42,12 @@ TITLES = {
     "reconstruction": "pixel reconstruction: 1 sample/pixel vs k×k (not in the total)",
     "slicing": "slicing: default vs 4× the slices",
     "phase": "phase: isotropic indirect light at the eye (reference with the paper's assumption "
-             "vs exact)",
+    "vs exact)",
     "unscattered": "unscattered light counted twice by the indirect term",
     "diffusion": "diffusion/blur: the rest of the indirect model",
     "total": "total: the paper's model vs all orders",
 }
-LINES = ALL_LINES      # the names, as scenes.indirect's models declare theirs
+LINES = ALL_LINES  # the names, as scenes.indirect's models declare theirs
 #: The lines whose signed energies add up to the total's.
 PARTS = ("slicing", "phase", "unscattered", "diffusion")
 SLICING_FACTOR = 4
@@ -75,11 +75,14 @@ def line(x: np.ndarray, y: np.ndarray, ref: np.ndarray, se_x=None, se_y=None) ->
 #: count twice is not the isotropic direct term): their diffusion line is their whole indirect
 #: error, A(4× slices) − R. ``scattered`` carries no unscattered light. Without a light buffer
 #: (unlit, gradient) no lighting line applies; VTK has only its total.
-APPLIES = ChainMap({                 # the peers; then each indirect model's ``budget`` (live)
-    "unlit": ("reconstruction", "slicing", "total"),
-    "gradient": ("reconstruction", "slicing", "total"),
-    "vtk": ("total",),
-}, View("budget"))
+APPLIES = ChainMap(
+    {  # the peers; then each indirect model's ``budget`` (live)
+        "unlit": ("reconstruction", "slicing", "total"),
+        "gradient": ("reconstruction", "slicing", "total"),
+        "vtk": ("total",),
+    },
+    View("budget"),
+)
 
 
 def compute(images: dict, lines=LINES) -> dict:
@@ -104,11 +107,15 @@ def compute(images: dict, lines=LINES) -> dict:
     if "unscattered" in lines:
         out["unscattered"] = line(u, np.zeros_like(u), ref)
     if "diffusion" in lines:
-        out["diffusion"] = line(images["approx_fine"].pixels - u, base.pixels, ref, None, base.stderr)
+        out["diffusion"] = line(
+            images["approx_fine"].pixels - u, base.pixels, ref, None, base.stderr
+        )
     out["total"] = line(a, ref, ref, None, r.stderr)
     parts = [p for p in PARTS if p in out]
-    if "diffusion" in out:                     # the lines present telescope to the total
-        out["sum_of_lines"] = {"energy": sum(out[p]["energy"] for p in parts),
-                               "relmse": sum(out[p]["relmse"] for p in parts)}
+    if "diffusion" in out:  # the lines present telescope to the total
+        out["sum_of_lines"] = {
+            "energy": sum(out[p]["energy"] for p in parts),
+            "relmse": sum(out[p]["relmse"] for p in parts),
+        }
     out["dominant"] = max(parts, key=lambda p: abs(out[p]["energy"])) if parts else None
     return out

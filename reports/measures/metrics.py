@@ -18,14 +18,14 @@ reference's pixels inside the volume's coverage).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 
 from scenes.image import LUMINANCE
 
-EPS = 1e-2            # relMSE and SMAPE (Rousselle et al. 2011; Vogels et al. 2018)
+EPS = 1e-2  # relMSE and SMAPE (Rousselle et al. 2011; Vogels et al. 2018)
 NOISE_DRAWS = 3
 NOISY_FRACTION = 0.25  # flag when the noise floor reaches a quarter of the measured error
 
@@ -36,12 +36,12 @@ class Metric:
     evaluation. The map is computed once for the whole image and its masked value."""
 
     name: str
-    space: str                          # "linear" | "display" | "lab" | "flip"
-    better: str                         # "lower" | "higher"
+    space: str  # "linear" | "display" | "lab" | "flip"
+    better: str  # "lower" | "higher"
     description: str
-    pixel_map: Callable | None = None   # (test, ref, ctx) -> per-pixel array
-    reduce: Callable = np.mean          # per-pixel values -> the metric
-    direct: Callable | None = None      # (test, ref, mask, ctx) -> float, without a map
+    pixel_map: Callable | None = None  # (test, ref, ctx) -> per-pixel array
+    reduce: Callable = np.mean  # per-pixel values -> the metric
+    direct: Callable | None = None  # (test, ref, mask, ctx) -> float, without a map
 
     def values(self, test, ref, mask, ctx) -> tuple[float, float]:
         """(whole image, over ``mask``) — the mask value equals the whole when mask is None."""
@@ -68,8 +68,9 @@ class Metric:
 def display_encode(linear: np.ndarray, exposure_scale: float) -> np.ndarray:
     import colour
 
-    return np.clip(colour.cctf_encoding(np.clip(linear * exposure_scale, 0.0, 1.0), function="sRGB"),
-                   0.0, 1.0)
+    return np.clip(
+        colour.cctf_encoding(np.clip(linear * exposure_scale, 0.0, 1.0), function="sRGB"), 0.0, 1.0
+    )
 
 
 def _psnr(t, r, m, c):
@@ -110,14 +111,22 @@ def _flip_map(t, r, c):
 
     ref = np.ascontiguousarray(np.maximum(r, 0.0), dtype=np.float32)
     test = np.ascontiguousarray(np.maximum(t, 0.0), dtype=np.float32)
-    if ref.ndim != 3 or ref.shape[2] != 3 or not (np.isfinite(ref).all() and np.isfinite(test).all()):
+    if (
+        ref.ndim != 3
+        or ref.shape[2] != 3
+        or not (np.isfinite(ref).all() and np.isfinite(test).all())
+    ):
         raise ValueError("FLIP needs finite, non-negative (H, W, 3) images")  # it would exit()
     start, stop = c["flip_exposure"]
     if not (np.isfinite(start) and np.isfinite(stop) and start <= stop):
         raise ValueError(f"FLIP exposure range must have start <= stop, got {start}, {stop}")
-    error_map, _, _ = flip_evaluator.evaluate(ref, test, "HDR", applyMagma=False,
-                                              parameters={"startExposure": float(start),
-                                                          "stopExposure": float(stop)})
+    error_map, _, _ = flip_evaluator.evaluate(
+        ref,
+        test,
+        "HDR",
+        applyMagma=False,
+        parameters={"startExposure": float(start), "stopExposure": float(stop)},
+    )
     return np.asarray(error_map).reshape(ref.shape[:2])
 
 
@@ -125,23 +134,71 @@ def _root_mean(x):
     return np.sqrt(np.mean(x))
 
 
-METRICS = {m.name: m for m in [
-    Metric("rmse", "linear", "lower", "root-mean-square error of linear radiance",
-           lambda t, r, c: (t - r) ** 2, _root_mean),
-    Metric("relmse", "linear", "lower", "mean (x−y)²/(y²+0.01)",
-           lambda t, r, c: (t - r) ** 2 / (r * r + EPS)),
-    Metric("smape", "linear", "lower", "mean |x−y|/(|x|+|y|+0.01)",
-           lambda t, r, c: np.abs(t - r) / (np.abs(t) + np.abs(r) + EPS)),
-    Metric("mae", "linear", "lower", "mean absolute error", lambda t, r, c: np.abs(t - r)),
-    Metric("max_abs", "linear", "lower", "largest absolute error", lambda t, r, c: np.abs(t - r), np.max),
-    Metric("bias", "linear", "lower", "mean signed error (approx − reference)", lambda t, r, c: t - r),
-    Metric("psnr", "display", "higher", "PSNR of exposure-normalised sRGB, dB (scikit-image)",
-           direct=_psnr),
-    Metric("ssim", "display", "higher", "SSIM of exposure-normalised sRGB (scikit-image)", _ssim_map),
-    Metric("ciede2000", "lab", "lower", "mean ΔE₀₀, linear sRGB → XYZ → Lab (colour-science)",
-           _ciede2000_map),
-    Metric("flip", "flip", "lower", "mean HDR-FLIP (flip-evaluator)", _flip_map),
-]}
+METRICS = {
+    m.name: m
+    for m in [
+        Metric(
+            "rmse",
+            "linear",
+            "lower",
+            "root-mean-square error of linear radiance",
+            lambda t, r, c: (t - r) ** 2,
+            _root_mean,
+        ),
+        Metric(
+            "relmse",
+            "linear",
+            "lower",
+            "mean (x−y)²/(y²+0.01)",
+            lambda t, r, c: (t - r) ** 2 / (r * r + EPS),
+        ),
+        Metric(
+            "smape",
+            "linear",
+            "lower",
+            "mean |x−y|/(|x|+|y|+0.01)",
+            lambda t, r, c: np.abs(t - r) / (np.abs(t) + np.abs(r) + EPS),
+        ),
+        Metric("mae", "linear", "lower", "mean absolute error", lambda t, r, c: np.abs(t - r)),
+        Metric(
+            "max_abs",
+            "linear",
+            "lower",
+            "largest absolute error",
+            lambda t, r, c: np.abs(t - r),
+            np.max,
+        ),
+        Metric(
+            "bias",
+            "linear",
+            "lower",
+            "mean signed error (approx − reference)",
+            lambda t, r, c: t - r,
+        ),
+        Metric(
+            "psnr",
+            "display",
+            "higher",
+            "PSNR of exposure-normalised sRGB, dB (scikit-image)",
+            direct=_psnr,
+        ),
+        Metric(
+            "ssim",
+            "display",
+            "higher",
+            "SSIM of exposure-normalised sRGB (scikit-image)",
+            _ssim_map,
+        ),
+        Metric(
+            "ciede2000",
+            "lab",
+            "lower",
+            "mean ΔE₀₀, linear sRGB → XYZ → Lab (colour-science)",
+            _ciede2000_map,
+        ),
+        Metric("flip", "flip", "lower", "mean HDR-FLIP (flip-evaluator)", _flip_map),
+    ]
+}
 
 
 def exposure_scale(reference: np.ndarray) -> float:
@@ -156,15 +213,16 @@ def exposure_scale(reference: np.ndarray) -> float:
 # exceeds the stop and the C++ library aborts the whole process ("Start exposure must be
 # smaller than stop exposure!", SIGABRT): such a reference is black to FLIP. A margin of 4×
 # covers the library's float32 luminance.
-FLIP_LUMINANCE_FLOOR = 4 * 2.0 ** -23
+FLIP_LUMINANCE_FLOOR = 4 * 2.0**-23
 
 
 def _non_finite(image: np.ndarray) -> int:
     return int(np.size(image) - np.count_nonzero(np.isfinite(image)))
 
 
-def flip_problem(reference: np.ndarray, test: np.ndarray | None = None,
-                 automatic_range: bool = True) -> str | None:
+def flip_problem(
+    reference: np.ndarray, test: np.ndarray | None = None, automatic_range: bool = True
+) -> str | None:
     """Why FLIP cannot be evaluated on these images (None: it can). Checked before every call
     into flip-evaluator, which exits or aborts the process on such input."""
     for label, image in (("reference", reference), ("approximation", test)):
@@ -179,8 +237,10 @@ def flip_problem(reference: np.ndarray, test: np.ndarray | None = None,
     if automatic_range:
         peak = float(np.max(np.maximum(np.asarray(reference, dtype=np.float64), 0.0) @ LUMINANCE))
         if peak < FLIP_LUMINANCE_FLOOR:
-            return (f"the reference is black (peak luminance {peak:.3g}, below FLIP's floor "
-                    f"{FLIP_LUMINANCE_FLOOR:.2g}): FLIP's automatic exposure range is undefined")
+            return (
+                f"the reference is black (peak luminance {peak:.3g}, below FLIP's floor "
+                f"{FLIP_LUMINANCE_FLOOR:.2g}): FLIP's automatic exposure range is undefined"
+            )
     return None
 
 
@@ -216,25 +276,39 @@ def _noise(name, metric, value, test, reference, stderr, mask, ctx, draws) -> di
     if not draws:
         return {}
     if metric.space == "flip" and not all(np.isfinite(d).all() for d in draws):
-        return {"noise_floor": None, "noise_floor_masked": None, "noise_sd": None,
-                "noise_reason": "the reference's standard error is not finite"}
+        return {
+            "noise_floor": None,
+            "noise_floor_masked": None,
+            "noise_sd": None,
+            "noise_reason": "the reference's standard error is not finite",
+        }
     floors = [metric.values(d, reference, mask, ctx) for d in draws]
     spread = [metric.fn(test, d, None, ctx) for d in draws]
-    row = {"noise_floor": float(np.mean([f[0] for f in floors])),
-           "noise_floor_masked": float(np.mean([f[1] for f in floors]))}
-    with np.errstate(invalid="ignore"):     # PSNR of identical images is inf
+    row = {
+        "noise_floor": float(np.mean([f[0] for f in floors])),
+        "noise_floor_masked": float(np.mean([f[1] for f in floors])),
+    }
+    with np.errstate(invalid="ignore"):  # PSNR of identical images is inf
         row["noise_sd"] = float(np.std(spread, ddof=1)) if len(spread) > 1 else 0.0
-    if name == "bias":   # the standard error of a mean signed error
-        row["noise_floor"] = float(np.sqrt(np.sum(stderr ** 2)) / stderr.size)
-    row["noisy"] = bool(metric.dissimilarity(row["noise_floor"])
-                        > NOISY_FRACTION * metric.dissimilarity(value))
+    if name == "bias":  # the standard error of a mean signed error
+        row["noise_floor"] = float(np.sqrt(np.sum(stderr**2)) / stderr.size)
+    row["noisy"] = bool(
+        metric.dissimilarity(row["noise_floor"]) > NOISY_FRACTION * metric.dissimilarity(value)
+    )
     return row
 
 
-def compare(test: np.ndarray, reference: np.ndarray, stderr: np.ndarray | None = None,
-            mask: np.ndarray | None = None, *, exposure: float | None = None,
-            flip_range: tuple[float, float] | None = None, seed: int = 0,
-            metrics=None) -> dict:
+def compare(
+    test: np.ndarray,
+    reference: np.ndarray,
+    stderr: np.ndarray | None = None,
+    mask: np.ndarray | None = None,
+    *,
+    exposure: float | None = None,
+    flip_range: tuple[float, float] | None = None,
+    seed: int = 0,
+    metrics=None,
+) -> dict:
     """Every metric, whole image and masked, with the reference's noise floor beside it.
 
     Returns ``{name: {value, masked, noise_floor, noise_floor_masked, noise_sd, noisy}}`` plus
@@ -254,13 +328,17 @@ def compare(test: np.ndarray, reference: np.ndarray, stderr: np.ndarray | None =
         flip_reason = flip_problem(reference, test, automatic_range=not flip_range)
         if flip_reason is None and not flip_range:
             flip_range = flip_exposure(_covered(reference, mask))
-    ctx = {"exposure": exposure if exposure is not None else exposure_scale(reference),
-           "flip_exposure": tuple(flip_range) if flip_range else None}
+    ctx = {
+        "exposure": exposure if exposure is not None else exposure_scale(reference),
+        "flip_exposure": tuple(flip_range) if flip_range else None,
+    }
     rng = np.random.default_rng(seed)
     draws = []
     if stderr is not None:
-        draws = [np.maximum(reference + rng.standard_normal(reference.shape) * stderr, 0.0)
-                 for _ in range(NOISE_DRAWS)]
+        draws = [
+            np.maximum(reference + rng.standard_normal(reference.shape) * stderr, 0.0)
+            for _ in range(NOISE_DRAWS)
+        ]
     if mask is not None and not mask.any():
         mask = None
     out = {}
@@ -269,15 +347,20 @@ def compare(test: np.ndarray, reference: np.ndarray, stderr: np.ndarray | None =
             out[name] = {"value": None, "masked": None, "reason": flip_reason}
             continue
         value, masked = metric.values(test, reference, mask, ctx)
-        out[name] = {"value": value, "masked": masked,
-                     **_noise(name, metric, value, test, reference, stderr, mask, ctx, draws)}
-    problem = flip_problem(reference)      # a black or non-finite reference, said aloud
+        out[name] = {
+            "value": value,
+            "masked": masked,
+            **_noise(name, metric, value, test, reference, stderr, mask, ctx, draws),
+        }
+    problem = flip_problem(reference)  # a black or non-finite reference, said aloud
     # [] when FLIP had no range (sweeps pass tuple() of it back: then each point finds its own)
-    out["_context"] = {"exposure": ctx["exposure"],
-                       "flip_exposure": list(ctx["flip_exposure"]) if ctx["flip_exposure"] else [],
-                       "reference_problem": problem,
-                       "mask_pixels": int(mask.sum()) if mask is not None else None,
-                       "noise_draws": len(draws)}
+    out["_context"] = {
+        "exposure": ctx["exposure"],
+        "flip_exposure": list(ctx["flip_exposure"]) if ctx["flip_exposure"] else [],
+        "reference_problem": problem,
+        "mask_pixels": int(mask.sum()) if mask is not None else None,
+        "noise_draws": len(draws),
+    }
     return out
 
 
@@ -291,8 +374,8 @@ def nice_limit(x: float) -> float:
         return 1.0
     k = math.floor(math.log10(x))
     for m in (1, 2, 5, 10):
-        if m * 10 ** k >= x:
-            return m * 10 ** k
+        if m * 10**k >= x:
+            return m * 10**k
     return 10 ** (k + 1)
 
 

@@ -25,8 +25,16 @@ def _pyplot():
     return plt
 
 
-def side_by_side(approx: np.ndarray, reference: np.ndarray, path: Path, *, exposure: float,
-                 title: str, labels=("approx", "reference"), limit: float | None = None) -> float:
+def side_by_side(
+    approx: np.ndarray,
+    reference: np.ndarray,
+    path: Path,
+    *,
+    exposure: float,
+    title: str,
+    labels=("approx", "reference"),
+    limit: float | None = None,
+) -> float:
     """approx | reference | signed difference (luminance-free, per-pixel mean over RGB)."""
     plt = _pyplot()
     diff = (np.asarray(approx, float) - np.asarray(reference, float)).mean(axis=2)
@@ -53,12 +61,15 @@ def sweep_plot(sweep: dict, path: Path, metric: str = "relmse") -> None:
     """One panel per decomposition row: metric vs parameter, with the reference's noise floor."""
     plt = _pyplot()
     rows = sweep["rows"]
-    fig, axes = plt.subplots(1, len(rows), figsize=(4.2 * len(rows), 3.4), constrained_layout=True,
-                             squeeze=False)
+    fig, axes = plt.subplots(
+        1, len(rows), figsize=(4.2 * len(rows), 3.4), constrained_layout=True, squeeze=False
+    )
     x = np.asarray(sweep["values"], dtype=float)
     for ax, row in zip(axes[0], rows):
         y = np.array([p["rows"][row][metric]["value"] for p in sweep["points"]])
-        floor = np.array([p["rows"][row][metric].get("noise_floor", np.nan) for p in sweep["points"]])
+        floor = np.array(
+            [p["rows"][row][metric].get("noise_floor", np.nan) for p in sweep["points"]]
+        )
         ax.plot(x, y, "o-", label=f"{metric} ({row})")
         if np.isfinite(floor).any():
             ax.fill_between(x, 0, floor, color="0.8", label="reference noise floor")
@@ -75,8 +86,12 @@ def sweep_plot(sweep: dict, path: Path, metric: str = "relmse") -> None:
     plt.close(fig)
 
 
-BUDGET_COLOURS = {"slicing": "#7f7f7f", "phase": "#1f77b4", "unscattered": "#d62728",
-                  "diffusion": "#2ca02c"}
+BUDGET_COLOURS = {
+    "slicing": "#7f7f7f",
+    "phase": "#1f77b4",
+    "unscattered": "#d62728",
+    "diffusion": "#2ca02c",
+}
 
 
 def budget_bars(budgets: dict, path: Path, title: str = "") -> None:
@@ -92,21 +107,44 @@ def budget_bars(budgets: dict, path: Path, title: str = "") -> None:
         for part in PARTS:
             e = b[part]["energy"]
             sign = 1 if e >= 0 else -1
-            ax.barh(row, e, left=left[sign], color=BUDGET_COLOURS[part], height=0.6,
-                    label=part if row == 0 else None)
+            ax.barh(
+                row,
+                e,
+                left=left[sign],
+                color=BUDGET_COLOURS[part],
+                height=0.6,
+                label=part if row == 0 else None,
+            )
             left[sign] += e
-        ax.plot([b["total"]["energy"]] * 2, [row - 0.38, row + 0.38], color="k", lw=2,
-                label="total" if row == 0 else None)
-        ax.plot(b["reconstruction"]["energy"], row, marker="o", mfc="none", mec="k", ls="none",
-                label="reconstruction (1 sample/pixel)" if row == 0 else None)
+        ax.plot(
+            [b["total"]["energy"]] * 2,
+            [row - 0.38, row + 0.38],
+            color="k",
+            lw=2,
+            label="total" if row == 0 else None,
+        )
+        ax.plot(
+            b["reconstruction"]["energy"],
+            row,
+            marker="o",
+            mfc="none",
+            mec="k",
+            ls="none",
+            label="reconstruction (1 sample/pixel)" if row == 0 else None,
+        )
     ax.axvline(0.0, color="0.6", lw=0.8)
     ax.set_yticks(range(len(names)), names)
     ax.invert_yaxis()
     ax.set_xlabel("signed energy error (Δ mean radiance / mean reference)")
     if title:
         ax.set_title(title, fontsize=10)
-    ax.legend(fontsize=7, ncol=3, loc="lower center", bbox_to_anchor=(0.5, 1.0 if not title else 1.08),
-              frameon=False)
+    ax.legend(
+        fontsize=7,
+        ncol=3,
+        loc="lower center",
+        bbox_to_anchor=(0.5, 1.0 if not title else 1.08),
+        frameon=False,
+    )
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=90, format="png")
     plt.close(fig)
@@ -120,8 +158,14 @@ def budget_sweep_plot(sweep: dict, path: Path) -> None:
     for quantity, ax in zip(("energy", "relmse"), axes):
         for part in (*PARTS, "total"):
             y = [p["budget"][part][quantity] for p in sweep["points"]]
-            ax.plot(x, y, "o-", color=BUDGET_COLOURS.get(part, "k"), label=part,
-                    lw=2.2 if part == "total" else 1.4)
+            ax.plot(
+                x,
+                y,
+                "o-",
+                color=BUDGET_COLOURS.get(part, "k"),
+                label=part,
+                lw=2.2 if part == "total" else 1.4,
+            )
         ax.axhline(0.0, color="0.6", lw=0.8)
         ax.set_xlabel(sweep["label"])
         ax.set_ylabel("signed energy error" if quantity == "energy" else "relMSE")
@@ -137,8 +181,11 @@ def pareto(models: dict, path: Path, peers=()) -> None:
     and the mean over scenes (large, labelled); ``peers`` (labels) drawn as squares. Entries
     that were not measured (``unavailable``) are left out. ``models``: scene → label → scores."""
     plt = _pyplot()
-    labels = [l for l in next(iter(models.values()))
-              if all("relmse" in m.get(l, {}) for m in models.values())]
+    labels = [
+        l
+        for l in next(iter(models.values()))
+        if all("relmse" in m.get(l, {}) for m in models.values())
+    ]
     fig, ax = plt.subplots(figsize=(7.5, 4.6), constrained_layout=True)
     colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     for i, label in enumerate(labels):
@@ -147,14 +194,25 @@ def pareto(models: dict, path: Path, peers=()) -> None:
         c = colours[i % len(colours)]
         marker = "s" if label in peers else "o"
         ax.scatter(t, err, s=14, color=c, alpha=0.45, marker=marker)
-        ax.scatter([t.mean()], [err.mean()], s=70, color=c, edgecolor="k", label=label, zorder=3,
-                   marker=marker)
+        ax.scatter(
+            [t.mean()],
+            [err.mean()],
+            s=70,
+            color=c,
+            edgecolor="k",
+            label=label,
+            zorder=3,
+            marker=marker,
+        )
     ax.set_xlabel("frame time (s, this machine)")
     ax.set_ylabel("relMSE against all scattering orders")
     if all(m[label]["relmse"] > 0 for m in models.values() for label in labels):
         ax.set_yscale("log")
-    ax.set_title("Lighting models (circles) and peers (squares): error against cost\n"
-                 "small: per scene; large: mean", fontsize=9)
+    ax.set_title(
+        "Lighting models (circles) and peers (squares): error against cost\n"
+        "small: per scene; large: mean",
+        fontsize=9,
+    )
     ax.legend(fontsize=7)
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=90, format="png")

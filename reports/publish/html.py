@@ -13,9 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from scenes.image import atomic_path
-
 from reports.measures.budget import LINES, PARTS, TITLES
+from scenes.image import atomic_path
 
 TEMPLATES = Path(__file__).with_name("templates")
 SHOWN = ("relmse", "rmse", "smape", "bias", "psnr", "ssim", "ciede2000", "flip")
@@ -53,9 +52,11 @@ def _write(path: Path, text: str):
 
 def _page(title: str, body: str, scripts: tuple = ()) -> str:
     tags = "".join(f'<script src="{escape(s)}"></script>' for s in scripts)
-    return (f'<!doctype html><html lang="en"><head><meta charset="utf-8">'
-            f'<title>{escape(title)}</title><link rel="stylesheet" href="style.css">'
-            f'<link rel="icon" href="data:,"></head><body>{body}{tags}</body></html>')
+    return (
+        f'<!doctype html><html lang="en"><head><meta charset="utf-8">'
+        f'<title>{escape(title)}</title><link rel="stylesheet" href="style.css">'
+        f'<link rel="icon" href="data:,"></head><body>{body}{tags}</body></html>'
+    )
 
 
 def write_viewer_data(comp, path: Path):
@@ -65,12 +66,21 @@ def write_viewer_data(comp, path: Path):
             "title": row.title,
             "exposure": row.exposure,
             "error_scale": row.error_scale,
-            "approx": base64.b64encode(np.ascontiguousarray(row.approx.pixels, "<f4").tobytes()).decode(),
-            "reference": base64.b64encode(np.ascontiguousarray(row.reference.pixels, "<f4").tobytes()).decode(),
+            "approx": base64.b64encode(
+                np.ascontiguousarray(row.approx.pixels, "<f4").tobytes()
+            ).decode(),
+            "reference": base64.b64encode(
+                np.ascontiguousarray(row.reference.pixels, "<f4").tobytes()
+            ).decode(),
         }
     width, height = comp.scene.camera.resolution
-    data = {"name": comp.scene.name, "width": width, "height": height, "rows": rows,
-            "default_row": "full" if "full" in rows else next(iter(rows))}
+    data = {
+        "name": comp.scene.name,
+        "width": width,
+        "height": height,
+        "rows": rows,
+        "default_row": "full" if "full" in rows else next(iter(rows)),
+    }
     _write(path, "window.VL_SCENE = " + json.dumps(data) + ";\n")
 
 
@@ -83,15 +93,22 @@ def metric_table(rows: dict) -> str:
         for key in SHOWN:
             v = m[key]
             cls = ' class="noisy"' if v.get("noisy") else ""
-            floor = (f' title="{escape(v["reason"])}"' if v.get("reason") else
-                     f' title="noise floor {fmt(v.get("noise_floor"))}; masked {fmt(v.get("masked"))}"')
+            floor = (
+                f' title="{escape(v["reason"])}"'
+                if v.get("reason")
+                else f' title="noise floor {fmt(v.get("noise_floor"))}; masked {fmt(v.get("masked"))}"'
+            )
             cells.append(f"<td{cls}{floor}>{fmt(v['value'])}</td>")
-        lines.append(f"<tr><td>{name}: approx {escape(rows[name]['approx_mode'])} vs reference "
-                     f"{escape(rows[name]['reference_mode'])}</td>{''.join(cells)}</tr>")
+        lines.append(
+            f"<tr><td>{name}: approx {escape(rows[name]['approx_mode'])} vs reference "
+            f"{escape(rows[name]['reference_mode'])}</td>{''.join(cells)}</tr>"
+        )
         floors = "".join(f"<td>{fmt(m[key].get('noise_floor'))}</td>" for key in SHOWN)
         lines.append(f'<tr class="note"><td>&nbsp;&nbsp;reference noise floor</td>{floors}</tr>')
         masked = "".join(f"<td>{fmt(m[key].get('masked'))}</td>" for key in SHOWN)
-        lines.append(f'<tr class="note"><td>&nbsp;&nbsp;over the volume\'s coverage</td>{masked}</tr>')
+        lines.append(
+            f'<tr class="note"><td>&nbsp;&nbsp;over the volume\'s coverage</td>{masked}</tr>'
+        )
     return f"<table><tr><th>row</th>{head}</tr>{''.join(lines)}</table>"
 
 
@@ -102,15 +119,19 @@ def budget_section(budget: dict | None, plot: str | None) -> str:
     rows = "".join(
         f"<tr><td>{escape(label)}</td><td>{fmt(budget[name]['energy'])}</td>"
         f"<td>{fmt(budget[name]['energy_noise'])}</td><td>{fmt(budget[name]['relmse'])}</td>"
-        f"<td>{fmt(budget[name]['relmse_noise'])}</td></tr>" for name, label in TITLES.items())
+        f"<td>{fmt(budget[name]['relmse_noise'])}</td></tr>"
+        for name, label in TITLES.items()
+    )
     total = budget["sum_of_lines"]
     img = f'<img class="plot" src="{escape(plot)}" alt="error budget">' if plot else ""
-    return (f"<h2>Error budget</h2>{img}<table><tr><th>line</th><th>energy error</th><th>noise</th>"
-            f"<th>relMSE</th><th>noise floor</th></tr>{rows}"
-            f"<tr class=note><td>{' + '.join(PARTS)}</td><td>{fmt(total['energy'])}</td>"
-            f"<td></td><td>{fmt(total['relmse'])}</td><td></td></tr></table>"
-            f"<p class=note>Energy error = Δ mean radiance / mean reference radiance. The largest "
-            f"part here: <b>{escape(budget['dominant'])}</b>.</p>")
+    return (
+        f"<h2>Error budget</h2>{img}<table><tr><th>line</th><th>energy error</th><th>noise</th>"
+        f"<th>relMSE</th><th>noise floor</th></tr>{rows}"
+        f"<tr class=note><td>{' + '.join(PARTS)}</td><td>{fmt(total['energy'])}</td>"
+        f"<td></td><td>{fmt(total['relmse'])}</td><td></td></tr></table>"
+        f"<p class=note>Energy error = Δ mean radiance / mean reference radiance. The largest "
+        f"part here: <b>{escape(budget['dominant'])}</b>.</p>"
+    )
 
 
 def sweep_section(sweep: dict) -> str:
@@ -121,61 +142,93 @@ def sweep_section(sweep: dict) -> str:
         cells = "".join(
             f"<td{' class=noisy' if point['rows'][r]['relmse'].get('noisy') else ''}>"
             f"{fmt(point['rows'][r]['relmse']['value'])}</td><td>{fmt(point['rows'][r]['flip']['value'])}</td>"
-            for r in rows)
+            for r in rows
+        )
         body.append(f"<tr><td>{escape(str(value))}</td>{cells}</tr>")
     extra = ""
     if sweep.get("budget_plot"):
         parts = (*PARTS, "total")
         head_b = "".join(f"<th>{p}</th>" for p in parts)
         body_b = "".join(
-            f"<tr><td>{escape(str(v))}</td>" + "".join(f"<td>{fmt(pt['budget'][p]['energy'])}</td>" for p in parts)
-            + "</tr>" for v, pt in zip(sweep["values"], sweep["points"]))
-        extra += (f'<p>Every point split into the error budget (signed energy error per line):</p>'
-                  f'<img class="plot" src="{escape(sweep["budget_plot"])}" alt="budget along the sweep">'
-                  f"<table><tr><th>{escape(sweep['label'])}</th>{head_b}</tr>{body_b}</table>")
+            f"<tr><td>{escape(str(v))}</td>"
+            + "".join(f"<td>{fmt(pt['budget'][p]['energy'])}</td>" for p in parts)
+            + "</tr>"
+            for v, pt in zip(sweep["values"], sweep["points"])
+        )
+        extra += (
+            f"<p>Every point split into the error budget (signed energy error per line):</p>"
+            f'<img class="plot" src="{escape(sweep["budget_plot"])}" alt="budget along the sweep">'
+            f"<table><tr><th>{escape(sweep['label'])}</th>{head_b}</tr>{body_b}</table>"
+        )
     if "order" in sweep:
-        extra += (f"<p>Measured convergence order (error ∝ slices<sup>−p</sup>): against the "
-                 f"reference p = {fmt(sweep['order']['vs_reference'])}; self-convergence "
-                 f"(|I<sub>n</sub> − I<sub>2n</sub>|) p = {fmt(sweep['order']['self'])}.</p>")
-    return (f'<h3 id="sweep-{escape(sweep["name"])}">{escape(sweep["title"])}</h3>'
-            f'<p class="note">{escape(sweep["what"])}</p>'
-            f'<img class="plot" src="{escape(sweep["plot"])}" alt="sweep {escape(sweep["name"])}">'
-            f"{extra}<table><tr><th>{escape(sweep['label'])}</th>{head}</tr>{''.join(body)}</table>"
-            f'<p class="note">Data: <a href="{escape(sweep["json"])}">{escape(sweep["json"])}</a></p>')
+        extra += (
+            f"<p>Measured convergence order (error ∝ slices<sup>−p</sup>): against the "
+            f"reference p = {fmt(sweep['order']['vs_reference'])}; self-convergence "
+            f"(|I<sub>n</sub> − I<sub>2n</sub>|) p = {fmt(sweep['order']['self'])}.</p>"
+        )
+    return (
+        f'<h3 id="sweep-{escape(sweep["name"])}">{escape(sweep["title"])}</h3>'
+        f'<p class="note">{escape(sweep["what"])}</p>'
+        f'<img class="plot" src="{escape(sweep["plot"])}" alt="sweep {escape(sweep["name"])}">'
+        f"{extra}<table><tr><th>{escape(sweep['label'])}</th>{head}</tr>{''.join(body)}</table>"
+        f'<p class="note">Data: <a href="{escape(sweep["json"])}">{escape(sweep["json"])}</a></p>'
+    )
 
 
 def write_scene_page(summary: dict, path: Path, sweeps: list, back_link: str | None = None):
     folder = path.parent
     _copy_assets(folder)
     rows = summary["rows"]
-    row_buttons = "".join(f'<button data-row="{r}">{i + 1} {r}</button>'
-                          for i, r in enumerate([r for r in ROW_ORDER if r in rows]))
-    flagged = {r: [k for k, v in rows[r]["metrics"].items() if isinstance(v, dict) and v.get("noisy")]
-               for r in rows}
+    row_buttons = "".join(
+        f'<button data-row="{r}">{i + 1} {r}</button>'
+        for i, r in enumerate([r for r in ROW_ORDER if r in rows])
+    )
+    flagged = {
+        r: [k for k, v in rows[r]["metrics"].items() if isinstance(v, dict) and v.get("noisy")]
+        for r in rows
+    }
     flagged = {r: ks for r, ks in flagged.items() if ks}
-    flag_note = ('<p class="noisy">Reference noise is not well below the measured error (noise floor '
-                 '&gt; ¼ of the error; amber below; raise --spp) for: '
-                 + escape("; ".join(f"{r}: {', '.join(ks)}" for r, ks in flagged.items())) + "</p>"
-                 if flagged else
-                 '<p class="note">The reference noise floor is below a quarter of every measured error.</p>')
-    unmeasured = [f"{r}: {k}: {v['reason']}" for r in ROW_ORDER if r in rows
-                  for k, v in rows[r]["metrics"].items() if isinstance(v, dict) and v.get("reason")]
+    flag_note = (
+        '<p class="noisy">Reference noise is not well below the measured error (noise floor '
+        "&gt; ¼ of the error; amber below; raise --spp) for: "
+        + escape("; ".join(f"{r}: {', '.join(ks)}" for r, ks in flagged.items()))
+        + "</p>"
+        if flagged
+        else '<p class="note">The reference noise floor is below a quarter of every measured error.</p>'
+    )
+    unmeasured = [
+        f"{r}: {k}: {v['reason']}"
+        for r in ROW_ORDER
+        if r in rows
+        for k, v in rows[r]["metrics"].items()
+        if isinstance(v, dict) and v.get("reason")
+    ]
     if unmeasured:
-        flag_note += ('<p class="noisy">Not measured (shown as –): '
-                      + escape("; ".join(unmeasured)) + "</p>")
+        flag_note += (
+            '<p class="noisy">Not measured (shown as –): ' + escape("; ".join(unmeasured)) + "</p>"
+        )
     thumbs = "".join(
         f'<figure><img src="{r}_side_by_side.png" alt="{r} comparison"><figcaption>{escape(rows[r]["title"])}'
-        f' — relMSE {fmt(rows[r]["metrics"]["relmse"]["value"])}, FLIP {fmt(rows[r]["metrics"]["flip"]["value"])}'
-        f', ΔE₀₀ {fmt(rows[r]["metrics"]["ciede2000"]["value"])}</figcaption></figure>'
-        for r in ROW_ORDER if r in rows)
-    exrs = " · ".join(f'<a href="{r}_{side}.exr">{r} {side}</a>' for r in ROW_ORDER if r in rows
-                      for side in ("approx", "reference"))
+        f" — relMSE {fmt(rows[r]['metrics']['relmse']['value'])}, FLIP {fmt(rows[r]['metrics']['flip']['value'])}"
+        f", ΔE₀₀ {fmt(rows[r]['metrics']['ciede2000']['value'])}</figcaption></figure>"
+        for r in ROW_ORDER
+        if r in rows
+    )
+    exrs = " · ".join(
+        f'<a href="{r}_{side}.exr">{r} {side}</a>'
+        for r in ROW_ORDER
+        if r in rows
+        for side in ("approx", "reference")
+    )
     timing_rows = "".join(
         f"<tr><td>{r}</td><td>{fmt(rows[r].get('approx_frame_s'))}</td><td>{fmt(rows[r].get('reference_wall_s'))}</td>"
-        f"<td>{escape(str(rows[r].get('reference_cache')))}</td></tr>" for r in ROW_ORDER if r in rows)
+        f"<td>{escape(str(rows[r].get('reference_cache')))}</td></tr>"
+        for r in ROW_ORDER
+        if r in rows
+    )
     back = f'<p><a href="{back_link}">← report index</a></p>' if back_link else ""
     sweep_html = "".join(sweep_section(s) for s in sweeps)
-    body = f"""{back}<h1>{escape(summary['scene'])}</h1><p>{escape(summary['description'])}</p>
+    body = f"""{back}<h1>{escape(summary["scene"])}</h1><p>{escape(summary["description"])}</p>
 {flag_note}
 <h2>Viewer</h2>
 <div class="viewer"><canvas id="view"></canvas>
@@ -187,21 +240,25 @@ def write_scene_page(summary: dict, path: Path, sweeps: list, back_link: str | N
 <h2>Metrics</h2>{metric_table(rows)}
 <p class="note">Display metrics use exposure-normalised sRGB; FLIP is HDR-FLIP on linear radiance. Hover a value for its noise floor.</p>
 <h2>Error decomposition</h2><div class="thumbs">{thumbs}</div>
-{budget_section(summary.get('budget'), summary.get('budget_plot'))}
-{'<h2>Sweeps</h2>' + sweep_html if sweeps else ''}
+{budget_section(summary.get("budget"), summary.get("budget_plot"))}
+{"<h2>Sweeps</h2>" + sweep_html if sweeps else ""}
 <h2>Timings (seconds)</h2><table><tr><th>row</th><th>approx frame</th><th>reference wall</th><th>reference cache</th></tr>{timing_rows}</table>
-<p class="note">Reference: {escape(json.dumps(summary['reference_settings']))}. Coverage mask: {summary['coverage_pixels']} pixels.</p>
+<p class="note">Reference: {escape(json.dumps(summary["reference_settings"]))}. Coverage mask: {summary["coverage_pixels"]} pixels.</p>
 <h2>Files</h2><p>{exrs} · <a href="metrics.json">metrics.json</a></p>
-<h2>Settings</h2><pre>{escape(json.dumps(summary['approx_settings'], indent=1))}</pre>
-<h2>Versions</h2><pre>{escape(json.dumps(summary['versions'], indent=1))}</pre>"""
+<h2>Settings</h2><pre>{escape(json.dumps(summary["approx_settings"], indent=1))}</pre>
+<h2>Versions</h2><pre>{escape(json.dumps(summary["versions"], indent=1))}</pre>"""
     _write(path, _page(f"volumelight — {summary['scene']}", body, ("data.js", "viewer.js")))
 
 
-def write_reference_only_page(name: str, description: str, reason: str, folder: Path, back_link: str):
+def write_reference_only_page(
+    name: str, description: str, reason: str, folder: Path, back_link: str
+):
     _copy_assets(folder)
-    body = (f'<p><a href="{back_link}">← report index</a></p><h1>{escape(name)}</h1><p>{escape(description)}</p>'
-            f'<p class="noisy">The approximation cannot render this scene: {escape(reason)}</p>'
-            f'<img src="reference.png" alt="reference multiple scattering"><p><a href="reference.exr">reference.exr</a></p>')
+    body = (
+        f'<p><a href="{back_link}">← report index</a></p><h1>{escape(name)}</h1><p>{escape(description)}</p>'
+        f'<p class="noisy">The approximation cannot render this scene: {escape(reason)}</p>'
+        f'<img src="reference.png" alt="reference multiple scattering"><p><a href="reference.exr">reference.exr</a></p>'
+    )
     _write(folder / "index.html", _page(f"volumelight — {name}", body))
 
 
@@ -224,47 +281,64 @@ def models_section(report: dict) -> str:
         entries = [m[label] for m in models.values()]
         kind = entries[0]["kind"]
         if any("unavailable" in e for e in entries):
-            summary.append(f"<tr><td>{escape(label)}</td><td>{escape(kind)}</td>"
-                           f'<td colspan="5" class="note">{escape(entries[0]["unavailable"])}</td></tr>')
+            summary.append(
+                f"<tr><td>{escape(label)}</td><td>{escape(kind)}</td>"
+                f'<td colspan="5" class="note">{escape(entries[0]["unavailable"])}</td></tr>'
+            )
             continue
         applies = [l for l in LINES if l in entries[0]["budget"]]
         summary.append(
             f"<tr><td>{escape(label)}</td><td>{escape(kind)}</td>"
-            + "".join(f"<td>{fmt(_mean(e[q] for e in entries))}</td>" for q in ("relmse", "flip", "energy", "frame_s"))
-            + f"<td>{escape(', '.join(applies))}</td></tr>")
+            + "".join(
+                f"<td>{fmt(_mean(e[q] for e in entries))}</td>"
+                for q in ("relmse", "flip", "energy", "frame_s")
+            )
+            + f"<td>{escape(', '.join(applies))}</td></tr>"
+        )
     rows = []
     for scene, m in models.items():
         for label in labels:
             e = m[label]
             head = f"<tr><td>{escape(scene)}</td><td>{escape(label)}</td>"
             if "unavailable" in e:
-                rows.append(head + f'<td colspan="{5 + len(LINES)}" class="note">'
-                            f'{escape(e["unavailable"])}</td></tr>')
+                rows.append(
+                    head + f'<td colspan="{5 + len(LINES)}" class="note">'
+                    f"{escape(e['unavailable'])}</td></tr>"
+                )
                 continue
             lines = "".join(
                 f"<td>{fmt(e['budget'][l]['energy'])} <span class=note>{fmt(e['budget'][l]['relmse'])}</span></td>"
-                if l in e["budget"] else "<td>—</td>" for l in LINES)
-            note = (f"VTK × {e['scale']:.4g} (fitted global scale)" if "scale" in e else "")
-            rows.append(head + "".join(f"<td>{fmt(e[q])}</td>" for q in ("relmse", "flip", "energy", "frame_s"))
-                        + lines + f"<td class=note>{escape(note)}</td></tr>")
+                if l in e["budget"]
+                else "<td>—</td>"
+                for l in LINES
+            )
+            note = f"VTK × {e['scale']:.4g} (fitted global scale)" if "scale" in e else ""
+            rows.append(
+                head
+                + "".join(f"<td>{fmt(e[q])}</td>" for q in ("relmse", "flip", "energy", "frame_s"))
+                + lines
+                + f"<td class=note>{escape(note)}</td></tr>"
+            )
     line_heads = "".join(f"<th>{l}</th>" for l in LINES)
-    return (f"<h2>Lighting models and peers: the paper's, better ones, and others'</h2>"
-            f'<img class="plot" src="{escape(report["models_plot"])}" alt="error against frame time">'
-            f"<table><tr><th>model</th><th>kind</th><th>mean relMSE</th><th>mean FLIP</th>"
-            f"<th>mean energy error</th><th>mean frame s</th><th>budget lines that apply</th></tr>"
-            f"{''.join(summary)}</table>"
-            f"<table><tr><th>scene</th><th>model</th><th>relMSE</th><th>FLIP</th><th>energy error</th>"
-            f"<th>frame s</th>{line_heads}<th></th></tr>{''.join(rows)}</table>"
-            f"<p class=note>Every model's image against all scattering orders over the same pixels. "
-            f"Budget lines: signed energy error (Δ mean radiance / mean reference), its relMSE "
-            f"below; — where the line does not apply to the model (unlit slicing and gradient-only "
-            f"shading have no light buffer: no lighting line; forward and octaves see their indirect "
-            f"light through a phase of their own: their diffusion line holds their whole indirect "
-            f"error; VTK: only the total). Frame time: a warm frame at the comparison's k×k samples "
-            f"(VTK: k×k rays per pixel). VTK's units are not physical: its image is scaled by the "
-            f"one factor per scene that minimises the squared error over the covered pixels. "
-            f"Fitted presets were fitted on {escape(', '.join(report.get('fit_train', ())))} "
-            f"(volumelight fit); see docs/indirect-models.md.</p>")
+    return (
+        f"<h2>Lighting models and peers: the paper's, better ones, and others'</h2>"
+        f'<img class="plot" src="{escape(report["models_plot"])}" alt="error against frame time">'
+        f"<table><tr><th>model</th><th>kind</th><th>mean relMSE</th><th>mean FLIP</th>"
+        f"<th>mean energy error</th><th>mean frame s</th><th>budget lines that apply</th></tr>"
+        f"{''.join(summary)}</table>"
+        f"<table><tr><th>scene</th><th>model</th><th>relMSE</th><th>FLIP</th><th>energy error</th>"
+        f"<th>frame s</th>{line_heads}<th></th></tr>{''.join(rows)}</table>"
+        f"<p class=note>Every model's image against all scattering orders over the same pixels. "
+        f"Budget lines: signed energy error (Δ mean radiance / mean reference), its relMSE "
+        f"below; — where the line does not apply to the model (unlit slicing and gradient-only "
+        f"shading have no light buffer: no lighting line; forward and octaves see their indirect "
+        f"light through a phase of their own: their diffusion line holds their whole indirect "
+        f"error; VTK: only the total). Frame time: a warm frame at the comparison's k×k samples "
+        f"(VTK: k×k rays per pixel). VTK's units are not physical: its image is scaled by the "
+        f"one factor per scene that minimises the squared error over the covered pixels. "
+        f"Fitted presets were fitted on {escape(', '.join(report.get('fit_train', ())))} "
+        f"(volumelight fit); see docs/indirect-models.md.</p>"
+    )
 
 
 def _worst_first(s):
@@ -278,36 +352,45 @@ def _headline_rows(scenes_) -> str:
     for s in scenes_:
         h = s.get("headline")
         if not h:
-            lines.append(f'<tr><td><a href="{s["link"]}">{escape(s["name"])}</a></td>'
-                         f'<td colspan="9" class="note">{escape(s["reason"])}</td></tr>')
+            lines.append(
+                f'<tr><td><a href="{s["link"]}">{escape(s["name"])}</a></td>'
+                f'<td colspan="9" class="note">{escape(s["reason"])}</td></tr>'
+            )
             continue
 
         def cell(name, h=h):
-            return f'<td{" class=noisy" if h["noisy"].get(name) else ""}>{fmt(h[name])}</td>'
+            return f"<td{' class=noisy' if h['noisy'].get(name) else ''}>{fmt(h[name])}</td>"
 
         lines.append(
             f'<tr><td><a href="{s["link"]}">{escape(s["name"])}</a></td>'
-            f'{cell("relmse")}{cell("flip")}{cell("ciede2000")}{cell("ssim")}'
-            f'<td>{fmt(h["direct_relmse"])}</td><td>{fmt(h["indirect_relmse"])}</td>'
-            f'{cell("bias")}<td>{fmt(h["approx_frame_s"])}</td><td>{fmt(h["reference_s"])}</td></tr>')
+            f"{cell('relmse')}{cell('flip')}{cell('ciede2000')}{cell('ssim')}"
+            f"<td>{fmt(h['direct_relmse'])}</td><td>{fmt(h['indirect_relmse'])}</td>"
+            f"{cell('bias')}<td>{fmt(h['approx_frame_s'])}</td><td>{fmt(h['reference_s'])}</td></tr>"
+        )
     return "".join(lines)
 
 
 def _sweeps_table_and_plots(report: dict) -> tuple[str, str]:
     sweeps = "".join(
         f'<tr><td><a href="{escape(sw["link"])}">{escape(sw["title"])}</a></td><td>{escape(sw["scene"])}</td>'
-        f'<td>{escape(", ".join(map(str, sw["values"])))}</td>'
-        f'<td>{escape(sw["rows"][-1])}</td>'
-        f'<td>{escape(", ".join(fmt(p["rows"][sw["rows"][-1]]["relmse"]["value"]) for p in sw["points"]))}</td></tr>'
-        for sw in report["sweeps"])
+        f"<td>{escape(', '.join(map(str, sw['values'])))}</td>"
+        f"<td>{escape(sw['rows'][-1])}</td>"
+        f"<td>{escape(', '.join(fmt(p['rows'][sw['rows'][-1]]['relmse']['value']) for p in sw['points']))}</td></tr>"
+        for sw in report["sweeps"]
+    )
     sweep_plots = "".join(
         f'<figure><a href="{escape(sw["link"])}"><img src="{escape(sw.get("folder", "") + sw["plot"])}" '
         f'alt="sweep {escape(sw["name"])}"></a><figcaption>{escape(sw["title"])} ({escape(sw["scene"])})'
-        f'</figcaption></figure>'
-        + (f'<figure><img src="{escape(sw.get("folder", "") + sw["budget_plot"])}" alt="budget along '
-           f'{escape(sw["name"])}"><figcaption>{escape(sw["title"])}: every point split into the error '
-           f'budget</figcaption></figure>' if sw.get("budget_plot") else "")
-        for sw in report["sweeps"])
+        f"</figcaption></figure>"
+        + (
+            f'<figure><img src="{escape(sw.get("folder", "") + sw["budget_plot"])}" alt="budget along '
+            f'{escape(sw["name"])}"><figcaption>{escape(sw["title"])}: every point split into the error '
+            f"budget</figcaption></figure>"
+            if sw.get("budget_plot")
+            else ""
+        )
+        for sw in report["sweeps"]
+    )
     return sweeps, sweep_plots
 
 
@@ -315,19 +398,28 @@ def _strips(scenes_) -> str:
     return "".join(
         f'<figure class="strip"><a href="{escape(s["link"])}"><img src="{escape(s["strip"])}" '
         f'alt="{escape(s["name"])}: approx, reference, signed error"></a><figcaption><b>{escape(s["name"])}</b>'
-        + (f' — relMSE {fmt(s["headline"]["relmse"])}, energy error {fmt(s["budget"]["total"]["energy"])}, '
-           f'largest budget line: {escape(s["budget"]["dominant"])}' if s.get("budget") else "")
-        + "</figcaption></figure>" for s in scenes_ if s.get("strip"))
+        + (
+            f" — relMSE {fmt(s['headline']['relmse'])}, energy error {fmt(s['budget']['total']['energy'])}, "
+            f"largest budget line: {escape(s['budget']['dominant'])}"
+            if s.get("budget")
+            else ""
+        )
+        + "</figcaption></figure>"
+        for s in scenes_
+        if s.get("strip")
+    )
 
 
 def _budget_figure(report: dict) -> str:
     if not report.get("budget_plot"):
         return ""
-    return (f'<h2>Error budget: which approximation causes which error</h2>'
-            f'<img class="plot" src="{escape(report["budget_plot"])}" alt="error budget per scene">'
-            f'<p class="note">Signed energy error (Δ mean radiance / mean reference) of each of the '
-            f'paper\'s approximations, stacked; black tick: the total; hollow circle: what one '
-            f'sample per pixel would add. Each scene page has the table with noise floors and relMSE.</p>')
+    return (
+        f"<h2>Error budget: which approximation causes which error</h2>"
+        f'<img class="plot" src="{escape(report["budget_plot"])}" alt="error budget per scene">'
+        f'<p class="note">Signed energy error (Δ mean radiance / mean reference) of each of the '
+        f"paper's approximations, stacked; black tick: the total; hollow circle: what one "
+        f"sample per pixel would add. Each scene page has the table with noise floors and relMSE.</p>"
+    )
 
 
 def write_index(report: dict, path: Path):
@@ -338,13 +430,13 @@ def write_index(report: dict, path: Path):
     sweeps, sweep_plots = _sweeps_table_and_plots(report)
     strips, budget = _strips(scenes_), _budget_figure(report)
     body = f"""<h1>volumelight: how wrong is Kniss et al. 2003?</h1>
-<p>Suite <b>{escape(report['suite'])}</b>, {escape(report['created'])}, on {escape(report['machine'])}
-(GL: {escape(report['versions'].get('gl_renderer') or '?')}; Mitsuba {escape(str(report['versions'].get('mitsuba')))}).
-Reference: {escape(json.dumps(report['reference_settings']))}; approx: {escape(json.dumps(report['approx_settings']))}.
-Wall time {fmt(report['wall_s'])} s.</p>
+<p>Suite <b>{escape(report["suite"])}</b>, {escape(report["created"])}, on {escape(report["machine"])}
+(GL: {escape(report["versions"].get("gl_renderer") or "?")}; Mitsuba {escape(str(report["versions"].get("mitsuba")))}).
+Reference: {escape(json.dumps(report["reference_settings"]))}; approx: {escape(json.dumps(report["approx_settings"]))}.
+Wall time {fmt(report["wall_s"])} s.</p>
 <h2>Headline: the paper's model (full) against all scattering orders, worst first</h2>
 <table><tr><th>scene</th><th>relMSE</th><th>FLIP</th><th>ΔE₀₀</th><th>SSIM</th><th>direct relMSE</th><th>indirect relMSE</th><th>bias</th><th>approx s</th><th>reference s</th></tr>
-{''.join(lines)}</table>
+{"".join(lines)}</table>
 <p class="note">relMSE = mean (x−y)²/(y²+0.01) on linear radiance; FLIP is HDR-FLIP; ΔE₀₀ on exposure-normalised
 Lab. "direct" compares approx direct light with single scattering, "indirect" the blurred indirect term with orders ≥ 2.
 Amber: the reference's own noise is not well below the error.</p>
@@ -352,5 +444,5 @@ Amber: the reference's own noise is not well below the error.</p>
 {budget}
 {models_section(report)}
 <h2>Sweeps</h2><div class="thumbs">{sweep_plots}</div><table><tr><th>sweep</th><th>scene</th><th>values</th><th>row</th><th>relMSE at each value</th></tr>{sweeps}</table>
-<h2>Versions</h2><pre>{escape(json.dumps(report['versions'], indent=1))}</pre>"""
+<h2>Versions</h2><pre>{escape(json.dumps(report["versions"], indent=1))}</pre>"""
     _write(path, _page("volumelight report", body))

@@ -15,12 +15,12 @@ import re
 import shutil
 import signal
 import tempfile
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 
 from scenes.image import current_umask
 
-MARKER = ".volumelight-output"     # in every output folder: "a previous output of ours"
+MARKER = ".volumelight-output"  # in every output folder: "a previous output of ours"
 
 
 class OutputError(Exception):
@@ -47,17 +47,25 @@ def check_output_dir(out) -> Path:
     if out.parent == out:
         raise OutputError(f"{out}: refusing to replace the root folder")
     if out.is_symlink():
-        raise OutputError(f"{out}: is a symbolic link; refusing to replace it (name the folder itself)")
+        raise OutputError(
+            f"{out}: is a symbolic link; refusing to replace it (name the folder itself)"
+        )
     cwd = Path.cwd().resolve()
     if out.exists() and (out.resolve() == cwd or out.resolve() in cwd.parents):
-        raise OutputError(f"{given}: is the working folder (or contains it); choose a new folder for -o")
+        raise OutputError(
+            f"{given}: is the working folder (or contains it); choose a new folder for -o"
+        )
     if out.exists():
         if not out.is_dir():
-            raise OutputError(f"{out}: exists and is not a folder; refusing to replace a file with a folder")
+            raise OutputError(
+                f"{out}: exists and is not a folder; refusing to replace a file with a folder"
+            )
         if os.listdir(out) and not is_ours(out):
-            raise OutputError(f"{out}: folder exists and is not a volumelight output (it has no {MARKER}); "
-                              f"refusing to delete it: empty it or choose another -o")
-    check_writable(out, OutputError)               # where the temporary folder goes
+            raise OutputError(
+                f"{out}: folder exists and is not a volumelight output (it has no {MARKER}); "
+                f"refusing to delete it: empty it or choose another -o"
+            )
+    check_writable(out, OutputError)  # where the temporary folder goes
     return out
 
 
@@ -82,11 +90,20 @@ def marker(command: str) -> str:
         version = md.version("volumelight")
     except md.PackageNotFoundError:
         version = None
-    return json.dumps({"tool": "volumelight", "command": command, "version": version,
-                       "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
-                       "note": "written by volumelight; the next run with this -o replaces the "
-                               "whole folder (a folder without this file is never replaced)"},
-                      indent=1) + "\n"
+    return (
+        json.dumps(
+            {
+                "tool": "volumelight",
+                "command": command,
+                "version": version,
+                "created": datetime.now(UTC).isoformat(timespec="seconds"),
+                "note": "written by volumelight; the next run with this -o replaces the "
+                "whole folder (a folder without this file is never replaced)",
+            },
+            indent=1,
+        )
+        + "\n"
+    )
 
 
 def _exchange(a: Path, b: Path) -> bool:
@@ -121,7 +138,7 @@ def replace_dir(out: Path, command: str = "output"):
         os.chmod(tmp, 0o777 & ~current_umask())
         (tmp / MARKER).write_text(marker(command))
         yield tmp
-        check_output_dir(out)                      # it may have changed while we worked
+        check_output_dir(out)  # it may have changed while we worked
         _swap(tmp, out)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
@@ -130,11 +147,11 @@ def replace_dir(out: Path, command: str = "output"):
 
 def _swap(tmp: Path, out: Path):
     signals = {signal.SIGINT, signal.SIGTERM}
-    blocked = signal.pthread_sigmask(signal.SIG_BLOCK, signals)   # no half-done swap
+    blocked = signal.pthread_sigmask(signal.SIG_BLOCK, signals)  # no half-done swap
     try:
         if not out.exists():
             os.rename(tmp, out)
-        elif _exchange(tmp, out):                 # tmp now holds the previous output
+        elif _exchange(tmp, out):  # tmp now holds the previous output
             shutil.rmtree(tmp, ignore_errors=True)
         else:
             old = Path(tempfile.mkdtemp(prefix=f".{out.name}.old-", dir=out.parent))

@@ -9,8 +9,9 @@ from reports.publish import figures, html
 from scenes.image import atomic_path
 
 
-def write_comparison(comp, out: Path, *, sweeps: list | None = None,
-          back_link: str | None = None) -> dict:
+def write_comparison(
+    comp, out: Path, *, sweeps: list | None = None, back_link: str | None = None
+) -> dict:
     """EXRs, previews, side-by-side PNGs, metrics.json, the viewer's data and index.html;
     returns the summary it wrote."""
     out = Path(out)
@@ -20,9 +21,14 @@ def write_comparison(comp, out: Path, *, sweeps: list | None = None,
         row.reference.write_exr(out / f"{name}_reference.exr")
         row.approx.save_png(out / f"{name}_approx.png", exposure=row.exposure)
         row.reference.save_png(out / f"{name}_reference.png", exposure=row.exposure)
-        figures.side_by_side(row.approx.pixels, row.reference.pixels, out / f"{name}_side_by_side.png",
-                             exposure=row.exposure, title=f"{comp.scene.name}: {row.title}",
-                             limit=row.error_scale)
+        figures.side_by_side(
+            row.approx.pixels,
+            row.reference.pixels,
+            out / f"{name}_side_by_side.png",
+            exposure=row.exposure,
+            title=f"{comp.scene.name}: {row.title}",
+            limit=row.error_scale,
+        )
     if "full" in comp.rows:
         (out / "side_by_side.png").write_bytes((out / "full_side_by_side.png").read_bytes())
     summary = comp.summary()

@@ -22,7 +22,7 @@ import os
 import platform
 import statistics
 import time
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 
 import numpy as np
 
@@ -32,9 +32,14 @@ import scenes
 from reference.integrators import DEFAULT_MAJORANT_BRICK
 from scenes import SettingsError
 
-BENCH_SCENE = "bonsai"        # a real 256³ dataset; surface shading off (light transport only)
+BENCH_SCENE = "bonsai"  # a real 256³ dataset; surface shading off (light transport only)
 QUICK_GRID = {"volume": (64,), "image": (128,), "slices": (64,), "precision": ("f16",)}
-FULL_GRID = {"volume": (128, 256), "image": (256, 512), "slices": (128, 256), "precision": ("f16", "f32")}
+FULL_GRID = {
+    "volume": (128, 256),
+    "image": (256, 512),
+    "slices": (128, 256),
+    "precision": ("f16", "f32"),
+}
 
 
 def bench_base():
@@ -57,8 +62,11 @@ def bench_scene(volume: int, image: int):
 
         values = sample_trilinear(values, voxel_centres((volume,) * 3)).astype(np.float32)
     spec = base.to_dict()
-    spec["volume"] = {"source": np.ascontiguousarray(values), "extent": list(base.volume.extent),
-                      "normalize": "none"}
+    spec["volume"] = {
+        "source": np.ascontiguousarray(values),
+        "extent": list(base.volume.extent),
+        "normalize": "none",
+    }
     spec["camera"]["resolution"] = [image, image]
     return scenes.load(spec)
 
@@ -66,32 +74,50 @@ def bench_scene(volume: int, image: int):
 def _median_frame(renderer, scene, settings, passes, frames):
     """Median ``frame_s`` of ``frames`` frames after a warm-up (uploads are not timed)."""
     renderer.frame(scene, passes=passes, **settings)
-    return statistics.median(renderer.frame(scene, passes=passes, **settings)["frame_s"]
-                             for _ in range(frames))
+    return statistics.median(
+        renderer.frame(scene, passes=passes, **settings)["frame_s"] for _ in range(frames)
+    )
 
 
 def approx_grid(grid: dict, frames: int, progress=None):
     """Each configuration's frame times, yielded as soon as it is measured."""
     from tqdm import tqdm
 
-    configs = [(v, i, s, p) for v in grid["volume"] for i in grid["image"]
-               for s in grid["slices"] for p in grid["precision"]]
-    for volume, image, slices, precision in tqdm(configs, desc="bench approx", disable=progress is False):
+    configs = [
+        (v, i, s, p)
+        for v in grid["volume"]
+        for i in grid["image"]
+        for s in grid["slices"]
+        for p in grid["precision"]
+    ]
+    for volume, image, slices, precision in tqdm(
+        configs, desc="bench approx", disable=progress is False
+    ):
         scene = bench_scene(volume, image)
         base = {"slices": slices, "precision": precision, "surface": False}
         with approx.Renderer(scene) as r:
-            t = {mode: _median_frame(r, scene, {**base, "mode": mode}, ("eye", "light"), frames)
-                 for mode in ("unlit", "direct", "full")}
-            interleaved = _median_frame(r, scene, {**base, "mode": "full", "chunk": 1},
-                                        ("eye", "light"), frames)
+            t = {
+                mode: _median_frame(r, scene, {**base, "mode": mode}, ("eye", "light"), frames)
+                for mode in ("unlit", "direct", "full")
+            }
+            interleaved = _median_frame(
+                r, scene, {**base, "mode": "full", "chunk": 1}, ("eye", "light"), frames
+            )
             eye = _median_frame(r, scene, {**base, "mode": "full"}, ("eye",), frames)
             light = _median_frame(r, scene, {**base, "mode": "full"}, ("light",), frames)
-        yield {"volume": volume, "image": image, "slices": slices, "precision": precision,
-               "frame_s": t, "full_interleaved_s": interleaved,
-               "full_observer_pass_s": eye, "full_light_pass_s": light,
-               "lit_unlit_ratio": t["full"] / t["unlit"],
-               "direct_unlit_ratio": t["direct"] / t["unlit"],
-               "full_fps": 1.0 / t["full"]}
+        yield {
+            "volume": volume,
+            "image": image,
+            "slices": slices,
+            "precision": precision,
+            "frame_s": t,
+            "full_interleaved_s": interleaved,
+            "full_observer_pass_s": eye,
+            "full_light_pass_s": light,
+            "lit_unlit_ratio": t["full"] / t["unlit"],
+            "direct_unlit_ratio": t["direct"] / t["unlit"],
+            "full_fps": 1.0 / t["full"],
+        }
 
 
 def reference_rate(volume: int, image: int, spp: int) -> dict:
@@ -99,9 +125,14 @@ def reference_rate(volume: int, image: int, spp: int) -> dict:
     out = {}
     for mode in ("single", "multiple"):
         img = reference.render(scene, mode, spp=spp, seeds=2, cache=False, progress=False)
-        out[mode] = {"samples_per_s": img.meta["samples_per_s"], "wall_s": img.meta["wall_s"],
-                     "spp": img.meta["spp"], "variant": img.meta["variant"],
-                     "integrator": img.meta["integrator"], "integrator_options": img.meta["integrator_options"]}
+        out[mode] = {
+            "samples_per_s": img.meta["samples_per_s"],
+            "wall_s": img.meta["wall_s"],
+            "spp": img.meta["spp"],
+            "variant": img.meta["variant"],
+            "integrator": img.meta["integrator"],
+            "integrator_options": img.meta["integrator_options"],
+        }
     return {"volume": volume, "image": image, **out}
 
 
@@ -115,20 +146,27 @@ def equal_error(scene_name: str, spp_high: int, seeds: int, frames: int) -> dict
         frame = _median_frame(r, scene, {"mode": "full"}, ("eye", "light"), frames)
     mean_var_high = float(np.mean(high.stderr.astype(float) ** 2))
     err2 = float(np.mean((image.pixels.astype(float) - high.pixels) ** 2))
-    true_err2 = max(err2 - mean_var_high, 1e-30)                # remove the ruler's own noise
-    sigma1_sq = mean_var_high * high.meta["spp"]               # per-sample variance
+    true_err2 = max(err2 - mean_var_high, 1e-30)  # remove the ruler's own noise
+    sigma1_sq = mean_var_high * high.meta["spp"]  # per-sample variance
     n_star = sigma1_sq / true_err2
     n_check = max(seeds, int(2 ** math.ceil(math.log2(max(n_star, 1.0)))))
-    check = reference.render(scene, "multiple", spp=n_check, seeds=seeds, seed=1, cache=False,
-                             progress=False)
+    check = reference.render(
+        scene, "multiple", spp=n_check, seeds=seeds, seed=1, cache=False, progress=False
+    )
     check_err2 = float(np.mean((check.pixels.astype(float) - high.pixels) ** 2)) - mean_var_high
     seconds_per_spp = check.meta["wall_s"] / check.meta["spp"]
     ref_time = n_star * seconds_per_spp
-    return {"scene": scene_name, "approx_rmse": math.sqrt(true_err2), "approx_frame_s": frame,
-            "reference_spp_for_equal_error": n_star, "reference_seconds_per_spp": seconds_per_spp,
-            "reference_time_for_equal_error_s": ref_time, "speedup": ref_time / frame,
-            "check": {"spp": check.meta["spp"], "rmse": math.sqrt(max(check_err2, 0.0))},
-            "high_reference_spp": high.meta["spp"]}
+    return {
+        "scene": scene_name,
+        "approx_rmse": math.sqrt(true_err2),
+        "approx_frame_s": frame,
+        "reference_spp_for_equal_error": n_star,
+        "reference_seconds_per_spp": seconds_per_spp,
+        "reference_time_for_equal_error_s": ref_time,
+        "speedup": ref_time / frame,
+        "check": {"spp": check.meta["spp"], "rmse": math.sqrt(max(check_err2, 0.0))},
+        "high_reference_spp": high.meta["spp"],
+    }
 
 
 def machine() -> str:
@@ -136,8 +174,10 @@ def machine() -> str:
     model = platform.processor()
     try:
         with open("/proc/cpuinfo") as f:
-            model = next((line.split(":", 1)[1].strip() for line in f if line.startswith("model name")),
-                         model)
+            model = next(
+                (line.split(":", 1)[1].strip() for line in f if line.startswith("model name")),
+                model,
+            )
     except OSError:
         pass
     return f"{platform.node()} ({os.cpu_count()} CPUs, {platform.machine()}{', ' + model if model else ''})"
@@ -148,16 +188,27 @@ def select(grid: dict, config: dict | None) -> dict:
     out = dict(grid)
     for name, value in (config or {}).items():
         if name not in grid:
-            raise SettingsError(f"unknown bench configuration key (known: {', '.join(grid)})", "--config")
-        if value not in grid[name] and not (name != "precision" and isinstance(value, int) and value > 0):
-            raise SettingsError(f"{name} must be one of {list(grid[name])} or a positive integer, "
-                                f"got {value!r}", "--config")
+            raise SettingsError(
+                f"unknown bench configuration key (known: {', '.join(grid)})", "--config"
+            )
+        if value not in grid[name] and not (
+            name != "precision" and isinstance(value, int) and value > 0
+        ):
+            raise SettingsError(
+                f"{name} must be one of {list(grid[name])} or a positive integer, got {value!r}",
+                "--config",
+            )
         out[name] = (value,)
     return out
 
 
-def run(quick: bool = False, save=None, progress=None, config: dict | None = None,
-        equal_error_suite=None) -> dict:
+def run(
+    quick: bool = False,
+    save=None,
+    progress=None,
+    config: dict | None = None,
+    equal_error_suite=None,
+) -> dict:
     """Every phase of the benchmark. ``save(result)`` is called after each measurement (the CLI
     rewrites bench.json and bench.md), so an interruption or a failing phase keeps what was
     measured. ``equal_error_suite`` (a :class:`reports.suites.plan.Suite`): its scenes, spp and
@@ -169,11 +220,17 @@ def run(quick: bool = False, save=None, progress=None, config: dict | None = Non
     started = time.perf_counter()
     gl = approx.info()
     result = {
-        "created": datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC"), "machine": machine(),
-        "gl_renderer": gl["renderer"], "gl_version": gl["version"],
+        "created": datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC"),
+        "machine": machine(),
+        "gl_renderer": gl["renderer"],
+        "gl_version": gl["version"],
         "threads": int(os.environ.get("LP_NUM_THREADS") or os.cpu_count() or 1),
-        "quick": quick, "scene": bench_base().name,
-        "frames_per_median": frames, "config": config or {}, "approx": [], "reference": [],
+        "quick": quick,
+        "scene": bench_base().name,
+        "frames_per_median": frames,
+        "config": config or {},
+        "approx": [],
+        "reference": [],
     }
 
     def saved():
@@ -185,12 +242,16 @@ def run(quick: bool = False, save=None, progress=None, config: dict | None = Non
         result["approx"].append(found)
         saved()
     with tqdm(total=1, desc="bench reference", disable=progress is False) as bar:
-        result["reference"].append(reference_rate(grid["volume"][-1], grid["image"][0], 4 if quick else 64))
+        result["reference"].append(
+            reference_rate(grid["volume"][-1], grid["image"][0], 4 if quick else 64)
+        )
         bar.update()
     saved()
     with tqdm(total=1, desc="bench integrators", disable=progress is False) as bar:
         if quick:
-            result["integrators"] = [integrator_rates(bench_scene(grid["volume"][-1], 32), 32, 4, repeats=2)]
+            result["integrators"] = [
+                integrator_rates(bench_scene(grid["volume"][-1], 32), 32, 4, repeats=2)
+            ]
         else:
             result["integrators"] = [integrator_rates("cloud-procedural", 64, 64)]
             base = bench_base()
@@ -208,7 +269,7 @@ def run(quick: bool = False, save=None, progress=None, config: dict | None = Non
     return result
 
 
-MAJORANTS = {"majorant_brick": DEFAULT_MAJORANT_BRICK}   # what integrator="auto" runs
+MAJORANTS = {"majorant_brick": DEFAULT_MAJORANT_BRICK}  # what integrator="auto" runs
 
 
 def integrator_rates(scene_name, image: int, spp: int, repeats: int = 4) -> dict:
@@ -228,31 +289,44 @@ def integrator_rates(scene_name, image: int, spp: int, repeats: int = 4) -> dict
     grids = scene.optical()
     out = {"scene": scene.name, "image": image, "spp": spp, "variant": variant}
     for mode in ("single", "multiple"):
-        configs = {"volpath": ("volpath", None), "vl_volpath": ("vl_volpath", None),
-                   "vl_volpath_majorants": ("vl_volpath", MAJORANTS)}
-        loaded = {name: reference.load_pass(scene, mode, spp, rr_depth=64, integrator=i,
-                                            integrator_options=o, grids=grids)
-                  for name, (i, o) in configs.items()}
+        configs = {
+            "volpath": ("volpath", None),
+            "vl_volpath": ("vl_volpath", None),
+            "vl_volpath_majorants": ("vl_volpath", MAJORANTS),
+        }
+        loaded = {
+            name: reference.load_pass(
+                scene, mode, spp, rr_depth=64, integrator=i, integrator_options=o, grids=grids
+            )
+            for name, (i, o) in configs.items()
+        }
         times = {name: [] for name in loaded}
         images = {name: [] for name in loaded}
-        for name, one_pass in loaded.items():   # twice: vl_volpath's first trace differs
+        for name, one_pass in loaded.items():  # twice: vl_volpath's first trace differs
             for warm in range(2):
                 one_pass.render(1000 + warm)
         for r in range(repeats):
             for name, one_pass in loaded.items():
-                run = one_pass.render(r)        # timed from mi.render to Dr.Jit's sync
+                run = one_pass.render(r)  # timed from mi.render to Dr.Jit's sync
                 times[name].append(run.wall_s)
                 images[name].append(run.pixels.astype(np.float64))
         rates = {name: image * image * spp / statistics.median(t) for name, t in times.items()}
-        variance = {name: float(np.var(np.stack(im), axis=0, ddof=1).mean() * spp)
-                    for name, im in images.items()}
-        cost = {name: variance[name] / rates[name] for name in loaded}    # variance × s per sample
-        out[mode] = {**{f"{name}_samples_per_s": rate for name, rate in rates.items()},
-                     **{f"{name}_variance_per_sample": v for name, v in variance.items()},
-                     "vl_over_volpath": rates["vl_volpath"] / rates["volpath"],
-                     "majorants_over_volpath": rates["vl_volpath_majorants"] / rates["volpath"],
-                     **{f"{name}_efficiency_over_volpath": (cost["volpath"] / cost[name] if cost[name] > 0
-                                                            else None)
-                        for name in ("vl_volpath", "vl_volpath_majorants")}}
+        variance = {
+            name: float(np.var(np.stack(im), axis=0, ddof=1).mean() * spp)
+            for name, im in images.items()
+        }
+        cost = {name: variance[name] / rates[name] for name in loaded}  # variance × s per sample
+        out[mode] = {
+            **{f"{name}_samples_per_s": rate for name, rate in rates.items()},
+            **{f"{name}_variance_per_sample": v for name, v in variance.items()},
+            "vl_over_volpath": rates["vl_volpath"] / rates["volpath"],
+            "majorants_over_volpath": rates["vl_volpath_majorants"] / rates["volpath"],
+            **{
+                f"{name}_efficiency_over_volpath": (
+                    cost["volpath"] / cost[name] if cost[name] > 0 else None
+                )
+                for name in ("vl_volpath", "vl_volpath_majorants")
+            },
+        }
     out["majorant_options"] = MAJORANTS
     return out

@@ -24,12 +24,11 @@ import numpy as np
 import approx
 import scenes
 from reference.integrators import DEFAULT_MAJORANT_BRICK
-from scenes import Image
-from scenes.image import auto_exposure
-
 from reports.measures import budget as budget_mod
 from reports.measures import metrics
 from reports.studies.requests import Request
+from scenes import Image
+from scenes.image import auto_exposure
 
 ROWS = {
     "transmittance": ("transmittance", "transmittance", "transmittance along the eye ray"),
@@ -48,8 +47,8 @@ class Row:
     approx: Image
     reference: Image
     metrics: dict
-    exposure: float          # preview stops shared by both sides' PNGs
-    error_scale: float       # ± limit of the signed error map's colour bar
+    exposure: float  # preview stops shared by both sides' PNGs
+    error_scale: float  # ± limit of the signed error map's colour bar
 
 
 @dataclass
@@ -72,13 +71,20 @@ class Comparison:
             "approx_settings": self.settings,
             "reference_settings": self.reference_settings,
             "coverage_pixels": int(self.mask.sum()),
-            "rows": {name: {"approx_mode": r.approx_mode, "reference_mode": r.reference_mode,
-                            "title": r.title, "metrics": r.metrics,
-                            "exposure": r.exposure, "error_scale": r.error_scale,
-                            "approx_frame_s": r.approx.meta.get("frame_s"),
-                            "reference_wall_s": r.reference.meta.get("wall_s"),
-                            "reference_cache": r.reference.meta.get("cache")}
-                     for name, r in self.rows.items()},
+            "rows": {
+                name: {
+                    "approx_mode": r.approx_mode,
+                    "reference_mode": r.reference_mode,
+                    "title": r.title,
+                    "metrics": r.metrics,
+                    "exposure": r.exposure,
+                    "error_scale": r.error_scale,
+                    "approx_frame_s": r.approx.meta.get("frame_s"),
+                    "reference_wall_s": r.reference.meta.get("wall_s"),
+                    "reference_cache": r.reference.meta.get("cache"),
+                }
+                for name, r in self.rows.items()
+            },
             "budget": self.budget,
             "timings": self.timings,
             "versions": self.versions,
@@ -89,8 +95,18 @@ def versions() -> dict:
     import importlib.metadata as md
 
     out = {"python": platform.python_version(), "platform": platform.platform()}
-    for dist in ("volumelight", "numpy", "mitsuba", "drjit", "moderngl", "OpenEXR",
-                 "colour-science", "scikit-image", "flip-evaluator", "matplotlib"):
+    for dist in (
+        "volumelight",
+        "numpy",
+        "mitsuba",
+        "drjit",
+        "moderngl",
+        "OpenEXR",
+        "colour-science",
+        "scikit-image",
+        "flip-evaluator",
+        "matplotlib",
+    ):
         try:
             out[dist] = md.version(dist)
         except md.PackageNotFoundError:
@@ -104,17 +120,30 @@ def versions() -> dict:
 COMPARE_SUPERSAMPLE = 4
 
 
-def run(scene, settings: dict | None = None, *, spp: int | None = None, seeds: int | None = None,
-        seed: int | None = None, rows=tuple(ROWS), cache: bool = True, progress: bool | None = None,
-        flip_ranges: dict | None = None, renderer: approx.Renderer | None = None,
-        budget: bool = False) -> Comparison:
+def run(
+    scene,
+    settings: dict | None = None,
+    *,
+    spp: int | None = None,
+    seeds: int | None = None,
+    seed: int | None = None,
+    rows=tuple(ROWS),
+    cache: bool = True,
+    progress: bool | None = None,
+    flip_ranges: dict | None = None,
+    renderer: approx.Renderer | None = None,
+    budget: bool = False,
+) -> Comparison:
     """Render both sides of every requested row and measure them; with ``budget`` (needs the
     ``full`` row), also the error budget (:mod:`reports.measures.budget`).
 
     ``flip_ranges`` (row → (start, stop)) fixes FLIP's exposure range, e.g. across a sweep.
     """
     scene = scenes.load(scene)
-    settings = {"supersample": scene.approx.get("supersample", COMPARE_SUPERSAMPLE), **(settings or {})}
+    settings = {
+        "supersample": scene.approx.get("supersample", COMPARE_SUPERSAMPLE),
+        **(settings or {}),
+    }
     timings = {}
     start = time.perf_counter()
     own = renderer is None
@@ -124,8 +153,11 @@ def run(scene, settings: dict | None = None, *, spp: int | None = None, seeds: i
         approx_images = {}
         for name in dict.fromkeys(("transmittance",) + tuple(rows)):
             approx_images[name] = renderer.render(scene, **{**settings, "mode": ROWS[name][0]})
-        extra = budget_approx(renderer, scene, {**settings, "mode": "full"}, resolved["slices"]) \
-            if budget else {}
+        extra = (
+            budget_approx(renderer, scene, {**settings, "mode": "full"}, resolved["slices"])
+            if budget
+            else {}
+        )
     finally:
         if own:
             renderer.release()
@@ -143,22 +175,52 @@ def run(scene, settings: dict | None = None, *, spp: int | None = None, seeds: i
         a_mode, r_mode, title = ROWS[name]
         ref = ref_images[r_mode]
         test = approx_images[name].pixels
-        m = metrics.compare(test, ref.pixels, ref.stderr, mask, flip_range=(flip_ranges or {}).get(name))
+        m = metrics.compare(
+            test, ref.pixels, ref.stderr, mask, flip_range=(flip_ranges or {}).get(name)
+        )
         scale = metrics.error_limit((test.astype(float) - ref.pixels).mean(axis=2))
-        out[name] = Row(name, a_mode, r_mode, title, approx_images[name], ref, m,
-                        auto_exposure(ref.pixels), scale)
-    the_budget = (budget_mod.compute({**extra, "approx": out["full"].approx,
-                                      "reference": out["full"].reference}) if budget else None)
+        out[name] = Row(
+            name,
+            a_mode,
+            r_mode,
+            title,
+            approx_images[name],
+            ref,
+            m,
+            auto_exposure(ref.pixels),
+            scale,
+        )
+    the_budget = (
+        budget_mod.compute(
+            {**extra, "approx": out["full"].approx, "reference": out["full"].reference}
+        )
+        if budget
+        else None
+    )
     timings["metrics_s"] = time.perf_counter() - start
     any_ref = next(iter(ref_images.values())).meta
-    return Comparison(scene, resolved, out, mask, timings,
-                      {"spp": any_ref["spp"], "seeds": any_ref["seeds"], "variant": any_ref["variant"],
-                       "rr_depth": any_ref["rr_depth"], "integrator": any_ref["integrator"],
-                       "integrator_options": any_ref["integrator_options"]}, versions(), the_budget)
+    return Comparison(
+        scene,
+        resolved,
+        out,
+        mask,
+        timings,
+        {
+            "spp": any_ref["spp"],
+            "seeds": any_ref["seeds"],
+            "variant": any_ref["variant"],
+            "rr_depth": any_ref["rr_depth"],
+            "integrator": any_ref["integrator"],
+            "integrator_options": any_ref["integrator_options"],
+        },
+        versions(),
+        the_budget,
+    )
 
 
-def references(scene, rows=tuple(ROWS), spp=None, seeds=None, seed=None, *,
-               budget: bool = False) -> dict:
+def references(
+    scene, rows=tuple(ROWS), spp=None, seeds=None, seed=None, *, budget: bool = False
+) -> dict:
     """The reference requests :func:`run` renders for ``rows`` (and with ``budget``, the
     isotropic-eye reference): ``{"rows": Request, "iso": Request}``. The suite's plan reads the
     same function, so what a report renders is listed once."""
@@ -170,9 +232,13 @@ def references(scene, rows=tuple(ROWS), spp=None, seeds=None, seed=None, *,
 
 #: The reference with the paper's phase assumption imposed (reports.measures.budget, "phase").
 #: The same tracking as the default reference (``integrator="auto"``: brick majorants).
-ISOTROPIC_EYE = {"integrator": "vl_volpath",
-                 "integrator_options": {"eye_indirect_phase": "isotropic",
-                                        "majorant_brick": DEFAULT_MAJORANT_BRICK}}
+ISOTROPIC_EYE = {
+    "integrator": "vl_volpath",
+    "integrator_options": {
+        "eye_indirect_phase": "isotropic",
+        "majorant_brick": DEFAULT_MAJORANT_BRICK,
+    },
+}
 
 
 def budget_approx(renderer, scene, own: dict, slices: int, lines=budget_mod.LINES) -> dict:
@@ -182,7 +248,9 @@ def budget_approx(renderer, scene, own: dict, slices: int, lines=budget_mod.LINE
     if "reconstruction" in lines:
         out["approx_1spp"] = renderer.render(scene, **{**own, "supersample": 1})
     if "slicing" in lines:
-        out["approx_fine"] = renderer.render(scene, **{**own, "slices": slices * budget_mod.SLICING_FACTOR})
+        out["approx_fine"] = renderer.render(
+            scene, **{**own, "slices": slices * budget_mod.SLICING_FACTOR}
+        )
     if "unscattered" in lines:
         out["unscattered"] = renderer.render(scene, **{**own, "mode": "direct", "phase": False})
     return out

@@ -24,8 +24,16 @@ import numpy as np
 from scenes.indirect import View
 
 #: The library scenes the models were measured on, split into training and test scenes.
-SCENES = ("sphere-thin", "cloud-procedural", "sphere-forward-hg", "smoke-procedural",
-          "sphere-thick", "sphere-low-albedo", "cube-back-lit", "point-light-outside")
+SCENES = (
+    "sphere-thin",
+    "cloud-procedural",
+    "sphere-forward-hg",
+    "smoke-procedural",
+    "sphere-thick",
+    "sphere-low-albedo",
+    "cube-back-lit",
+    "point-light-outside",
+)
 #: Disjoint training and test sets for fitting (real data in the test set when available).
 TRAIN = ("sphere-thin", "sphere-forward-hg", "smoke-procedural", "sphere-thick")
 TEST = ("cloud-procedural", "sphere-low-albedo", "cube-back-lit", "point-light-outside", "bonsai")
@@ -38,6 +46,7 @@ PARAMETERS = View("fit")
 @dataclass
 class Case:
     """One scene at the measuring size: the reference image and a live approx renderer."""
+
     name: str
     scene: object
     reference: object
@@ -61,8 +70,9 @@ class Case:
         return self.scene.with_({"camera.resolution": [w * self.ss, h * self.ss]})
 
 
-def case(name: str, size: int = 64, spp: int = 256, seeds: int = 8, ss: int = 2,
-         cache: bool = True) -> Case:
+def case(
+    name: str, size: int = 64, spp: int = 256, seeds: int = 8, ss: int = 2, cache: bool = True
+) -> Case:
     import approx
     import reference
     import scenes
@@ -81,10 +91,18 @@ def score(c: Case, settings: dict, frames: int = 1) -> dict:
 
     pixels, frame_s = c.render(settings, frames)
     ref = c.reference
-    m = metrics.compare(pixels, ref.pixels, ref.stderr, metrics={"relmse": metrics.METRICS["relmse"],
-                                                                "bias": metrics.METRICS["bias"]})
-    return {"relmse": m["relmse"]["value"], "relmse_noise": m["relmse"].get("noise_floor"),
-            "bias": float(pixels.mean() / ref.pixels.mean() - 1.0), "frame_s": frame_s}
+    m = metrics.compare(
+        pixels,
+        ref.pixels,
+        ref.stderr,
+        metrics={"relmse": metrics.METRICS["relmse"], "bias": metrics.METRICS["bias"]},
+    )
+    return {
+        "relmse": m["relmse"]["value"],
+        "relmse_noise": m["relmse"].get("noise_floor"),
+        "bias": float(pixels.mean() / ref.pixels.mean() - 1.0),
+        "frame_s": frame_s,
+    }
 
 
 def measure(names=SCENES, models: dict | None = None, frames: int = 5, **kw) -> dict:
@@ -97,13 +115,15 @@ def measure(names=SCENES, models: dict | None = None, frames: int = 5, **kw) -> 
         c = case(name, **kw)
         try:
             for s in models.values():
-                c.render(s, 1)   # compile + upload outside the timings
+                c.render(s, 1)  # compile + upload outside the timings
             times = {label: [] for label in models}
             for _ in range(frames):
                 for label, s in models.items():
                     times[label].append(c.render(s, 1)[1])
-            out[name] = {label: {**score(c, s), "frame_s": statistics.median(times[label])}
-                         for label, s in models.items()}
+            out[name] = {
+                label: {**score(c, s), "frame_s": statistics.median(times[label])}
+                for label, s in models.items()
+            }
         finally:
             c.renderer.release()
     return out
@@ -115,8 +135,11 @@ def table(results: dict, baseline: str = "paper") -> str:
     lines = ["| scene | " + " | ".join(labels) + " |", "|---" * (len(labels) + 1) + "|"]
     for name, row in results.items():
         base = row[baseline]["frame_s"] if baseline in row else None
-        cells = [f"{r['relmse']:.4f} / {r['bias']:+.3f} / "
-                 f"{r['frame_s'] / base if base else float('nan'):.2f}×" for r in row.values()]
+        cells = [
+            f"{r['relmse']:.4f} / {r['bias']:+.3f} / "
+            f"{r['frame_s'] / base if base else float('nan'):.2f}×"
+            for r in row.values()
+        ]
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     means = [statistics.mean(row[l]["relmse"] for row in results.values()) for l in labels]
     lines.append("| **mean relMSE** | " + " | ".join(f"**{m:.4f}**" for m in means) + " |")
@@ -127,7 +150,7 @@ def table(results: dict, baseline: str = "paper") -> str:
 class Fit:
     model: str
     params: dict
-    train: dict = field(default_factory=dict)     # scene -> relMSE
+    train: dict = field(default_factory=dict)  # scene -> relMSE
     test: dict = field(default_factory=dict)
     initial_train: dict = field(default_factory=dict)
     initial_test: dict = field(default_factory=dict)
@@ -136,15 +159,30 @@ class Fit:
 
     def summary(self) -> dict:
         mean = lambda d: float(np.mean(list(d.values()))) if d else float("nan")
-        return {"model": self.model, "params": self.params, "evaluations": self.evaluations,
-                "seconds": self.seconds, "train": self.train, "test": self.test,
-                "mean_train": mean(self.train), "mean_test": mean(self.test),
-                "initial_mean_train": mean(self.initial_train),
-                "initial_mean_test": mean(self.initial_test)}
+        return {
+            "model": self.model,
+            "params": self.params,
+            "evaluations": self.evaluations,
+            "seconds": self.seconds,
+            "train": self.train,
+            "test": self.test,
+            "mean_train": mean(self.train),
+            "mean_test": mean(self.test),
+            "initial_mean_train": mean(self.initial_train),
+            "initial_mean_test": mean(self.initial_test),
+        }
 
 
-def fit(model: str, train=TRAIN, test=TEST, *, fixed: dict | None = None, max_evaluations: int = 40,
-        progress=None, **kw) -> Fit:
+def fit(
+    model: str,
+    train=TRAIN,
+    test=TEST,
+    *,
+    fixed: dict | None = None,
+    max_evaluations: int = 40,
+    progress=None,
+    **kw,
+) -> Fit:
     """Nelder–Mead on the log of ``model``'s free parameters (clipped to their ranges),
     minimising the mean relMSE over ``train``; then the same numbers on ``test``."""
     from scipy.optimize import minimize
@@ -158,8 +196,10 @@ def fit(model: str, train=TRAIN, test=TEST, *, fixed: dict | None = None, max_ev
     count = [0]
 
     def settings_of(x):
-        return {**base, **{name: float(np.clip(math.exp(v), lo, hi))
-                           for v, (name, _, lo, hi) in zip(x, spec)}}
+        return {
+            **base,
+            **{name: float(np.clip(math.exp(v), lo, hi)) for v, (name, _, lo, hi) in zip(x, spec)},
+        }
 
     def objective(x):
         count[0] += 1
@@ -174,10 +214,17 @@ def fit(model: str, train=TRAIN, test=TEST, *, fixed: dict | None = None, max_ev
         # first simplex: each parameter ×2 (÷2 where ×2 leaves its range)
         steps = [math.log(2.0) if 2 * init <= hi else -math.log(2.0) for _, init, _, hi in spec]
         initial_train = {n: score(c, settings_of(x0))["relmse"] for n, c in cases.items()}
-        res = minimize(objective, x0, method="Nelder-Mead",
-                       options={"maxfev": max_evaluations, "xatol": 0.02, "fatol": 1e-5,
-                                "initial_simplex": x0 + np.vstack([np.zeros(len(x0)),
-                                                                   np.diag(steps)])})
+        res = minimize(
+            objective,
+            x0,
+            method="Nelder-Mead",
+            options={
+                "maxfev": max_evaluations,
+                "xatol": 0.02,
+                "fatol": 1e-5,
+                "initial_simplex": x0 + np.vstack([np.zeros(len(x0)), np.diag(steps)]),
+            },
+        )
         best = settings_of(res.x)
         trained = {n: score(c, best)["relmse"] for n, c in cases.items()}
     finally:
@@ -191,20 +238,31 @@ def fit(model: str, train=TRAIN, test=TEST, *, fixed: dict | None = None, max_ev
             initial_test[n] = score(c, settings_of(x0))["relmse"]
         finally:
             c.renderer.release()
-    return Fit(model, best, trained, tested, initial_train, initial_test, count[0],
-               time.perf_counter() - start)
+    return Fit(
+        model,
+        best,
+        trained,
+        tested,
+        initial_train,
+        initial_test,
+        count[0],
+        time.perf_counter() - start,
+    )
 
 
 def params_text(settings: dict) -> str:
-    return " ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
-                    for k, v in settings.items())
+    return " ".join(
+        f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in settings.items()
+    )
 
 
 def fit_text(summary: dict) -> str:
-    lines = [f"{summary['model']}: {params_text(summary['params'])} "
-             f"({summary['evaluations']} evaluations, {summary['seconds']:.0f} s)",
-             f"  mean relMSE train {summary['mean_train']:.5f} (start {summary['initial_mean_train']:.5f}), "
-             f"test {summary['mean_test']:.5f} (start {summary['initial_mean_test']:.5f})"]
+    lines = [
+        f"{summary['model']}: {params_text(summary['params'])} "
+        f"({summary['evaluations']} evaluations, {summary['seconds']:.0f} s)",
+        f"  mean relMSE train {summary['mean_train']:.5f} (start {summary['initial_mean_train']:.5f}), "
+        f"test {summary['mean_test']:.5f} (start {summary['initial_mean_test']:.5f})",
+    ]
     for split in ("train", "test"):
         lines += [f"  {split:5s} {n:22s} {v:.5f}" for n, v in summary[split].items()]
     if "preset" in summary:
@@ -232,11 +290,15 @@ def save_preset(name: str, result: Fit, directory=None):
     summary = result.summary()
     path = Path(directory or PRESET_DIR) / f"{name}.toml"
     path.parent.mkdir(parents=True, exist_ok=True)
-    lines = [f'description = "indirect_model = {result.model}, fitted by volumelight fit: mean relMSE '
-             f'{summary["mean_train"]:.4f} on {len(result.train)} training scenes, '
-             f'{summary["mean_test"]:.4f} on {len(result.test)} test scenes"',
-             f"train = {list(result.train)!r}".replace("'", '"'),
-             f"test = {list(result.test)!r}".replace("'", '"'), "", "[approx]"]
+    lines = [
+        f'description = "indirect_model = {result.model}, fitted by volumelight fit: mean relMSE '
+        f"{summary['mean_train']:.4f} on {len(result.train)} training scenes, "
+        f'{summary["mean_test"]:.4f} on {len(result.test)} test scenes"',
+        f"train = {list(result.train)!r}".replace("'", '"'),
+        f"test = {list(result.test)!r}".replace("'", '"'),
+        "",
+        "[approx]",
+    ]
     for key, value in result.params.items():
         lines.append(f"{key} = {_toml(value)}")
     with atomic_path(path) as tmp:

@@ -18,11 +18,9 @@ from __future__ import annotations
 
 import approx
 import scenes
-
-from reports.measures import budget
-from reports.studies import compare
-from reports.measures import metrics
 from peers import vtk as vtk_peer
+from reports.measures import budget, metrics
+from reports.studies import compare
 
 #: The lighting models (label → approx settings), each drawn in the full mode.
 MODELS = {
@@ -49,23 +47,56 @@ def of_scene(scene, settings: dict, spp, seeds, cache, progress, baseline=None) 
     out, comps = {}, {}
     with approx.Renderer(scene) as renderer:
         for label, model in MODELS.items():
-            comp = baseline if (baseline is not None and not model) else compare.run(
-                scene, {**settings, **model}, spp=spp, seeds=seeds, rows=("full",), cache=cache,
-                progress=progress, renderer=renderer)
+            comp = (
+                baseline
+                if (baseline is not None and not model)
+                else compare.run(
+                    scene,
+                    {**settings, **model},
+                    spp=spp,
+                    seeds=seeds,
+                    rows=("full",),
+                    cache=cache,
+                    progress=progress,
+                    renderer=renderer,
+                )
+            )
             comps[label] = comp
             kind = comp.settings["indirect_model"]
             row = comp.rows["full"]
             lines = budget.APPLIES[kind]
             the_budget = comp.budget
             if the_budget is None:
-                images = {"approx": row.approx, "reference": row.reference,
-                          **_budget_images(renderer, scene, {**settings, **model, "mode": "full"},
-                                           comp.settings, lines, spp, seeds, cache, progress)}
+                images = {
+                    "approx": row.approx,
+                    "reference": row.reference,
+                    **_budget_images(
+                        renderer,
+                        scene,
+                        {**settings, **model, "mode": "full"},
+                        comp.settings,
+                        lines,
+                        spp,
+                        seeds,
+                        cache,
+                        progress,
+                    ),
+                }
                 the_budget = budget.compute(images, lines)
-            frame = renderer.frame(scene, **{**comp.settings, "mode": "full"})   # warm
-            out[label] = _scores(row.metrics, row.approx.pixels, row.reference.pixels, frame["frame_s"],
-                                 kind, the_budget, {k: v for k, v in comp.settings.items()
-                                                    if k in model or k.startswith(("octave", "indirect"))})
+            frame = renderer.frame(scene, **{**comp.settings, "mode": "full"})  # warm
+            out[label] = _scores(
+                row.metrics,
+                row.approx.pixels,
+                row.reference.pixels,
+                frame["frame_s"],
+                kind,
+                the_budget,
+                {
+                    k: v
+                    for k, v in comp.settings.items()
+                    if k in model or k.startswith(("octave", "indirect"))
+                },
+            )
         base = comps["paper (default)"]
         ref, mask = base.rows["full"].reference, base.mask
         k = base.settings["supersample"]
@@ -74,25 +105,49 @@ def of_scene(scene, settings: dict, spp, seeds, cache, progress, baseline=None) 
                 out[label] = _vtk(scene, ref, mask, k)
                 continue
             own = {"supersample": k, **settings, **peer}
-            renderer.render(scene, **own)                          # compiles its shaders
+            renderer.render(scene, **own)  # compiles its shaders
             image = renderer.render(scene, **own)
             lines = budget.APPLIES[peer["mode"]]
-            images = {"approx": image, "reference": ref,
-                      **_budget_images(renderer, scene, own, renderer.settings_for(scene, own).as_dict(),
-                                       lines, spp, seeds, cache, progress)}
-            out[label] = _scores(metrics.compare(image.pixels, ref.pixels, ref.stderr, mask),
-                                 image.pixels, ref.pixels, image.meta["frame_s"], peer["mode"],
-                                 budget.compute(images, lines), dict(peer))
+            images = {
+                "approx": image,
+                "reference": ref,
+                **_budget_images(
+                    renderer,
+                    scene,
+                    own,
+                    renderer.settings_for(scene, own).as_dict(),
+                    lines,
+                    spp,
+                    seeds,
+                    cache,
+                    progress,
+                ),
+            }
+            out[label] = _scores(
+                metrics.compare(image.pixels, ref.pixels, ref.stderr, mask),
+                image.pixels,
+                ref.pixels,
+                image.meta["frame_s"],
+                peer["mode"],
+                budget.compute(images, lines),
+                dict(peer),
+            )
     return out
 
 
 def _scores(measured, test, ref, frame_s, kind, the_budget, settings, **extra) -> dict:
     mean = float(ref.mean())
-    return {"relmse": measured["relmse"]["value"],
-            "relmse_noise_floor": measured["relmse"].get("noise_floor"),
-            "flip": measured["flip"]["value"],
-            "energy": float((test.mean() - mean) / mean) if mean > 0 else None,
-            "frame_s": frame_s, "kind": kind, "budget": the_budget, "settings": settings, **extra}
+    return {
+        "relmse": measured["relmse"]["value"],
+        "relmse_noise_floor": measured["relmse"].get("noise_floor"),
+        "flip": measured["flip"]["value"],
+        "energy": float((test.mean() - mean) / mean) if mean > 0 else None,
+        "frame_s": frame_s,
+        "kind": kind,
+        "budget": the_budget,
+        "settings": settings,
+        **extra,
+    }
 
 
 def _budget_images(renderer, scene, own, resolved, lines, spp, seeds, cache, progress) -> dict:
@@ -116,11 +171,17 @@ def _vtk(scene, ref, mask, supersample) -> dict:
     why = vtk_peer.available()
     if why:
         return {"unavailable": why, "kind": "vtk"}
-    image = vtk_peer.render(scene, supersample)                # its second, warm frame
+    image = vtk_peer.render(scene, supersample)  # its second, warm frame
     scale = vtk_peer.fit_scale(image.pixels, ref.pixels, mask)
     scaled = scenes.Image(image.pixels * scale, {**image.meta, "scale": scale})
-    return _scores(metrics.compare(scaled.pixels, ref.pixels, ref.stderr, mask), scaled.pixels,
-                   ref.pixels, image.meta["frame_s"], "vtk",
-                   budget.compute({"approx": scaled, "reference": ref}, budget.APPLIES["vtk"]),
-                   {"supersample": supersample, "window": image.meta["window"]}, scale=scale,
-                   vtk=image.meta["vtk"])
+    return _scores(
+        metrics.compare(scaled.pixels, ref.pixels, ref.stderr, mask),
+        scaled.pixels,
+        ref.pixels,
+        image.meta["frame_s"],
+        "vtk",
+        budget.compute({"approx": scaled, "reference": ref}, budget.APPLIES["vtk"]),
+        {"supersample": supersample, "window": image.meta["window"]},
+        scale=scale,
+        vtk=image.meta["vtk"],
+    )

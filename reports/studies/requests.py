@@ -45,14 +45,29 @@ class Request:
 
     def render(self, *, cache: bool = True, progress=None) -> dict:
         """mode → :class:`scenes.Image`, through the reference cache."""
-        return reference.render_modes(self.scene, self.modes, self.spp, self.seeds, self.seed,
-                                      cache=cache, progress=progress, integrator=self.integrator,
-                                      integrator_options=self.integrator_options)
+        return reference.render_modes(
+            self.scene,
+            self.modes,
+            self.spp,
+            self.seeds,
+            self.seed,
+            cache=cache,
+            progress=progress,
+            integrator=self.integrator,
+            integrator_options=self.integrator_options,
+        )
 
     def identity(self) -> tuple:
         """What makes two requests the same render (for de-duplicating a plan)."""
-        return (self.scene.hash(), self.modes, self.spp, self.seeds, self.seed, self.integrator,
-                json.dumps(self.integrator_options, sort_keys=True))
+        return (
+            self.scene.hash(),
+            self.modes,
+            self.spp,
+            self.seeds,
+            self.seed,
+            self.integrator,
+            json.dumps(self.integrator_options, sort_keys=True),
+        )
 
 
 def unique(requests) -> list:

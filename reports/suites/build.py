@@ -13,13 +13,14 @@ import json
 import os
 import platform
 import time
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 
 from reports.publish import figures, html, pages
 from reports.publish.output import replace_dir
 from reports.studies import compare, fit, models, sweeps
-from reports.suites.plan import Plan, Suite, plan as make_plan
+from reports.suites.plan import Plan, Suite
+from reports.suites.plan import plan as make_plan
 from scenes.image import atomic_path, auto_exposure
 
 
@@ -42,30 +43,60 @@ def _reference_only(entry, the_plan: Plan, folder: Path, cache, progress) -> dic
     image = request.render(cache=cache, progress=progress)["multiple"]
     image.write_exr(folder / "reference.exr")
     image.save_png(folder / "reference.png", exposure=auto_exposure(image.pixels))
-    html.write_reference_only_page(entry.name, entry.scene.description, entry.refused, folder,
-                                   "../../index.html")
+    html.write_reference_only_page(
+        entry.name, entry.scene.description, entry.refused, folder, "../../index.html"
+    )
     return {"name": entry.name, "link": f"scenes/{entry.name}/index.html", "reason": entry.refused}
 
 
 def _scene(entry, the_plan: Plan, folder: Path, report: dict, cache, progress) -> dict:
     """One scene page: the comparison, its sweeps and the models table; returns its summary."""
     suite, seeds = the_plan.suite, the_plan.suite.seeds
-    comp = compare.run(entry.scene, suite.approx, spp=the_plan.spp, seeds=seeds, cache=cache,
-                       progress=progress, budget=True)
+    comp = compare.run(
+        entry.scene,
+        suite.approx,
+        spp=the_plan.spp,
+        seeds=seeds,
+        cache=cache,
+        progress=progress,
+        budget=True,
+    )
     scene_sweeps = []
     for sweep, small in entry.sweeps:
-        result = pages.write_sweep(sweeps.run(sweep, small, suite.approx, spp=the_plan.sweep_spp,
-                                              seeds=seeds, progress=progress, cache=cache), folder)
+        result = pages.write_sweep(
+            sweeps.run(
+                sweep,
+                small,
+                suite.approx,
+                spp=the_plan.sweep_spp,
+                seeds=seeds,
+                progress=progress,
+                cache=cache,
+            ),
+            folder,
+        )
         scene_sweeps.append(result)
-        report["sweeps"].append({**result, "link": f"scenes/{entry.name}/index.html#sweep-{sweep.name}",
-                                 "folder": f"scenes/{entry.name}/"})
-    summary = pages.write_comparison(comp, folder, sweeps=scene_sweeps, back_link="../../index.html")
+        report["sweeps"].append(
+            {
+                **result,
+                "link": f"scenes/{entry.name}/index.html#sweep-{sweep.name}",
+                "folder": f"scenes/{entry.name}/",
+            }
+        )
+    summary = pages.write_comparison(
+        comp, folder, sweeps=scene_sweeps, back_link="../../index.html"
+    )
     report.setdefault("models", {})[entry.name] = models.of_scene(
-        entry.scene, suite.approx, the_plan.spp, seeds, cache, progress, baseline=comp)
+        entry.scene, suite.approx, the_plan.spp, seeds, cache, progress, baseline=comp
+    )
     report["versions"] = summary["versions"]
-    return {"name": entry.name, "link": f"scenes/{entry.name}/index.html",
-            "strip": f"scenes/{entry.name}/full_side_by_side.png", "budget": summary["budget"],
-            "headline": _headline(summary)}
+    return {
+        "name": entry.name,
+        "link": f"scenes/{entry.name}/index.html",
+        "strip": f"scenes/{entry.name}/full_side_by_side.png",
+        "budget": summary["budget"],
+        "headline": _headline(summary),
+    }
 
 
 def _finish(report: dict, tmp: Path) -> None:
@@ -83,8 +114,15 @@ def _finish(report: dict, tmp: Path) -> None:
     html.write_index(report, tmp / "index.html")
 
 
-def build(suite: str | Suite | Plan, out: Path, *, progress: bool | None = None, cache: bool = True,
-          spp: int | None = None, integrator: str | None = None) -> Path:
+def build(
+    suite: str | Suite | Plan,
+    out: Path,
+    *,
+    progress: bool | None = None,
+    cache: bool = True,
+    spp: int | None = None,
+    integrator: str | None = None,
+) -> Path:
     """Build the report of ``suite`` (a name in :data:`~reports.suites.plan.SUITES`, a
     :class:`~reports.suites.plan.Suite`, or its :class:`~reports.suites.plan.Plan`) into ``out``;
     returns the index page's path."""
@@ -93,13 +131,20 @@ def build(suite: str | Suite | Plan, out: Path, *, progress: bool | None = None,
     started = time.perf_counter()
     the_plan = suite if isinstance(suite, Plan) else make_plan(suite, spp, integrator)
     suite = the_plan.suite
-    report = {"suite": suite.name, "created": datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
-              "machine": f"{platform.node()} ({os.cpu_count()} CPUs, {platform.machine()})",
-              "reference_settings": {"spp": the_plan.spp, "seeds": suite.seeds, **suite.reference},
-              "approx_settings": suite.approx, "fit_train": list(fit.TRAIN), "scenes": [], "sweeps": []}
+    report = {
+        "suite": suite.name,
+        "created": datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC"),
+        "machine": f"{platform.node()} ({os.cpu_count()} CPUs, {platform.machine()})",
+        "reference_settings": {"spp": the_plan.spp, "seeds": suite.seeds, **suite.reference},
+        "approx_settings": suite.approx,
+        "fit_train": list(fit.TRAIN),
+        "scenes": [],
+        "sweeps": [],
+    }
     with replace_dir(out, f"report --suite {suite.name}") as tmp:
-        for entry in tqdm(the_plan.entries, desc=f"report {suite.name}", unit="scene",
-                          disable=progress is False):
+        for entry in tqdm(
+            the_plan.entries, desc=f"report {suite.name}", unit="scene", disable=progress is False
+        ):
             folder = tmp / "scenes" / entry.name
             folder.mkdir(parents=True)
             if entry.refused is not None:

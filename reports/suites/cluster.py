@@ -37,17 +37,20 @@ from pathlib import Path
 
 from reference import cache as cache_mod
 from reference import rendering as render_mod
-from scenes import SettingsError
-
 from reports.publish.output import check_output_dir
 from reports.studies.requests import Request
 from reports.suites.build import build as serial_build
 from reports.suites.plan import plan
+from scenes import SettingsError
 
-ENV = {"scheduler": "VOLUMELIGHT_SCHEDULER", "workers": "VOLUMELIGHT_WORKERS",
-       "threads": "VOLUMELIGHT_WORKER_THREADS", "seeds_per_task": "VOLUMELIGHT_SEEDS_PER_TASK"}
-RETRIES = 3          # a task that raised; a worker that died is re-run by the scheduler too
-MIN_THREADS = 2      # see the module docstring
+ENV = {
+    "scheduler": "VOLUMELIGHT_SCHEDULER",
+    "workers": "VOLUMELIGHT_WORKERS",
+    "threads": "VOLUMELIGHT_WORKER_THREADS",
+    "seeds_per_task": "VOLUMELIGHT_SEEDS_PER_TASK",
+}
+RETRIES = 3  # a task that raised; a worker that died is re-run by the scheduler too
+MIN_THREADS = 2  # see the module docstring
 
 
 def prepare(request: Request, variant=None):
@@ -56,11 +59,18 @@ def prepare(request: Request, variant=None):
     the grids are classified once)."""
     memo = request.identity() + (variant,)
     if memo not in _PLANS:
-        while len(_PLANS) >= 2:          # each holds its classified grids
+        while len(_PLANS) >= 2:  # each holds its classified grids
             _PLANS.pop(next(iter(_PLANS)))
-        _PLANS[memo] = render_mod.prepare(request.scene, request.modes, request.spp, request.seeds,
-                                          request.seed, variant, integrator=request.integrator,
-                                          integrator_options=request.integrator_options)
+        _PLANS[memo] = render_mod.prepare(
+            request.scene,
+            request.modes,
+            request.spp,
+            request.seeds,
+            request.seed,
+            variant,
+            integrator=request.integrator,
+            integrator_options=request.integrator_options,
+        )
     return _PLANS[memo]
 
 
@@ -70,15 +80,18 @@ _PLANS: dict = {}
 @dataclass(frozen=True)
 class Task:
     """One pass of one request over a block of seeds."""
+
     request: Request
     depth: int
     sky: bool
-    seeds: tuple           # seed values
-    keys: tuple            # their per-seed cache keys (as the client computed them)
+    seeds: tuple  # seed values
+    keys: tuple  # their per-seed cache keys (as the client computed them)
     variant: str
 
     def describe(self) -> str:
-        return f"{self.request.scene.name} depth {self.depth} seeds {self.seeds[0]}..{self.seeds[-1]}"
+        return (
+            f"{self.request.scene.name} depth {self.depth} seeds {self.seeds[0]}..{self.seeds[-1]}"
+        )
 
 
 def tasks(requests, seeds_per_task: int = 1, variant: str | None = None) -> list:
@@ -86,9 +99,15 @@ def tasks(requests, seeds_per_task: int = 1, variant: str | None = None) -> list
     out, seen = [], set()
     for req in requests:
         plan = prepare(req, variant)
-        missing = [m for m in plan.modes
-                   if cache_mod.get(plan.keys[m], {**plan.request, "mode": m, "cache_key": plan.keys[m]}) is None]
-        passes = sorted({p for m in missing for p in render_mod.passes_of(m)}, key=lambda p: (p[0] < 0, p))
+        missing = [
+            m
+            for m in plan.modes
+            if cache_mod.get(plan.keys[m], {**plan.request, "mode": m, "cache_key": plan.keys[m]})
+            is None
+        ]
+        passes = sorted(
+            {p for m in missing for p in render_mod.passes_of(m)}, key=lambda p: (p[0] < 0, p)
+        )
         for depth, sky in passes:
             todo = []
             for s in plan.opts["seed_values"]:
@@ -97,9 +116,17 @@ def tasks(requests, seeds_per_task: int = 1, variant: str | None = None) -> list
                     todo.append((s, k))
                 seen.add(k)
             for i in range(0, len(todo), seeds_per_task):
-                block = todo[i:i + seeds_per_task]
-                out.append(Task(req, depth, sky, tuple(s for s, _ in block), tuple(k for _, k in block),
-                                plan.variant))
+                block = todo[i : i + seeds_per_task]
+                out.append(
+                    Task(
+                        req,
+                        depth,
+                        sky,
+                        tuple(s for s, _ in block),
+                        tuple(k for _, k in block),
+                        plan.variant,
+                    )
+                )
     return out
 
 
@@ -110,7 +137,7 @@ def default_threads(cores: int, workers_here: int) -> int:
 def render_task(task: Task, cache_root: str, threads: int | None, host_workers: dict) -> tuple:
     """Run on a worker: render the block, store each seed; return the keys written."""
     os.environ[cache_mod.CACHE_ENV] = cache_root
-    plan = prepare(task.request, task.variant)       # chooses the variant before Mitsuba loads
+    plan = prepare(task.request, task.variant)  # chooses the variant before Mitsuba loads
     import drjit as dr
 
     if threads is None:
@@ -122,8 +149,10 @@ def render_task(task: Task, cache_root: str, threads: int | None, host_workers: 
         dr.set_thread_count(threads)
     keys = tuple(render_mod.render_seeds(plan, task.depth, task.sky, task.seeds))
     if keys != task.keys:
-        raise RuntimeError(f"{task.describe()}: this worker's cache keys differ from the client's "
-                           "(another Mitsuba version or variant?)")
+        raise RuntimeError(
+            f"{task.describe()}: this worker's cache keys differ from the client's "
+            "(another Mitsuba version or variant?)"
+        )
     return keys
 
 
@@ -133,8 +162,9 @@ def _setting(value, name, kind=int):
         try:
             value = kind(text)
         except ValueError:
-            raise SettingsError(f"must be {'an integer' if kind is int else 'text'}, got {text!r}",
-                                ENV[name]) from None
+            raise SettingsError(
+                f"must be {'an integer' if kind is int else 'text'}, got {text!r}", ENV[name]
+            ) from None
     if kind is int and value is not None and (isinstance(value, bool) or value < 1):
         raise SettingsError(f"must be a positive integer, got {value!r}", name.replace("_", "-"))
     return value
@@ -142,9 +172,12 @@ def _setting(value, name, kind=int):
 
 def settings(workers=None, scheduler=None, threads=None, seeds_per_task=None) -> dict:
     """The four settings, each from its argument, else its environment variable (:data:`ENV`)."""
-    return {"workers": _setting(workers, "workers"), "scheduler": _setting(scheduler, "scheduler", str),
-            "threads": _setting(threads, "threads"),
-            "seeds_per_task": _setting(seeds_per_task, "seeds_per_task") or 1}
+    return {
+        "workers": _setting(workers, "workers"),
+        "scheduler": _setting(scheduler, "scheduler", str),
+        "threads": _setting(threads, "threads"),
+        "seeds_per_task": _setting(seeds_per_task, "seeds_per_task") or 1,
+    }
 
 
 def run_tasks(todo, client, *, threads=None, progress=None, func=render_task) -> dict:
@@ -156,13 +189,29 @@ def run_tasks(todo, client, *, threads=None, progress=None, func=render_task) ->
     host_workers = {}
     for info in client.scheduler_info(n_workers=-1)["workers"].values():
         host_workers[info["host"]] = host_workers.get(info["host"], 0) + 1
-    futures = [client.submit(func, t, root, threads, host_workers, retries=RETRIES, pure=False,
-                             key=f"vl-{t.keys[0][:16]}-{len(t.keys)}") for t in todo]
+    futures = [
+        client.submit(
+            func,
+            t,
+            root,
+            threads,
+            host_workers,
+            retries=RETRIES,
+            pure=False,
+            key=f"vl-{t.keys[0][:16]}-{len(t.keys)}",
+        )
+        for t in todo
+    ]
     start = time.perf_counter()
-    try:                                             # shown unless False, as report.build's
-        for future in tqdm(as_completed(futures), total=len(futures), desc="reference renders",
-                           unit="task", disable=progress is False):
-            future.result()                          # re-raises a task's error (after retries)
+    try:  # shown unless False, as report.build's
+        for future in tqdm(
+            as_completed(futures),
+            total=len(futures),
+            desc="reference renders",
+            unit="task",
+            disable=progress is False,
+        ):
+            future.result()  # re-raises a task's error (after retries)
     except BaseException:
         client.cancel(futures)
         raise
@@ -174,17 +223,21 @@ def _client(workers, scheduler):
         import dask
         from distributed import Client, LocalCluster
     except ImportError as err:
-        raise SettingsError(f"needs Dask ({err}): pip install 'dask[distributed]'",
-                            "--scheduler" if scheduler else "--workers") from None
+        raise SettingsError(
+            f"needs Dask ({err}): pip install 'dask[distributed]'",
+            "--scheduler" if scheduler else "--workers",
+        ) from None
     if scheduler:
         try:
             return Client(scheduler, timeout=30), None
         except (OSError, ValueError) as err:
-            raise SettingsError(f"cannot reach the Dask scheduler at {scheduler!r}: {err}",
-                                "--scheduler") from None
+            raise SettingsError(
+                f"cannot reach the Dask scheduler at {scheduler!r}: {err}", "--scheduler"
+            ) from None
     with dask.config.set({"distributed.scheduler.allowed-failures": RETRIES}):
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                               dashboard_address=None)
+        cluster = LocalCluster(
+            n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None
+        )
     return Client(cluster), cluster
 
 
@@ -200,7 +253,7 @@ def _restore_environ(saved: dict):
 
 
 def _render_on_cluster(todo, s: dict, progress, func) -> None:
-    saved = dict(os.environ)     # a local cluster's nannies set OMP_NUM_THREADS=1 … in ours
+    saved = dict(os.environ)  # a local cluster's nannies set OMP_NUM_THREADS=1 … in ours
     try:
         client, cluster = _client(s["workers"], s["scheduler"])
         try:
@@ -213,23 +266,41 @@ def _render_on_cluster(todo, s: dict, progress, func) -> None:
         _restore_environ(saved)
     lost = [t.describe() for t in todo if any(cache_mod.get(k) is None for k in t.keys)]
     if lost:
-        raise cache_mod.CacheError(f"{len(lost)} task(s) finished but their renders are not in "
-                                   f"{cache_mod.cache_dir()} (do the workers share $VOLUMELIGHT_CACHE?): "
-                                   f"{lost[0]}")
+        raise cache_mod.CacheError(
+            f"{len(lost)} task(s) finished but their renders are not in "
+            f"{cache_mod.cache_dir()} (do the workers share $VOLUMELIGHT_CACHE?): "
+            f"{lost[0]}"
+        )
 
 
-def build(suite, out: Path, *, workers=None, scheduler=None, threads=None, seeds_per_task=None,
-          progress: bool | None = None, cache: bool = True, spp: int | None = None,
-          integrator: str | None = None, func=render_task) -> Path:
+def build(
+    suite,
+    out: Path,
+    *,
+    workers=None,
+    scheduler=None,
+    threads=None,
+    seeds_per_task=None,
+    progress: bool | None = None,
+    cache: bool = True,
+    spp: int | None = None,
+    integrator: str | None = None,
+    func=render_task,
+) -> Path:
     """:func:`reports.suites.build.build` of the suite's plan, its reference renders first run
     as tasks on a Dask cluster (``workers`` local processes, or the one at ``scheduler``)."""
     s = settings(workers, scheduler, threads, seeds_per_task)
     if s["workers"] and s["scheduler"]:
-        raise SettingsError("give --workers (a local cluster) or --scheduler (an existing one), "
-                            "not both", "--workers")
+        raise SettingsError(
+            "give --workers (a local cluster) or --scheduler (an existing one), not both",
+            "--workers",
+        )
     if (s["workers"] or s["scheduler"]) and not cache:
-        raise SettingsError("the workers hand their renders back through the reference cache; "
-                            "drop --no-cache (or clear the cache) to run distributed", "--no-cache")
+        raise SettingsError(
+            "the workers hand their renders back through the reference cache; "
+            "drop --no-cache (or clear the cache) to run distributed",
+            "--no-cache",
+        )
     check_output_dir(out)
     the_plan = plan(suite, spp, integrator)
     if s["workers"] or s["scheduler"]:

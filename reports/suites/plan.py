@@ -47,29 +47,43 @@ SUITES = {
     # scenes (thin, forward-scattering, a cloud, a back-lit smoke plume), and the phase, blur,
     # slice and light-angle sweeps on a small image. The datasets belong to the full suite.
     "quick": Suite(
-        "quick", scenes=("sphere-thin", "sphere-forward-hg", "cloud-procedural", "smoke-procedural"),
-        spp=512, seeds=8,
+        "quick",
+        scenes=("sphere-thin", "sphere-forward-hg", "cloud-procedural", "smoke-procedural"),
+        spp=512,
+        seeds=8,
         sweeps={"sphere-thin": ("phase_g", "blur_radius", "slices", "light_angle")},
-        sweep_spp=256, sweep_resolution=(64, 64)),
+        sweep_spp=256,
+        sweep_resolution=(64, 64),
+    ),
     "full": Suite(
-        "full", scenes=tuple(scenes.library()), spp=1024, seeds=8,
+        "full",
+        scenes=tuple(scenes.library()),
+        spp=1024,
+        seeds=8,
         sweeps={"sphere-thin": tuple(sweeps.SWEEPS), "cloud-procedural": tuple(sweeps.SWEEPS)},
-        sweep_spp=512, sweep_resolution=(96, 96)),
+        sweep_spp=512,
+        sweep_resolution=(96, 96),
+    ),
 }
 
 
 def resolve_suite(suite: str | Suite, integrator: str | None = None) -> Suite:
     """A :class:`Suite` from its name; ``integrator`` (``--integrator``) set on every scene."""
     suite = SUITES[suite] if isinstance(suite, str) else suite
-    return suite if integrator is None else replace(
-        suite, reference={**suite.reference, "integrator": integrator})
+    return (
+        suite
+        if integrator is None
+        else replace(suite, reference={**suite.reference, "integrator": integrator})
+    )
 
 
 def load_suite(suite: Suite) -> dict:
     """Every scene of the suite, validated and its data found, before the first render: a
     missing dataset fails in a second, not after minutes of rendering."""
-    loaded = {name: scenes.load(name).with_({f"reference.{k}": v for k, v in suite.reference.items()})
-              for name in suite.scenes}
+    loaded = {
+        name: scenes.load(name).with_({f"reference.{k}": v for k, v in suite.reference.items()})
+        for name in suite.scenes
+    }
     for scene in loaded.values():
         scene.volume.verify()
     return loaded
@@ -94,14 +108,15 @@ class Entry:
     name: str
     scene: scenes.Scene
     refused: str | None
-    sweeps: list        # (Sweep, the scene at the sweep's resolution)
+    sweeps: list  # (Sweep, the scene at the sweep's resolution)
 
     def references(self, spp: int, sweep_spp: int, seeds: int) -> list:
         """The reference requests this entry's pages need, in the order the build makes them."""
         if self.refused is not None:
             return [compare.Request(self.scene, ("multiple",), spp, seeds)]
-        out = list(compare.references(self.scene, tuple(compare.ROWS), spp, seeds,
-                                      budget=True).values())
+        out = list(
+            compare.references(self.scene, tuple(compare.ROWS), spp, seeds, budget=True).values()
+        )
         for sweep, small in self.sweeps:
             out += sweep.references(small, sweep_spp, seeds)
         return out + models.references(self.scene, spp, seeds)
@@ -118,8 +133,11 @@ class Plan:
 
     def references(self) -> list:
         """Every reference request of the suite, each once, in build order."""
-        return unique(r for e in self.entries
-                      for r in e.references(self.spp, self.sweep_spp, self.suite.seeds))
+        return unique(
+            r
+            for e in self.entries
+            for r in e.references(self.spp, self.sweep_spp, self.suite.seeds)
+        )
 
 
 def refusal(scene, settings: dict) -> str | None:
@@ -139,12 +157,23 @@ def plan(suite: str | Suite, spp: int | None = None, integrator: str | None = No
         spp = sweep_spp = check_spp(spp, suite.seeds, "--spp")
     else:
         spp = check_spp(suite.spp, suite.seeds, f"suite {suite.name}: spp")
-        sweep_spp = check_spp(suite.sweep_spp or suite.spp, suite.seeds, f"suite {suite.name}: sweep_spp")
+        sweep_spp = check_spp(
+            suite.sweep_spp or suite.spp, suite.seeds, f"suite {suite.name}: sweep_spp"
+        )
     entries = []
     for scene in load_suite(suite).values():
         name = folder_name(scene.name)
-        small = (scene.with_({"camera.resolution": list(suite.sweep_resolution)})
-                 if suite.sweep_resolution else scene)
-        entries.append(Entry(name, scene, refusal(scene, suite.approx),
-                             [(sweeps.SWEEPS[s], small) for s in suite.sweeps.get(name, ())]))
+        small = (
+            scene.with_({"camera.resolution": list(suite.sweep_resolution)})
+            if suite.sweep_resolution
+            else scene
+        )
+        entries.append(
+            Entry(
+                name,
+                scene,
+                refusal(scene, suite.approx),
+                [(sweeps.SWEEPS[s], small) for s in suite.sweeps.get(name, ())],
+            )
+        )
     return Plan(suite, spp, sweep_spp, entries)

@@ -3,8 +3,14 @@
 :mod:`.model` is the headless view model (tests drive it without a display); :mod:`.window`
 only draws it and turns input into its calls (see its docstring for the controls)."""
 
-from .model import (View, Refiner, ViewerUnavailable, from_spherical, reproduce,  # noqa: F401
-                    to_spherical)
+from .model import (
+    Refiner,
+    View,
+    ViewerUnavailable,
+    from_spherical,
+    reproduce,  # noqa: F401
+    to_spherical,
+)
 
 
 def run(scene, source=None, scene_overrides=None, settings=None, **options) -> int:

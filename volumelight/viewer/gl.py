@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 
+
 def release_egl():
     """approx's headless EGL context is made current when created; hand the thread back so
     that the window's (GLX) context can become current."""
@@ -23,8 +24,10 @@ def release_egl():
 def font(size):
     from PIL import ImageFont
 
-    for path in ("/usr/share/fonts/truetype/dejavu/DejaVuSansMono.ttf",
-                 "/usr/share/fonts/truetype/liberation/LiberationMono-Regular.ttf"):
+    for path in (
+        "/usr/share/fonts/truetype/dejavu/DejaVuSansMono.ttf",
+        "/usr/share/fonts/truetype/liberation/LiberationMono-Regular.ttf",
+    ):
         if os.path.exists(path):
             return ImageFont.truetype(path, size)
     try:

@@ -11,11 +11,11 @@ import scenes
 from approx.geometry import normalize, orthonormal_basis
 
 MODES = ("full", "direct", "indirect", "transmittance")
-SETTLE_S = 0.3             # no input for this long: refine
-PREVIEW_TARGET_S = 0.06    # aim of an interactive frame (≥ 10 fps with the event handling)
-STATUS_H = 36              # status bar height, screen pixels
+SETTLE_S = 0.3  # no input for this long: refine
+PREVIEW_TARGET_S = 0.06  # aim of an interactive frame (≥ 10 fps with the event handling)
+STATUS_H = 36  # status bar height, screen pixels
 MIN_PREVIEW_SLICES = 8
-MIN_WIDTH = 520            # room for the status bar
+MIN_WIDTH = 520  # room for the status bar
 HELP = """\
 drag              orbit the camera
 wheel, right-drag zoom (distance)
@@ -77,13 +77,15 @@ class View:
         self.target = np.asarray(cam.target, float)
         self.up = np.asarray(cam.up, float)
         self.distance, self.azimuth, self.elevation = to_spherical(
-            np.asarray(cam.origin, float) - self.target, self.up)
+            np.asarray(cam.origin, float) - self.target, self.up
+        )
         self.height = getattr(cam, "height", None)
         self.camera_changed = False
         light = scene.light
         if light.type == "point":
             _, self.light_azimuth, self.light_elevation = to_spherical(
-                np.asarray(light.position, float) - self.target, self.up)
+                np.asarray(light.position, float) - self.target, self.up
+            )
             self.light_distance = float(np.linalg.norm(np.asarray(light.position) - self.target))
         elif light.type == "directional":
             _, self.light_azimuth, self.light_elevation = to_spherical(light.direction, self.up)
@@ -94,7 +96,9 @@ class View:
     # -- interaction --------------------------------------------------------------------------
     def orbit(self, d_azimuth, d_elevation):
         self.azimuth += d_azimuth
-        self.elevation = max(-self.MAX_ELEVATION, min(self.MAX_ELEVATION, self.elevation + d_elevation))
+        self.elevation = max(
+            -self.MAX_ELEVATION, min(self.MAX_ELEVATION, self.elevation + d_elevation)
+        )
         self.camera_changed = True
 
     def zoom(self, factor):
@@ -108,8 +112,9 @@ class View:
         if self.base.light.type not in ("directional", "point"):
             return
         self.light_azimuth += d_azimuth
-        self.light_elevation = max(-self.MAX_ELEVATION,
-                                   min(self.MAX_ELEVATION, self.light_elevation + d_elevation))
+        self.light_elevation = max(
+            -self.MAX_ELEVATION, min(self.MAX_ELEVATION, self.light_elevation + d_elevation)
+        )
         self.light_changed = True
 
     # -- what it renders ------------------------------------------------------------------------
@@ -126,8 +131,9 @@ class View:
             d = from_spherical(1.0, self.light_azimuth, self.light_elevation, self.up)
             return {"light.direction": [float(x) for x in d]}
         if light.type == "point":
-            p = self.target + from_spherical(self.light_distance, self.light_azimuth,
-                                             self.light_elevation, self.up)
+            p = self.target + from_spherical(
+                self.light_distance, self.light_azimuth, self.light_elevation, self.up
+            )
             return {"light.position": [float(x) for x in p]}
         return {}
 
@@ -167,7 +173,7 @@ class View:
             "camera": {k: scene.describe()["camera"][k] for k in scene.describe()["camera"]},
             "light": scene.describe()["light"],
             "reproduce": "approx.render(scenes.load(view['source']).with_(view['scene_overrides']), "
-                         "**view['settings'])",
+            "**view['settings'])",
         }
 
 
@@ -184,7 +190,7 @@ class Refiner:
 
     def __init__(self, target_s=PREVIEW_TARGET_S):
         self.target_s = target_s
-        self.fraction = 1 / 8       # of the full slices while moving
+        self.fraction = 1 / 8  # of the full slices while moving
 
     def preview(self, resolution, full):
         """(resolution, settings overrides) of an interactive frame."""
@@ -192,9 +198,15 @@ class Refiner:
         shrink = 2 if max(w, h) > 64 else 1
         slices = max(MIN_PREVIEW_SLICES, int(round(full["slices"] * self.fraction)))
         slices = min(slices, full["slices"])
-        return ((max(8, w // shrink), max(8, h // shrink)),
-                {"slices": slices, "light_resolution": "auto" if full["light_resolution"] == "auto"
-                 else min(full["light_resolution"], 128)})
+        return (
+            (max(8, w // shrink), max(8, h // shrink)),
+            {
+                "slices": slices,
+                "light_resolution": "auto"
+                if full["light_resolution"] == "auto"
+                else min(full["light_resolution"], 128),
+            },
+        )
 
     def measured(self, frame_s):
         if frame_s > 1.25 * self.target_s:

@@ -14,7 +14,6 @@ viewer's exposure), one image pixel per ``scale`` × ``scale`` screen pixels, wi
 below it.
 """
 
-
 from __future__ import annotations
 
 import math
@@ -29,12 +28,21 @@ import numpy as np
 from scenes.image import preview
 
 from .gl import QUAD_FS, QUAD_VS, font, release_egl
-from .model import (HELP, MIN_WIDTH, MODES, STATUS_H, SETTLE_S, Refiner, View, ViewerUnavailable)
+from .model import HELP, MIN_WIDTH, MODES, SETTLE_S, STATUS_H, Refiner, View, ViewerUnavailable
 
 
 class Viewer:
-    def __init__(self, view: View, *, scale=None, output_dir="out/view", spp=None, seeds=None,
-                 exposure=0.0, log=False):
+    def __init__(
+        self,
+        view: View,
+        *,
+        scale=None,
+        output_dir="out/view",
+        spp=None,
+        seeds=None,
+        exposure=0.0,
+        log=False,
+    ):
         self.view = view
         self.output_dir = Path(output_dir)
         self.spp, self.seeds = spp, seeds
@@ -46,41 +54,47 @@ class Viewer:
         self.scale = scale or max(1, min(4, 512 // max(w, h)))
         self.show_help = False
         self.show_reference = False
-        self.reference = None          # (overrides key, Image)
-        self.reference_job = None      # dict(key, done, total, start, error)
+        self.reference = None  # (overrides key, Image)
+        self.reference_job = None  # dict(key, done, total, start, error)
         self.message = ""
         self.message_until = 0.0
         self.dirty = True
-        self.quality = None            # "full" | "preview" of what is on screen
+        self.quality = None  # "full" | "preview" of what is on screen
         self.last_input = -1e9
-        self.drag = None               # (button, x, y, light)
+        self.drag = None  # (button, x, y, light)
         self.frame_s = 0.0
         self.frame_info = ""
-        self.image = None              # the last full Image
+        self.image = None  # the last full Image
         self.saves = 0
         self.fps_times = []
 
     # -- setup ------------------------------------------------------------------------------------
     def open(self):
-        if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY")
-                                                      or os.environ.get("WAYLAND_DISPLAY")):
-            raise ViewerUnavailable("view needs a display (DISPLAY is not set); run it on a desktop, "
-                                    "over ssh -X, or under Xvfb")
+        if sys.platform.startswith("linux") and not (
+            os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
+        ):
+            raise ViewerUnavailable(
+                "view needs a display (DISPLAY is not set); run it on a desktop, "
+                "over ssh -X, or under Xvfb"
+            )
         try:
             import glfw
         except ImportError:
-            raise ViewerUnavailable("view needs the glfw package (pip install glfw, or "
-                                    "pip install -e '.[viewer]')") from None
+            raise ViewerUnavailable(
+                "view needs the glfw package (pip install glfw, or pip install -e '.[viewer]')"
+            ) from None
         import moderngl
 
         import approx
 
-        approx.info()          # approx's own context first (its info() goes into every image's meta)
+        approx.info()  # approx's own context first (its info() goes into every image's meta)
         release_egl()
         glfw.ERROR_REPORTING = "ignore"
         if not glfw.init():
-            raise ViewerUnavailable(f"view needs a display: cannot connect to "
-                                    f"{os.environ.get('DISPLAY') or os.environ.get('WAYLAND_DISPLAY')!r}")
+            raise ViewerUnavailable(
+                f"view needs a display: cannot connect to "
+                f"{os.environ.get('DISPLAY') or os.environ.get('WAYLAND_DISPLAY')!r}"
+            )
         glfw.window_hint(glfw.CONTEXT_VERSION_MAJOR, 4)
         glfw.window_hint(glfw.CONTEXT_VERSION_MINOR, 3)
         glfw.window_hint(glfw.OPENGL_PROFILE, glfw.OPENGL_CORE_PROFILE)
@@ -88,8 +102,9 @@ class Viewer:
         glfw.window_hint(glfw.RESIZABLE, False)
         w, h = self.resolution
         self.win_size = (max(w * self.scale, MIN_WIDTH), h * self.scale + STATUS_H)
-        self.window = glfw.create_window(*self.win_size, f"volumelight view {self.view.base.name}",
-                                         None, None)
+        self.window = glfw.create_window(
+            *self.win_size, f"volumelight view {self.view.base.name}", None, None
+        )
         if not self.window:
             glfw.terminate()
             raise ViewerUnavailable("view needs a display with OpenGL 4.3: cannot create a window")
@@ -143,7 +158,7 @@ class Viewer:
         self.drag = (button, x, y, light)
         if dx == 0 and dy == 0:
             return
-        per_pixel = math.pi / max(self.win_size)       # a window width: ~180°
+        per_pixel = math.pi / max(self.win_size)  # a window width: ~180°
         if button == self.glfw.MOUSE_BUTTON_RIGHT:
             self.view.zoom(math.exp(0.01 * dy))
         elif light:
@@ -153,7 +168,7 @@ class Viewer:
         self._touch()
 
     def _on_scroll(self, window, dx, dy):
-        self.view.zoom(0.9 ** dy)
+        self.view.zoom(0.9**dy)
         self._touch()
 
     def _on_key(self, window, key, scancode, action, mods):
@@ -168,8 +183,10 @@ class Viewer:
         if c in "1234":
             s["mode"] = MODES[int(c) - 1]
         elif c in "dD":
-            v.set_value("medium.density_scale",
-                        float(v.value("medium.density_scale")) * (1.25 if c == "D" else 0.8))
+            v.set_value(
+                "medium.density_scale",
+                float(v.value("medium.density_scale")) * (1.25 if c == "D" else 0.8),
+            )
         elif c in "gG":
             phase = v.value("medium.phase")
             g = float(phase.get("g", 0.0)) if phase.get("type") == "hg" else 0.0
@@ -178,7 +195,9 @@ class Viewer:
         elif c in "iI":
             s["indirect_scale"] = float(full["indirect_scale"]) * (1.25 if c == "I" else 0.8)
         elif c in "bB":
-            s["blur_radius"] = max(0.0, round(float(full["blur_radius"]) + (0.05 if c == "B" else -0.05), 4))
+            s["blur_radius"] = max(
+                0.0, round(float(full["blur_radius"]) + (0.05 if c == "B" else -0.05), 4)
+            )
         # (room for more: an ``indirect_model`` setting would cycle on "m")
         elif c in "[]":
             s["slices"] = int(max(8, min(2048, full["slices"] * (2 if c == "]" else 0.5))))
@@ -208,7 +227,7 @@ class Viewer:
         else:
             return
         self._touch()
-        self.last_input -= SETTLE_S      # a key: refine at once
+        self.last_input -= SETTLE_S  # a key: refine at once
 
     # -- frames ---------------------------------------------------------------------------------
     def full_settings(self) -> dict:
@@ -226,11 +245,13 @@ class Viewer:
                 scene = self.view.scene()
                 settings = dict(self.view.settings)
             image = self.renderer.render(scene, **settings)
-        except Exception as err:   # a view the model refuses (camera inside, ...): say so, keep the last
+        except (
+            Exception
+        ) as err:  # a view the model refuses (camera inside, ...): say so, keep the last
             self.flash(f"{type(err).__name__}: {err}"[:120])
             self.quality = quality
             if quality == "full":
-                self.image = None          # nothing to save for this view
+                self.image = None  # nothing to save for this view
             return None
         wall = time.perf_counter() - t0
         self.frame_s = wall
@@ -239,13 +260,18 @@ class Viewer:
         else:
             self.image = image
         h, w = image.pixels.shape[:2]
-        self.frame_info = f"{quality} {w}x{h} {image.meta['settings']['slices']} slices {wall * 1000:.0f} ms"
+        self.frame_info = (
+            f"{quality} {w}x{h} {image.meta['settings']['slices']} slices {wall * 1000:.0f} ms"
+        )
         self.upload_image(image.pixels, linear=quality == "preview")
         self.quality = quality
         if self.log:
-            print(f"frame {quality} {w}x{h} slices={image.meta['settings']['slices']} "
-                  f"light={image.meta['settings']['light_resolution']} wall_s={wall:.4f} "
-                  f"t={time.perf_counter():.3f}", flush=True)
+            print(
+                f"frame {quality} {w}x{h} slices={image.meta['settings']['slices']} "
+                f"light={image.meta['settings']['light_resolution']} wall_s={wall:.4f} "
+                f"t={time.perf_counter():.3f}",
+                flush=True,
+            )
         return image
 
     def upload_image(self, pixels, linear=False):
@@ -286,8 +312,17 @@ class Viewer:
             self.flash("the reference of an earlier view is still rendering")
             return
         scene = self.view.scene()
-        job = {"key": key, "done": 0, "total": 0, "start": time.perf_counter(), "finished": False,
-               "error": None, "image": None, "cached": False, "want": True}
+        job = {
+            "key": key,
+            "done": 0,
+            "total": 0,
+            "start": time.perf_counter(),
+            "finished": False,
+            "error": None,
+            "image": None,
+            "cached": False,
+            "want": True,
+        }
         self.reference_job = job
 
         def progress(done, total):
@@ -299,12 +334,14 @@ class Viewer:
             import reference
 
             try:
-                image = reference.render(scene, "multiple", spp=self.spp, seeds=self.seeds,
-                                         cache_only=True)
+                image = reference.render(
+                    scene, "multiple", spp=self.spp, seeds=self.seeds, cache_only=True
+                )
                 job["cached"] = image is not None
                 if image is None:
-                    image = reference.render(scene, "multiple", spp=self.spp, seeds=self.seeds,
-                                             progress=progress)
+                    image = reference.render(
+                        scene, "multiple", spp=self.spp, seeds=self.seeds, progress=progress
+                    )
                 job["image"] = image
             except Exception as err:
                 job["error"] = f"{type(err).__name__}: {err}"
@@ -323,8 +360,11 @@ class Viewer:
             return
         self.reference = (job["key"], job["image"])
         if self.log:
-            print(f"reference {'cached' if job['cached'] else 'rendered'} "
-                  f"in {time.perf_counter() - job['start']:.2f} s", flush=True)
+            print(
+                f"reference {'cached' if job['cached'] else 'rendered'} "
+                f"in {time.perf_counter() - job['start']:.2f} s",
+                flush=True,
+            )
         if job["key"] == self._reference_key():
             self._show_reference()
         else:
@@ -348,7 +388,7 @@ class Viewer:
         if image is None:
             self.flash("nothing to save")
             return
-        self.draw(swap=False, help=False)   # the frame as shown, without the help overlay
+        self.draw(swap=False, help=False)  # the frame as shown, without the help overlay
         screen = self.grab()
         self.glfw.swap_buffers(self.window)
         image.meta["view"] = self.view.meta(image.meta["settings"])
@@ -363,7 +403,7 @@ class Viewer:
 
         PILImage.fromarray(screen).save(str(stem) + "-screen.png")
         png = image.save_png(stem.with_suffix(".png"), exposure=self.exposure)
-        exr = image.write_exr(stem.with_suffix(".exr"))   # last: its presence means all are written
+        exr = image.write_exr(stem.with_suffix(".exr"))  # last: its presence means all are written
         self.flash(f"saved {exr} and {png.name}")
         print(f"saved {exr}", flush=True)
 
@@ -377,7 +417,8 @@ class Viewer:
 
     # -- drawing ----------------------------------------------------------------------------------
     def _text_texture(self, old, lines, size, alpha=255):
-        from PIL import Image as PILImage, ImageDraw
+        from PIL import Image as PILImage
+        from PIL import ImageDraw
 
         img = PILImage.new("RGBA", size, (24, 24, 24, alpha))
         draw = ImageDraw.Draw(img)
@@ -399,8 +440,10 @@ class Viewer:
         phase = scene.medium.phase
         g = f"g {phase.g:.2f}" if phase.type == "hg" else phase.type
         what = "REFERENCE" if self.show_reference else full["mode"]
-        line1 = (f"{what} | density {scene.medium.density_scale:.3g} {g} tau_i x{full['indirect_scale']:.3g} "
-                 f"blur {full['blur_radius']:.3g} slices {full['slices']} exp {self.exposure:+.1f}")
+        line1 = (
+            f"{what} | density {scene.medium.density_scale:.3g} {g} tau_i x{full['indirect_scale']:.3g} "
+            f"blur {full['blur_radius']:.3g} slices {full['slices']} exp {self.exposure:+.1f}"
+        )
         fps = ""
         if self.quality == "preview" and len(self.fps_times) > 1:
             span = self.fps_times[-1] - self.fps_times[0]
@@ -412,8 +455,10 @@ class Viewer:
             elapsed = time.perf_counter() - job["start"]
             if job["total"]:
                 bar = int(10 * job["done"] / job["total"])
-                line2 = (f"reference [{'#' * bar}{'.' * (10 - bar)}] {job['done']}/{job['total']} "
-                         f"passes {elapsed:.0f} s | " + line2)
+                line2 = (
+                    f"reference [{'#' * bar}{'.' * (10 - bar)}] {job['done']}/{job['total']} "
+                    f"passes {elapsed:.0f} s | " + line2
+                )
             else:
                 line2 = f"reference: preparing {elapsed:.0f} s | " + line2
         if self.message and time.perf_counter() < self.message_until:
@@ -472,7 +517,9 @@ class Viewer:
                     self.dirty = False
                     drew = True
             if drew:
-                self.fps_times = [t for t in self.fps_times if now - t < 2.0] + [time.perf_counter()]
+                self.fps_times = [t for t in self.fps_times if now - t < 2.0] + [
+                    time.perf_counter()
+                ]
             job = self.reference_job
             busy = job is not None and not job["finished"]
             if drew or now - last_status > 0.25 or self.show_help:
