@@ -42,7 +42,7 @@ def create_context():
     import moderngl
 
     try:
-        return moderngl.create_standalone_context(backend="egl", require=GL_REQUIRED)
+        return moderngl.create_standalone_context(backend="egl", require=GL_REQUIRED)  # type: ignore[arg-type]
     except Exception as exc:
         message = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise GLUnavailable(

@@ -209,7 +209,7 @@ def convex_hull_2d(points: np.ndarray) -> np.ndarray:
         return np.array(pts)
 
     def half(seq):
-        out = []
+        out: list = []
         for p in seq:
             while (
                 len(out) >= 2

@@ -32,14 +32,7 @@ from scenes.settings import APPROX, MAX_TAPS, UNLIT_MODES, validate
 from scenes.transfer import TABLE_CHANNELS
 
 from . import geometry as geo
-from .context import (
-    common_uniforms,
-    context,
-    indirect_glsl,
-    info,
-    mode_defines,
-    shader_source,
-)
+from .context import common_uniforms, context, indirect_glsl, info, mode_defines, shader_source
 from .context import set_uniform as _set
 from .proxy import BLOCK, brick_ranges, occupied_blocks
 from .support import check, check_limits, settings_for
@@ -318,11 +311,12 @@ class Renderer:
         k = opts.supersample
         self._buffers((width * k, height * k), opts.light_resolution, dtype, ring)
         tight = opts.tight_geometry if opts.perturb == 0 else "off"  # perturbed lookups move
+        assert self._occupied is not None  # set with the volume, above
         if tight == "hull" and self._hull is None:  # only when asked for: a 3D hull per TF change
             self._hull = (geo.occupied_hull(self._occupied[0], BLOCK, *self._occupied[1:]),)
         occupied = {
             "off": None,
-            "hull": self._hull[0] if tight == "hull" else None,
+            "hull": self._hull[0] if tight == "hull" and self._hull is not None else None,
             "bricks": (self._occupied[0], BLOCK, self._occupied[1]),
         }[tight]
         return {
@@ -361,7 +355,7 @@ class Renderer:
     def _classify(self, scene, classification, surface, dtype):
         """Pre-classify the voxels (and the gradient for surface shading) with classify.comp."""
         values = scene.values
-        defines = {"IMAGE_FORMAT": "rgba32f" if dtype == "f4" else "rgba16f"}
+        defines: dict[str, object] = {"IMAGE_FORMAT": "rgba32f" if dtype == "f4" else "rgba16f"}
         if classification == "post":
             defines["CLASSIFY_POST"] = 1
         if surface:

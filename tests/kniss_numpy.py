@@ -1,7 +1,8 @@
 """An independent numpy implementation of the discrete half-angle slicing algorithm.
 
 It shares with the GLSL renderer only the *definitions* of the discretisation — the slice
-axis and spacing (the README, "The approximation"), where the light buffer is placed (``light_projection``'s
+axis and spacing (the README, "The approximation"), where the light buffer is placed
+(``light_projection``'s
 matrix: a parameter, not part of the model) — and the shared vocabulary (classification,
 phase functions, trilinear sampling). Everything else is recomputed here per pixel and per
 texel from first principles: eye rays from the camera parameters, ray–plane intersections,

@@ -53,7 +53,7 @@ def test_the_lines_add_up_to_the_total_energy_error():
     )
 
 
-def test_with_an_isotropic_phase_the_phase_line_vanishes_and_the_unscattered_line_is_the_direct_term(
+def test_with_an_isotropic_phase_the_phase_line_vanishes_and_the_unscattered_line_is_the_direct_term(  # noqa: E501
     thin,
 ):
     b = thin.budget

@@ -59,7 +59,8 @@ def z_test(a, b, what="", same_estimator=True):
         if same_estimator:
             zc = d / np.sqrt(se2[..., c][noisy])
             assert abs(zc.mean()) < 5 / math.sqrt(zc.size), (
-                f"{what}: channel {c} mean z = {zc.mean():+.3f} (bound {5 / math.sqrt(zc.size):.3f})"
+                f"{what}: channel {c} mean z = {zc.mean():+.3f} "
+                f"(bound {5 / math.sqrt(zc.size):.3f})"
             )
         se_mean = math.sqrt(se2[..., c][noisy].sum()) / d.size
         assert abs(d.mean()) < 5 * se_mean, (
@@ -331,7 +332,8 @@ def test_orders_2_and_3_with_the_isotropic_eye_phase_match_an_independent_oracle
         oracle, oracle_se = order_image_mean(order, sigma_t, albedo, g, light, E, 2.5, eye_phase)
         tol = 4.5 * math.hypot(se, oracle_se)
         assert abs(x.mean() - oracle) < tol, (
-            f"order {order} {eye_phase}: {x.mean():.5f} ± {se:.5f} vs oracle {oracle:.5f} ± {oracle_se:.5f}"
+            f"order {order} {eye_phase}: {x.mean():.5f} ± {se:.5f} "
+            f"vs oracle {oracle:.5f} ± {oracle_se:.5f}"
         )
         means[order, eye_phase] = x.mean()
     everywhere, _ = order_image_mean(

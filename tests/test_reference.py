@@ -54,7 +54,8 @@ def assert_within_noise(image, exact, mask=None, frac=0.05):
     # seeds happen to agree (p ≈ 1e-4 per pixel) fail a 5σ normal bound.
     p = stats.kstest(z, stats.t(k - 1).cdf).pvalue
     assert p > 1e-3, (
-        f"z over {n} pixels is not t_{k - 1} (KS p = {p:.2g}; mean z² = {np.mean(z * z):.3f}, t: {t2:.3f})"
+        f"z over {n} pixels is not t_{k - 1} "
+        f"(KS p = {p:.2g}; mean z² = {np.mean(z * z):.3f}, t: {t2:.3f})"
     )
 
 

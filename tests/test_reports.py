@@ -169,7 +169,8 @@ def test_report_in_headless_chromium(built_report, tmp_path):
         page = out / "scenes/cube-side-lit/index.html"
         browser.open(page.as_uri())
         broken = browser.evaluate(
-            "Array.from(document.images).filter(i => !i.complete || i.naturalWidth === 0).map(i => i.src)"
+            "Array.from(document.images).filter(i => !i.complete || i.naturalWidth === 0)"
+            ".map(i => i.src)"
         )
         assert broken == []
         assert browser.evaluate("document.images.length") >= 5

@@ -108,7 +108,7 @@ def test_validation_error_names_the_key(path, value, key):
 def test_bad_volume_values_are_rejected_with_the_key(array, problem):
     scene = scenes.load(with_change("volume", {"source": array}))
     with pytest.raises(SceneError) as err:
-        scene.values
+        _ = scene.values
     assert problem in str(err.value)
     assert "volume." in str(err.value)
 
@@ -138,7 +138,7 @@ resolution = [8, 8]
 """)
     scene = scenes.load(ref)
     with pytest.raises(SceneError) as err:
-        scene.values
+        _ = scene.values
     assert str(ref) in str(err.value) and "volume.source" in str(err.value)
     assert "missing.npy" in str(err.value)
 
@@ -169,7 +169,7 @@ def test_library_has_exactly_the_scenes_the_readme_promises_and_all_load():
     promised = re.findall(r"^\| `([a-z0-9-]+)` \|", table, flags=re.M)
     lib = scenes.library()
     assert sorted(promised) == sorted(lib)
-    for name, (path, description) in lib.items():
+    for name, (_path, description) in lib.items():
         assert description, name
         scene = scenes.load(name)
         assert scene.name == name

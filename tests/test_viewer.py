@@ -3,7 +3,8 @@
 The viewer runs as a subprocess on a private X server; the test shows the (pre-cached)
 reference of the opening view (R), drags to orbit, shift-drags the light, presses keys, saves
 (S), grabs the window with ImageMagick's ``import``, asks for the reference of the new view
-(R: rendered in the background, with progress), and quits (q). Then: the saved EXR equals ``approx.render`` of the view its
+(R: rendered in the background, with progress), and quits (q). Then: the saved EXR equals
+``approx.render`` of the view its
 meta describes (float32 rounding), the screen equals the PNG preview within 8-bit rounding,
 and the camera and light really moved.
 """

@@ -25,7 +25,8 @@ from volumelight import cli
 home = os.path.dirname(os.path.dirname(os.path.realpath(scenes.__file__)))
 small = ["--scene-set", "camera.resolution=[16, 16]", "--slices", "16"]
 codes = [cli.main(["render", "sphere-thin", *small, "-o", "out/s.exr"]),
-         cli.main(["compare", "sphere-thin", *small, "--spp", "8", "--seeds", "2", "-o", "out/cmp"])]
+         cli.main(["compare", "sphere-thin", *small, "--spp", "8", "--seeds", "2",
+                   "-o", "out/cmp"])]
 print(json.dumps({"codes": codes, "home": home, "scenes": scenes.__file__,
                   "opened": sorted(p for p in opened if p.startswith(home + os.sep))}))
 """

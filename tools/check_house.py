@@ -4,7 +4,8 @@
   inside ``reports/`` each room only the rooms below it;
 - no import circle between modules (function-level imports included);
 - no module over :data:`MAX_MODULE` lines and no function over :data:`MAX_FUNCTION` lines
-  outside ``tests/`` (the integrator's sampling loop excepted: :data:`LONG_FUNCTIONS`);
+  (its docstring not counted) outside ``tests/`` (the integrator's sampling loop excepted:
+  :data:`LONG_FUNCTIONS`);
 - no import of another package's ``_private`` name (``tests/`` included).
 """
 
@@ -44,8 +45,8 @@ MAX_FUNCTION = 60
 LONG_FUNCTIONS = {"reference/integrators/vl_volpath.py:sample"}
 
 
-def module_name(path: Path) -> str:
-    parts = list(path.relative_to(ROOT).with_suffix("").parts)
+def module_name(path: Path, root: Path = ROOT) -> str:
+    parts = list(path.relative_to(root).with_suffix("").parts)
     return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
 
 
@@ -74,11 +75,25 @@ def imports(tree: ast.AST, module: str, is_package: bool) -> list[tuple[str, lis
     return out
 
 
-def sources() -> dict[str, tuple[Path, ast.AST]]:
+def function_lines(node: ast.FunctionDef | ast.AsyncFunctionDef) -> int:
+    """A function's lines from its ``def`` to its end, less its docstring: the rule is about
+    how much logic one function holds, and numpydoc docstrings are wanted, not penalised."""
+    length = node.end_lineno - node.lineno + 1
+    first = node.body[0]
+    if (
+        isinstance(first, ast.Expr)
+        and isinstance(first.value, ast.Constant)
+        and isinstance(first.value.value, str)
+    ):
+        length -= first.end_lineno - first.lineno + 1
+    return length
+
+
+def sources(root: Path = ROOT) -> dict[str, tuple[Path, ast.AST]]:
     out = {}
     for package in PACKAGES:
-        for path in sorted((ROOT / package).rglob("*.py")):
-            out[module_name(path)] = (path, ast.parse(path.read_text(), str(path)))
+        for path in sorted((root / package).rglob("*.py")):
+            out[module_name(path, root)] = (path, ast.parse(path.read_text(), str(path)))
     return out
 
 
@@ -89,11 +104,12 @@ def _resolve(name: str, known: dict) -> str | None:
     return name or None
 
 
-def check() -> list[str]:
-    known = sources()
+def check(root: Path = ROOT) -> list[str]:
+    """Every breach of the rules in the tree at ``root``, one line each."""
+    known = sources(root)
     problems, graph = [], {m: set() for m in known}
     for module, (path, tree) in known.items():
-        rel = path.relative_to(ROOT).as_posix()
+        rel = path.relative_to(root).as_posix()
         lines = len(path.read_text().splitlines())
         if not rel.startswith("tests/") and lines > MAX_MODULE:
             problems.append(f"{rel}: {lines} lines (at most {MAX_MODULE})")
@@ -101,7 +117,7 @@ def check() -> list[str]:
             if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)) and not rel.startswith(
                 "tests/"
             ):
-                length = node.end_lineno - node.lineno + 1
+                length = function_lines(node)
                 if length > MAX_FUNCTION and f"{rel}:{node.name}" not in LONG_FUNCTIONS:
                     problems.append(
                         f"{rel}:{node.lineno}: {node.name} is {length} lines "

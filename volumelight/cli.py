@@ -151,7 +151,7 @@ def approx_settings(args) -> dict:
 def cmd_scenes(args):
     import scenes
 
-    for name, (path, description) in scenes.library().items():
+    for name, (_path, description) in scenes.library().items():
         print(f"{name:24s} {description}")
 
 
@@ -224,7 +224,8 @@ def cmd_compare(args):
         full = summary["rows"]["full"]["metrics"]
         print(
             f"{scene.name}: full vs multiple {_metric_text(full, 'relmse', 'relMSE', '.4g')} "
-            f"{_metric_text(full, 'flip', 'FLIP', '.4g')} {_metric_text(full, 'ciede2000', 'ΔE00', '.3g')}"
+            f"{_metric_text(full, 'flip', 'FLIP', '.4g')} "
+            f"{_metric_text(full, 'ciede2000', 'ΔE00', '.3g')}"
         )
         print(f"wrote {out / 'index.html'}")
 

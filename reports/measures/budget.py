@@ -19,7 +19,8 @@ unscattered             U = A(direct, isotropic phase)       the unscattered lig
                                                              buffer counts a second time
 diffusion               A(4× slices) − U − R_iso             the rest: forward-only blurred
                                                              diffusion with attenuation τᵢ
-total                   A − R                                = slicing + phase + unscattered + diffusion
+total                   A − R                                = slicing + phase + unscattered
+                                                             + diffusion
 ======================= ==================================== =====================================
 
 The last four lines telescope: their energies add up to the total's exactly; their relMSEs
@@ -69,8 +70,8 @@ def line(x: np.ndarray, y: np.ndarray, ref: np.ndarray, se_x=None, se_y=None) ->
     }
 
 
-#: The lines that apply to each kind of model (:mod:`reports.studies.models`); a model is measured on
-#: these only. Models whose indirect light reaches the eye through a phase of their own
+#: The lines that apply to each kind of model (:mod:`reports.studies.models`); a model is
+#: measured on these only. Models whose indirect light reaches the eye through a phase of their own
 #: (forward, octaves) have no separate phase line, and no unscattered line (the light they
 #: count twice is not the isotropic direct term): their diffusion line is their whole indirect
 #: error, A(4× slices) − R. ``scattered`` carries no unscattered light. Without a light buffer

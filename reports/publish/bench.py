@@ -27,14 +27,16 @@ def table(result: dict) -> str:
         f"GL: {result['gl_renderer']}, "
         f"{result['threads']} threads; median of {result['frames_per_median']} frames.",
         "",
-        "| volume | image | slices | precision | unlit s | direct s | full s | full, interleaved (chunk 1) s | observer passes s | light passes s | full / unlit |",
+        "| volume | image | slices | precision | unlit s | direct s | full s "
+        "| full, interleaved (chunk 1) s | observer passes s | light passes s | full / unlit |",
         "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for c in result["approx"]:
         t = c["frame_s"]
         lines.append(
-            f"| {c['volume']}³ | {c['image']}² | {c['slices']} | {c['precision']} | {t['unlit']:.3f} | "
-            f"{t['direct']:.3f} | {t['full']:.3f} | {c['full_interleaved_s']:.3f} | {c['full_observer_pass_s']:.3f} | "
+            f"| {c['volume']}³ | {c['image']}² | {c['slices']} | {c['precision']} | "
+            f"{t['unlit']:.3f} | {t['direct']:.3f} | {t['full']:.3f} | "
+            f"{c['full_interleaved_s']:.3f} | {c['full_observer_pass_s']:.3f} | "
             f"{c['full_light_pass_s']:.3f} | {c['lit_unlit_ratio']:.2f} |"
         )
     lines += [
@@ -47,19 +49,22 @@ def table(result: dict) -> str:
             m = r[mode]
             brick = m["integrator_options"].get("majorant_brick")
             lines.append(
-                f"| {r['volume']}³ | {r['image']}² | {mode} | {m['samples_per_s']:.3g} | {m['variant']} | "
+                f"| {r['volume']}³ | {r['image']}² | {mode} | {m['samples_per_s']:.3g} | "
+                f"{m['variant']} | "
                 f"{m['integrator']}{f' ({brick}³ majorants)' if brick else ''} |"
             )
     if result.get("equal_error"):
         lines += [
             "",
-            "| scene | approx RMSE | approx frame s | reference spp for that error | reference s | speed-up |",
+            "| scene | approx RMSE | approx frame s | reference spp for that error "
+            "| reference s | speed-up |",
             "|---|---|---|---|---|---|",
         ]
         for e in result["equal_error"]:
             lines.append(
                 f"| {e['scene']} | {e['approx_rmse']:.4f} | {e['approx_frame_s']:.3f} | "
-                f"{e['reference_spp_for_equal_error']:.2f} | {e['reference_time_for_equal_error_s']:.3f} | "
+                f"{e['reference_spp_for_equal_error']:.2f} | "
+                f"{e['reference_time_for_equal_error_s']:.3f} | "
                 f"{e['speedup']:.1f}× |"
             )
     return "\n".join(lines) + "\n" + _integrator_table(result)
@@ -71,7 +76,8 @@ def _integrator_table(result: dict) -> str:
     lines = [
         "",
         "| scene | image | spp | mode | volpath samples/s | variance/sample | vl_volpath samples/s "
-        "| vl / volpath | vl_volpath + majorants (default) samples/s | variance/sample | majorants / volpath "
+        "| vl / volpath | vl_volpath + majorants (default) samples/s | variance/sample "
+        "| majorants / volpath "
         "| at equal noise |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
@@ -80,10 +86,12 @@ def _integrator_table(result: dict) -> str:
             m = r[mode]
             eff = m.get("vl_volpath_majorants_efficiency_over_volpath")
             lines.append(
-                f"| {r['scene']} | {r['image']}² | {r['spp']} | {mode} | {m['volpath_samples_per_s']:.3g} | "
+                f"| {r['scene']} | {r['image']}² | {r['spp']} | {mode} | "
+                f"{m['volpath_samples_per_s']:.3g} | "
                 f"{m['volpath_variance_per_sample']:.3g} | {m['vl_volpath_samples_per_s']:.3g} | "
                 f"{m['vl_over_volpath']:.2f} | {m['vl_volpath_majorants_samples_per_s']:.3g} | "
-                f"{m['vl_volpath_majorants_variance_per_sample']:.3g} | {m['majorants_over_volpath']:.2f} | "
+                f"{m['vl_volpath_majorants_variance_per_sample']:.3g} | "
+                f"{m['majorants_over_volpath']:.2f} | "
                 + (f"{eff:.2f}× |" if eff is not None else "– |")
             )
     return "\n".join(lines) + "\n"

@@ -96,7 +96,10 @@ def metric_table(rows: dict) -> str:
             floor = (
                 f' title="{escape(v["reason"])}"'
                 if v.get("reason")
-                else f' title="noise floor {fmt(v.get("noise_floor"))}; masked {fmt(v.get("masked"))}"'
+                else (
+                    f' title="noise floor {fmt(v.get("noise_floor"))}; '
+                    f'masked {fmt(v.get("masked"))}"'
+                )
             )
             cells.append(f"<td{cls}{floor}>{fmt(v['value'])}</td>")
         lines.append(
@@ -194,7 +197,10 @@ def write_scene_page(summary: dict, path: Path, sweeps: list, back_link: str | N
         + escape("; ".join(f"{r}: {', '.join(ks)}" for r, ks in flagged.items()))
         + "</p>"
         if flagged
-        else '<p class="note">The reference noise floor is below a quarter of every measured error.</p>'
+        else (
+            '<p class="note">The reference noise floor is below a quarter of every '
+            "measured error.</p>"
+        )
     )
     unmeasured = [
         f"{r}: {k}: {v['reason']}"
@@ -208,8 +214,10 @@ def write_scene_page(summary: dict, path: Path, sweeps: list, back_link: str | N
             '<p class="noisy">Not measured (shown as –): ' + escape("; ".join(unmeasured)) + "</p>"
         )
     thumbs = "".join(
-        f'<figure><img src="{r}_side_by_side.png" alt="{r} comparison"><figcaption>{escape(rows[r]["title"])}'
-        f" — relMSE {fmt(rows[r]['metrics']['relmse']['value'])}, FLIP {fmt(rows[r]['metrics']['flip']['value'])}"
+        f'<figure><img src="{r}_side_by_side.png" alt="{r} comparison">'
+        f"<figcaption>{escape(rows[r]['title'])}"
+        f" — relMSE {fmt(rows[r]['metrics']['relmse']['value'])}, "
+        f"FLIP {fmt(rows[r]['metrics']['flip']['value'])}"
         f", ΔE₀₀ {fmt(rows[r]['metrics']['ciede2000']['value'])}</figcaption></figure>"
         for r in ROW_ORDER
         if r in rows
@@ -221,7 +229,8 @@ def write_scene_page(summary: dict, path: Path, sweeps: list, back_link: str | N
         for side in ("approx", "reference")
     )
     timing_rows = "".join(
-        f"<tr><td>{r}</td><td>{fmt(rows[r].get('approx_frame_s'))}</td><td>{fmt(rows[r].get('reference_wall_s'))}</td>"
+        f"<tr><td>{r}</td><td>{fmt(rows[r].get('approx_frame_s'))}</td>"
+        f"<td>{fmt(rows[r].get('reference_wall_s'))}</td>"
         f"<td>{escape(str(rows[r].get('reference_cache')))}</td></tr>"
         for r in ROW_ORDER
         if r in rows
@@ -232,18 +241,27 @@ def write_scene_page(summary: dict, path: Path, sweeps: list, back_link: str | N
 {flag_note}
 <h2>Viewer</h2>
 <div class="viewer"><canvas id="view"></canvas>
-<div class="controls"><div><button data-which="approx">approx (a)</button><button data-which="reference">reference (r)</button><button data-which="error">error (e)</button></div>
+<div class="controls"><div><button data-which="approx">approx (a)</button>\
+<button data-which="reference">reference (r)</button>\
+<button data-which="error">error (e)</button></div>
 <div>{row_buttons}</div>
-<label>exposure <input id="exposure" type="range" min="-8" max="8" step="0.1"> <span id="exposure-value"></span></label>
-<p class="note" id="showing"></p><p class="note">Click the image to flip approx/reference; space too. The inset magnifies 8× around the cursor.</p>
+<label>exposure <input id="exposure" type="range" min="-8" max="8" step="0.1"> \
+<span id="exposure-value"></span></label>
+<p class="note" id="showing"></p>\
+<p class="note">Click the image to flip approx/reference; space too. \
+The inset magnifies 8× around the cursor.</p>
 <canvas id="inset"></canvas></div></div>
 <h2>Metrics</h2>{metric_table(rows)}
-<p class="note">Display metrics use exposure-normalised sRGB; FLIP is HDR-FLIP on linear radiance. Hover a value for its noise floor.</p>
+<p class="note">Display metrics use exposure-normalised sRGB; \
+FLIP is HDR-FLIP on linear radiance. Hover a value for its noise floor.</p>
 <h2>Error decomposition</h2><div class="thumbs">{thumbs}</div>
 {budget_section(summary.get("budget"), summary.get("budget_plot"))}
 {"<h2>Sweeps</h2>" + sweep_html if sweeps else ""}
-<h2>Timings (seconds)</h2><table><tr><th>row</th><th>approx frame</th><th>reference wall</th><th>reference cache</th></tr>{timing_rows}</table>
-<p class="note">Reference: {escape(json.dumps(summary["reference_settings"]))}. Coverage mask: {summary["coverage_pixels"]} pixels.</p>
+<h2>Timings (seconds)</h2>\
+<table><tr><th>row</th><th>approx frame</th><th>reference wall</th><th>reference cache</th></tr>\
+{timing_rows}</table>
+<p class="note">Reference: {escape(json.dumps(summary["reference_settings"]))}. \
+Coverage mask: {summary["coverage_pixels"]} pixels.</p>
 <h2>Files</h2><p>{exrs} · <a href="metrics.json">metrics.json</a></p>
 <h2>Settings</h2><pre>{escape(json.dumps(summary["approx_settings"], indent=1))}</pre>
 <h2>Versions</h2><pre>{escape(json.dumps(summary["versions"], indent=1))}</pre>"""
@@ -255,9 +273,11 @@ def write_reference_only_page(
 ):
     _copy_assets(folder)
     body = (
-        f'<p><a href="{back_link}">← report index</a></p><h1>{escape(name)}</h1><p>{escape(description)}</p>'
+        f'<p><a href="{back_link}">← report index</a></p><h1>{escape(name)}</h1>'
+        f"<p>{escape(description)}</p>"
         f'<p class="noisy">The approximation cannot render this scene: {escape(reason)}</p>'
-        f'<img src="reference.png" alt="reference multiple scattering"><p><a href="reference.exr">reference.exr</a></p>'
+        f'<img src="reference.png" alt="reference multiple scattering">'
+        f'<p><a href="reference.exr">reference.exr</a></p>'
     )
     _write(folder / "index.html", _page(f"volumelight — {name}", body))
 
@@ -307,7 +327,8 @@ def models_section(report: dict) -> str:
                 )
                 continue
             lines = "".join(
-                f"<td>{fmt(e['budget'][l]['energy'])} <span class=note>{fmt(e['budget'][l]['relmse'])}</span></td>"
+                f"<td>{fmt(e['budget'][l]['energy'])} "
+                f"<span class=note>{fmt(e['budget'][l]['relmse'])}</span></td>"
                 if l in e["budget"]
                 else "<td>—</td>"
                 for l in LINES
@@ -372,19 +393,25 @@ def _headline_rows(scenes_) -> str:
 
 def _sweeps_table_and_plots(report: dict) -> tuple[str, str]:
     sweeps = "".join(
-        f'<tr><td><a href="{escape(sw["link"])}">{escape(sw["title"])}</a></td><td>{escape(sw["scene"])}</td>'
+        f'<tr><td><a href="{escape(sw["link"])}">{escape(sw["title"])}</a></td>'
+        f"<td>{escape(sw['scene'])}</td>"
         f"<td>{escape(', '.join(map(str, sw['values'])))}</td>"
         f"<td>{escape(sw['rows'][-1])}</td>"
-        f"<td>{escape(', '.join(fmt(p['rows'][sw['rows'][-1]]['relmse']['value']) for p in sw['points']))}</td></tr>"
+        "<td>"
+        + escape(", ".join(fmt(p["rows"][sw["rows"][-1]]["relmse"]["value"]) for p in sw["points"]))
+        + "</td></tr>"
         for sw in report["sweeps"]
     )
     sweep_plots = "".join(
-        f'<figure><a href="{escape(sw["link"])}"><img src="{escape(sw.get("folder", "") + sw["plot"])}" '
-        f'alt="sweep {escape(sw["name"])}"></a><figcaption>{escape(sw["title"])} ({escape(sw["scene"])})'
+        f'<figure><a href="{escape(sw["link"])}">'
+        f'<img src="{escape(sw.get("folder", "") + sw["plot"])}" '
+        f'alt="sweep {escape(sw["name"])}"></a>'
+        f"<figcaption>{escape(sw['title'])} ({escape(sw['scene'])})"
         f"</figcaption></figure>"
         + (
-            f'<figure><img src="{escape(sw.get("folder", "") + sw["budget_plot"])}" alt="budget along '
-            f'{escape(sw["name"])}"><figcaption>{escape(sw["title"])}: every point split into the error '
+            f'<figure><img src="{escape(sw.get("folder", "") + sw["budget_plot"])}" '
+            f'alt="budget along {escape(sw["name"])}">'
+            f"<figcaption>{escape(sw['title'])}: every point split into the error "
             f"budget</figcaption></figure>"
             if sw.get("budget_plot")
             else ""
@@ -397,9 +424,11 @@ def _sweeps_table_and_plots(report: dict) -> tuple[str, str]:
 def _strips(scenes_) -> str:
     return "".join(
         f'<figure class="strip"><a href="{escape(s["link"])}"><img src="{escape(s["strip"])}" '
-        f'alt="{escape(s["name"])}: approx, reference, signed error"></a><figcaption><b>{escape(s["name"])}</b>'
+        f'alt="{escape(s["name"])}: approx, reference, signed error"></a>'
+        f"<figcaption><b>{escape(s['name'])}</b>"
         + (
-            f" — relMSE {fmt(s['headline']['relmse'])}, energy error {fmt(s['budget']['total']['energy'])}, "
+            f" — relMSE {fmt(s['headline']['relmse'])}, "
+            f"energy error {fmt(s['budget']['total']['energy'])}, "
             f"largest budget line: {escape(s['budget']['dominant'])}"
             if s.get("budget")
             else ""
@@ -418,7 +447,8 @@ def _budget_figure(report: dict) -> str:
         f'<img class="plot" src="{escape(report["budget_plot"])}" alt="error budget per scene">'
         f'<p class="note">Signed energy error (Δ mean radiance / mean reference) of each of the '
         f"paper's approximations, stacked; black tick: the total; hollow circle: what one "
-        f"sample per pixel would add. Each scene page has the table with noise floors and relMSE.</p>"
+        f"sample per pixel would add. Each scene page has the table with noise floors and "
+        f"relMSE.</p>"
     )
 
 
@@ -430,19 +460,28 @@ def write_index(report: dict, path: Path):
     sweeps, sweep_plots = _sweeps_table_and_plots(report)
     strips, budget = _strips(scenes_), _budget_figure(report)
     body = f"""<h1>volumelight: how wrong is Kniss et al. 2003?</h1>
-<p>Suite <b>{escape(report["suite"])}</b>, {escape(report["created"])}, on {escape(report["machine"])}
-(GL: {escape(report["versions"].get("gl_renderer") or "?")}; Mitsuba {escape(str(report["versions"].get("mitsuba")))}).
-Reference: {escape(json.dumps(report["reference_settings"]))}; approx: {escape(json.dumps(report["approx_settings"]))}.
+<p>Suite <b>{escape(report["suite"])}</b>, {escape(report["created"])}, \
+on {escape(report["machine"])}
+(GL: {escape(report["versions"].get("gl_renderer") or "?")}; \
+Mitsuba {escape(str(report["versions"].get("mitsuba")))}).
+Reference: {escape(json.dumps(report["reference_settings"]))}; \
+approx: {escape(json.dumps(report["approx_settings"]))}.
 Wall time {fmt(report["wall_s"])} s.</p>
 <h2>Headline: the paper's model (full) against all scattering orders, worst first</h2>
-<table><tr><th>scene</th><th>relMSE</th><th>FLIP</th><th>ΔE₀₀</th><th>SSIM</th><th>direct relMSE</th><th>indirect relMSE</th><th>bias</th><th>approx s</th><th>reference s</th></tr>
+<table><tr><th>scene</th><th>relMSE</th><th>FLIP</th><th>ΔE₀₀</th><th>SSIM</th>\
+<th>direct relMSE</th><th>indirect relMSE</th><th>bias</th>\
+<th>approx s</th><th>reference s</th></tr>
 {"".join(lines)}</table>
-<p class="note">relMSE = mean (x−y)²/(y²+0.01) on linear radiance; FLIP is HDR-FLIP; ΔE₀₀ on exposure-normalised
-Lab. "direct" compares approx direct light with single scattering, "indirect" the blurred indirect term with orders ≥ 2.
+<p class="note">relMSE = mean (x−y)²/(y²+0.01) on linear radiance; FLIP is HDR-FLIP; \
+ΔE₀₀ on exposure-normalised
+Lab. "direct" compares approx direct light with single scattering, \
+"indirect" the blurred indirect term with orders ≥ 2.
 Amber: the reference's own noise is not well below the error.</p>
 <h2>At a glance: approx | reference | signed error</h2><div class="strips">{strips}</div>
 {budget}
 {models_section(report)}
-<h2>Sweeps</h2><div class="thumbs">{sweep_plots}</div><table><tr><th>sweep</th><th>scene</th><th>values</th><th>row</th><th>relMSE at each value</th></tr>{sweeps}</table>
+<h2>Sweeps</h2><div class="thumbs">{sweep_plots}</div>\
+<table><tr><th>sweep</th><th>scene</th><th>values</th><th>row</th>\
+<th>relMSE at each value</th></tr>{sweeps}</table>
 <h2>Versions</h2><pre>{escape(json.dumps(report["versions"], indent=1))}</pre>"""
     _write(path, _page("volumelight report", body))

@@ -180,7 +180,10 @@ def machine() -> str:
             )
     except OSError:
         pass
-    return f"{platform.node()} ({os.cpu_count()} CPUs, {platform.machine()}{', ' + model if model else ''})"
+    return (
+        f"{platform.node()} ({os.cpu_count()} CPUs, "
+        f"{platform.machine()}{', ' + model if model else ''})"
+    )
 
 
 def select(grid: dict, config: dict | None) -> dict:
@@ -302,7 +305,7 @@ def integrator_rates(scene_name, image: int, spp: int, repeats: int = 4) -> dict
         }
         times = {name: [] for name in loaded}
         images = {name: [] for name in loaded}
-        for name, one_pass in loaded.items():  # twice: vl_volpath's first trace differs
+        for _name, one_pass in loaded.items():  # twice: vl_volpath's first trace differs
             for warm in range(2):
                 one_pass.render(1000 + warm)
         for r in range(repeats):

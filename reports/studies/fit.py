@@ -260,7 +260,8 @@ def fit_text(summary: dict) -> str:
     lines = [
         f"{summary['model']}: {params_text(summary['params'])} "
         f"({summary['evaluations']} evaluations, {summary['seconds']:.0f} s)",
-        f"  mean relMSE train {summary['mean_train']:.5f} (start {summary['initial_mean_train']:.5f}), "
+        f"  mean relMSE train {summary['mean_train']:.5f} "
+        f"(start {summary['initial_mean_train']:.5f}), "
         f"test {summary['mean_test']:.5f} (start {summary['initial_mean_test']:.5f})",
     ]
     for split in ("train", "test"):

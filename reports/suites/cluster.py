@@ -12,7 +12,8 @@ ADDRESS`` (an existing cluster whose workers see the same ``$VOLUMELIGHT_CACHE``
 3. Each task (:func:`render_task`) renders its seed block on a worker and writes one per-seed
    cache entry per seed (``reference.rendering.render_seeds``: atomic, checksummed), exactly the
    float32 image Mitsuba returned.
-4. The client runs the ordinary serial build (:func:`reports.suites.build.build`) of the same plan; ``reference.render_modes`` finds every
+4. The client runs the ordinary serial build (:func:`reports.suites.build.build`) of the same
+   plan; ``reference.render_modes`` finds every
    per-seed entry and combines them with the same code a serial render uses (the mean and
    ``std(ddof=1)/√K`` in float64), so the report's numbers and images are bit-identical.
 

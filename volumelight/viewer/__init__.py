@@ -12,6 +12,16 @@ from .model import (
     to_spherical,
 )
 
+__all__ = [
+    "Refiner",
+    "View",
+    "ViewerUnavailable",
+    "from_spherical",
+    "reproduce",
+    "to_spherical",
+    "run",
+]
+
 
 def run(scene, source=None, scene_overrides=None, settings=None, **options) -> int:
     """Open the window on ``scene`` and run it until closed; returns the exit code."""

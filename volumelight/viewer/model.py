@@ -172,7 +172,8 @@ class View:
             "settings": full_settings,
             "camera": {k: scene.describe()["camera"][k] for k in scene.describe()["camera"]},
             "light": scene.describe()["light"],
-            "reproduce": "approx.render(scenes.load(view['source']).with_(view['scene_overrides']), "
+            "reproduce": "approx.render(scenes.load(view['source'])"
+            ".with_(view['scene_overrides']), "
             "**view['settings'])",
         }
 

@@ -441,7 +441,8 @@ class Viewer:
         g = f"g {phase.g:.2f}" if phase.type == "hg" else phase.type
         what = "REFERENCE" if self.show_reference else full["mode"]
         line1 = (
-            f"{what} | density {scene.medium.density_scale:.3g} {g} tau_i x{full['indirect_scale']:.3g} "
+            f"{what} | density {scene.medium.density_scale:.3g} {g} "
+            f"tau_i x{full['indirect_scale']:.3g} "
             f"blur {full['blur_radius']:.3g} slices {full['slices']} exp {self.exposure:+.1f}"
         )
         fps = ""
