@@ -146,21 +146,7 @@ def run(
     }
     timings = {}
     start = time.perf_counter()
-    own = renderer is None
-    renderer = renderer or approx.Renderer(scene)
-    try:
-        resolved = renderer.settings_for(scene, settings).as_dict()
-        approx_images = {}
-        for name in dict.fromkeys(("transmittance",) + tuple(rows)):
-            approx_images[name] = renderer.render(scene, **{**settings, "mode": ROWS[name][0]})
-        extra = (
-            budget_approx(renderer, scene, {**settings, "mode": "full"}, resolved["slices"])
-            if budget
-            else {}
-        )
-    finally:
-        if own:
-            renderer.release()
+    resolved, approx_images, extra = _approx_side(scene, settings, rows, renderer, budget)
     timings["approx_s"] = time.perf_counter() - start
     start = time.perf_counter()
     wanted = references(scene, rows, spp, seeds, seed, budget=budget)
@@ -169,53 +155,54 @@ def run(
         extra["reference_iso"] = wanted["iso"].render(cache=cache, progress=progress)["multiple"]
     timings["reference_s"] = time.perf_counter() - start
     mask = metrics.coverage_mask(approx_images["transmittance"].pixels)
-    out = {}
     start = time.perf_counter()
-    for name in rows:
-        a_mode, r_mode, title = ROWS[name]
-        ref = ref_images[r_mode]
-        test = approx_images[name].pixels
-        m = metrics.compare(
-            test, ref.pixels, ref.stderr, mask, flip_range=(flip_ranges or {}).get(name)
+    out = {
+        name: _row(name, approx_images[name], ref_images[ROWS[name][1]], mask, flip_ranges)
+        for name in rows
+    }
+    the_budget = None
+    if budget:
+        full = out["full"]
+        the_budget = budget_mod.compute(
+            {**extra, "approx": full.approx, "reference": full.reference}
         )
-        scale = metrics.error_limit((test.astype(float) - ref.pixels).mean(axis=2))
-        out[name] = Row(
-            name,
-            a_mode,
-            r_mode,
-            title,
-            approx_images[name],
-            ref,
-            m,
-            auto_exposure(ref.pixels),
-            scale,
-        )
-    the_budget = (
-        budget_mod.compute(
-            {**extra, "approx": out["full"].approx, "reference": out["full"].reference}
-        )
-        if budget
-        else None
-    )
     timings["metrics_s"] = time.perf_counter() - start
     any_ref = next(iter(ref_images.values())).meta
+    keys = ("spp", "seeds", "variant", "rr_depth", "integrator", "integrator_options")
     return Comparison(
-        scene,
-        resolved,
-        out,
-        mask,
-        timings,
-        {
-            "spp": any_ref["spp"],
-            "seeds": any_ref["seeds"],
-            "variant": any_ref["variant"],
-            "rr_depth": any_ref["rr_depth"],
-            "integrator": any_ref["integrator"],
-            "integrator_options": any_ref["integrator_options"],
-        },
-        versions(),
-        the_budget,
+        scene, resolved, out, mask, timings, {k: any_ref[k] for k in keys}, versions(), the_budget
     )
+
+
+def _approx_side(scene, settings: dict, rows, renderer, budget: bool) -> tuple:
+    """(resolved settings, row → approx image, the budget's extra approx images)."""
+    own = renderer is None
+    renderer = renderer or approx.Renderer(scene)
+    try:
+        resolved = renderer.settings_for(scene, settings).as_dict()
+        images = {}
+        for name in dict.fromkeys(("transmittance",) + tuple(rows)):
+            images[name] = renderer.render(scene, **{**settings, "mode": ROWS[name][0]})
+        extra = {}
+        if budget:
+            own_full = {**settings, "mode": "full"}
+            extra = budget_approx(renderer, scene, own_full, resolved["slices"])
+    finally:
+        if own:
+            renderer.release()
+    return resolved, images, extra
+
+
+def _row(name: str, image: Image, ref: Image, mask, flip_ranges) -> Row:
+    """One decomposition row measured: the metrics over ``mask``, the preview exposure and the
+    error map's colour-bar limit."""
+    a_mode, r_mode, title = ROWS[name]
+    test = image.pixels
+    measured = metrics.compare(
+        test, ref.pixels, ref.stderr, mask, flip_range=(flip_ranges or {}).get(name)
+    )
+    scale = metrics.error_limit((test.astype(float) - ref.pixels).mean(axis=2))
+    return Row(name, a_mode, r_mode, title, image, ref, measured, auto_exposure(ref.pixels), scale)
 
 
 def references(

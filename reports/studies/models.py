@@ -16,6 +16,8 @@ energy error, a warm frame time, and the error-budget lines that apply to it
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import approx
 import scenes
 from peers import vtk as vtk_peer
@@ -39,6 +41,32 @@ PEERS = {
 }
 
 
+@dataclass
+class _Context:
+    """What every model and peer of one scene is measured with."""
+
+    scene: scenes.Scene
+    settings: dict
+    spp: int
+    seeds: int
+    cache: bool
+    progress: object
+    renderer: approx.Renderer
+
+    def budget_images(self, own: dict, resolved: dict, lines) -> dict:
+        return _budget_images(
+            self.renderer,
+            self.scene,
+            own,
+            resolved,
+            lines,
+            self.spp,
+            self.seeds,
+            self.cache,
+            self.progress,
+        )
+
+
 def of_scene(scene, settings: dict, spp, seeds, cache, progress, baseline=None) -> dict:
     """label → scores for every model and peer on ``scene`` (``settings``: the suite's approx
     settings). ``baseline``: the scene's comparison (with its budget), which already is the
@@ -46,93 +74,82 @@ def of_scene(scene, settings: dict, spp, seeds, cache, progress, baseline=None) 
     scene = scenes.load(scene)
     out, comps = {}, {}
     with approx.Renderer(scene) as renderer:
+        ctx = _Context(scene, settings, spp, seeds, cache, progress, renderer)
         for label, model in MODELS.items():
-            comp = (
-                baseline
-                if (baseline is not None and not model)
-                else compare.run(
-                    scene,
-                    {**settings, **model},
-                    spp=spp,
-                    seeds=seeds,
-                    rows=("full",),
-                    cache=cache,
-                    progress=progress,
-                    renderer=renderer,
-                )
-            )
+            comp = baseline if (baseline is not None and not model) else _compare(ctx, model)
             comps[label] = comp
-            kind = comp.settings["indirect_model"]
-            row = comp.rows["full"]
-            lines = budget.APPLIES[kind]
-            the_budget = comp.budget
-            if the_budget is None:
-                images = {
-                    "approx": row.approx,
-                    "reference": row.reference,
-                    **_budget_images(
-                        renderer,
-                        scene,
-                        {**settings, **model, "mode": "full"},
-                        comp.settings,
-                        lines,
-                        spp,
-                        seeds,
-                        cache,
-                        progress,
-                    ),
-                }
-                the_budget = budget.compute(images, lines)
-            frame = renderer.frame(scene, **{**comp.settings, "mode": "full"})  # warm
-            out[label] = _scores(
-                row.metrics,
-                row.approx.pixels,
-                row.reference.pixels,
-                frame["frame_s"],
-                kind,
-                the_budget,
-                {
-                    k: v
-                    for k, v in comp.settings.items()
-                    if k in model or k.startswith(("octave", "indirect"))
-                },
-            )
+            out[label] = _model_scores(ctx, model, comp)
         base = comps["paper (default)"]
-        ref, mask = base.rows["full"].reference, base.mask
-        k = base.settings["supersample"]
         for label, peer in PEERS.items():
-            if peer is None:
-                out[label] = _vtk(scene, ref, mask, k)
-                continue
-            own = {"supersample": k, **settings, **peer}
-            renderer.render(scene, **own)  # compiles its shaders
-            image = renderer.render(scene, **own)
-            lines = budget.APPLIES[peer["mode"]]
-            images = {
-                "approx": image,
-                "reference": ref,
-                **_budget_images(
-                    renderer,
-                    scene,
-                    own,
-                    renderer.settings_for(scene, own).as_dict(),
-                    lines,
-                    spp,
-                    seeds,
-                    cache,
-                    progress,
-                ),
-            }
-            out[label] = _scores(
-                metrics.compare(image.pixels, ref.pixels, ref.stderr, mask),
-                image.pixels,
-                ref.pixels,
-                image.meta["frame_s"],
-                peer["mode"],
-                budget.compute(images, lines),
-                dict(peer),
-            )
+            out[label] = _peer_scores(ctx, peer, base)
     return out
+
+
+def _compare(ctx: _Context, model: dict):
+    return compare.run(
+        ctx.scene,
+        {**ctx.settings, **model},
+        spp=ctx.spp,
+        seeds=ctx.seeds,
+        rows=("full",),
+        cache=ctx.cache,
+        progress=ctx.progress,
+        renderer=ctx.renderer,
+    )
+
+
+def _model_scores(ctx: _Context, model: dict, comp) -> dict:
+    """A lighting model's scores: its comparison's metrics, the budget lines that apply, and a
+    warm frame time."""
+    kind = comp.settings["indirect_model"]
+    row = comp.rows["full"]
+    lines = budget.APPLIES[kind]
+    the_budget = comp.budget
+    if the_budget is None:
+        own = {**ctx.settings, **model, "mode": "full"}
+        images = {
+            "approx": row.approx,
+            "reference": row.reference,
+            **ctx.budget_images(own, comp.settings, lines),
+        }
+        the_budget = budget.compute(images, lines)
+    frame = ctx.renderer.frame(ctx.scene, **{**comp.settings, "mode": "full"})  # warm
+    shown = {
+        k: v for k, v in comp.settings.items() if k in model or k.startswith(("octave", "indirect"))
+    }
+    return _scores(
+        row.metrics,
+        row.approx.pixels,
+        row.reference.pixels,
+        frame["frame_s"],
+        kind,
+        the_budget,
+        shown,
+    )
+
+
+def _peer_scores(ctx: _Context, peer: dict | None, base) -> dict:
+    """A peer's scores against the paper's comparison's reference, over the same pixels."""
+    ref, mask = base.rows["full"].reference, base.mask
+    k = base.settings["supersample"]
+    if peer is None:
+        return _vtk(ctx.scene, ref, mask, k)
+    own = {"supersample": k, **ctx.settings, **peer}
+    ctx.renderer.render(ctx.scene, **own)  # compiles its shaders
+    image = ctx.renderer.render(ctx.scene, **own)
+    lines = budget.APPLIES[peer["mode"]]
+    resolved = ctx.renderer.settings_for(ctx.scene, own).as_dict()
+    images = {"approx": image, "reference": ref, **ctx.budget_images(own, resolved, lines)}
+    measured = metrics.compare(image.pixels, ref.pixels, ref.stderr, mask)
+    return _scores(
+        measured,
+        image.pixels,
+        ref.pixels,
+        image.meta["frame_s"],
+        peer["mode"],
+        budget.compute(images, lines),
+        dict(peer),
+    )
 
 
 def _scores(measured, test, ref, frame_s, kind, the_budget, settings, **extra) -> dict:
