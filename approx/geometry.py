@@ -9,7 +9,8 @@ Conventions: ``v`` is the view direction of propagation (from the eye into the v
 swept along +h are front to back for both the eye ("under") and the light. Back-lit:
 h = normalize(l − v), the sweep is front to back for the light and back to front for the eye
 ("over"). Slice k lies on the plane h·x = s_k = s_min + (k + ½) d over the box's extent along h.
-The proxy polygons themselves are :mod:`approx.proxy` (re-exported here).
+The proxy polygons themselves are :mod:`approx.proxy`, the camera's projection and the view
+and light directions :mod:`approx.projection` (both re-exported here).
 """
 
 from __future__ import annotations
@@ -21,6 +22,16 @@ import numpy as np
 
 from scenes.settings import MAX_TAPS
 
+from .projection import (
+    POINT_LIGHT_INSIDE,
+    UnsupportedGeometry,
+    camera_matrices,
+    eye_footprint,
+    light_direction,
+    light_resolution_for,
+    plane_maps,
+    view_direction,
+)
 from .proxy import (
     EDGES,
     Polytope,
@@ -43,7 +54,6 @@ from .proxy import (
 MACRO_BRICK = 32
 
 GOLDEN_ANGLE = math.pi * (3.0 - math.sqrt(5.0))
-ORIGIN = np.zeros(3)  # the box's centre
 
 
 __all__ = [  # the slicing plan, and the proxy geometry (approx.proxy) it draws with
@@ -82,124 +92,6 @@ __all__ = [  # the slicing plan, and the proxy geometry (approx.proxy) it draws 
     "slicing_for",
     "view_direction",
 ]
-
-
-class UnsupportedGeometry(ValueError):
-    """A camera/light configuration that half-angle slicing cannot render correctly."""
-
-
-# --------------------------------------------------------------------------------------------
-# Camera
-
-
-def camera_matrices(camera, extent) -> tuple[np.ndarray, np.ndarray | None]:
-    """(view_proj 4×4, eye position or None) mapping world → clip for the eye pass."""
-    r, u, f = camera.basis()
-    eye = np.asarray(camera.origin, dtype=np.float64)
-    view = np.eye(4)
-    view[0, :3], view[1, :3], view[2, :3] = r, u, -f
-    view[:3, 3] = -view[:3, :3] @ eye
-    corners = box_corners(extent)
-    depth = (corners - eye) @ f
-    width, height = camera.resolution
-    aspect = width / height
-    far = max(float(depth.max()) * 1.5, 1e-3)
-    proj = np.zeros((4, 4))
-    if camera.type == "perspective":
-        near = max(float(depth.min()) * 0.5, far * 1e-4)
-        t = 1.0 / math.tan(math.radians(camera.fov) / 2.0)
-        proj[0, 0], proj[1, 1] = t / aspect, t
-        proj[2, 2], proj[2, 3] = -(far + near) / (far - near), -2.0 * far * near / (far - near)
-        proj[3, 2] = -1.0
-        return proj @ view, eye
-    near = min(float(depth.min()) - 1.0, -far)
-    half_h = 0.5 * camera.height
-    proj[0, 0], proj[1, 1] = 1.0 / (half_h * aspect), 1.0 / half_h
-    proj[2, 2], proj[2, 3] = -2.0 / (far - near), -(far + near) / (far - near)
-    proj[3, 3] = 1.0
-    return proj @ view, None
-
-
-def plane_maps(camera, h, planes) -> tuple[np.ndarray, np.ndarray]:
-    """For every plane h·x = s in ``planes``: (M 3×3, w 3) such that the eye ray through NDC
-    point (x, y) of the image meets the plane at M (1, x, y) / (w · (1, x, y)) (world units) —
-    the pixel → plane map, projective for a perspective camera, affine for an orthographic
-    one. Shapes (planes, 3, 3) and (planes, 3)."""
-    r, u, f = camera.basis()
-    eye = np.asarray(camera.origin, dtype=np.float64)
-    h = np.asarray(h, dtype=np.float64)
-    s = np.asarray(planes, dtype=np.float64)
-    width, height = camera.resolution
-    aspect = width / height
-    if camera.type == "perspective":
-        # x = eye + D n (s − h·eye) / (h·D n), D n the ray direction (n = (1, x, y))
-        t = math.tan(math.radians(camera.fov) / 2.0)
-        d = np.stack([f, t * aspect * r, t * u], 1)
-        hd = h @ d
-        m = eye[None, :, None] * hd[None, None, :] + (s - h @ eye)[:, None, None] * d[None]
-        return m, np.broadcast_to(hd, (len(s), 3)).copy()
-    # x = O n + f (s − h·O n) / (h·f), O n the ray origin
-    half_h = 0.5 * camera.height
-    o = np.stack([eye, half_h * aspect * r, half_h * u], 1)
-    m = (o - np.outer(f, h @ o) / (h @ f))[None] + (s / (h @ f))[:, None, None] * np.outer(
-        f, [1, 0, 0]
-    )[None]
-    return m, np.broadcast_to(np.array([1.0, 0.0, 0.0]), (len(s), 3)).copy()
-
-
-#: light_resolution = "auto": the light buffer's side follows the eye buffer's footprint of the
-#: volume — the side, in eye-buffer pixels, of the box's projection clipped to the image —
-#: times LIGHT_PER_EYE_PIXEL, rounded up to a multiple of 16 within LIGHT_AUTO_RANGE. The floor
-#: is measured (README, "Speed"): below 256 texels the side-lit cube's closed-form error at 256
-#: slices grows from 0.012 to 0.019 whatever the image size (the light's slice pattern aliases).
-LIGHT_PER_EYE_PIXEL = 0.5
-LIGHT_AUTO_RANGE = (256, 1024)
-
-
-def eye_footprint(camera, extent, supersample: int = 1) -> float:
-    """The larger side, in eye-buffer pixels (``supersample`` per image pixel), of the
-    rectangle that the box's projection covers within the image."""
-    view_proj, _ = camera_matrices(camera, extent)
-    clip = np.c_[box_corners(extent), np.ones(8)] @ view_proj.T
-    size = np.asarray(camera.resolution, dtype=np.float64) * supersample
-    if (clip[:, 3] <= 1e-9).any():  # a corner behind the eye: the whole image
-        return float(size.max())
-    ndc = np.clip(clip[:, :2] / clip[:, 3:4], -1.0, 1.0)
-    return float(((ndc.max(axis=0) - ndc.min(axis=0)) / 2.0 * size).max())
-
-
-def light_resolution_for(setting, camera, extent, supersample: int = 1) -> int:
-    """The light buffer's texels per side: ``setting`` itself when it is a number; for "auto",
-    :func:`eye_footprint` × :data:`LIGHT_PER_EYE_PIXEL`, rounded up to a multiple of 16,
-    clamped to :data:`LIGHT_AUTO_RANGE`."""
-    if setting != "auto":
-        return int(setting)
-    side = LIGHT_PER_EYE_PIXEL * eye_footprint(camera, extent, supersample)
-    return int(np.clip(16 * math.ceil(side / 16), *LIGHT_AUTO_RANGE))
-
-
-def view_direction(camera, center=ORIGIN) -> np.ndarray:
-    """The view direction at the volume's centre (toward it from the eye)."""
-    if camera.type == "orthographic":
-        return camera.forward
-    return normalize(center - np.asarray(camera.origin, dtype=np.float64))
-
-
-POINT_LIGHT_INSIDE = (
-    "the point light is inside or too close to the volume: half-angle slicing "
-    "cannot sweep every light ray front to back (render this scene with the "
-    "reference only)"
-)
-
-
-def light_direction(light, center=ORIGIN) -> np.ndarray:
-    """The light's direction of propagation at the volume's centre."""
-    if light.type == "directional":
-        return normalize(light.direction)
-    rel = center - np.asarray(light.position, dtype=np.float64)
-    if np.linalg.norm(rel) < 1e-9:
-        raise UnsupportedGeometry(POINT_LIGHT_INSIDE)
-    return normalize(rel)
 
 
 # --------------------------------------------------------------------------------------------

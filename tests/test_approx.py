@@ -771,7 +771,8 @@ def test_an_indirect_model_registered_from_outside_renders_as_its_oracle(constan
     """One class, one GLSL file and one oracle function make a model: a scene's [approx] table
     names it and its own setting at load, the fit and the budget see it, and the shader does
     what its oracle says, to the oracle tests' float32 tolerance."""
-    from reports import budget, fit
+    from reports.measures import budget
+    from reports.studies import fit
 
     scene = scenes.load(
         {**TINY, "approx": {"indirect_model": "constant", "constant_fraction": 0.4}}
