@@ -178,14 +178,8 @@ def sweep_section(sweep: dict) -> str:
     )
 
 
-def write_scene_page(summary: dict, path: Path, sweeps: list, back_link: str | None = None):
-    folder = path.parent
-    _copy_assets(folder)
-    rows = summary["rows"]
-    row_buttons = "".join(
-        f'<button data-row="{r}">{i + 1} {r}</button>'
-        for i, r in enumerate([r for r in ROW_ORDER if r in rows])
-    )
+def _flag_note(rows: dict) -> str:
+    """The scene page's note on the reference's noise and the metrics not measured."""
     flagged = {
         r: [k for k, v in rows[r]["metrics"].items() if isinstance(v, dict) and v.get("noisy")]
         for r in rows
@@ -213,32 +207,44 @@ def write_scene_page(summary: dict, path: Path, sweeps: list, back_link: str | N
         flag_note += (
             '<p class="noisy">Not measured (shown as –): ' + escape("; ".join(unmeasured)) + "</p>"
         )
+    return flag_note
+
+
+def _row_parts(rows: dict) -> tuple[str, str, str, str]:
+    """The viewer's row buttons, the error decomposition's figures, the EXR links and the
+    timing rows: the rows shown, in :data:`ROW_ORDER`."""
+    shown = [r for r in ROW_ORDER if r in rows]
+    buttons = "".join(f'<button data-row="{r}">{i + 1} {r}</button>' for i, r in enumerate(shown))
     thumbs = "".join(
         f'<figure><img src="{r}_side_by_side.png" alt="{r} comparison">'
         f"<figcaption>{escape(rows[r]['title'])}"
         f" — relMSE {fmt(rows[r]['metrics']['relmse']['value'])}, "
         f"FLIP {fmt(rows[r]['metrics']['flip']['value'])}"
         f", ΔE₀₀ {fmt(rows[r]['metrics']['ciede2000']['value'])}</figcaption></figure>"
-        for r in ROW_ORDER
-        if r in rows
+        for r in shown
     )
     exrs = " · ".join(
         f'<a href="{r}_{side}.exr">{r} {side}</a>'
-        for r in ROW_ORDER
-        if r in rows
+        for r in shown
         for side in ("approx", "reference")
     )
     timing_rows = "".join(
         f"<tr><td>{r}</td><td>{fmt(rows[r].get('approx_frame_s'))}</td>"
         f"<td>{fmt(rows[r].get('reference_wall_s'))}</td>"
         f"<td>{escape(str(rows[r].get('reference_cache')))}</td></tr>"
-        for r in ROW_ORDER
-        if r in rows
+        for r in shown
     )
+    return buttons, thumbs, exrs, timing_rows
+
+
+def write_scene_page(summary: dict, path: Path, sweeps: list, back_link: str | None = None):
+    _copy_assets(path.parent)
+    rows = summary["rows"]
+    row_buttons, thumbs, exrs, timing_rows = _row_parts(rows)
     back = f'<p><a href="{back_link}">← report index</a></p>' if back_link else ""
     sweep_html = "".join(sweep_section(s) for s in sweeps)
     body = f"""{back}<h1>{escape(summary["scene"])}</h1><p>{escape(summary["description"])}</p>
-{flag_note}
+{_flag_note(rows)}
 <h2>Viewer</h2>
 <div class="viewer"><canvas id="view"></canvas>
 <div class="controls"><div><button data-which="approx">approx (a)</button>\
@@ -287,15 +293,9 @@ def _mean(values) -> float | None:
     return float(np.mean(values)) if values else None
 
 
-def models_section(report: dict) -> str:
-    """The lighting models and peers on every scene: a summary per model (means over scenes),
-    the table per scene and model (relMSE, FLIP, signed energy error, frame time, the budget
-    lines that apply: signed energy, relMSE below; "—" where a line does not apply) and the
-    error-against-cost plot."""
-    models = report.get("models")
-    if not models:
-        return ""
-    labels = list(next(iter(models.values())))
+def _models_rows(models: dict, labels: list) -> tuple[str, str]:
+    """The rows of the models' tables: per model (means over the scenes, the budget lines that
+    apply) and per scene and model (its numbers and budget lines; "—": not applying)."""
     summary = []
     for label in labels:
         entries = [m[label] for m in models.values()]
@@ -340,15 +340,28 @@ def models_section(report: dict) -> str:
                 + lines
                 + f"<td class=note>{escape(note)}</td></tr>"
             )
+    return "".join(summary), "".join(rows)
+
+
+def models_section(report: dict) -> str:
+    """The lighting models and peers on every scene: a summary per model (means over scenes),
+    the table per scene and model (relMSE, FLIP, signed energy error, frame time, the budget
+    lines that apply: signed energy, relMSE below; "—" where a line does not apply) and the
+    error-against-cost plot."""
+    models = report.get("models")
+    if not models:
+        return ""
+    labels = list(next(iter(models.values())))
+    summary, rows = _models_rows(models, labels)
     line_heads = "".join(f"<th>{l}</th>" for l in LINES)
     return (
         f"<h2>Lighting models and peers: the paper's, better ones, and others'</h2>"
         f'<img class="plot" src="{escape(report["models_plot"])}" alt="error against frame time">'
         f"<table><tr><th>model</th><th>kind</th><th>mean relMSE</th><th>mean FLIP</th>"
         f"<th>mean energy error</th><th>mean frame s</th><th>budget lines that apply</th></tr>"
-        f"{''.join(summary)}</table>"
+        f"{summary}</table>"
         f"<table><tr><th>scene</th><th>model</th><th>relMSE</th><th>FLIP</th><th>energy error</th>"
-        f"<th>frame s</th>{line_heads}<th></th></tr>{''.join(rows)}</table>"
+        f"<th>frame s</th>{line_heads}<th></th></tr>{rows}</table>"
         f"<p class=note>Every model's image against all scattering orders over the same pixels. "
         f"Budget lines: signed energy error (Δ mean radiance / mean reference), its relMSE "
         f"below; — where the line does not apply to the model (unlit slicing and gradient-only "

@@ -205,6 +205,35 @@ def select(grid: dict, config: dict | None) -> dict:
     return out
 
 
+def _header(quick: bool, frames: int, config: dict | None) -> dict:
+    """The result's header (when, where, what), with empty ``approx`` and ``reference`` lists."""
+    gl = approx.info()
+    return {
+        "created": datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC"),
+        "machine": machine(),
+        "gl_renderer": gl["renderer"],
+        "gl_version": gl["version"],
+        "threads": int(os.environ.get("LP_NUM_THREADS") or os.cpu_count() or 1),
+        "quick": quick,
+        "scene": bench_base().name,
+        "frames_per_median": frames,
+        "config": config or {},
+        "approx": [],
+        "reference": [],
+    }
+
+
+def _integrators(grid: dict, quick: bool) -> list:
+    """The integrator phase: a small scene when quick, else the cloud and the bench scene."""
+    if quick:
+        return [integrator_rates(bench_scene(grid["volume"][-1], 32), 32, 4, repeats=2)]
+    rates = [integrator_rates("cloud-procedural", 64, 64)]
+    base = bench_base()
+    if base.name == BENCH_SCENE:
+        rates.append(integrator_rates(base, 64, 32))
+    return rates
+
+
 def run(
     quick: bool = False,
     save=None,
@@ -221,20 +250,7 @@ def run(
     grid = select(QUICK_GRID if quick else FULL_GRID, config)
     frames = 2 if quick else 5
     started = time.perf_counter()
-    gl = approx.info()
-    result = {
-        "created": datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC"),
-        "machine": machine(),
-        "gl_renderer": gl["renderer"],
-        "gl_version": gl["version"],
-        "threads": int(os.environ.get("LP_NUM_THREADS") or os.cpu_count() or 1),
-        "quick": quick,
-        "scene": bench_base().name,
-        "frames_per_median": frames,
-        "config": config or {},
-        "approx": [],
-        "reference": [],
-    }
+    result = _header(quick, frames, config)
 
     def saved():
         result["wall_s"] = time.perf_counter() - started
@@ -251,15 +267,7 @@ def run(
         bar.update()
     saved()
     with tqdm(total=1, desc="bench integrators", disable=progress is False) as bar:
-        if quick:
-            result["integrators"] = [
-                integrator_rates(bench_scene(grid["volume"][-1], 32), 32, 4, repeats=2)
-            ]
-        else:
-            result["integrators"] = [integrator_rates("cloud-procedural", 64, 64)]
-            base = bench_base()
-            if base.name == BENCH_SCENE:
-                result["integrators"].append(integrator_rates(base, 64, 32))
+        result["integrators"] = _integrators(grid, quick)
         bar.update()
     saved()
     if not quick and not config and equal_error_suite is not None:

@@ -173,6 +173,44 @@ class Fit:
         }
 
 
+def _first_simplex(spec) -> tuple[np.ndarray, np.ndarray]:
+    """The start (the log of the initial values) and the first simplex around it: each
+    parameter ×2 (÷2 where ×2 leaves its range)."""
+    x0 = np.log([init for _, init, _, _ in spec])
+    steps = [math.log(2.0) if 2 * init <= hi else -math.log(2.0) for _, init, _, hi in spec]
+    return x0, x0 + np.vstack([np.zeros(len(x0)), np.diag(steps)])
+
+
+def _nelder_mead(minimize, objective, x0, simplex, max_evaluations: int) -> np.ndarray:
+    """The minimum that ``minimize`` (scipy's) finds by Nelder–Mead from ``simplex``."""
+    res = minimize(
+        objective,
+        x0,
+        method="Nelder-Mead",
+        options={
+            "maxfev": max_evaluations,
+            "xatol": 0.02,
+            "fatol": 1e-5,
+            "initial_simplex": simplex,
+        },
+    )
+    return res.x
+
+
+def _test_scores(test, best: dict, initial: dict, kw: dict) -> tuple[dict, dict]:
+    """({scene: relMSE of ``best``}, {scene: relMSE of ``initial``}) on the ``test`` scenes,
+    one scene's renderer alive at a time."""
+    tested, initial_test = {}, {}
+    for n in test:
+        c = case(n, **kw)
+        try:
+            tested[n] = score(c, best)["relmse"]
+            initial_test[n] = score(c, initial)["relmse"]
+        finally:
+            c.renderer.release()
+    return tested, initial_test
+
+
 def fit(
     model: str,
     train=TRAIN,
@@ -210,34 +248,14 @@ def fit(
         return value
 
     try:
-        x0 = np.log([init for _, init, _, _ in spec])
-        # first simplex: each parameter ×2 (÷2 where ×2 leaves its range)
-        steps = [math.log(2.0) if 2 * init <= hi else -math.log(2.0) for _, init, _, hi in spec]
+        x0, simplex = _first_simplex(spec)
         initial_train = {n: score(c, settings_of(x0))["relmse"] for n, c in cases.items()}
-        res = minimize(
-            objective,
-            x0,
-            method="Nelder-Mead",
-            options={
-                "maxfev": max_evaluations,
-                "xatol": 0.02,
-                "fatol": 1e-5,
-                "initial_simplex": x0 + np.vstack([np.zeros(len(x0)), np.diag(steps)]),
-            },
-        )
-        best = settings_of(res.x)
+        best = settings_of(_nelder_mead(minimize, objective, x0, simplex, max_evaluations))
         trained = {n: score(c, best)["relmse"] for n, c in cases.items()}
     finally:
         for c in cases.values():
             c.renderer.release()
-    tested, initial_test = {}, {}
-    for n in test:
-        c = case(n, **kw)
-        try:
-            tested[n] = score(c, best)["relmse"]
-            initial_test[n] = score(c, settings_of(x0))["relmse"]
-        finally:
-            c.renderer.release()
+    tested, initial_test = _test_scores(test, best, settings_of(x0), kw)
     return Fit(
         model,
         best,

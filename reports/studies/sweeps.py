@@ -173,6 +173,31 @@ def convergence_order(values, errors) -> float:
     return float(-np.polyfit(x, y, 1)[0])
 
 
+def _point(value, comp, rows) -> dict:
+    """One point of a sweep: its value, the rows' metrics and timings, the error budget."""
+    return {
+        "value": value,
+        "rows": {r: comp.rows[r].metrics for r in rows},
+        "approx_frame_s": {r: comp.rows[r].approx.meta["frame_s"] for r in rows},
+        "reference_wall_s": {r: comp.rows[r].reference.meta["wall_s"] for r in rows},
+        "budget": comp.budget,
+    }
+
+
+def _slices_order(values, points, direct_images) -> dict:
+    """The slices sweep's measured convergence order: against the reference (the direct row's
+    RMSE) and self-convergence (the RMSE between the direct images of successive points)."""
+    errors = [p["rows"]["direct"]["rmse"]["value"] for p in points]
+    steps = [
+        float(np.sqrt(np.mean((a - b) ** 2))) for a, b in zip(direct_images, direct_images[1:])
+    ]
+    return {
+        "vs_reference": convergence_order(values, errors),
+        "self": convergence_order(values[:-1], steps),
+        "self_differences_rmse": steps,
+    }
+
+
 def run(sweep: Sweep, scene, settings: dict, *, spp, seeds, progress=None, cache=True) -> dict:
     """Measure every point; :func:`reports.publish.pages.write_sweep` writes the result."""
     from tqdm import tqdm
@@ -202,17 +227,7 @@ def run(sweep: Sweep, scene, settings: dict, *, spp, seeds, progress=None, cache
                 flip_ranges = {
                     r: tuple(comp.rows[r].metrics["_context"]["flip_exposure"]) for r in sweep.rows
                 }
-            points.append(
-                {
-                    "value": value,
-                    "rows": {r: comp.rows[r].metrics for r in sweep.rows},
-                    "approx_frame_s": {r: comp.rows[r].approx.meta["frame_s"] for r in sweep.rows},
-                    "reference_wall_s": {
-                        r: comp.rows[r].reference.meta["wall_s"] for r in sweep.rows
-                    },
-                    "budget": comp.budget,
-                }
-            )
+            points.append(_point(value, comp, sweep.rows))
             if sweep.name == "slices":
                 direct_images.append(comp.rows["direct"].approx.pixels)
     result = {
@@ -232,13 +247,5 @@ def run(sweep: Sweep, scene, settings: dict, *, spp, seeds, progress=None, cache
         "json": f"sweep_{sweep.name}.json",
     }
     if sweep.name == "slices":
-        errors = [p["rows"]["direct"]["rmse"]["value"] for p in points]
-        steps = [
-            float(np.sqrt(np.mean((a - b) ** 2))) for a, b in zip(direct_images, direct_images[1:])
-        ]
-        result["order"] = {
-            "vs_reference": convergence_order(sweep.values, errors),
-            "self": convergence_order(sweep.values[:-1], steps),
-            "self_differences_rmse": steps,
-        }
+        result["order"] = _slices_order(sweep.values, points, direct_images)
     return result
