@@ -9,9 +9,10 @@ import pytest
 from browser import Chromium
 
 import scenes
+from peers import pathtrace
 from reports.measures import budget
 from reports.publish import figures, html
-from reports.studies import models
+from reports.studies import models, orbit, pathpeers
 from reports.suites import build as report
 from reports.suites.plan import Suite
 from volumelight import cli
@@ -75,6 +76,7 @@ def tiny_suite():
         sweep_spp=16,
         sweep_resolution=(16, 16),
         approx={"slices": 32},
+        orbits=("cube-side-lit",),
     )
 
 
@@ -88,6 +90,10 @@ def built_report(tmp_path_factory, monkeypatch_module):
     monkeypatch_module.setattr(
         scenes, "load", lambda x: small[x] if isinstance(x, str) and x in small else load(x)
     )
+    for name, value in {"RESOLUTION": (16, 16), "SPP": 16, "SEEDS": 2, "FRAMES": 3}.items():
+        monkeypatch_module.setattr(orbit, name, value)
+    monkeypatch_module.setattr(pathtrace, "SPP", (1, 4))
+    monkeypatch_module.setattr(pathpeers, "FRAMES", 2)
     index = report.build(tiny_suite(), out, progress=False)
     return out, index
 
@@ -106,12 +112,25 @@ def test_report_has_an_index_scene_pages_and_sweep_data(built_report):
     assert "headline" in data["scenes"][0] and "point light" in data["scenes"][1]["reason"]
     # every lighting model on every compared scene; the paper's default is the headline itself
     models = data["models"]["cube-side-lit"]
-    assert set(models) == {*report.models.MODELS, *report.models.PEERS}
+    assert set(models) == {*report.models.MODELS, *report.models.PEER_LABELS}
     assert models["paper (default)"]["relmse"] == pytest.approx(
         data["scenes"][0]["headline"]["relmse"], rel=1e-12
     )
     assert models["recommended"]["settings"]["indirect_model"] == "octaves"
     assert len({round(m["relmse"], 9) for m in models.values()}) >= 7  # the models differ
+    # every row measured alike: as rendered and after its best scale; deterministic models
+    # repeat exactly, the path tracer does not; each path-tracing peer has its spp curve
+    for label, m in models.items():
+        assert m["relmse_scaled"] <= m["relmse"] + 1e-12 and m["scale"] > 0, label
+        assert "orbit_flicker" in m, label
+    assert all(models[label]["repeatability"] == 0.0 for label in report.models.MODELS)
+    raw = models[pathpeers.LABELS["raw"]]
+    assert raw["repeatability"] > 0 and [p["spp"] for p in raw["curve"]] == [1, 4]
+    assert raw["curve"][1]["relmse"] < raw["curve"][0]["relmse"]  # 4 spp beat 1 spp
+    assert [p["slices"] for p in models["paper (default)"]["curve"]] == [32, 64, 128]
+    the_orbit = data["orbits"]["cube-side-lit"]
+    assert the_orbit["frames"] == 3 and set(the_orbit["flicker"]) == set(models)
+    assert "the methods no other beats on both" in index.read_text()
     assert (out / "models.png").is_file()
     sweep = json.loads((out / "scenes/cube-side-lit/sweep_blur_radius.json").read_text())
     assert sweep["values"] == [0.0, 0.1, 0.25, 0.5, 1.0] and len(sweep["points"]) == 5
@@ -237,9 +256,12 @@ def test_the_models_table_marks_lines_that_do_not_apply_and_peers_not_measured(
     page = html.models_section({"models": table, "models_plot": "models.png"})
     assert page.count("VTK not installed") == 2  # the summary and the scene's row
     rows = re.findall(r"<tr><td>s</td><td>([^<]+)</td>(.*?)</tr>", page)
-    dashes = {label: cells.count("<td>—</td>") for label, cells in rows}
+    dashes = {label.removesuffix(" ★"): cells.count("<td>—</td>") for label, cells in rows}
     # unlit: no phase, unscattered, diffusion line; VTK not measured: one note across its row
     assert dashes == {"paper (default)": 0, "unlit slicing": 3, "VTK scattering": 0}
+    # the front: paper (0.02 at 0.02 s) beats unlit (0.2 at 0.2 s); VTK is not measured
+    starred = {label for label, _ in rows if label.endswith(" ★")}
+    assert starred == {"paper (default) ★"}
     assert set(budget.APPLIES["unlit"]) == {"reconstruction", "slicing", "total"}
     figures.pareto(table, tmp_path / "models.png", peers=("unlit slicing", "VTK scattering"))
     assert (tmp_path / "models.png").stat().st_size > 1000

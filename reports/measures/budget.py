@@ -81,6 +81,7 @@ APPLIES = ChainMap(
         "unlit": ("reconstruction", "slicing", "total"),
         "gradient": ("reconstruction", "slicing", "total"),
         "vtk": ("total",),
+        "pathtrace": ("total",),
     },
     View("budget"),
 )

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from reports.measures import front
 from reports.measures.budget import PARTS
 from reports.measures.metrics import error_limit
 from scenes.image import atomic_path, preview
@@ -177,43 +178,44 @@ def budget_sweep_plot(sweep: dict, path: Path) -> None:
 
 
 def pareto(models: dict, path: Path, peers=()) -> None:
-    """Error against cost: each model's relMSE and frame time, one marker per scene (small)
-    and the mean over scenes (large, labelled); ``peers`` (labels) drawn as squares. Entries
-    that were not measured (``unavailable``) are left out. ``models``: scene → label → scores."""
+    """Error against cost, one panel per scene: each method's relMSE against its frame time,
+    as a curve over its settings (slice counts, spp) where it has one; ``peers`` (labels) in
+    squares; the scene's front (:mod:`reports.measures.front`) joined by a black step line and
+    its points ringed. Entries not measured (``unavailable``) are left out.
+    ``models``: scene → label → scores."""
     plt = _pyplot()
-    labels = [
-        l
-        for l in next(iter(models.values()))
-        if all("relmse" in m.get(l, {}) for m in models.values())
-    ]
-    fig, ax = plt.subplots(figsize=(7.5, 4.6), constrained_layout=True)
-    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-    for i, label in enumerate(labels):
-        err = np.array([m[label]["relmse"] for m in models.values()])
-        t = np.array([m[label]["frame_s"] for m in models.values()])
-        c = colours[i % len(colours)]
-        marker = "s" if label in peers else "o"
-        ax.scatter(t, err, s=14, color=c, alpha=0.45, marker=marker)
-        ax.scatter(
-            [t.mean()],
-            [err.mean()],
-            s=70,
-            color=c,
-            edgecolor="k",
-            label=label,
-            zorder=3,
-            marker=marker,
-        )
-    ax.set_xlabel("frame time (s, this machine)")
-    ax.set_ylabel("relMSE against all scattering orders")
-    if all(m[label]["relmse"] > 0 for m in models.values() for label in labels):
-        ax.set_yscale("log")
-    ax.set_title(
-        "Lighting models (circles) and peers (squares): error against cost\n"
-        "small: per scene; large: mean",
-        fontsize=9,
+    names = list(models)
+    cols = min(2, len(names))
+    rows = -(-len(names) // cols)
+    fig, axes = plt.subplots(
+        rows, cols, figsize=(6.2 * cols, 4.2 * rows), squeeze=False, constrained_layout=True
     )
-    ax.legend(fontsize=7)
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    labels = list(next(iter(models.values())))
+    for ax, scene in zip(axes.flat, names):
+        pts = front.curves(models[scene])
+        on = front.front(pts)
+        for i, label in enumerate(labels):
+            if label not in pts:
+                continue
+            t, e = np.array(pts[label]).T
+            c = colours[i % len(colours)]
+            marker = "s" if label in peers else "o"
+            ax.plot(t, e, marker=marker, ms=4, lw=1, color=c, label=label)
+            for j in on[label]:
+                ax.scatter([t[j]], [e[j]], s=90, facecolor="none", edgecolor="k", zorder=3)
+        best = sorted((p for label in pts for j, p in enumerate(pts[label]) if j in on[label]))
+        if best:
+            ax.step(*np.array(best).T, where="post", color="k", lw=0.8, zorder=2)
+        ax.set_xscale("log")
+        if all(e > 0 for label in pts for _, e in pts[label]):
+            ax.set_yscale("log")
+        ax.set_title(f"{scene}: ringed = on the front", fontsize=9)
+        ax.set_xlabel("frame time (s, this machine)", fontsize=8)
+        ax.set_ylabel("relMSE against all orders", fontsize=8)
+    for ax in list(axes.flat)[len(names) :]:
+        ax.set_visible(False)
+    axes.flat[0].legend(fontsize=6, loc="best")
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=90, format="png")
     plt.close(fig)

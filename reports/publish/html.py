@@ -13,7 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from reports.measures.budget import LINES, PARTS, TITLES
+from reports.measures.budget import PARTS, TITLES
+from reports.publish.models_page import models_section
 from scenes.image import atomic_path
 
 TEMPLATES = Path(__file__).with_name("templates")
@@ -286,93 +287,6 @@ def write_reference_only_page(
         f'<p><a href="reference.exr">reference.exr</a></p>'
     )
     _write(folder / "index.html", _page(f"volumelight — {name}", body))
-
-
-def _mean(values) -> float | None:
-    values = [v for v in values if v is not None]
-    return float(np.mean(values)) if values else None
-
-
-def _models_rows(models: dict, labels: list) -> tuple[str, str]:
-    """The rows of the models' tables: per model (means over the scenes, the budget lines that
-    apply) and per scene and model (its numbers and budget lines; "—": not applying)."""
-    summary = []
-    for label in labels:
-        entries = [m[label] for m in models.values()]
-        kind = entries[0]["kind"]
-        if any("unavailable" in e for e in entries):
-            summary.append(
-                f"<tr><td>{escape(label)}</td><td>{escape(kind)}</td>"
-                f'<td colspan="5" class="note">{escape(entries[0]["unavailable"])}</td></tr>'
-            )
-            continue
-        applies = [l for l in LINES if l in entries[0]["budget"]]
-        summary.append(
-            f"<tr><td>{escape(label)}</td><td>{escape(kind)}</td>"
-            + "".join(
-                f"<td>{fmt(_mean(e[q] for e in entries))}</td>"
-                for q in ("relmse", "flip", "energy", "frame_s")
-            )
-            + f"<td>{escape(', '.join(applies))}</td></tr>"
-        )
-    rows = []
-    for scene, m in models.items():
-        for label in labels:
-            e = m[label]
-            head = f"<tr><td>{escape(scene)}</td><td>{escape(label)}</td>"
-            if "unavailable" in e:
-                rows.append(
-                    head + f'<td colspan="{5 + len(LINES)}" class="note">'
-                    f"{escape(e['unavailable'])}</td></tr>"
-                )
-                continue
-            lines = "".join(
-                f"<td>{fmt(e['budget'][l]['energy'])} "
-                f"<span class=note>{fmt(e['budget'][l]['relmse'])}</span></td>"
-                if l in e["budget"]
-                else "<td>—</td>"
-                for l in LINES
-            )
-            note = f"VTK × {e['scale']:.4g} (fitted global scale)" if "scale" in e else ""
-            rows.append(
-                head
-                + "".join(f"<td>{fmt(e[q])}</td>" for q in ("relmse", "flip", "energy", "frame_s"))
-                + lines
-                + f"<td class=note>{escape(note)}</td></tr>"
-            )
-    return "".join(summary), "".join(rows)
-
-
-def models_section(report: dict) -> str:
-    """The lighting models and peers on every scene: a summary per model (means over scenes),
-    the table per scene and model (relMSE, FLIP, signed energy error, frame time, the budget
-    lines that apply: signed energy, relMSE below; "—" where a line does not apply) and the
-    error-against-cost plot."""
-    models = report.get("models")
-    if not models:
-        return ""
-    labels = list(next(iter(models.values())))
-    summary, rows = _models_rows(models, labels)
-    line_heads = "".join(f"<th>{l}</th>" for l in LINES)
-    return (
-        f"<h2>Lighting models and peers: the paper's, better ones, and others'</h2>"
-        f'<img class="plot" src="{escape(report["models_plot"])}" alt="error against frame time">'
-        f"<table><tr><th>model</th><th>kind</th><th>mean relMSE</th><th>mean FLIP</th>"
-        f"<th>mean energy error</th><th>mean frame s</th><th>budget lines that apply</th></tr>"
-        f"{summary}</table>"
-        f"<table><tr><th>scene</th><th>model</th><th>relMSE</th><th>FLIP</th><th>energy error</th>"
-        f"<th>frame s</th>{line_heads}<th></th></tr>{rows}</table>"
-        f"<p class=note>Every model's image against all scattering orders over the same pixels. "
-        f"Budget lines: signed energy error (Δ mean radiance / mean reference), its relMSE "
-        f"below; — where the line does not apply to the model (unlit slicing and gradient-only "
-        f"shading have no light buffer: no lighting line; forward and octaves see their indirect "
-        f"light through a phase of their own: their diffusion line holds their whole indirect "
-        f"error; VTK: only the total). Frame time: a warm frame at the comparison's k×k samples "
-        f"(VTK: k×k rays per pixel). VTK's units are not physical: its image is scaled by the "
-        f"one factor per scene that minimises the squared error over the covered pixels. "
-        f"Fitted presets were fitted on {escape(', '.join(report.get('fit_train', ())))} "
-        f"(volumelight fit); see docs/indirect-models.md.</p>"
-    )
 
 
 def _worst_first(s):

@@ -21,8 +21,8 @@ from dataclasses import dataclass
 import approx
 import scenes
 from peers import vtk as vtk_peer
-from reports.measures import budget, metrics
-from reports.studies import compare
+from reports.measures import budget, metrics, temporal
+from reports.studies import compare, pathpeers
 
 #: The lighting models (label → approx settings), each drawn in the full mode.
 MODELS = {
@@ -33,12 +33,15 @@ MODELS = {
     "octaves": {"indirect_model": "octaves"},
     "recommended": {"preset": "recommended"},
 }
+#: Slice counts of each model's error-against-time curve (beside its own).
+CURVE_SLICES = (64, 128)
 #: The peers (label → approx settings; None: the VTK peer).
 PEERS = {
     "unlit slicing": {"mode": "unlit"},
     "gradient-only": {"mode": "gradient"},
     "VTK scattering": None,
 }
+PEER_LABELS = (*PEERS, *pathpeers.LABELS.values())
 
 
 @dataclass
@@ -82,7 +85,17 @@ def of_scene(scene, settings: dict, spp, seeds, cache, progress, baseline=None) 
         base = comps["paper (default)"]
         for label, peer in PEERS.items():
             out[label] = _peer_scores(ctx, peer, base)
+        out.update(_path_peers(ctx, base))
     return out
+
+
+def _path_peers(ctx: _Context, base) -> dict:
+    """The path-tracing peers (:mod:`reports.studies.pathpeers`) against the same reference;
+    the hybrid takes the paper's ``direct`` term at the comparison's settings, warm."""
+    own = {**base.settings, "mode": "direct"}
+    ctx.renderer.render(ctx.scene, **own)
+    direct = ctx.renderer.render(ctx.scene, **own)
+    return pathpeers.of_scene(ctx.scene, base.rows["full"].reference, base.mask, direct)
 
 
 def _compare(ctx: _Context, model: dict):
@@ -117,7 +130,7 @@ def _model_scores(ctx: _Context, model: dict, comp) -> dict:
     shown = {
         k: v for k, v in comp.settings.items() if k in model or k.startswith(("octave", "indirect"))
     }
-    return _scores(
+    scores = _scores(
         row.metrics,
         row.approx.pixels,
         row.reference.pixels,
@@ -126,6 +139,27 @@ def _model_scores(ctx: _Context, model: dict, comp) -> dict:
         the_budget,
         shown,
     )
+    scores["repeatability"] = temporal.repeatability(
+        [row.approx.pixels, frame["pixels"]], row.reference.pixels
+    )
+    scores["curve"] = _slice_curve(ctx, comp.settings, row.reference, scores)
+    return scores
+
+
+def _slice_curve(ctx: _Context, resolved: dict, ref, at_default: dict) -> list:
+    """The model at each of :data:`CURVE_SLICES` (and its own slice count): relMSE and a warm
+    frame time, for the error-against-time plot."""
+    points = {
+        resolved["slices"]: {"relmse": at_default["relmse"], "frame_s": at_default["frame_s"]}
+    }
+    for n in CURVE_SLICES:
+        if n not in points:
+            frame = ctx.renderer.frame(ctx.scene, **{**resolved, "mode": "full", "slices": n})
+            points[n] = {
+                "relmse": pathpeers.relmse(frame["pixels"], ref.pixels),
+                "frame_s": frame["frame_s"],
+            }
+    return [{"slices": n, **points[n]} for n in sorted(points)]
 
 
 def _peer_scores(ctx: _Context, peer: dict | None, base) -> dict:
@@ -157,6 +191,7 @@ def _scores(measured, test, ref, frame_s, kind, the_budget, settings, **extra) -
     return {
         "relmse": measured["relmse"]["value"],
         "relmse_noise_floor": measured["relmse"].get("noise_floor"),
+        **pathpeers.scaled(test, ref),
         "flip": measured["flip"]["value"],
         "energy": float((test.mean() - mean) / mean) if mean > 0 else None,
         "frame_s": frame_s,
@@ -184,21 +219,22 @@ def references(scene, spp, seeds) -> list:
 
 
 def _vtk(scene, ref, mask, supersample) -> dict:
-    """The VTK peer's scores after its fitted global scale, or why it is not measured."""
+    """The VTK peer's scores (as rendered, and after its best single scale like every row: its
+    units are not physical), or why it is not measured."""
     why = vtk_peer.available()
     if why:
         return {"unavailable": why, "kind": "vtk"}
     image = vtk_peer.render(scene, supersample)  # its second, warm frame
-    scale = vtk_peer.fit_scale(image.pixels, ref.pixels, mask)
-    scaled = scenes.Image(image.pixels * scale, {**image.meta, "scale": scale})
-    return _scores(
-        metrics.compare(scaled.pixels, ref.pixels, ref.stderr, mask),
-        scaled.pixels,
+    again = vtk_peer.render(scene, supersample)
+    scores = _scores(
+        metrics.compare(image.pixels, ref.pixels, ref.stderr, mask),
+        image.pixels,
         ref.pixels,
         image.meta["frame_s"],
         "vtk",
-        budget.compute({"approx": scaled, "reference": ref}, budget.APPLIES["vtk"]),
+        budget.compute({"approx": image, "reference": ref}, budget.APPLIES["vtk"]),
         {"supersample": supersample, "window": image.meta["window"]},
-        scale=scale,
         vtk=image.meta["vtk"],
     )
+    scores["repeatability"] = temporal.repeatability([image.pixels, again.pixels], ref.pixels)
+    return scores

@@ -18,7 +18,7 @@ from pathlib import Path
 
 from reports.publish import figures, html, pages
 from reports.publish.output import replace_dir
-from reports.studies import compare, fit, models, sweeps
+from reports.studies import compare, fit, models, orbit, sweeps
 from reports.suites.plan import Plan, Suite
 from reports.suites.plan import plan as make_plan
 from scenes.image import atomic_path, auto_exposure
@@ -86,9 +86,14 @@ def _scene(entry, the_plan: Plan, folder: Path, report: dict, cache, progress) -
     summary = pages.write_comparison(
         comp, folder, sweeps=scene_sweeps, back_link="../../index.html"
     )
-    report.setdefault("models", {})[entry.name] = models.of_scene(
+    table = models.of_scene(
         entry.scene, suite.approx, the_plan.spp, seeds, cache, progress, baseline=comp
     )
+    if entry.orbit:
+        report.setdefault("orbits", {})[entry.name] = _orbit(
+            entry, suite, comp, table, cache, progress
+        )
+    report.setdefault("models", {})[entry.name] = table
     report["versions"] = summary["versions"]
     return {
         "name": entry.name,
@@ -99,11 +104,27 @@ def _scene(entry, the_plan: Plan, folder: Path, report: dict, cache, progress) -
     }
 
 
+def _orbit(entry, suite, comp, table: dict, cache, progress) -> dict:
+    """The orbit-flicker study of ``entry``; each method's flicker also goes into its row."""
+    result = orbit.of_scene(
+        entry.scene,
+        {label: {**suite.approx, **m} for label, m in models.MODELS.items()},
+        {label: None if p is None else {**suite.approx, **p} for label, p in models.PEERS.items()},
+        comp.settings["supersample"],
+        cache,
+        progress,
+    )
+    for label, value in result["flicker"].items():
+        if label in table:
+            table[label]["orbit_flicker"] = value
+    return result
+
+
 def _finish(report: dict, tmp: Path) -> None:
     """The suite's plots, report.json and the index page."""
     report.setdefault("versions", compare.versions())
     if report.get("models"):
-        figures.pareto(report["models"], tmp / "models.png", peers=tuple(models.PEERS))
+        figures.pareto(report["models"], tmp / "models.png", peers=models.PEER_LABELS)
         report["models_plot"] = "models.png"
     budgets = {s["name"]: s["budget"] for s in report["scenes"] if s.get("budget")}
     if budgets:

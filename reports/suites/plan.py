@@ -16,7 +16,7 @@ from dataclasses import dataclass, field, replace
 import approx
 import scenes
 from reports.publish.output import folder_name
-from reports.studies import compare, models, sweeps
+from reports.studies import compare, models, orbit, sweeps
 from reports.studies.requests import unique
 from scenes import SettingsError
 from scenes import settings as settings_mod
@@ -40,6 +40,7 @@ class Suite:
     sweep_resolution: tuple | None = None
     approx: dict = field(default_factory=dict)
     reference: dict = field(default_factory=dict)
+    orbits: tuple = ()  # scenes with an orbit-flicker study ("*": every scene)
 
 
 SUITES = {
@@ -54,6 +55,7 @@ SUITES = {
         sweeps={"sphere-thin": ("phase_g", "blur_radius", "slices", "light_angle")},
         sweep_spp=256,
         sweep_resolution=(64, 64),
+        orbits=("sphere-thin",),
     ),
     "full": Suite(
         "full",
@@ -63,6 +65,7 @@ SUITES = {
         sweeps={"sphere-thin": tuple(sweeps.SWEEPS), "cloud-procedural": tuple(sweeps.SWEEPS)},
         sweep_spp=512,
         sweep_resolution=(96, 96),
+        orbits=("*",),
     ),
 }
 
@@ -109,6 +112,7 @@ class Entry:
     scene: scenes.Scene
     refused: str | None
     sweeps: list  # (Sweep, the scene at the sweep's resolution)
+    orbit: bool = False  # the orbit-flicker study (reports.studies.orbit)
 
     def references(self, spp: int, sweep_spp: int, seeds: int) -> list:
         """The reference requests this entry's pages need, in the order the build makes them."""
@@ -119,7 +123,8 @@ class Entry:
         )
         for sweep, small in self.sweeps:
             out += sweep.references(small, sweep_spp, seeds)
-        return out + models.references(self.scene, spp, seeds)
+        out += models.references(self.scene, spp, seeds)
+        return out + (orbit.references(self.scene) if self.orbit else [])
 
 
 @dataclass
@@ -168,12 +173,8 @@ def plan(suite: str | Suite, spp: int | None = None, integrator: str | None = No
             if suite.sweep_resolution
             else scene
         )
-        entries.append(
-            Entry(
-                name,
-                scene,
-                refusal(scene, suite.approx),
-                [(sweeps.SWEEPS[s], small) for s in suite.sweeps.get(name, ())],
-            )
-        )
+        refused = refusal(scene, suite.approx)
+        studied = [(sweeps.SWEEPS[s], small) for s in suite.sweeps.get(name, ())]
+        orbits = refused is None and ("*" in suite.orbits or name in suite.orbits)
+        entries.append(Entry(name, scene, refused, studied, orbits))
     return Plan(suite, spp, sweep_spp, entries)
