@@ -120,6 +120,7 @@ class PathTracer:
         self.scene = scenes.load(scene)
         self._grids = self.scene.optical()
         self._passes: dict = {}
+        self._traced: dict = {}
         self.compile_s: dict = {}  # (mode, spp) → the first frame's seconds (JIT included)
 
     def _pass(self, mode: str, spp: int):
@@ -137,9 +138,14 @@ class PathTracer:
         return {"integrator": any_pass.integrator, "options": any_pass.integrator_options}
 
     def trace(self, spp: int, seed: int, mode: str = "multiple") -> Frame:
-        """One frame of ``mode`` at ``spp`` samples per pixel, warm."""
-        image = self._pass(mode, spp).render(seed)
-        return Frame(np.asarray(image.pixels, np.float32), image.wall_s)
+        """One frame of ``mode`` at ``spp`` samples per pixel, warm. The same frame asked for
+        again (the denoised peer denoises the raw peer's frames) is not traced twice: it is
+        the same pixels (same seed), with the time it took."""
+        key = (mode, spp, seed)
+        if key not in self._traced:
+            image = self._pass(mode, spp).render(seed)
+            self._traced[key] = Frame(np.asarray(image.pixels, np.float32), image.wall_s)
+        return self._traced[key]
 
     def higher(self, spp: int, seed: int) -> Frame:
         """Orders ≥ 2 of one frame: all orders minus single scattering, one seed."""

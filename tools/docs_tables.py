@@ -93,21 +93,16 @@ def models_table(report: dict) -> list[str]:
 
 
 def summary_sentence(report: dict) -> str:
+    """The paper's mean relMSE, and the report's own one-sentence result (the front)."""
+    from reports.publish.models_page import front_sentence
+
     models = report.get("models") or {}
     if not models:
         return ""
-    labels = list(next(iter(models.values())))
-    mean = {}
-    for label in labels:
-        values = [e[label]["relmse"] for e in models.values() if "relmse" in e.get(label, {})]
-        if len(values) == len(models):
-            mean[label] = sum(values) / len(values)
-    best = min(mean, key=mean.get)
-    paper = mean.get("paper (default)")
+    paper = [e["paper (default)"]["relmse"] for e in models.values() if "paper (default)" in e]
     return (
-        f"On the {report['suite']} suite the paper's model has a mean relMSE of {_f(paper)} "
-        f"against all scattering orders; the best entry of the models table is **{best}** at "
-        f"{_f(mean[best])}."
+        f"The paper's model: mean relMSE {_f(sum(paper) / len(paper))} against all scattering "
+        f"orders. {front_sentence(models, report['suite'], report['machine'])}"
     )
 
 
