@@ -6,7 +6,7 @@ REPORT ?= build/report
 SHARED_DATA := $(abspath ../shared/datasets)
 export VOLUMELIGHT_DATA ?= $(if $(wildcard $(SHARED_DATA)/README.md),$(SHARED_DATA))
 
-.PHONY: setup report test clean
+.PHONY: setup report test lint clean
 
 setup: $(VENV)/.installed
 
@@ -20,7 +20,13 @@ $(VENV)/.installed: pyproject.toml tools/bootstrap.sh
 report: setup
 	$(VENV)/bin/volumelight report --suite quick -o $(REPORT)
 
-test: setup
+lint: setup
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
+	$(VENV)/bin/mypy
+	$(VENV)/bin/python tools/check_house.py
+
+test: lint
 	tools/bootstrap.sh --browser --viewer --data
 	$(VENV)/bin/python -m pytest
 
