@@ -62,3 +62,25 @@ def test_bench_frames_are_the_renders_it_names():
     assert timed["frame_s"] > 0 and timed["passes_s"] <= timed["frame_s"]
     assert np.array_equal(timed["pixels"], approx.render(scene, **settings).pixels)
     assert timed["pixels"].max() > 0
+
+
+def test_the_gpu_script_says_no_gpu_in_one_line_and_writes_json(tmp_path):
+    """On a machine without an NVIDIA GPU (here: nvidia-smi not on PATH) the one-shot GPU
+    script measures nothing, says so in one line and writes the reason as JSON."""
+    import subprocess
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    env = {"PATH": "/usr/bin:/bin", "HOME": str(tmp_path)}
+    run = subprocess.run(
+        ["bash", str(root / "tools/gpu-check.sh"), str(tmp_path / "out")],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=60,
+    )
+    assert run.returncode == 0, run.stderr
+    assert run.stdout.strip().splitlines() == [
+        "gpu-check: no GPU (nvidia-smi finds no NVIDIA device); nothing measured"
+    ]
+    assert json.loads((tmp_path / "out" / "gpu-check.json").read_text())["gpu"] is None
