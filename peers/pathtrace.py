@@ -12,7 +12,7 @@ Three peers of the lighting models, each at ``k`` samples per pixel (:data:`SPP`
   numbers up to the second vertex, so the difference is each path's own higher-order
   contribution (non-negative, up to rounding, which is clamped).
 
-A :class:`PathTracer` keeps each pass loaded in Mitsuba (``reference.load_pass``: the scene,
+A :class:`PathTracer` keeps each pass loaded in Mitsuba (:class:`reference.Renderer`: the scene,
 its grids and majorants) across frames, so a frame costs what the integrator does; the first
 frame of each pass (its JIT compile) is timed apart. Frames use seeds from :data:`SEED` on,
 far from the reference's (``0 … K−1`` per request), so a peer frame is never a sample of the
@@ -118,23 +118,18 @@ class PathTracer:
 
     def __init__(self, scene):
         self.scene = scenes.load(scene)
-        self._grids = self.scene.optical()
-        self._passes: dict = {}
+        self.renderer = reference.Renderer(self.scene)
         self._traced: dict = {}
-        self.compile_s: dict = {}  # (mode, spp) → the first frame's seconds (JIT included)
 
-    def _pass(self, mode: str, spp: int):
-        key = (mode, spp)
-        if key not in self._passes:
-            loaded = reference.load_pass(self.scene, mode, spp, grids=self._grids)
-            self.compile_s[key] = loaded.render(SEED - 1).wall_s  # compiles its kernels
-            self._passes[key] = loaded
-        return self._passes[key]
+    @property
+    def compile_s(self) -> dict:
+        """(mode, spp) → the first frame's seconds of each pass (its JIT compile)."""
+        return self.renderer.compile_s
 
     @property
     def integrator(self) -> dict:
         """What runs: the resolved integrator and its options."""
-        any_pass = next(iter(self._passes.values()), None) or self._pass("multiple", 1)
+        any_pass = self.renderer.pass_of("multiple", 1)
         return {"integrator": any_pass.integrator, "options": any_pass.integrator_options}
 
     def trace(self, spp: int, seed: int, mode: str = "multiple") -> Frame:
@@ -143,7 +138,7 @@ class PathTracer:
         the same pixels (same seed), with the time it took."""
         key = (mode, spp, seed)
         if key not in self._traced:
-            image = self._pass(mode, spp).render(seed)
+            image = self.renderer.frame(mode, spp, seed)
             self._traced[key] = Frame(np.asarray(image.pixels, np.float32), image.wall_s)
         return self._traced[key]
 

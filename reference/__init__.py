@@ -13,7 +13,7 @@ Mitsuba pass), :mod:`reference.translate` (Scene → Mitsuba dict),
 :mod:`reference.variant`. Importing the package does not import Mitsuba.
 """
 
-from .passes import Pass, PassImage, load_pass
+from .passes import Pass, PassImage, Renderer, load_pass
 from .rendering import render, render_modes
 from .request import settings_for
 from .translate import DEPTHS, scene_dict
@@ -25,6 +25,7 @@ __all__ = [
     "MODES",
     "Pass",
     "PassImage",
+    "Renderer",
     "choose_variant",
     "load_pass",
     "render",

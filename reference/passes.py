@@ -158,3 +158,43 @@ def load_pass(
         name,
         int_opts,
     )
+
+
+class Renderer:
+    """A scene kept loaded in Mitsuba across frames and seeds, like :class:`approx.Renderer`:
+    each (mode, spp) pass is loaded once — the scene dict, its grids and the integrator's
+    majorant grid — so that a frame costs what the integrator does. The first frame of each
+    pass compiles its kernels; its time is kept apart in :attr:`compile_s`.
+
+    Parameters
+    ----------
+    scene : str, dict or scenes.Scene
+        Anything :func:`scenes.load` takes.
+    integrator, integrator_options, rr_depth
+        As for :func:`reference.render` (default: the scene's ``[reference]`` table, else
+        ``"auto"``).
+    """
+
+    def __init__(self, scene, *, integrator=None, integrator_options=None, rr_depth=None):
+        self.scene = scenes.load(scene)
+        self._grids = self.scene.optical()
+        self._options = {
+            "integrator": integrator,
+            "integrator_options": integrator_options,
+            "rr_depth": rr_depth,
+        }
+        self._passes: dict = {}
+        self.compile_s: dict = {}  # (mode, spp) → the first frame's seconds (JIT included)
+
+    def pass_of(self, mode: str, spp: int) -> Pass:
+        """The loaded pass of one-pass ``mode`` at ``spp`` (loaded and compiled on first use)."""
+        key = (mode, spp)
+        if key not in self._passes:
+            loaded = load_pass(self.scene, mode, spp, grids=self._grids, **self._options)
+            self.compile_s[key] = loaded.render(2**32 - 1).wall_s  # compiles its kernels
+            self._passes[key] = loaded
+        return self._passes[key]
+
+    def frame(self, mode: str = "multiple", spp: int = 1, seed: int = 0) -> PassImage:
+        """One warm frame: ``spp`` samples per pixel of ``mode`` with ``seed``."""
+        return self.pass_of(mode, spp).render(seed)

@@ -100,3 +100,17 @@ def test_the_hybrid_is_the_direct_term_plus_traced_higher_orders():
     denoised, _ = pathtrace.denoise(higher.pixels)
     assert np.allclose(hybrid.pixels, 0.1 + denoised, atol=1e-6)
     assert hybrid.approx_s == 0.25 and hybrid.frame_s > 0.25
+
+
+def test_a_kept_renderer_frame_is_the_reference_render_of_that_seed():
+    """reference.Renderer keeps the pass loaded; its frame is exactly what reference.render
+    gives for one seed of the same value (the same pass, the same random numbers)."""
+    import reference
+
+    scene = scenes.load("sphere-thin").with_({"camera.resolution": [12, 12]})
+    kept = reference.Renderer(scene)
+    a = kept.frame("multiple", 4, seed=7)
+    b = kept.frame("multiple", 4, seed=7)
+    once = reference.render(scene, "multiple", spp=4, seeds=1, seed=7, cache=False)
+    assert a.pixels.tobytes() == b.pixels.tobytes() == once.pixels.tobytes()
+    assert set(kept.compile_s) == {("multiple", 4)}

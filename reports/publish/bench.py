@@ -57,17 +57,29 @@ def table(result: dict) -> str:
         lines += [
             "",
             "| scene | approx RMSE | approx frame s | reference spp for that error "
-            "| reference s | speed-up |",
-            "|---|---|---|---|---|---|",
+            "| reference s | speed-up | path tracing + OIDN: spp, s for that error "
+            "| its RMSE in the approx's frame time |",
+            "|---|---|---|---|---|---|---|---|",
         ]
         for e in result["equal_error"]:
             lines.append(
                 f"| {e['scene']} | {e['approx_rmse']:.4f} | {e['approx_frame_s']:.3f} | "
                 f"{e['reference_spp_for_equal_error']:.2f} | "
                 f"{e['reference_time_for_equal_error_s']:.3f} | "
-                f"{e['speedup']:.1f}× |"
+                f"{e['speedup']:.1f}× | {_denoised_cells(e.get('denoised'))} |"
             )
     return "\n".join(lines) + "\n" + _integrator_table(result)
+
+
+def _denoised_cells(d: dict | None) -> str:
+    if not d:
+        return "– | –"
+    if "unavailable" in d:
+        return f"{d['unavailable']} | –"
+    eq, at = d.get("at_equal_error"), d.get("at_equal_time")
+    first = f"{eq['spp']} spp, {eq['frame_s']:.3f} s" if eq else "not within 64 spp"
+    second = f"{at['rmse']:.4f} ({at['spp']} spp)" if at else "no frame fits"
+    return f"{first} | {second}"
 
 
 def _integrator_table(result: dict) -> str:

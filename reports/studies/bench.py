@@ -166,6 +166,39 @@ def equal_error(scene_name: str, spp_high: int, seeds: int, frames: int) -> dict
         "speedup": ref_time / frame,
         "check": {"spp": check.meta["spp"], "rmse": math.sqrt(max(check_err2, 0.0))},
         "high_reference_spp": high.meta["spp"],
+        "denoised": denoised_at_equal_error(scene, high, math.sqrt(true_err2), frame),
+    }
+
+
+def denoised_at_equal_error(scene, high, approx_rmse: float, approx_frame_s: float) -> dict:
+    """The path tracer + OIDN peer (:mod:`peers.pathtrace`) beside the approximation: the
+    fewest spp of its curve whose RMSE (against ``high``, its noise removed, mean of two
+    frames) is at most the approximation's, with their frame time; and at equal time, the
+    RMSE at the most spp whose frame fits in the approximation's frame time."""
+    from peers import pathtrace
+
+    why = pathtrace.denoiser()
+    if why:
+        return {"unavailable": why}
+    tracer = pathtrace.PathTracer(scene)
+    var_high = float(np.mean(high.stderr.astype(float) ** 2))
+    curve = []
+    for k in (*pathtrace.SPP, 32, 64):
+        shots = [tracer.frame("denoised", k, i) for i in range(2)]
+        err2 = np.mean([np.mean((f.pixels - high.pixels) ** 2) for f in shots]) - var_high
+        curve.append(
+            {
+                "spp": k,
+                "rmse": math.sqrt(max(float(err2), 0.0)),
+                "frame_s": float(np.median([f.frame_s for f in shots])),
+            }
+        )
+    equal_error = next((c for c in curve if c["rmse"] <= approx_rmse), None)
+    in_time = [c for c in curve if c["frame_s"] <= approx_frame_s]
+    return {
+        "curve": curve,
+        "at_equal_error": equal_error,
+        "at_equal_time": in_time[-1] if in_time else None,
     }
 
 
