@@ -5,7 +5,10 @@ Three peers of the lighting models, each at ``k`` samples per pixel (:data:`SPP`
 - ``raw``: the project's default reference integrator (``integrator="auto"``, i.e.
   ``vl_volpath`` with brick majorants on a JIT variant) at ``k`` spp, one frame;
 - ``denoised``: that frame through Intel Open Image Denoise (``pyoidn``, the RT filter,
-  ``hdr=True``, quality high; CPU device, or CUDA where torch sees one);
+  ``hdr=True``, quality high; CPU device, or CUDA where torch sees one), with the
+  approximation's coverage ``1 − T`` along the eye ray as its auxiliary albedo image — kept
+  because it helps: measured on the quick suite it lowers the denoised relMSE by 22–31 % at
+  1 spp and 12–31 % at 4 spp (``tools/denoiser_aux.py``, ``docs/results/denoiser-aux.md``);
 - ``hybrid``: the approximation's ``direct`` term (noiseless, and single scattering within the
   reference's noise) plus the path tracer's orders ≥ 2 at ``k`` spp, denoised. Orders ≥ 2 are
   ``render(max_depth −1) − render(max_depth 2)`` with one seed: the two passes draw the same
@@ -148,22 +151,42 @@ class PathTracer:
         pixels = np.maximum(everything.pixels - single.pixels, 0.0)
         return Frame(pixels, everything.trace_s + single.trace_s)
 
-    def frame(self, kind: str, spp: int, index: int = 0, direct: Image | None = None) -> Frame:
-        """Frame ``index`` of peer ``kind`` (:data:`KINDS`) at ``spp``; ``hybrid`` adds
-        ``direct`` (the approximation's ``direct`` image, its ``frame_s`` in its meta)."""
+    def frame(
+        self,
+        kind: str,
+        spp: int,
+        index: int = 0,
+        direct: Image | None = None,
+        coverage: Image | None = None,
+    ) -> Frame:
+        """Frame ``index`` of peer ``kind`` (:data:`KINDS`) at ``spp``. ``hybrid`` adds
+        ``direct`` (the approximation's ``direct`` image, its ``frame_s`` in its meta).
+        ``coverage`` (the approximation's ``1 − T`` along the eye ray, its ``frame_s`` in its
+        meta) is the denoiser's auxiliary albedo image, its time counted in the frame's."""
         seed = SEED + index
         if kind == "raw":
             return self.trace(spp, seed)
+        aux = None if coverage is None else np.clip(coverage.pixels, 0.0, 1.0)
+        aux_s = 0.0 if coverage is None else float(coverage.meta["frame_s"])
         if kind == "denoised":
             traced = self.trace(spp, seed)
-            pixels, seconds = denoise(traced.pixels)
-            return Frame(pixels, traced.trace_s, seconds)
+            pixels, seconds = denoise(traced.pixels, aux)
+            return Frame(pixels, traced.trace_s, seconds, aux_s)
         if kind == "hybrid":
             if direct is None:
                 raise ValueError("the hybrid peer needs the approximation's direct image")
             traced = self.higher(spp, seed)
-            pixels, seconds = denoise(traced.pixels)
+            pixels, seconds = denoise(traced.pixels, aux)
             return Frame(
-                direct.pixels + pixels, traced.trace_s, seconds, float(direct.meta["frame_s"])
+                direct.pixels + pixels,
+                traced.trace_s,
+                seconds,
+                float(direct.meta["frame_s"]) + aux_s,
             )
         raise ValueError(f"unknown path-tracing peer {kind!r} (known: {', '.join(KINDS)})")
+
+
+def coverage(transmittance: Image) -> Image:
+    """The denoiser's auxiliary image from the approximation's ``transmittance`` image: the
+    coverage 1 − T along each eye ray, in [0, 1] (its frame time kept in its meta)."""
+    return Image(np.clip(1.0 - transmittance.pixels, 0.0, 1.0), dict(transmittance.meta))

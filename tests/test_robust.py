@@ -307,6 +307,7 @@ def test_atomic_path_cleans_up_when_the_rename_fails(tmp_path):
 
 
 def test_sigterm_unwinds_and_cleans_up(tmp_path, capsys, ok, monkeypatch):
+    from reports.publish import pages
     from reports.studies import compare
 
     def write(comp, folder, **kw):
@@ -315,7 +316,7 @@ def test_sigterm_unwinds_and_cleans_up(tmp_path, capsys, ok, monkeypatch):
         raise AssertionError("SIGTERM did not interrupt")
 
     monkeypatch.setattr(compare, "run", lambda *a, **k: None)
-    monkeypatch.setattr(compare, "write", write)
+    monkeypatch.setattr(pages, "write_comparison", write)
     before = signal.getsignal(signal.SIGTERM)
     code, _, err = run(capsys, "compare", ok, "-o", tmp_path / "cmp")
     assert code == 143 and err.count("\n") == 1 and "terminated" in err

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import approx
 import scenes
+from peers import pathtrace
 from peers import vtk as vtk_peer
 from reports.measures import budget, metrics, temporal
 from reports.studies import compare, pathpeers
@@ -92,10 +93,15 @@ def of_scene(scene, settings: dict, spp, seeds, cache, progress, baseline=None) 
 def _path_peers(ctx: _Context, base) -> dict:
     """The path-tracing peers (:mod:`reports.studies.pathpeers`) against the same reference;
     the hybrid takes the paper's ``direct`` term at the comparison's settings, warm."""
-    own = {**base.settings, "mode": "direct"}
-    ctx.renderer.render(ctx.scene, **own)
-    direct = ctx.renderer.render(ctx.scene, **own)
-    return pathpeers.of_scene(ctx.scene, base.rows["full"].reference, base.mask, direct)
+    warm = {}
+    for mode in ("direct", "transmittance"):
+        own = {**base.settings, "mode": mode}
+        ctx.renderer.render(ctx.scene, **own)
+        warm[mode] = ctx.renderer.render(ctx.scene, **own)
+    coverage = pathtrace.coverage(warm["transmittance"])
+    return pathpeers.of_scene(
+        ctx.scene, base.rows["full"].reference, base.mask, warm["direct"], coverage=coverage
+    )
 
 
 def _compare(ctx: _Context, model: dict):

@@ -56,9 +56,10 @@ def _point(frames, ref, spp: int) -> dict:
     }
 
 
-def of_scene(scene, ref, mask, direct, spp=None, frames: int | None = None) -> dict:
+def of_scene(scene, ref, mask, direct, spp=None, frames: int | None = None, coverage=None) -> dict:
     """label → scores of each peer on ``scene`` against ``ref`` (the scene's reference image),
-    FLIP over ``mask``; ``direct``: the approximation's warm ``direct`` image (for the hybrid)."""
+    FLIP over ``mask``; ``direct``: the approximation's warm ``direct`` image (for the hybrid),
+    ``coverage``: its warm ``transmittance`` image's 1 − T (the denoiser's auxiliary image)."""
     spp, frames = spp or pathtrace.SPP, frames or FRAMES
     why = pathtrace.denoiser()
     tracer = pathtrace.PathTracer(scene)
@@ -69,7 +70,7 @@ def of_scene(scene, ref, mask, direct, spp=None, frames: int | None = None) -> d
             continue
         curve, first = [], None
         for k in spp:
-            drawn = [tracer.frame(kind, k, i, direct) for i in range(frames)]
+            drawn = [tracer.frame(kind, k, i, direct, coverage) for i in range(frames)]
             curve.append(_point(drawn, ref, k))
             if k == SHOWN_SPP or first is None:
                 first = (drawn[0].pixels, curve[-1])
