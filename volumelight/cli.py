@@ -127,6 +127,11 @@ def _add_compare(sub):
     )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--no-cache", action="store_true", help="re-render the reference")
+    p.add_argument(
+        "--no-budget",
+        action="store_true",
+        help="skip the error budget (its extra approx and reference renders)",
+    )
     p.add_argument("--json", action="store_true", help="print metrics.json to stdout")
     p.add_argument("-o", "--output", required=True, help=OUTPUT_HELP)
     p.set_defaults(func=cmd_compare)

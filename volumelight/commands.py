@@ -163,22 +163,49 @@ def _metric_text(row: dict, name: str, label: str, spec: str) -> str:
     return f"{label} {value:{spec}}"
 
 
+def budget_lines(budget: dict | None) -> list[str]:
+    """The error budget as text: one line per budget line, as the report's table has them
+    (signed energy and relMSE, each beside its noise floor)."""
+    from reports.measures.budget import TITLES
+
+    if not budget:
+        return []
+    out = []
+    for name, title in TITLES.items():
+        if name in budget:
+            b = budget[name]
+            out.append(
+                f"  budget {name:14s} energy {b['energy']:+.4f} (noise {b['energy_noise']:.2g}) "
+                f"relMSE {b['relmse']:.4g} (noise {b['relmse_noise']:.2g})  {title}"
+            )
+    if budget.get("dominant"):
+        out.append(f"  budget dominant: {budget['dominant']}")
+    return out
+
+
 def cmd_compare(args):
     from reports.publish import pages
     from reports.publish.output import replace_dir
     from reports.studies import compare
 
     scene = _load_scene(args)
+    settings = approx_settings(args)
+    if "mode" in settings:
+        raise CLIError(
+            f"--set mode={settings['mode']}: compare renders every mode "
+            "(full, direct, indirect, transmittance); use render --mode for one"
+        )
     check_reference_settings(scene, args.spp, args.seeds, args.seed)
     out = output_dir(args.output)
     check_cache(args)
     comp = compare.run(
         scene,
-        approx_settings(args),
+        settings,
         spp=args.spp,
         seeds=args.seeds,
         seed=args.seed,
         cache=not args.no_cache,
+        budget=not args.no_budget,
     )
     with _writing(out), replace_dir(out, "compare") as tmp:
         summary = pages.write_comparison(comp, tmp)
@@ -191,6 +218,8 @@ def cmd_compare(args):
             f"{_metric_text(full, 'flip', 'FLIP', '.4g')} "
             f"{_metric_text(full, 'ciede2000', 'ΔE00', '.3g')}"
         )
+        for text in budget_lines(summary.get("budget")):
+            print(text)
         print(f"wrote {out / 'index.html'}")
 
 
