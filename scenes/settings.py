@@ -9,7 +9,10 @@ made. Layering: defaults < the scene's table < the renderer's own defaults < the
 from __future__ import annotations
 
 import dataclasses
+import os
+import re
 import tomllib
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -21,19 +24,84 @@ MODES = ("full", "direct", "indirect", "transmittance", "unlit", "gradient")
 UNLIT_MODES = ("transmittance", "unlit", "gradient")
 #: The registered indirect models' names (:data:`scenes.indirect.INDIRECT_MODELS`, live).
 INDIRECT_MODELS = indirect.View("name")
-#: Named sets of approx settings (``presets/NAME.toml``: a description and an ``[approx]``
-#: table), e.g. the parameters ``volumelight fit`` found; ``recommended`` is the README's.
+#: Named sets of approx settings (``NAME.toml``: a description and an ``[approx]`` table), e.g.
+#: the parameters ``volumelight fit`` found; ``recommended`` is the README's. The shipped ones
+#: sit in the package (``presets/``, never written at run time); a user's own (``volumelight
+#: fit --save NAME``) in :func:`user_preset_dir`, which is looked up first.
 PRESET_DIR = Path(__file__).parent / "presets"
-PRESET_NAMES = tuple(sorted(p.stem for p in PRESET_DIR.glob("*.toml")))
+SHIPPED_PRESETS = tuple(sorted(p.stem for p in PRESET_DIR.glob("*.toml")))
+#: A preset's name: one plain path component (no separator, no leading dot).
+PRESET_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.+-]*")
+
+
+def user_preset_dir() -> Path:
+    """The user's presets: ``$VOLUMELIGHT_PRESETS``, else ``$XDG_CONFIG_HOME/volumelight/presets``
+    (``~/.config/volumelight/presets``)."""
+    if os.environ.get("VOLUMELIGHT_PRESETS"):
+        return Path(os.environ["VOLUMELIGHT_PRESETS"]).expanduser()
+    config = os.environ.get("XDG_CONFIG_HOME") or Path.home() / ".config"
+    return Path(config) / "volumelight" / "presets"
+
+
+def _user_presets() -> dict[str, Path]:
+    try:
+        paths = sorted(user_preset_dir().glob("*.toml"))
+    except OSError:
+        return {}
+    return {p.stem: p for p in paths if PRESET_NAME.fullmatch(p.stem) and p.is_file()}
+
+
+def preset_path(name: str) -> Path | None:
+    """Where preset ``name`` is read from: the user's folder first, then the shipped ones."""
+    user = _user_presets()
+    if name in user:
+        return user[name]
+    return PRESET_DIR / f"{name}.toml" if name in SHIPPED_PRESETS else None
+
+
+def preset_names() -> tuple[str, ...]:
+    """Every preset name, the user's and the shipped ones (looked up now)."""
+    return tuple(sorted({*SHIPPED_PRESETS, *_user_presets()}))
+
+
+class _Live(Sequence):
+    """A tuple-like view recomputed at each use (the presets a user has saved since import)."""
+
+    def __init__(self, head: tuple, names):
+        self.head, self.names = head, names
+
+    def _items(self) -> tuple:
+        return (*self.head, *self.names())
+
+    def __getitem__(self, i):
+        return self._items()[i]
+
+    def __len__(self) -> int:
+        return len(self._items())
+
+    def __iter__(self) -> Iterator:
+        return iter(self._items())
+
+    def __contains__(self, value) -> bool:
+        return value in self._items()
+
+    def __repr__(self) -> str:
+        return repr(self._items())
+
+
+#: Every preset name (user's and shipped), live: ``name in PRESET_NAMES`` looks now.
+PRESET_NAMES = _Live((), preset_names)
 MAX_TAPS = 64  # the shaders' u_taps array
 
 APPROX = {
     "preset": Field(
         "choice",
         None,
-        "a named set of settings (scenes/presets/NAME.toml, e.g. "
-        "'recommended'); it fills in the settings that no layer sets explicitly",
-        choices=(None, *PRESET_NAMES),
+        "a named set of settings (NAME.toml in the user's presets folder, "
+        "$VOLUMELIGHT_PRESETS or ~/.config/volumelight/presets, else shipped in "
+        "scenes/presets/, e.g. 'recommended'); it fills in the settings that no layer "
+        "sets explicitly",
+        choices=_Live((None,), preset_names),  # type: ignore[arg-type]
     ),
     "mode": Field(
         "choice",
@@ -220,13 +288,17 @@ ReferenceSettings = _settings_class(
 
 
 def preset(name: str) -> dict:
-    """The settings of preset ``name`` (validated; a preset does not name another)."""
-    if name not in PRESET_NAMES:
+    """The settings of preset ``name`` (validated; a preset does not name another): the user's
+    ``NAME.toml`` (:func:`user_preset_dir`) if there is one, else the shipped one."""
+    path = preset_path(name)
+    if path is None:
         raise SettingsError(
-            f"unknown preset {name!r} (known: {', '.join(PRESET_NAMES) or 'none'})", "preset"
+            f"unknown preset {name!r} (known: {', '.join(preset_names()) or 'none'})", "preset"
         )
-    path = PRESET_DIR / f"{name}.toml"
-    table = tomllib.loads(path.read_text()).get("approx", {})
+    try:
+        table = tomllib.loads(path.read_text(encoding="utf-8")).get("approx", {})
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as err:
+        raise SettingsError(f"cannot read preset {name!r}: {err}", "preset", str(path)) from None
     out = validate(APPROX, table, str(path), "approx.")
     if "preset" in out:
         raise SettingsError("a preset cannot name another preset", "approx.preset", str(path))

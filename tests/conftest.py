@@ -13,6 +13,8 @@ sys.path.insert(0, str(Path(__file__).parent))
 os.environ["VOLUMELIGHT_CACHE"] = tempfile.mkdtemp(prefix="volumelight-test-cache-")
 # Never the user's download cache: a dataset found there would hide a missing one.
 os.environ["VOLUMELIGHT_DATA_CACHE"] = tempfile.mkdtemp(prefix="volumelight-test-data-cache-")
+# Never the user's presets (a preset of theirs would shadow a shipped one).
+os.environ["VOLUMELIGHT_PRESETS"] = tempfile.mkdtemp(prefix="volumelight-test-presets-")
 _shared = ROOT.parent / "shared" / "datasets"
 if "VOLUMELIGHT_DATA" not in os.environ and (_shared / "README.md").is_file():
     os.environ["VOLUMELIGHT_DATA"] = str(_shared)

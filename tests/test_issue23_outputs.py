@@ -60,3 +60,86 @@ def test_compare_gives_the_budget_by_default_and_no_budget_skips_it(tmp_path, ca
     code, out, err = run(capsys, "compare", scene, "--no-budget", "--json", "-o", tmp_path / "c")
     assert code == 0, err
     assert json.loads(out)["budget"] is None
+
+
+# --------------------------------------------------------------------------------------------
+# 8. fit: fixed parameters stay fixed, a conflicting model is refused, --save writes a user
+# preset (fails on the starting code: indirect_scale is optimised, octaves is accepted, and
+# --save recommended / --save /abs/path write into the package / anywhere)
+
+
+class _FakeRenderer:
+    def release(self):
+        pass
+
+
+def _fake_fit(monkeypatch):
+    """fit.fit without renders: the 'relMSE' of a settings dict is a smooth bowl with its
+    minimum at indirect_scale = 2, blur_radius = 0.5."""
+    from reports.studies import fit
+
+    seen = []
+
+    def score(c, settings, frames=1):
+        seen.append(dict(settings))
+        s, r = settings["indirect_scale"], settings["blur_radius"]
+        return {"relmse": np.log(s / 2) ** 2 + np.log(r / 0.5) ** 2 + 0.01}
+
+    monkeypatch.setattr(fit, "case", lambda n, **kw: fit.Case(n, None, None, _FakeRenderer()))
+    monkeypatch.setattr(fit, "score", score)
+    return fit, seen
+
+
+def test_fit_holds_a_fixed_parameter_fixed_and_reports_it(monkeypatch):
+    fit, seen = _fake_fit(monkeypatch)
+    result = fit.fit("paper", ("a",), ("b",), fixed={"indirect_scale": 5}, max_evaluations=30)
+    assert seen and all(s["indirect_scale"] == 5 for s in seen)
+    summary = result.summary()
+    assert summary["params"]["indirect_scale"] == 5 and summary["fixed"] == {"indirect_scale": 5}
+    assert summary["params"]["blur_radius"] == pytest.approx(0.5, rel=0.1)  # the free one moved
+    assert "held fixed: indirect_scale=5" in fit.fit_text(summary)
+
+
+def test_fit_refuses_a_conflicting_model_and_nothing_to_fit(monkeypatch, tmp_path, capsys):
+    fit, _ = _fake_fit(monkeypatch)
+    with pytest.raises(scenes.SettingsError, match="conflicts with the model being fitted"):
+        fit.fit("paper", ("a",), ("b",), fixed={"indirect_model": "octaves"})
+    with pytest.raises(scenes.SettingsError, match="nothing to fit"):
+        fit.fit("paper", ("a",), ("b",), fixed={"indirect_scale": 2, "blur_radius": 0.3})
+    code, _, err = run(capsys, "fit", "paper", "--set", "indirect_model=octaves")
+    one_line_exit_2(code, err, "--set indirect_model", "octaves")
+
+
+def test_fit_save_writes_a_user_preset_never_the_package(monkeypatch, tmp_path, capsys):
+    from scenes import settings
+
+    users = tmp_path / "presets"
+    monkeypatch.setenv("VOLUMELIGHT_PRESETS", str(users))
+    fit, _ = _fake_fit(monkeypatch)
+    shipped = {p.name: p.read_bytes() for p in settings.PRESET_DIR.glob("*.toml")}
+    for name, needle in [
+        ("recommended", "shipped preset"),
+        (str(tmp_path / "elsewhere"), "not a preset name"),
+        ("../up", "not a preset name"),
+        (".hidden", "not a preset name"),
+    ]:
+        code, _, err = run(capsys, "fit", "paper", "--save", name)
+        one_line_exit_2(code, err, "--save", needle)
+    assert not (tmp_path / "elsewhere.toml").exists()
+    code, out, err = run(capsys, "fit", "paper", "--set", "indirect_scale=5", "--save", "mine")
+    assert code == 0, err
+    assert (users / "mine.toml").is_file() and f"wrote {users / 'mine.toml'}" in out
+    # resolved user first, then shipped; the choice check sees it now
+    assert "mine" in settings.PRESET_NAMES and "mine" in settings.APPROX["preset"].choices
+    assert settings.preset("mine")["indirect_scale"] == 5
+    assert settings.validate(settings.APPROX, {"preset": "mine"}) == {"preset": "mine"}
+    assert settings.approx({"preset": "mine"}).indirect_scale == 5
+    # --force: a user preset shadowing a shipped one, read first; the package untouched
+    code, _, err = run(capsys, "fit", "paper", "--save", "recommended", "--force")
+    assert code == 0, err
+    assert settings.preset_path("recommended") == users / "recommended.toml"
+    assert {p.name: p.read_bytes() for p in settings.PRESET_DIR.glob("*.toml")} == shipped
+    monkeypatch.setenv("VOLUMELIGHT_PRESETS", str(tmp_path / "none"))
+    assert settings.preset_path("recommended") == settings.PRESET_DIR / "recommended.toml"
+    with pytest.raises(scenes.SettingsError, match="unknown preset 'mine'"):
+        settings.preset("mine")

@@ -243,9 +243,21 @@ def _add_fit(sub):
         "--set",
         action="append",
         metavar="NAME=VALUE",
-        help="an approx setting held fixed while fitting, e.g. --set octaves=4 (repeatable)",
+        help="an approx setting held fixed while fitting (left out of the fitted set), "
+        "e.g. --set octaves=4 (repeatable)",
     )
-    p.add_argument("--save", metavar="NAME", help="save the fitted settings as preset NAME")
+    p.add_argument(
+        "--save",
+        metavar="NAME",
+        help="save the fitted settings as user preset NAME "
+        "($VOLUMELIGHT_PRESETS, else ~/.config/volumelight/presets; looked up before the "
+        "shipped presets)",
+    )
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="--save: allow a shipped preset's name (the user's preset then shadows it)",
+    )
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=cmd_fit)
 

@@ -267,11 +267,14 @@ def cmd_bench(args):
 def cmd_fit(args):
     from reports.studies import fit
 
+    fixed, _free = fit.free_parameters(args.model, _pairs(args.set, "--set"))
+    if args.save:  # checked before any work
+        fit.preset_target(args.save, args.force)
     result = fit.fit(
         args.model,
         args.train or fit.TRAIN,
         args.test or fit.TEST,
-        fixed=_pairs(args.set, "--set"),
+        fixed=fixed,
         max_evaluations=args.evaluations,
         size=args.size,
         spp=args.spp,
@@ -282,7 +285,8 @@ def cmd_fit(args):
     )
     summary = result.summary()
     if args.save:
-        summary["preset"] = str(fit.save_preset(args.save, result))
+        with _writing(fit.preset_target(args.save, args.force)):
+            summary["preset"] = str(fit.save_preset(args.save, result, force=args.force))
     print(json.dumps(summary, indent=1) if args.json else fit.fit_text(summary))
 
 

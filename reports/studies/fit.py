@@ -5,7 +5,8 @@ against the cached Mitsuba reference of all orders (``relmse``, relative bias, f
 :func:`measure` tabulates scenes × models; :func:`fit` minimises the mean relMSE over a
 *training* set of scenes with Nelder–Mead on log-parameters and reports the mean relMSE of
 the fitted set on a disjoint *test* set. ``volumelight fit`` is the command; a fitted set
-is saved as a preset (``scenes/presets/NAME.toml``, read by ``scenes.settings.preset``).
+is saved as a user preset (``NAME.toml`` in :func:`scenes.settings.user_preset_dir`, read by
+``scenes.settings.preset`` before the shipped ones; never into the package).
 
 The approximation is rendered ``ss``×``ss`` supersampled and box-averaged to the reference's
 pixels (the reference's pixels are box-filtered; one sample per pixel adds error that is not
@@ -18,6 +19,7 @@ import math
 import statistics
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -156,12 +158,14 @@ class Fit:
     initial_test: dict = field(default_factory=dict)
     evaluations: int = 0
     seconds: float = 0.0
+    fixed: dict = field(default_factory=dict)  # the settings held fixed (not optimised)
 
     def summary(self) -> dict:
         mean = lambda d: float(np.mean(list(d.values()))) if d else float("nan")
         return {
             "model": self.model,
             "params": self.params,
+            "fixed": self.fixed,
             "evaluations": self.evaluations,
             "seconds": self.seconds,
             "train": self.train,
@@ -211,6 +215,33 @@ def _test_scores(test, best: dict, initial: dict, kw: dict) -> tuple[dict, dict]
     return tested, initial_test
 
 
+def free_parameters(model: str, fixed: dict | None) -> tuple[dict, tuple]:
+    """(the validated ``fixed`` settings, ``model``'s parameters left to fit). A fixed setting
+    stays fixed: it is left out of the optimised set. An ``indirect_model`` other than
+    ``model``, or nothing left to fit, is refused (:class:`~scenes.SettingsError`)."""
+    from scenes import SettingsError
+    from scenes.settings import APPROX, validate
+
+    if model not in PARAMETERS:
+        raise SettingsError(f"unknown model {model!r} (known: {', '.join(PARAMETERS)})", "model")
+    fixed = validate(APPROX, dict(fixed or {}), None, "")
+    if fixed.get("indirect_model", model) != model:
+        raise SettingsError(
+            f"{fixed['indirect_model']!r} conflicts with the model being fitted ({model!r}); "
+            f"fit {fixed['indirect_model']} instead, or drop it",
+            "--set indirect_model",
+        )
+    fixed.pop("indirect_model", None)
+    spec = tuple(p for p in PARAMETERS[model] if p[0] not in fixed)
+    if not spec:
+        raise SettingsError(
+            f"every free parameter of {model!r} is held fixed "
+            f"({', '.join(p[0] for p in PARAMETERS[model])}); nothing to fit",
+            "--set",
+        )
+    return fixed, spec
+
+
 def fit(
     model: str,
     train=TRAIN,
@@ -222,13 +253,14 @@ def fit(
     **kw,
 ) -> Fit:
     """Nelder–Mead on the log of ``model``'s free parameters (clipped to their ranges),
-    minimising the mean relMSE over ``train``; then the same numbers on ``test``."""
+    minimising the mean relMSE over ``train``; then the same numbers on ``test``. Settings in
+    ``fixed`` keep their values and are not optimised (:func:`free_parameters`)."""
     from scipy.optimize import minimize
 
     if set(train) & set(test):
         raise ValueError(f"train and test share {sorted(set(train) & set(test))}")
-    spec = PARAMETERS[model]
-    base = {"indirect_model": model, **(fixed or {})}
+    fixed, spec = free_parameters(model, fixed)
+    base = {"indirect_model": model, **fixed}
     start = time.perf_counter()
     cases = {n: case(n, **kw) for n in train}
     count = [0]
@@ -265,6 +297,7 @@ def fit(
         initial_test,
         count[0],
         time.perf_counter() - start,
+        fixed,
     )
 
 
@@ -275,9 +308,12 @@ def params_text(settings: dict) -> str:
 
 
 def fit_text(summary: dict) -> str:
+    fixed = summary.get("fixed") or {}
     lines = [
-        f"{summary['model']}: {params_text(summary['params'])} "
+        f"{summary['model']}: "
+        f"{params_text({k: v for k, v in summary['params'].items() if k not in fixed})} "
         f"({summary['evaluations']} evaluations, {summary['seconds']:.0f} s)",
+        *([f"  held fixed: {params_text(summary['fixed'])}"] if summary.get("fixed") else []),
         f"  mean relMSE train {summary['mean_train']:.5f} "
         f"(start {summary['initial_mean_train']:.5f}), "
         f"test {summary['mean_test']:.5f} (start {summary['initial_mean_test']:.5f})",
@@ -299,15 +335,41 @@ def _toml(value) -> str:
     return repr(float(value)) if isinstance(value, float) else repr(value)
 
 
-def save_preset(name: str, result: Fit, directory=None):
-    """Write ``result``'s settings as preset ``name`` (``scenes/presets/NAME.toml``)."""
-    from pathlib import Path
+def preset_target(name: str, force: bool = False) -> Path:
+    """Where ``volumelight fit --save NAME`` writes: ``NAME.toml`` in the user's presets folder
+    (:func:`scenes.settings.user_preset_dir`), never the package. ``name`` must be a plain name
+    (no path separator); a shipped preset's name is refused unless ``force`` (the user's preset
+    then shadows the shipped one). Checked before any work (:class:`~scenes.SettingsError`)."""
+    from scenes import SettingsError
+    from scenes.settings import PRESET_NAME, SHIPPED_PRESETS, user_preset_dir
 
+    if not PRESET_NAME.fullmatch(name):
+        raise SettingsError(
+            f"{name!r} is not a preset name: letters, digits, '_', '-', '.' and '+' only "
+            "(no path; presets go to $VOLUMELIGHT_PRESETS or ~/.config/volumelight/presets)",
+            "--save",
+        )
+    if name in SHIPPED_PRESETS and not force:
+        raise SettingsError(
+            f"{name!r} is a shipped preset; choose another name, or --force to save a user "
+            "preset of that name that is looked up before the shipped one",
+            "--save",
+        )
+    folder = user_preset_dir()
+    if folder.exists() and not folder.is_dir():
+        raise SettingsError(f"{folder}: the presets folder is not a folder", "--save")
+    return folder / f"{name}.toml"
+
+
+def save_preset(name: str, result: Fit, directory=None, force: bool = False) -> Path:
+    """Write ``result``'s settings (fitted and fixed) as user preset ``name``
+    (:func:`preset_target`; ``directory``: another folder, for tests), atomically."""
     from scenes.image import atomic_path
-    from scenes.settings import PRESET_DIR
 
     summary = result.summary()
-    path = Path(directory or PRESET_DIR) / f"{name}.toml"
+    path = preset_target(name, force)
+    if directory is not None:
+        path = Path(directory) / path.name
     path.parent.mkdir(parents=True, exist_ok=True)
     lines = [
         f'description = "indirect_model = {result.model}, fitted by volumelight fit: mean relMSE '
@@ -315,10 +377,11 @@ def save_preset(name: str, result: Fit, directory=None):
         f'{summary["mean_test"]:.4f} on {len(result.test)} test scenes"',
         f"train = {list(result.train)!r}".replace("'", '"'),
         f"test = {list(result.test)!r}".replace("'", '"'),
+        f"fixed = {_toml(sorted(result.fixed))}",
         "",
         "[approx]",
     ]
-    for key, value in result.params.items():
+    for key, value in result.params.items():  # the fitted and the fixed settings
         lines.append(f"{key} = {_toml(value)}")
     with atomic_path(path) as tmp:
         tmp.write_text("\n".join(lines) + "\n")
