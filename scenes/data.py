@@ -25,6 +25,7 @@ from __future__ import annotations
 import hashlib
 import os
 import re
+import tempfile
 from collections.abc import Callable
 from pathlib import Path
 
@@ -33,7 +34,7 @@ import numpy as np
 from . import readers
 from .datasets import CACHE_ENV, DATA_ENV, DATASETS, URL_ENV, Dataset
 from .errors import SceneError
-from .image import atomic_path, current_umask
+from .image import atomic_path, current_umask, pid_prefix, remove, stale_temporaries
 
 
 class DataError(SceneError):
@@ -228,12 +229,33 @@ def _reason(exc: BaseException) -> str:
     return text if len(text) <= 200 else text[:200] + "…"
 
 
+def sweep_downloads(folder: Path) -> None:
+    """Remove the download folders (``.download.tmp-<pid>-…``) in ``folder`` that a killed
+    fetch left; never those of a live process."""
+    for _kind, path in stale_temporaries(folder, "download", ("tmp",)):
+        remove(path)
+
+
 def _download(name: str, url: str, sha256: str, target: Path, progressbar: bool):
+    """``url`` into ``target``, through a folder of this process beside it
+    (``.download.tmp-<pid>-…``, swept by the next fetch if this one is killed); its SHA-256
+    checked before it is renamed into place."""
+    target.parent.mkdir(parents=True, exist_ok=True)
+    sweep_downloads(target.parent)
+    folder = Path(tempfile.mkdtemp(prefix=pid_prefix("download"), dir=target.parent))
+    try:
+        _retrieve(name, url, sha256, folder / target.name, progressbar)
+        os.replace(folder / target.name, target)
+    finally:
+        remove(folder)
+    os.chmod(target, 0o666 & ~current_umask())  # pooch's temporary file is 0600
+
+
+def _retrieve(name: str, url: str, sha256: str, target: Path, progressbar: bool):
     import pooch
     import requests
 
     pooch.get_logger().setLevel("WARNING")
-    target.parent.mkdir(parents=True, exist_ok=True)
     try:
         pooch.retrieve(
             url,
@@ -250,7 +272,6 @@ def _download(name: str, url: str, sha256: str, target: Path, progressbar: bool)
         ) from None
     except (requests.exceptions.RequestException, OSError) as exc:
         raise DataError(name, f"cannot download {url}: {_reason(exc)}") from None
-    os.chmod(target, 0o666 & ~current_umask())  # pooch's temporary file is 0600
 
 
 def fetch(name: str, *, progressbar: bool = True, log: Callable[[str], None] = print) -> Path:

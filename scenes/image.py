@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -135,6 +136,53 @@ def current_umask() -> int:
     mask = os.umask(0o022)
     os.umask(mask)
     return mask
+
+
+def pid_alive(pid: int) -> bool:
+    """Whether process ``pid`` exists on this machine (``os.kill(pid, 0)``; one we may not
+    signal exists too)."""
+    if pid <= 0:
+        return True  # not a pid we wrote: never treated as dead
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:
+        return True
+    return True
+
+
+def pid_prefix(name: str, kind: str = "tmp") -> str:
+    """The prefix of a temporary of this process beside ``name``: ``.NAME.KIND-<pid>-``, so that
+    a later run can tell one left by a killed process (:func:`stale_temporaries`)."""
+    return f".{name}.{kind}-{os.getpid()}-"
+
+
+def stale_temporaries(folder: Path, name: str, kinds=("tmp",)) -> list[tuple[str, Path]]:
+    """The temporaries beside ``name`` in ``folder`` (``.NAME.KIND-<pid>-…``) whose process is
+    gone (SIGKILL, a crash, a power cut): [(kind, path)]. Those of live processes are never
+    listed."""
+    pattern = re.compile(rf"\.{re.escape(name)}\.({'|'.join(map(re.escape, kinds))})-(\d+)-[^/]*\Z")
+    try:
+        entries = sorted(os.listdir(folder))
+    except OSError:
+        return []
+    out = []
+    for entry in entries:
+        m = pattern.match(entry)
+        if m and int(m.group(2)) != os.getpid() and not pid_alive(int(m.group(2))):
+            out.append((m.group(1), Path(folder) / entry))
+    return out
+
+
+def remove(path: Path) -> None:
+    """Remove a file or a folder tree (what is already gone is fine)."""
+    import shutil
+
+    if path.is_dir() and not path.is_symlink():
+        shutil.rmtree(path, ignore_errors=True)
+    else:
+        path.unlink(missing_ok=True)
 
 
 class atomic_path:

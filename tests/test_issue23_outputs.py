@@ -143,3 +143,181 @@ def test_fit_save_writes_a_user_preset_never_the_package(monkeypatch, tmp_path, 
     assert settings.preset_path("recommended") == settings.PRESET_DIR / "recommended.toml"
     with pytest.raises(scenes.SettingsError, match="unknown preset 'mine'"):
         settings.preset("mine")
+
+
+# --------------------------------------------------------------------------------------------
+# 9. bench -o is built in a temporary folder and swapped in whole (fails on the starting code:
+# the failed bench leaves its folder, and a stale file survives a rewrite)
+
+
+def _bench_result():
+    return {
+        "created": "now",
+        "machine": "test",
+        "scene": "s",
+        "gl_renderer": "none",
+        "threads": 1,
+        "frames_per_median": 1,
+        "approx": [],
+        "reference": [],
+    }
+
+
+def test_bench_output_is_swapped_in_whole_and_a_full_disk_leaves_the_previous(
+    tmp_path, capsys, monkeypatch
+):
+    import errno
+
+    from reports.publish.output import MARKER
+    from reports.studies import bench
+
+    calls = []
+
+    def fake_run(quick=False, save=None, config=None, equal_error_suite=None, progress=None):
+        result = _bench_result()
+        save(result)
+        calls.append(1)
+        if len(calls) == 2:  # the second bench: the disk fills up after a first measurement
+            raise OSError(errno.ENOSPC, "No space left on device", "bench.json")
+        return result
+
+    monkeypatch.setattr(bench, "run", fake_run)
+    out = tmp_path / "b"
+    code, _, err = run(capsys, "bench", "--quick", "--json", "-o", out)
+    assert code == 0, err
+    (out / "stale.txt").write_text("from an older bench")
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    code, _, err = run(capsys, "bench", "--quick", "--json", "-o", out)
+    one_line_exit_2(code, err, "No space left on device")
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before  # the previous, intact
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["b"]  # no temporary folder
+    code, _, err = run(capsys, "bench", "--quick", "--json", "-o", out)  # not refused
+    assert code == 0, err
+    assert sorted(p.name for p in out.iterdir()) == sorted([MARKER, "bench.json", "bench.md"])
+    assert json.loads((out / MARKER).read_text())["command"] == "bench"
+
+
+def test_a_full_disk_never_leaves_an_empty_marker(tmp_path, monkeypatch):
+    import errno
+
+    from reports.publish import output
+
+    def full(self, *a, **kw):
+        raise OSError(errno.ENOSPC, "No space left on device", str(self))
+
+    monkeypatch.setattr(Path, "write_text", full)
+    with pytest.raises(OSError, match="No space"):
+        output.write_marker(tmp_path, "bench")
+    monkeypatch.undo()
+    assert list(tmp_path.iterdir()) == []
+
+
+# --------------------------------------------------------------------------------------------
+# 11. temporaries of a SIGKILLed process are swept at the next start, never a live one's
+# (fails on the starting code: the temporaries carry no pid and nothing sweeps them)
+
+_HOLD = """
+import sys, time
+from pathlib import Path
+from reports.publish.output import replace_dir
+with replace_dir(Path(sys.argv[1]), "test") as tmp:
+    (tmp / "half.txt").write_text("half-written")
+    print("ready", flush=True)
+    time.sleep(120)
+"""
+
+
+def _child(code: str, *args, env=None):
+    proc = subprocess.Popen(
+        [sys.executable, "-c", textwrap.dedent(code), *map(str, args)],
+        stdout=subprocess.PIPE,
+        text=True,
+        cwd=ROOT,
+        env={**os.environ, "PYTHONPATH": str(ROOT), **(env or {})},
+    )
+    return proc
+
+
+def _kill(proc):
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait(timeout=30)
+
+
+def test_a_killed_output_folder_is_swept_by_the_next_run_not_a_live_one(tmp_path):
+    from reports.publish.output import replace_dir
+
+    out = tmp_path / "report"
+    dead = _child(_HOLD, out)
+    assert dead.stdout.readline().strip() == "ready"
+    _kill(dead)
+    left = [p.name for p in tmp_path.iterdir()]
+    assert len(left) == 1 and left[0].startswith(".report.tmp-"), left  # what SIGKILL leaves
+    live = _child(_HOLD, out)
+    try:
+        assert live.stdout.readline().strip() == "ready"
+        mine = {p.name for p in tmp_path.iterdir()} - set(left)
+        with replace_dir(out, "test") as tmp:  # the next run
+            (tmp / "new.txt").write_text("new")
+        names = {p.name for p in tmp_path.iterdir()}
+        assert names == {"report", *mine}  # the dead one's gone, the live one's kept
+        assert (out / "new.txt").is_file()
+    finally:
+        _kill(live)
+
+
+_FETCH = """
+from scenes import data
+data.fetch("bonsai", progressbar=False)
+"""
+
+
+def test_a_killed_download_is_swept_by_the_next_fetch(tmp_path, monkeypatch):
+    import socket
+    import threading
+    import time
+
+    from scenes import data
+
+    server = socket.socket()
+    server.bind(("127.0.0.1", 0))
+    server.listen(4)
+    conns = []
+
+    def serve():  # sends the headers and a first piece, then hangs
+        while True:
+            try:
+                conn, _ = server.accept()
+            except OSError:
+                return
+            conns.append(conn)
+            conn.recv(65536)
+            conn.sendall(b"HTTP/1.1 200 OK\r\nContent-Length: 10000000\r\n\r\n" + b"x" * 65536)
+
+    threading.Thread(target=serve, daemon=True).start()
+    cache = tmp_path / "cache"
+    env = {
+        data.CACHE_ENV: str(cache),
+        data.URL_ENV: f"http://127.0.0.1:{server.getsockname()[1]}/",
+        "VOLUMELIGHT_DATA": "",
+    }
+    proc = _child(_FETCH, env=env)
+    try:
+        deadline = time.monotonic() + 60
+        while not [p for p in cache.rglob("*") if p.is_file()]:
+            assert time.monotonic() < deadline and proc.poll() is None, "no download started"
+            time.sleep(0.05)
+    finally:
+        _kill(proc)
+        server.close()
+        for conn in conns:
+            conn.close()
+    assert [p for p in cache.rglob("*") if p.is_file()]  # what SIGKILL leaves
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        closed = s.getsockname()[1]
+    for key, value in {**env, data.URL_ENV: f"http://127.0.0.1:{closed}/"}.items():
+        monkeypatch.setenv(key, value)
+    monkeypatch.delenv("VOLUMELIGHT_DATA")
+    with pytest.raises(data.DataError, match="cannot download"):
+        data.fetch("bonsai", progressbar=False, log=lambda s: None)
+    assert list(cache.rglob("*")) == []

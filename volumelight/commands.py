@@ -243,7 +243,11 @@ def cmd_report(args):
 
 
 def cmd_bench(args):
+    """Measured into a temporary folder beside ``-o`` (bench.json and bench.md rewritten after
+    each measurement), swapped in whole at the end (:func:`reports.publish.output.replace_dir`):
+    an error, a full disk, Ctrl-C or SIGTERM leave the previous output as it was."""
     from reports.publish import bench as bench_files
+    from reports.publish.output import replace_dir
     from reports.studies import bench
     from reports.suites.plan import SUITES
 
@@ -251,12 +255,18 @@ def cmd_bench(args):
     if not args.quick:
         check_cache(args)  # the equal-error part reads and fills the reference cache
     config = _pairs(args.config, "--config") if args.config else None
-    result = bench.run(
-        quick=args.quick,
-        save=lambda r: bench_files.write(r, out),
-        config=config,
-        equal_error_suite=SUITES["quick"],
-    )
+
+    def save(result, folder):
+        with _writing(out):
+            bench_files.write(result, folder)
+
+    with replace_dir(out, "bench") as tmp:
+        result = bench.run(
+            quick=args.quick,
+            save=lambda r: save(r, tmp),
+            config=config,
+            equal_error_suite=SUITES["quick"],
+        )
     if args.json:
         print(json.dumps(result, indent=1))
     else:

@@ -5,15 +5,17 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from reports.publish.output import MARKER, marker
+from reports.publish.output import MARKER, write_marker
 from scenes.image import atomic_path
 
 
 def write(result: dict, out: Path) -> None:
-    """bench.json and bench.md into ``out`` (checked by ``check_output_dir``), marked as ours."""
+    """bench.json and bench.md into ``out``, marked as ours: the CLI's temporary folder of
+    :func:`reports.publish.output.replace_dir` (swapped in whole when the bench ends). Every
+    file, the marker too, is written under a temporary name and renamed."""
     out.mkdir(parents=True, exist_ok=True)
     if not (out / MARKER).exists():
-        (out / MARKER).write_text(marker("bench"))
+        write_marker(out, "bench")
     with atomic_path(out / "bench.json") as tmp:
         tmp.write_text(json.dumps(result, indent=1))
     with atomic_path(out / "bench.md") as tmp:

@@ -18,7 +18,7 @@ import tempfile
 from datetime import UTC, datetime
 from pathlib import Path
 
-from scenes.image import current_umask
+from scenes.image import atomic_path, current_umask, pid_prefix, remove, stale_temporaries
 
 MARKER = ".volumelight-output"  # in every output folder: "a previous output of ours"
 
@@ -106,6 +106,23 @@ def marker(command: str) -> str:
     )
 
 
+def write_marker(folder: Path, command: str) -> None:
+    """:data:`MARKER` into ``folder``, atomically (a full disk never leaves an empty marker)."""
+    with atomic_path(Path(folder) / MARKER) as tmp:
+        tmp.write_text(marker(command))
+
+
+def sweep(out: Path) -> None:
+    """Remove the temporaries beside ``out`` that a killed run left (``.NAME.tmp-<pid>-…``,
+    ``.NAME.old-<pid>-…`` of a process that is gone); never those of a live process. A
+    previous output a killed swap had moved aside (``.old-``, ``out`` missing) is put back."""
+    for kind, path in stale_temporaries(out.parent, out.name, ("tmp", "old")):
+        if kind == "old" and not os.path.lexists(out) and is_ours(path):
+            os.rename(path, out)
+        else:
+            remove(path)
+
+
 def _exchange(a: Path, b: Path) -> bool:
     """Swap two paths in one step (Linux ``renameat2(RENAME_EXCHANGE)``); False if unsupported."""
     import ctypes
@@ -130,13 +147,16 @@ def replace_dir(out: Path, command: str = "output"):
     """Yield a new temporary folder beside ``out``, marked as ours; on success it replaces
     ``out`` in one step. ``out`` must pass :func:`check_output_dir` (checked before and again
     at the end). On any error, Ctrl-C or SIGTERM the temporary folder is removed and the
-    previous content of ``out`` is untouched. Folders get ``0o777 & ~umask``."""
+    previous content of ``out`` is untouched. Folders get ``0o777 & ~umask``. The temporary
+    folder is named ``.NAME.tmp-<pid>-…``: one a SIGKILLed run left is removed by the next
+    run's :func:`sweep`."""
     out = check_output_dir(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
+    sweep(out)
+    tmp = Path(tempfile.mkdtemp(prefix=pid_prefix(out.name, "tmp"), dir=out.parent))
     try:
         os.chmod(tmp, 0o777 & ~current_umask())
-        (tmp / MARKER).write_text(marker(command))
+        write_marker(tmp, command)
         yield tmp
         check_output_dir(out)  # it may have changed while we worked
         _swap(tmp, out)
@@ -154,7 +174,7 @@ def _swap(tmp: Path, out: Path):
         elif _exchange(tmp, out):  # tmp now holds the previous output
             shutil.rmtree(tmp, ignore_errors=True)
         else:
-            old = Path(tempfile.mkdtemp(prefix=f".{out.name}.old-", dir=out.parent))
+            old = Path(tempfile.mkdtemp(prefix=pid_prefix(out.name, "old"), dir=out.parent))
             os.replace(out, old)
             try:
                 os.replace(tmp, out)

@@ -242,9 +242,10 @@ def run(
     equal_error_suite=None,
 ) -> dict:
     """Every phase of the benchmark. ``save(result)`` is called after each measurement (the CLI
-    rewrites bench.json and bench.md), so an interruption or a failing phase keeps what was
-    measured. ``equal_error_suite`` (a :class:`reports.suites.plan.Suite`): its scenes, spp and
-    seeds for the equal-error phase (full runs without ``config`` only)."""
+    rewrites bench.json and bench.md in its temporary output folder, swapped in when the bench
+    ends: an interrupted bench leaves the previous output as it was, like every command).
+    ``equal_error_suite`` (a :class:`reports.suites.plan.Suite`): its scenes, spp and seeds
+    for the equal-error phase (full runs without ``config`` only)."""
     from tqdm import tqdm
 
     grid = select(QUICK_GRID if quick else FULL_GRID, config)
