@@ -73,7 +73,15 @@ def _read_raw(path, opt):
         )
     dt = np.dtype(dtype)
     count = int(np.prod(shape))
-    data = np.fromfile(path, dtype=dt, count=count, offset=opt.get("offset", 0))
+    offset = opt.get("offset", 0)
+    size = os.path.getsize(path)
+    if size != offset + count * dt.itemsize:  # never truncated, never padded, in silence
+        raise SceneError(
+            f"file is {size} bytes; shape {list(shape)} of {dt} at offset {offset} is "
+            f"{offset + count * dt.itemsize} (the size must match exactly)",
+            "volume.shape",
+        )
+    data = np.fromfile(path, dtype=dt, count=count, offset=offset)
     if data.size != count:
         raise SceneError(
             f"file holds {data.size} values of {dt}, shape {shape} needs {count}", "volume.shape"

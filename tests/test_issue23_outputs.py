@@ -321,3 +321,84 @@ def test_a_killed_download_is_swept_by_the_next_fetch(tmp_path, monkeypatch):
     with pytest.raises(data.DataError, match="cannot download"):
         data.fetch("bonsai", progressbar=False, log=lambda s: None)
     assert list(cache.rglob("*")) == []
+
+
+# --------------------------------------------------------------------------------------------
+# 10. no silent substitutions (each fails on the starting code: it ran, or read, in silence)
+
+
+def _file_scene(folder: Path, source: str, extra: str = "") -> Path:
+    text = LIBRARY.read_text().replace("resolution = [128, 128]", "resolution = [16, 16]")
+    text = text.replace(
+        'source = "procedural:sphere"\nresolution = 64\nradius = 0.9\n',
+        f'source = "{source}"\n{extra}',
+    )
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / "file.toml"
+    path.write_text(text + "\n[approx]\nslices = 8\n")
+    return path
+
+
+def test_report_refuses_an_empty_scheduler_address(tmp_path, capsys, monkeypatch):
+    from reports.suites import cluster
+
+    monkeypatch.setattr(cluster, "build", lambda *a, **k: pytest.fail("ran without a word"))
+    code, _, err = run(capsys, "report", "--scheduler", "", "-o", tmp_path / "r")
+    one_line_exit_2(code, err, "--scheduler", "empty")
+    monkeypatch.undo()
+    with pytest.raises(scenes.SettingsError, match="empty"):
+        cluster.settings(scheduler=" ")
+
+
+def test_a_raw_file_must_match_its_shape_exactly(tmp_path, capsys):
+    from scenes import sources
+
+    grid = np.arange(64, dtype=np.float32).reshape(4, 4, 4) / 64
+    (tmp_path / "ok.raw").write_bytes(grid.tobytes())
+    (tmp_path / "big.raw").write_bytes(grid.tobytes() + b"\0" * 16)
+    opts = {"shape": [4, 4, 4], "dtype": "float32"}
+    assert np.array_equal(sources.read(str(tmp_path / "ok.raw"), opts), grid)
+    with pytest.raises(scenes.SceneError, match="file is 272 bytes.*must match exactly"):
+        sources.read(str(tmp_path / "big.raw"), opts)
+    with pytest.raises(scenes.SceneError, match="must match exactly"):
+        sources.read(str(tmp_path / "ok.raw"), {**opts, "offset": 4})
+    scene = _file_scene(tmp_path, "big.raw", 'shape = [4, 4, 4]\ndtype = "float32"\n')
+    code, _, err = run(capsys, "render", scene, "-o", tmp_path / "x.exr")
+    one_line_exit_2(code, err, "volume.shape", "272 bytes")
+    assert not (tmp_path / "x.exr").exists()
+
+
+@pytest.mark.parametrize(
+    "flags", [["--slices", "16"], ["--set", "blur_radius=0.5"], ["--preset", "recommended"]]
+)
+def test_render_reference_refuses_approx_only_flags(tmp_path, capsys, flags):
+    scene = _tiny(tmp_path)
+    argv = ["render", scene, "--renderer", "reference", *flags, "-o", tmp_path / "x.exr"]
+    code, _, err = run(capsys, *argv)
+    one_line_exit_2(code, err, flags[0], "--renderer reference")
+    assert not (tmp_path / "x.exr").exists()
+
+
+def test_compare_refuses_set_mode(tmp_path, capsys):
+    code, _, err = run(capsys, "compare", _tiny(tmp_path), "--set", "mode=direct", "-o", "c")
+    one_line_exit_2(code, err, "mode=direct", "compare renders every mode")
+
+
+def test_a_relative_source_on_the_command_line_is_the_working_folders(tmp_path, monkeypatch):
+    import argparse
+
+    from volumelight import commands
+
+    grid = np.random.default_rng(0).random((4, 4, 4)).astype(np.float32)
+    scene = _file_scene(tmp_path / "scenes", "a.npy")
+    np.save(tmp_path / "scenes" / "a.npy", grid)
+    (tmp_path / "work").mkdir()
+    np.save(tmp_path / "work" / "b.npy", grid)
+    monkeypatch.chdir(tmp_path / "work")
+    args = argparse.Namespace(scene=str(scene), scene_set=None)
+    assert commands._load_scene(args).volume.source.path == tmp_path / "scenes" / "a.npy"
+    for given in ("volume.source=b.npy", 'volume={source = "b.npy", extent = [2, 2, 2]}'):
+        args.scene_set = [given]
+        assert commands._load_scene(args).volume.source.path == tmp_path / "work" / "b.npy"
+    args.scene_set = [f"volume.source={tmp_path / 'scenes' / 'a.npy'}"]  # absolute: as given
+    assert commands._load_scene(args).volume.source.path == tmp_path / "scenes" / "a.npy"

@@ -90,12 +90,31 @@ def _pairs(items, flag):
     return out
 
 
+def _from_working_folder(overrides: dict) -> dict:
+    """A relative file path given on the command line (``--scene-set volume.source=foo.npy``,
+    or a ``volume`` table's ``source``) is the working folder's, not the scene file's: made
+    absolute here. ``procedural:``/``dataset:`` sources are not paths."""
+
+    def absolute(src):
+        if not isinstance(src, str) or src.partition(":")[0] in ("procedural", "dataset"):
+            return src
+        path = Path(src).expanduser()
+        return src if path.is_absolute() else str(Path.cwd() / path)
+
+    out = dict(overrides)
+    if "volume.source" in out:
+        out["volume.source"] = absolute(out["volume.source"])
+    if isinstance(out.get("volume"), dict) and "source" in out["volume"]:
+        out["volume"] = {**out["volume"], "source": absolute(out["volume"]["source"])}
+    return out
+
+
 def _load_scene(args):
     import scenes
 
     scene = scenes.load(args.scene)
     overrides = _pairs(getattr(args, "scene_set", None), "--scene-set")
-    return scene.with_(overrides) if overrides else scene
+    return scene.with_(_from_working_folder(overrides)) if overrides else scene
 
 
 def approx_settings(args) -> dict:
@@ -125,6 +144,14 @@ def cmd_render(args):
 
     scene = _load_scene(args)
     out = exr_output(args.output)
+    if args.renderer == "reference" and approx_settings(args):
+        flags = [f"--{n}" for n in ("slices", "opacity", "precision", "preset")]
+        given = [f for f in flags if getattr(args, f[2:], None) is not None]
+        given += ["--set"] if args.set else []
+        raise CLIError(
+            f"{', '.join(given)}: approx settings; --renderer reference does not use them "
+            "(drop them, or render with --renderer approx)"
+        )
     if args.renderer == "approx":
         mode = args.mode or "full"
         image = approx.render(scene, mode=mode, **approx_settings(args))
@@ -226,6 +253,11 @@ def cmd_compare(args):
 def cmd_report(args):
     from reports.suites import cluster as distributed
 
+    if args.scheduler is not None and not args.scheduler.strip():
+        raise CLIError(
+            "--scheduler: the address is empty (give the Dask scheduler's, e.g. "
+            "tcp://host:8786, or leave the flag out to render in this process)"
+        )
     out = output_dir(args.output)
     check_cache(args)
     index = distributed.build(

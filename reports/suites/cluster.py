@@ -166,6 +166,8 @@ def _setting(value, name, kind=int):
             raise SettingsError(
                 f"must be {'an integer' if kind is int else 'text'}, got {text!r}", ENV[name]
             ) from None
+    if kind is str and value is not None and not value.strip():  # never "serial" in silence
+        raise SettingsError("the Dask scheduler's address is empty", name)
     if kind is int and value is not None and (isinstance(value, bool) or value < 1):
         raise SettingsError(f"must be a positive integer, got {value!r}", name.replace("_", "-"))
     return value
