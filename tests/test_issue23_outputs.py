@@ -198,18 +198,22 @@ def test_bench_output_is_swapped_in_whole_and_a_full_disk_leaves_the_previous(
 
 
 def test_a_full_disk_never_leaves_an_empty_marker(tmp_path, monkeypatch):
+    """What a full disk does: the file is created, the write fails (ENOSPC). The marker of a
+    bench folder is written under a temporary name, so no 0-byte marker is ever left (which
+    would make every later ``bench -o`` there refused)."""
     import errno
 
-    from reports.publish import output
+    from reports.publish import bench as bench_files
 
     def full(self, *a, **kw):
+        self.open("w").close()
         raise OSError(errno.ENOSPC, "No space left on device", str(self))
 
     monkeypatch.setattr(Path, "write_text", full)
     with pytest.raises(OSError, match="No space"):
-        output.write_marker(tmp_path, "bench")
+        bench_files.write(_bench_result(), tmp_path / "b")
     monkeypatch.undo()
-    assert list(tmp_path.iterdir()) == []
+    assert [p.name for p in (tmp_path / "b").iterdir()] == []
 
 
 # --------------------------------------------------------------------------------------------
@@ -380,7 +384,9 @@ def test_render_reference_refuses_approx_only_flags(tmp_path, capsys, flags):
 
 
 def test_compare_refuses_set_mode(tmp_path, capsys):
-    code, _, err = run(capsys, "compare", _tiny(tmp_path), "--set", "mode=direct", "-o", "c")
+    code, _, err = run(
+        capsys, "compare", _tiny(tmp_path), "--set", "mode=direct", "-o", tmp_path / "c"
+    )
     one_line_exit_2(code, err, "mode=direct", "compare renders every mode")
 
 
