@@ -90,12 +90,31 @@ def _pairs(items, flag):
     return out
 
 
+def _from_working_folder(overrides: dict) -> dict:
+    """A relative file path given on the command line (``--scene-set volume.source=foo.npy``,
+    or a ``volume`` table's ``source``) is the working folder's, not the scene file's: made
+    absolute here. ``procedural:``/``dataset:`` sources are not paths."""
+
+    def absolute(src):
+        if not isinstance(src, str) or src.partition(":")[0] in ("procedural", "dataset"):
+            return src
+        path = Path(src).expanduser()
+        return src if path.is_absolute() else str(Path.cwd() / path)
+
+    out = dict(overrides)
+    if "volume.source" in out:
+        out["volume.source"] = absolute(out["volume.source"])
+    if isinstance(out.get("volume"), dict) and "source" in out["volume"]:
+        out["volume"] = {**out["volume"], "source": absolute(out["volume"]["source"])}
+    return out
+
+
 def _load_scene(args):
     import scenes
 
     scene = scenes.load(args.scene)
     overrides = _pairs(getattr(args, "scene_set", None), "--scene-set")
-    return scene.with_(overrides) if overrides else scene
+    return scene.with_(_from_working_folder(overrides)) if overrides else scene
 
 
 def approx_settings(args) -> dict:
@@ -125,6 +144,14 @@ def cmd_render(args):
 
     scene = _load_scene(args)
     out = exr_output(args.output)
+    if args.renderer == "reference" and approx_settings(args):
+        flags = [f"--{n}" for n in ("slices", "opacity", "precision", "preset")]
+        given = [f for f in flags if getattr(args, f[2:], None) is not None]
+        given += ["--set"] if args.set else []
+        raise CLIError(
+            f"{', '.join(given)}: approx settings; --renderer reference does not use them "
+            "(drop them, or render with --renderer approx)"
+        )
     if args.renderer == "approx":
         mode = args.mode or "full"
         image = approx.render(scene, mode=mode, **approx_settings(args))
@@ -163,22 +190,49 @@ def _metric_text(row: dict, name: str, label: str, spec: str) -> str:
     return f"{label} {value:{spec}}"
 
 
+def budget_lines(budget: dict | None) -> list[str]:
+    """The error budget as text: one line per budget line, as the report's table has them
+    (signed energy and relMSE, each beside its noise floor)."""
+    from reports.measures.budget import TITLES
+
+    if not budget:
+        return []
+    out = []
+    for name, title in TITLES.items():
+        if name in budget:
+            b = budget[name]
+            out.append(
+                f"  budget {name:14s} energy {b['energy']:+.4f} (noise {b['energy_noise']:.2g}) "
+                f"relMSE {b['relmse']:.4g} (noise {b['relmse_noise']:.2g})  {title}"
+            )
+    if budget.get("dominant"):
+        out.append(f"  budget dominant: {budget['dominant']}")
+    return out
+
+
 def cmd_compare(args):
     from reports.publish import pages
     from reports.publish.output import replace_dir
     from reports.studies import compare
 
     scene = _load_scene(args)
+    settings = approx_settings(args)
+    if "mode" in settings:
+        raise CLIError(
+            f"--set mode={settings['mode']}: compare renders every mode "
+            "(full, direct, indirect, transmittance); use render --mode for one"
+        )
     check_reference_settings(scene, args.spp, args.seeds, args.seed)
     out = output_dir(args.output)
     check_cache(args)
     comp = compare.run(
         scene,
-        approx_settings(args),
+        settings,
         spp=args.spp,
         seeds=args.seeds,
         seed=args.seed,
         cache=not args.no_cache,
+        budget=not args.no_budget,
     )
     with _writing(out), replace_dir(out, "compare") as tmp:
         summary = pages.write_comparison(comp, tmp)
@@ -191,12 +245,19 @@ def cmd_compare(args):
             f"{_metric_text(full, 'flip', 'FLIP', '.4g')} "
             f"{_metric_text(full, 'ciede2000', 'ΔE00', '.3g')}"
         )
+        for text in budget_lines(summary.get("budget")):
+            print(text)
         print(f"wrote {out / 'index.html'}")
 
 
 def cmd_report(args):
     from reports.suites import cluster as distributed
 
+    if args.scheduler is not None and not args.scheduler.strip():
+        raise CLIError(
+            "--scheduler: the address is empty (give the Dask scheduler's, e.g. "
+            "tcp://host:8786, or leave the flag out to render in this process)"
+        )
     out = output_dir(args.output)
     check_cache(args)
     index = distributed.build(
@@ -214,7 +275,11 @@ def cmd_report(args):
 
 
 def cmd_bench(args):
+    """Measured into a temporary folder beside ``-o`` (bench.json and bench.md rewritten after
+    each measurement), swapped in whole at the end (:func:`reports.publish.output.replace_dir`):
+    an error, a full disk, Ctrl-C or SIGTERM leave the previous output as it was."""
     from reports.publish import bench as bench_files
+    from reports.publish.output import replace_dir
     from reports.studies import bench
     from reports.suites.plan import SUITES
 
@@ -222,12 +287,18 @@ def cmd_bench(args):
     if not args.quick:
         check_cache(args)  # the equal-error part reads and fills the reference cache
     config = _pairs(args.config, "--config") if args.config else None
-    result = bench.run(
-        quick=args.quick,
-        save=lambda r: bench_files.write(r, out),
-        config=config,
-        equal_error_suite=SUITES["quick"],
-    )
+
+    def save(result, folder):
+        with _writing(out):
+            bench_files.write(result, folder)
+
+    with replace_dir(out, "bench") as tmp:
+        result = bench.run(
+            quick=args.quick,
+            save=lambda r: save(r, tmp),
+            config=config,
+            equal_error_suite=SUITES["quick"],
+        )
     if args.json:
         print(json.dumps(result, indent=1))
     else:
@@ -238,11 +309,14 @@ def cmd_bench(args):
 def cmd_fit(args):
     from reports.studies import fit
 
+    fixed, _free = fit.free_parameters(args.model, _pairs(args.set, "--set"))
+    if args.save:  # checked before any work
+        fit.preset_target(args.save, args.force)
     result = fit.fit(
         args.model,
         args.train or fit.TRAIN,
         args.test or fit.TEST,
-        fixed=_pairs(args.set, "--set"),
+        fixed=fixed,
         max_evaluations=args.evaluations,
         size=args.size,
         spp=args.spp,
@@ -253,7 +327,8 @@ def cmd_fit(args):
     )
     summary = result.summary()
     if args.save:
-        summary["preset"] = str(fit.save_preset(args.save, result))
+        with _writing(fit.preset_target(args.save, args.force)):
+            summary["preset"] = str(fit.save_preset(args.save, result, force=args.force))
     print(json.dumps(summary, indent=1) if args.json else fit.fit_text(summary))
 
 
