@@ -154,7 +154,7 @@ class Resources:
         }
 
     def _upload_small(self, phase, opts):
-        table = phase.gl_table()
+        table = phase.gl_table(self.ctx.info["GL_MAX_TEXTURE_SIZE"])
         if table is not None and self._stale("phase_table", table.tobytes()):
             self._texture("phase_table", (len(table), 1), 1, table.tobytes(), holds=table.tobytes())
         if opts.perturb > 0 and self._stale("noise", opts.perturb_seed):

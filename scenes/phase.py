@@ -61,8 +61,9 @@ class PhaseFunction:
         """The four floats of the GLSL uniform ``u_phase_params``."""
         return (0.0, 0.0, 0.0, 0.0)
 
-    def gl_table(self) -> np.ndarray | None:
-        """Normalised values on evenly spaced cos θ ∈ [−1, 1] for ``u_phase_table``, or None."""
+    def gl_table(self, max_size: int | None = None) -> np.ndarray | None:
+        """Normalised values on evenly spaced cos θ ∈ [−1, 1] for ``u_phase_table`` (at most
+        ``max_size`` of them), or None."""
         return None
 
     @classmethod
@@ -139,7 +140,7 @@ class Tabulated(PhaseFunction):
     values: tuple[float, ...]
     type: ClassVar[str] = "tabulated"
     params: ClassVar[dict] = {"values": Field("list", None, "relative values over cos θ ∈ [−1, 1]")}
-    GL_TABLE_SIZE: ClassVar[int] = 512
+    MAX_VALUES: ClassVar[int] = 4096
 
     @property
     def knots(self) -> np.ndarray:
@@ -170,16 +171,30 @@ class Tabulated(PhaseFunction):
         return {"type": "tabphase", "values": ", ".join(f"{v:.9g}" for v in self.values)}
 
     def gl_params(self):
-        return (float(self.GL_TABLE_SIZE), 0.0, 0.0, 0.0)
+        return (float(len(self.values)), 0.0, 0.0, 0.0)
 
-    def gl_table(self):
-        return self(np.linspace(-1.0, 1.0, self.GL_TABLE_SIZE)).astype(np.float32)
+    def gl_table(self, max_size: int | None = None):
+        """The table at its own knots, one texel each: the shader's linear interpolation
+        between texel centres is then exactly this piecewise-linear p, so 2π ∫ p dμ = 1.
+
+        Where the GL's texture is smaller than the table (``max_size``; every GL the project
+        knows holds 4096), the table is resampled onto ``max_size`` knots and renormalised
+        by the trapezoid rule, the integral of what the shader interpolates."""
+        n = len(self.values) if max_size is None else min(len(self.values), max_size)
+        if n == len(self.values):
+            return self.normalised.astype(np.float32)
+        knots = np.linspace(-1.0, 1.0, n)
+        table = self(knots)
+        return (table / (2.0 * math.pi * np.trapezoid(table, knots))).astype(np.float32)
 
     @classmethod
     def check(cls, values, check, key):
         raw = values["values"]
-        if not isinstance(raw, (list, tuple)) or not 2 <= len(raw) <= 4096:
-            check.fail(f"{key}.values", "must be a list of 2 to 4096 numbers over cos θ in [-1, 1]")
+        if not isinstance(raw, (list, tuple)) or not 2 <= len(raw) <= cls.MAX_VALUES:
+            check.fail(
+                f"{key}.values",
+                f"must be a list of 2 to {cls.MAX_VALUES} numbers over cos θ in [-1, 1]",
+            )
         vals = tuple(check.number(v, f"{key}.values[{i}]", lo=0.0) for i, v in enumerate(raw))
         for i, v in enumerate(vals):
             if 0.0 < v < FLOAT32_TINY:
