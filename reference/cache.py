@@ -182,3 +182,14 @@ def put(entry_key: str, image: Image) -> Path:
         raise CacheError(
             f"cannot write the cache entry {cache_dir() / entry_key}.exr: {err.strerror or err}"
         ) from None
+
+
+def keep(entry_key: str, image: Image) -> bool:
+    """:func:`put`, where a cache that cannot be written (a full disk, a read-only folder)
+    costs the entry and one line on stderr, never the render: False then."""
+    try:
+        put(entry_key, image)
+    except CacheError as err:
+        print(f"volumelight: {err}; the render is kept, not cached", file=sys.stderr)
+        return False
+    return True

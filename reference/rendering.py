@@ -30,12 +30,19 @@ import numpy as np
 
 import scenes
 from scenes import Image
-from scenes.errors import RenderError
+from scenes.errors import RenderError, SettingsError
 
 from . import cache as cache_mod
 from . import variant as variant_mod
 from .passes import Pass
-from .request import check_memory, check_mode, passes_of, resolve_integrator, settings_for
+from .request import (
+    check_integrator_options,
+    check_memory,
+    check_mode,
+    passes_of,
+    resolve_integrator,
+    settings_for,
+)
 
 
 @dataclass
@@ -68,6 +75,19 @@ def _request(scene, grids) -> dict:
     }
 
 
+def _choose_variant(variant) -> tuple[str, str]:
+    """:func:`reference.variant.choose`, its refusals as a :class:`SettingsError` naming
+    ``variant``."""
+    if variant is not None and not isinstance(variant, str):
+        raise SettingsError(
+            f"must be a Mitsuba variant name, got {type(variant).__name__}", "variant"
+        )
+    try:
+        return variant_mod.choose(variant)
+    except RuntimeError as err:
+        raise SettingsError(str(err), "variant") from None
+
+
 def prepare(
     scene,
     modes,
@@ -95,7 +115,8 @@ def prepare(
         check_mode(scene, mode)
     opts = settings_for(scene, spp, seeds, seed, rr_depth, integrator)
     check_memory(scene, opts)
-    variant_name, why = variant_mod.choose(variant)
+    check_integrator_options(integrator_options)
+    variant_name, why = _choose_variant(variant)
     import mitsuba as mi
 
     name, int_opts, int_why = resolve_integrator(
@@ -472,6 +493,6 @@ integrator_options
     stacks, walls = _render_passes(plan, missing, cache, progress)
     for mode in missing:
         out[mode] = _mode_image(plan, mode, stacks, walls, cache)
-        if cache:
-            cache_mod.put(plan.keys[mode], out[mode])
+        if cache:  # a full disk loses the cache entry, not the render
+            cache_mod.keep(plan.keys[mode], out[mode])
     return out

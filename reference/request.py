@@ -4,6 +4,8 @@ sampling settings (one vocabulary: :data:`scenes.settings.REFERENCE`) and its in
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 from scenes import SettingsError
 from scenes import settings as settings_mod
 from scenes.settings import REFERENCE, validate
@@ -109,6 +111,16 @@ def settings_for(
     }
 
 
+def check_integrator_options(options) -> None:
+    """``integrator_options`` must be None or a table (its switches are checked on resolve)."""
+    if options is not None and not isinstance(options, Mapping):
+        raise SettingsError(
+            "must be a table of vl_volpath switches, e.g. {'eye_indirect_phase': 'isotropic'}, "
+            f"got {type(options).__name__} {options!r:.40}",
+            "integrator_options",
+        )
+
+
 def resolve_integrator(
     scene, name: str, options: dict | None, variant: str
 ) -> tuple[str, dict, str]:
@@ -116,6 +128,7 @@ def resolve_integrator(
     and completed with their defaults (what the cache keys hold)."""
     from .integrators import integrator_dict, resolve
 
+    check_integrator_options(options)
     try:
         integrator, options, why = resolve(name, options, variant)
         filled = {

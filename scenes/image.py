@@ -56,7 +56,10 @@ class Image:
         }
         channels = {"RGB": self.pixels, **self.layers}
         with atomic_path(path) as tmp:
-            OpenEXR.File(header, channels).write(str(tmp))
+            try:
+                OpenEXR.File(header, channels).write(str(tmp))
+            except RuntimeError as err:  # OpenEXR's I/O errors, e.g. "No space left on device"
+                raise OSError(f"cannot write the EXR: {err}") from None
         return path
 
     def save_png(self, path: str | Path, exposure: float = 0.0, tonemap: str = "reinhard") -> Path:
@@ -116,9 +119,30 @@ def auto_exposure(pixels: np.ndarray, percentile: float = 99.0, target: float = 
     return float(np.clip(np.log2(target / level), -10.0, 10.0)) if level > 0.0 else 0.0
 
 
+MAX_EXPOSURE = 64.0  # stops: 2^64 scales any float32 radiance to a finite float64
+
+
+def check_exposure(exposure, key: str = "exposure") -> float:
+    """``exposure`` in stops as a float: finite and within ±:data:`MAX_EXPOSURE`, else a
+    :class:`~scenes.errors.SettingsError` naming ``key``."""
+    from .errors import SettingsError
+
+    if isinstance(exposure, bool) or not isinstance(exposure, (int, float, np.number)):
+        raise SettingsError(f"must be a number of stops, got {exposure!r}", key)
+    if not abs(float(exposure)) <= MAX_EXPOSURE:  # NaN fails too
+        raise SettingsError(
+            f"must be a finite number of stops in [-{MAX_EXPOSURE:g}, {MAX_EXPOSURE:g}], "
+            f"got {exposure!r}",
+            key,
+        )
+    return float(exposure)
+
+
 def preview(pixels: np.ndarray, exposure: float = 0.0, tonemap: str = "reinhard") -> np.ndarray:
     """Display-encoded RGB in [0, 1]: exposure, tonemap, then the sRGB transfer function."""
     import colour
+
+    exposure = check_exposure(exposure)
 
     x = np.maximum(np.asarray(pixels, dtype=np.float64), 0.0) * 2.0**exposure
     return np.clip(colour.cctf_encoding(TONEMAPS[tonemap](x), function="sRGB"), 0.0, 1.0)

@@ -104,8 +104,8 @@ class Scene:
     medium: Medium
     light: Light
     camera: Camera
-    approx: dict
-    reference: dict
+    approx: dict  # a FrozenTable: validated at load, read-only
+    reference: dict  # a FrozenTable
     spec: dict  # the validated input, as given (for with_ and to_dict)
     source: str | None  # the scene file, or None for a dict
     base: Path | None = None  # its folder, against which relative volume paths resolve
@@ -138,11 +138,15 @@ class Scene:
             medium=medium,
             light=_light(spec["light"], check),
             camera=_camera(spec["camera"], check),
-            approx=settings_mod.validate(
-                settings_mod.APPROX, spec.get("approx", {}), source, "approx."
+            approx=settings_mod.FrozenTable(
+                settings_mod.validate(
+                    settings_mod.APPROX, spec.get("approx", {}), source, "approx."
+                )
             ),
-            reference=settings_mod.validate(
-                settings_mod.REFERENCE, spec.get("reference", {}), source, "reference."
+            reference=settings_mod.FrozenTable(
+                settings_mod.validate(
+                    settings_mod.REFERENCE, spec.get("reference", {}), source, "reference."
+                )
             ),
             spec=spec,
             source=source,

@@ -178,6 +178,35 @@ def _settings_class(name: str, schema: dict, doc: str):
     return cls
 
 
+class FrozenTable(dict):
+    """A validated settings table that refuses change (a :class:`Scene`'s ``approx`` and
+    ``reference``): still a dict for ``**``, JSON, equality, copies and pickling, but
+    ``table[k] = v``, ``del``, ``update`` … raise ``TypeError`` (as a ``mappingproxy`` does),
+    so no table reaches a renderer without having been validated. A changed table is a new
+    scene: ``scene.with_({"approx.slices": 64})``."""
+
+    def _refuse(self, *args, **kwargs):
+        raise TypeError(
+            "a Scene's settings table is read-only (it was validated at load); "
+            "use scene.with_({'approx.NAME': value}) for a changed scene"
+        )
+
+    __setitem__ = __delitem__ = __ior__ = _refuse
+    clear = pop = popitem = setdefault = update = _refuse
+
+    def __reduce__(self):
+        return (FrozenTable, (dict(self),))
+
+    def __copy__(self):
+        return self
+
+    def __deepcopy__(self, memo):
+        return self
+
+    def __hash__(self):  # type: ignore[override]
+        return hash(tuple(sorted((k, repr(v)) for k, v in self.items())))
+
+
 def validate(schema: dict, table: dict, source: str | None = None, prefix: str = "") -> dict:
     """The entries of ``table``, each checked against ``schema``; raises :class:`SettingsError`
     naming ``prefix + name`` (and ``source``)."""

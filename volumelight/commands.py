@@ -63,6 +63,13 @@ def check_reference_settings(scene, spp, seeds, seed):
     settings_for(scene, spp, seeds, seed, None)
 
 
+def check_exposure(value, flag: str) -> float:
+    """``--exposure``: finite, within ±64 stops (:func:`scenes.image.check_exposure`)."""
+    from scenes.image import check_exposure as check
+
+    return check(value, flag)
+
+
 def check_cache(args):
     if not getattr(args, "no_cache", False):
         from reference import cache
@@ -98,13 +105,29 @@ def _load_scene(args):
     return scene.with_(overrides) if overrides else scene
 
 
+#: The approx settings that have a flag of their own (``mode``: ``render --mode``).
+FLAGGED = ("mode", "slices", "opacity", "precision", "preset")
+
+
 def approx_settings(args) -> dict:
-    """Approx settings from the shared flags (``--slices`` …) and ``--set NAME=VALUE``."""
+    """Approx settings from the shared flags (``--slices`` …) and ``--set NAME=VALUE``.
+
+    A setting with a flag of its own (:data:`FLAGGED`) may be given either way: ``--set
+    mode=direct`` is ``--mode direct``. Given both ways with different values it is refused
+    (one line naming both), never silently decided."""
+    from scenes import SettingsError
+
     out = {}
-    for name in ("slices", "opacity", "precision", "preset"):
+    for name in FLAGGED:
         if getattr(args, name, None) is not None:
             out[name] = getattr(args, name)
-    out.update(_pairs(getattr(args, "set", None), "--set"))
+    for name, value in _pairs(getattr(args, "set", None), "--set").items():
+        if name in out and out[name] != value:
+            raise SettingsError(
+                f"contradicts --{name} {out[name]!r} (give the setting once)",
+                f"--set {name}={value!r}",
+            )
+        out[name] = value
     return out
 
 
@@ -123,11 +146,12 @@ def cmd_render(args):
     import approx
     import reference
 
+    check_exposure(args.exposure, "--exposure")
     scene = _load_scene(args)
     out = exr_output(args.output)
     if args.renderer == "approx":
-        mode = args.mode or "full"
-        image = approx.render(scene, mode=mode, **approx_settings(args))
+        settings = approx_settings(args)  # --mode, or --set mode=…
+        image = approx.render(scene, **{"mode": "full", **settings})
     else:
         mode = args.mode or "multiple"
         mode = int(mode) if str(mode).isdigit() else mode
@@ -145,9 +169,12 @@ def cmd_render(args):
     png = out.with_suffix(".png")
     with _writing(out):
         image.write_exr(out)
-    with _writing(png):
-        image.save_png(png, exposure=args.exposure)
     print(f"wrote {out}")
+    try:
+        with _writing(png):
+            image.save_png(png, exposure=args.exposure)
+    except CLIError as err:
+        raise CLIError(f"{err} ({out} was written and is kept)") from None
     print(f"wrote {png}")
     if image.stderr is not None:
         print(
@@ -277,8 +304,11 @@ def cmd_data_fetch(args):
 
 def cmd_view(args):
     from volumelight import viewer
+    from volumelight.viewer.model import window_scale
 
+    check_exposure(args.exposure, "--exposure")
     scene = _load_scene(args)
+    window_scale(args.scale, scene.camera.resolution, "--scale")  # before any window opens
     source = str(Path(args.scene).resolve()) if Path(args.scene).is_file() else args.scene
     try:
         viewer.run(

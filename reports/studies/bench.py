@@ -186,6 +186,28 @@ def machine() -> str:
     )
 
 
+MAX_VOLUME = 2048  # voxels per side (GL_MAX_3D_TEXTURE_SIZE of common drivers)
+RESAMPLE_BYTES_PER_VOXEL = 170  # peak of bench_scene's trilinear resampling (measured)
+
+
+def check_volume(volume: int) -> None:
+    """``--config volume=N``: at most :data:`MAX_VOLUME`, and N³ voxels whose resampling fits
+    in 80 % of the available memory — refused before anything is allocated."""
+    from scenes.sources import available_memory
+
+    if volume > MAX_VOLUME:
+        raise SettingsError(
+            f"must be at most {MAX_VOLUME} voxels per side, got {volume}", "--config volume"
+        )
+    need, avail = volume**3 * RESAMPLE_BYTES_PER_VOXEL, available_memory()
+    if avail is not None and need > 0.8 * avail:
+        raise SettingsError(
+            f"{volume}³ voxels need about {need / 2**30:.1f} GiB to resample, more than 80% "
+            f"of the {avail / 2**30:.1f} GiB available",
+            "--config volume",
+        )
+
+
 def select(grid: dict, config: dict | None) -> dict:
     """The grid restricted by ``config`` ({"volume": 256, "precision": "f32", ...})."""
     out = dict(grid)
@@ -201,6 +223,8 @@ def select(grid: dict, config: dict | None) -> dict:
                 f"{name} must be one of {list(grid[name])} or a positive integer, got {value!r}",
                 "--config",
             )
+        if name == "volume":
+            check_volume(value)
         out[name] = (value,)
     return out
 

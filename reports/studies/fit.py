@@ -18,9 +18,11 @@ import math
 import statistics
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
+from scenes import SettingsError
 from scenes.indirect import View
 
 #: The library scenes the models were measured on, split into training and test scenes.
@@ -211,6 +213,12 @@ def _test_scores(test, best: dict, initial: dict, kw: dict) -> tuple[dict, dict]
     return tested, initial_test
 
 
+def _scene_id(name) -> str:
+    """A scene named on the command line: a file by its resolved path, else its name."""
+    path = Path(str(name))
+    return str(path.resolve()) if path.suffix == ".toml" and path.is_file() else str(name)
+
+
 def fit(
     model: str,
     train=TRAIN,
@@ -225,8 +233,11 @@ def fit(
     minimising the mean relMSE over ``train``; then the same numbers on ``test``."""
     from scipy.optimize import minimize
 
-    if set(train) & set(test):
-        raise ValueError(f"train and test share {sorted(set(train) & set(test))}")
+    shared = sorted(set(map(_scene_id, train)) & set(map(_scene_id, test)))
+    if shared:
+        raise SettingsError(
+            f"train and test share {', '.join(shared)} (the test scenes must be unseen)", "--test"
+        )
     spec = PARAMETERS[model]
     base = {"indirect_model": model, **(fixed or {})}
     start = time.perf_counter()

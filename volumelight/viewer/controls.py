@@ -9,6 +9,8 @@ from __future__ import annotations
 import math
 import time
 
+from scenes.image import MAX_EXPOSURE
+
 from .model import MODES, SETTLE_S
 
 
@@ -83,7 +85,8 @@ class Controls:
         elif c in "[]":
             s["slices"] = int(max(8, min(2048, full["slices"] * (2 if c == "]" else 0.5))))
         elif c in "eE":
-            self.exposure += 0.5 if c == "E" else -0.5
+            step = 0.5 if c == "E" else -0.5
+            self.exposure = max(-MAX_EXPOSURE, min(MAX_EXPOSURE, self.exposure + step))
             if self.show_reference:
                 self.upload_image(self.reference[1].pixels)
             elif self.quality == "full" and self.image is not None:

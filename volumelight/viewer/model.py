@@ -37,6 +37,30 @@ class ViewerUnavailable(RuntimeError):
     """No display (or no windowing library): the viewer cannot open a window."""
 
 
+MAX_WINDOW = 8192  # screen pixels per side of the window, at most
+
+
+def window_scale(scale, resolution, key: str = "scale") -> int:
+    """Screen pixels per image pixel: ``scale`` (None: up to 512 px, at most 4), checked
+    before a window opens: an integer ≥ 1 whose window (``resolution`` × scale, plus the
+    status bar) is at most :data:`MAX_WINDOW` pixels per side; else a
+    :class:`scenes.SettingsError` naming ``key``."""
+    w, h = resolution
+    if scale is None:
+        return max(1, min(4, 512 // max(w, h)))
+    if isinstance(scale, bool) or not isinstance(scale, (int, np.integer)) or scale < 1:
+        raise scenes.SettingsError(f"must be an integer of at least 1, got {scale!r}", key)
+    width, height = max(w * scale, MIN_WIDTH), h * scale + STATUS_H
+    if max(width, height) > MAX_WINDOW:
+        most = max(1, min(MAX_WINDOW // w, (MAX_WINDOW - STATUS_H) // h))
+        raise scenes.SettingsError(
+            f"{scale} gives a {width}×{height} window for a {w}×{h} image, more than "
+            f"{MAX_WINDOW} pixels per side (at most {most} here)",
+            key,
+        )
+    return int(scale)
+
+
 def _basis(up):
     """Orthonormal (u, a, b) with u = up (a right-handed frame: b = a × u)."""
     u = normalize(up)

@@ -24,11 +24,20 @@ from pathlib import Path
 
 import numpy as np
 
-from scenes.image import preview
+from scenes.image import check_exposure, preview
 
 from .controls import Controls
 from .gl import QUAD_FS, QUAD_VS, font, release_egl
-from .model import HELP, MIN_WIDTH, SETTLE_S, STATUS_H, Refiner, View, ViewerUnavailable
+from .model import (
+    HELP,
+    MIN_WIDTH,
+    SETTLE_S,
+    STATUS_H,
+    Refiner,
+    View,
+    ViewerUnavailable,
+    window_scale,
+)
 
 
 class Viewer(Controls):
@@ -46,12 +55,12 @@ class Viewer(Controls):
         self.view = view
         self.output_dir = Path(output_dir)
         self.spp, self.seeds = spp, seeds
-        self.exposure = exposure
         self.log = log
         self.refiner = Refiner()
         self.resolution = tuple(view.base.camera.resolution)
         w, h = self.resolution
-        self.scale = scale or max(1, min(4, 512 // max(w, h)))
+        self.scale = window_scale(scale, self.resolution)
+        self.exposure = check_exposure(exposure)
         self.show_help = False
         self.show_reference = False
         self.reference = None  # (overrides key, Image)
