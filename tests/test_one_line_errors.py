@@ -151,7 +151,9 @@ def test_a_scenes_settings_tables_are_read_only_but_still_dicts():
     assert json.loads(json.dumps(scene.approx)) == {"slices": 16}
     assert copy.deepcopy(scene).approx == scene.approx
     assert pickle.loads(pickle.dumps(scene)).reference == scene.reference
-    assert hash(scene.approx) == hash(scenes.load("sphere-thin").with_({"approx.slices": 16}).approx)
+    assert hash(scene.approx) == hash(
+        scenes.load("sphere-thin").with_({"approx.slices": 16}).approx
+    )
     changed = scene.with_({"approx.slices": 8})
     assert changed.approx["slices"] == 8 and scene.approx["slices"] == 16
     assert scenes.load(scene.to_dict()).approx == scene.approx

@@ -7,7 +7,6 @@ dispatches to them and turns every error into one line on stderr.
 from __future__ import annotations
 
 import contextlib
-import json
 import sys
 import tomllib
 from pathlib import Path
@@ -75,6 +74,14 @@ def check_cache(args):
         from reference import cache
 
         cache.check_dir()
+
+
+def _json(obj) -> str:
+    """``--json`` output: strict JSON, non-finite numbers as null with a reason
+    (:func:`reports.publish.output.dumps`, the writer of every JSON file too)."""
+    from reports.publish.output import dumps
+
+    return dumps(obj)
 
 
 def _value(text: str):
@@ -210,7 +217,7 @@ def cmd_compare(args):
     with _writing(out), replace_dir(out, "compare") as tmp:
         summary = pages.write_comparison(comp, tmp)
     if args.json:
-        print(json.dumps(summary, indent=1))
+        print(_json(summary))
     else:
         full = summary["rows"]["full"]["metrics"]
         print(
@@ -256,7 +263,7 @@ def cmd_bench(args):
         equal_error_suite=SUITES["quick"],
     )
     if args.json:
-        print(json.dumps(result, indent=1))
+        print(_json(result))
     else:
         print(bench_files.table(result), end="")
         print(f"wrote {out / 'bench.json'}")
@@ -281,7 +288,7 @@ def cmd_fit(args):
     summary = result.summary()
     if args.save:
         summary["preset"] = str(fit.save_preset(args.save, result))
-    print(json.dumps(summary, indent=1) if args.json else fit.fit_text(summary))
+    print(_json(summary) if args.json else fit.fit_text(summary))
 
 
 def cmd_data_list(args):

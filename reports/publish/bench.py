@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
-from reports.publish.output import MARKER, marker
+from reports.publish.output import MARKER, dumps, marker
 from scenes.image import atomic_path
 
 
@@ -15,7 +14,7 @@ def write(result: dict, out: Path) -> None:
     if not (out / MARKER).exists():
         (out / MARKER).write_text(marker("bench"))
     with atomic_path(out / "bench.json") as tmp:
-        tmp.write_text(json.dumps(result, indent=1))
+        tmp.write_text(dumps(result))
     with atomic_path(out / "bench.md") as tmp:
         tmp.write_text(table(result))
 

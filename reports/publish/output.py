@@ -23,6 +23,57 @@ from scenes.image import current_umask
 MARKER = ".volumelight-output"  # in every output folder: "a previous output of ours"
 
 
+def dumps(obj, indent: int | None = 1) -> str:
+    """THE JSON writer of every file and ``--json`` output (metrics.json, report.json, sweep
+    and bench JSON): strict JSON, which ``json.dumps`` is not (it writes ``NaN`` and
+    ``Infinity``). A non-finite number becomes ``null``; where it is a ``"value"`` beside no
+    ``"reason"``, a ``"reason"`` says what it was; and a top-level object lists every such
+    place under ``"non_finite"`` (``{"key": "rows.full.metrics.relmse.value", "was":
+    "Infinity"}``). numpy scalars and arrays become numbers and lists, paths strings, other
+    numbers ``float``.
+
+    >>> dumps({"a": {"value": float("inf")}, "b": [1.0, float("nan")]}, indent=None)
+    '{"a": {"value": null, "reason": "not finite (Infinity)"}, "b": [1.0, null], \
+"non_finite": [{"key": "a.value", "was": "Infinity"}, {"key": "b[1]", "was": "NaN"}]}'
+    """
+    bad: list[dict] = []
+    clean = _finite(obj, "", bad)
+    if bad and isinstance(clean, dict):
+        clean["non_finite"] = bad
+    return json.dumps(clean, indent=indent, allow_nan=False)
+
+
+def _spelled(x: float) -> str:
+    return "NaN" if x != x else ("Infinity" if x > 0 else "-Infinity")
+
+
+def _finite(obj, key: str, bad: list):
+    """``obj`` with every non-finite float replaced by None (recorded in ``bad``)."""
+    import math
+
+    import numpy as np
+
+    if isinstance(obj, dict):
+        out = {k: _finite(v, f"{key}.{k}" if key else str(k), bad) for k, v in obj.items()}
+        v = obj.get("value")
+        if isinstance(v, (float, np.floating)) and not math.isfinite(v) and "reason" not in obj:
+            out["reason"] = f"not finite ({_spelled(float(v))})"
+        return out
+    if isinstance(obj, (list, tuple, np.ndarray)):
+        return [_finite(v, f"{key}[{i}]", bad) for i, v in enumerate(list(obj))]
+    if isinstance(obj, np.generic):
+        obj = obj.item()
+    if obj is None or isinstance(obj, (str, bool, int)):
+        return obj
+    if isinstance(obj, Path):
+        return str(obj)
+    x = float(obj)  # what default=float did; a TypeError for anything else
+    if math.isfinite(x):
+        return x
+    bad.append({"key": key, "was": _spelled(x)})
+    return None
+
+
 class OutputError(Exception):
     """An output path that volumelight refuses to write (one line: the path and why)."""
 

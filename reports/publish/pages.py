@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 from reports.publish import figures, html
+from reports.publish.output import dumps
 from scenes.image import atomic_path
 
 
@@ -36,7 +36,7 @@ def write_comparison(
         figures.budget_bars({comp.scene.name: comp.budget}, out / "budget.png", "Error budget")
         summary["budget_plot"] = "budget.png"
     with atomic_path(out / "metrics.json") as tmp:
-        tmp.write_text(json.dumps(summary, indent=1, default=float))
+        tmp.write_text(dumps(summary))
     html.write_viewer_data(comp, out / "data.js")
     html.write_scene_page(summary, out / "index.html", sweeps or [], back_link)
     return summary
@@ -53,5 +53,5 @@ def write_sweep(result: dict, out: Path) -> dict:
         result["budget_plot"] = f"sweep_{result['name']}_budget.png"
         figures.budget_sweep_plot(result, out / result["budget_plot"])
     with atomic_path(out / result["json"]) as tmp:
-        tmp.write_text(json.dumps(result, indent=1, default=float))
+        tmp.write_text(dumps(result))
     return result

@@ -9,7 +9,6 @@ reference-only page where the approximation refuses the scene.
 
 from __future__ import annotations
 
-import json
 import os
 import platform
 import time
@@ -17,7 +16,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 from reports.publish import figures, html, pages
-from reports.publish.output import replace_dir
+from reports.publish.output import dumps, replace_dir
 from reports.studies import compare, fit, models, sweeps
 from reports.suites.plan import Plan, Suite
 from reports.suites.plan import plan as make_plan
@@ -110,7 +109,7 @@ def _finish(report: dict, tmp: Path) -> None:
         figures.budget_bars(budgets, tmp / "budget.png", "Error budget per scene")
         report["budget_plot"] = "budget.png"
     with atomic_path(tmp / "report.json") as t:
-        t.write_text(json.dumps(report, indent=1, default=float))
+        t.write_text(dumps(report))
     html.write_index(report, tmp / "index.html")
 
 
