@@ -7,7 +7,6 @@ dispatches to them and turns every error into one line on stderr.
 from __future__ import annotations
 
 import contextlib
-import json
 import sys
 import tomllib
 from pathlib import Path
@@ -63,11 +62,26 @@ def check_reference_settings(scene, spp, seeds, seed):
     settings_for(scene, spp, seeds, seed, None)
 
 
+def check_exposure(value, flag: str) -> float:
+    """``--exposure``: finite, within ±64 stops (:func:`scenes.image.check_exposure`)."""
+    from scenes.image import check_exposure as check
+
+    return check(value, flag)
+
+
 def check_cache(args):
     if not getattr(args, "no_cache", False):
         from reference import cache
 
         cache.check_dir()
+
+
+def _json(obj) -> str:
+    """``--json`` output: strict JSON, non-finite numbers as null with a reason
+    (:func:`reports.publish.output.dumps`, the writer of every JSON file too)."""
+    from reports.publish.output import dumps
+
+    return dumps(obj)
 
 
 def _value(text: str):
@@ -117,13 +131,29 @@ def _load_scene(args):
     return scene.with_(_from_working_folder(overrides)) if overrides else scene
 
 
+#: The approx settings that have a flag of their own (``mode``: ``render --mode``).
+FLAGGED = ("mode", "slices", "opacity", "precision", "preset")
+
+
 def approx_settings(args) -> dict:
-    """Approx settings from the shared flags (``--slices`` …) and ``--set NAME=VALUE``."""
+    """Approx settings from the shared flags (``--slices`` …) and ``--set NAME=VALUE``.
+
+    A setting with a flag of its own (:data:`FLAGGED`) may be given either way: ``--set
+    mode=direct`` is ``--mode direct``. Given both ways with different values it is refused
+    (one line naming both), never silently decided."""
+    from scenes import SettingsError
+
     out = {}
-    for name in ("slices", "opacity", "precision", "preset"):
+    for name in FLAGGED:
         if getattr(args, name, None) is not None:
             out[name] = getattr(args, name)
-    out.update(_pairs(getattr(args, "set", None), "--set"))
+    for name, value in _pairs(getattr(args, "set", None), "--set").items():
+        if name in out and out[name] != value:
+            raise SettingsError(
+                f"contradicts --{name} {out[name]!r} (give the setting once)",
+                f"--set {name}={value!r}",
+            )
+        out[name] = value
     return out
 
 
@@ -142,6 +172,7 @@ def cmd_render(args):
     import approx
     import reference
 
+    check_exposure(args.exposure, "--exposure")
     scene = _load_scene(args)
     out = exr_output(args.output)
     if args.renderer == "reference" and approx_settings(args):
@@ -153,8 +184,8 @@ def cmd_render(args):
             "(drop them, or render with --renderer approx)"
         )
     if args.renderer == "approx":
-        mode = args.mode or "full"
-        image = approx.render(scene, mode=mode, **approx_settings(args))
+        settings = approx_settings(args)  # --mode, or --set mode=…
+        image = approx.render(scene, **{"mode": "full", **settings})
     else:
         mode = args.mode or "multiple"
         mode = int(mode) if str(mode).isdigit() else mode
@@ -172,9 +203,12 @@ def cmd_render(args):
     png = out.with_suffix(".png")
     with _writing(out):
         image.write_exr(out)
-    with _writing(png):
-        image.save_png(png, exposure=args.exposure)
     print(f"wrote {out}")
+    try:
+        with _writing(png):
+            image.save_png(png, exposure=args.exposure)
+    except CLIError as err:
+        raise CLIError(f"{err} ({out} was written and is kept)") from None
     print(f"wrote {png}")
     if image.stderr is not None:
         print(
@@ -237,7 +271,7 @@ def cmd_compare(args):
     with _writing(out), replace_dir(out, "compare") as tmp:
         summary = pages.write_comparison(comp, tmp)
     if args.json:
-        print(json.dumps(summary, indent=1))
+        print(_json(summary))
     else:
         full = summary["rows"]["full"]["metrics"]
         print(
@@ -300,7 +334,7 @@ def cmd_bench(args):
             equal_error_suite=SUITES["quick"],
         )
     if args.json:
-        print(json.dumps(result, indent=1))
+        print(_json(result))
     else:
         print(bench_files.table(result), end="")
         print(f"wrote {out / 'bench.json'}")
@@ -329,7 +363,7 @@ def cmd_fit(args):
     if args.save:
         with _writing(fit.preset_target(args.save, args.force)):
             summary["preset"] = str(fit.save_preset(args.save, result, force=args.force))
-    print(json.dumps(summary, indent=1) if args.json else fit.fit_text(summary))
+    print(_json(summary) if args.json else fit.fit_text(summary))
 
 
 def cmd_data_list(args):
@@ -352,8 +386,11 @@ def cmd_data_fetch(args):
 
 def cmd_view(args):
     from volumelight import viewer
+    from volumelight.viewer.model import window_scale
 
+    check_exposure(args.exposure, "--exposure")
     scene = _load_scene(args)
+    window_scale(args.scale, scene.camera.resolution, "--scale")  # before any window opens
     source = str(Path(args.scene).resolve()) if Path(args.scene).is_file() else args.scene
     try:
         viewer.run(

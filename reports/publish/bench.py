@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
-from reports.publish.output import MARKER, write_marker
+from reports.publish.output import MARKER, dumps, write_marker
 from scenes.image import atomic_path
 
 
@@ -17,7 +16,7 @@ def write(result: dict, out: Path) -> None:
     if not (out / MARKER).exists():
         write_marker(out, "bench")
     with atomic_path(out / "bench.json") as tmp:
-        tmp.write_text(json.dumps(result, indent=1))
+        tmp.write_text(dumps(result))
     with atomic_path(out / "bench.md") as tmp:
         tmp.write_text(table(result))
 

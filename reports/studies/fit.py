@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from scenes import SettingsError
 from scenes.indirect import View
 
 #: The library scenes the models were measured on, split into training and test scenes.
@@ -242,6 +243,12 @@ def free_parameters(model: str, fixed: dict | None) -> tuple[dict, tuple]:
     return fixed, spec
 
 
+def _scene_id(name) -> str:
+    """A scene named on the command line: a file by its resolved path, else its name."""
+    path = Path(str(name))
+    return str(path.resolve()) if path.suffix == ".toml" and path.is_file() else str(name)
+
+
 def fit(
     model: str,
     train=TRAIN,
@@ -257,8 +264,11 @@ def fit(
     ``fixed`` keep their values and are not optimised (:func:`free_parameters`)."""
     from scipy.optimize import minimize
 
-    if set(train) & set(test):
-        raise ValueError(f"train and test share {sorted(set(train) & set(test))}")
+    shared = sorted(set(map(_scene_id, train)) & set(map(_scene_id, test)))
+    if shared:
+        raise SettingsError(
+            f"train and test share {', '.join(shared)} (the test scenes must be unseen)", "--test"
+        )
     fixed, spec = free_parameters(model, fixed)
     base = {"indirect_model": model, **fixed}
     start = time.perf_counter()
