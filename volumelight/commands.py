@@ -175,7 +175,7 @@ def cmd_render(args):
     check_exposure(args.exposure, "--exposure")
     scene = _load_scene(args)
     out = exr_output(args.output)
-    if args.renderer == "reference" and approx_settings(args):
+    if args.renderer == "reference" and (set(approx_settings(args)) - {"mode"} or args.set):
         flags = [f"--{n}" for n in ("slices", "opacity", "precision", "preset")]
         given = [f for f in flags if getattr(args, f[2:], None) is not None]
         given += ["--set"] if args.set else []
