@@ -53,7 +53,7 @@ def check(scene: Any, settings: Any = None) -> None:
     :meth:`approx.Renderer.frame` would refuse the frame; return None where it would draw.
 
     The refusals are the model's limits, not GL's (GL limits raise ``GLUnavailable`` when
-    the renderer uploads): the model has no environment light (DESIGN.md, "Lights"); the
+    the renderer uploads): the model has no environment light (docs/DESIGN.md, "Lights"); the
     half-angle sweep (Kniss et al. 2003, §4) must order every eye ray and every light ray
     front to back — no camera inside the box or seeing it at too wide an angle to the slice
     axis, no point light inside or too close to it, no view exactly opposed to a forced

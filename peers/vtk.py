@@ -3,7 +3,7 @@
 
 VTK's units are not physical, so its image is compared after one global scale per scene
 (:func:`fit_scale`, least squares against the reference over the covered pixels). The scene
-maps onto VTK as follows (DESIGN.md, "Units and conventions" on our side):
+maps onto VTK as follows (docs/DESIGN.md, "Units and conventions" on our side):
 
 =================== =========================================================================
 ours                VTK

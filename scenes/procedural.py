@@ -4,8 +4,8 @@ Each generator is ``make(resolution, options, rng)`` with ``resolution`` the vox
 (x, y, z), ``options`` its validated options (:func:`scenes.sources.check_options` fills in
 the defaults) and ``rng`` a :class:`numpy.random.Generator` seeded by ``seed``; it returns a
 float32 grid ``[z, y, x]`` (x fastest) of values at voxel centres, in the box's normalised
-coordinates u ∈ (−1, 1)³ (DESIGN.md, "Units and conventions"). A new generator is one entry
-in :data:`PROCEDURAL` with its option schema.
+coordinates u ∈ (−1, 1)³ (docs/DESIGN.md, "Units and conventions"). A new generator is one
+entry in :data:`PROCEDURAL` with its option schema.
 """
 
 from __future__ import annotations

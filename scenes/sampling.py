@@ -3,7 +3,7 @@
 A grid is indexed ``[z, y, x]`` (x fastest), optionally with trailing channel axes, and its
 values sit at voxel centres: a position ``p`` ∈ [0, 1]³ reads ``p·N − 0.5`` with trilinear
 interpolation and clamp-to-edge. That is OpenGL's ``GL_LINEAR`` + ``CLAMP_TO_EDGE`` and
-Mitsuba's ``gridvolume`` (``filter_type=trilinear``, ``wrap_mode=clamp``) alike (DESIGN.md,
+Mitsuba's ``gridvolume`` (``filter_type=trilinear``, ``wrap_mode=clamp``) alike (docs/DESIGN.md,
 "Units and conventions"); both renderers and the tests' oracles sample through these helpers.
 """
 
@@ -132,8 +132,8 @@ def voxel_centres(resolution: tuple[int, int, int]) -> np.ndarray:
 def upsample(grid: np.ndarray, factor: int) -> np.ndarray:
     """Resample a grid at ``factor``× finer voxel centres (trilinear, clamp).
 
-    Post-classification hands the reference such a supersampled grid (DESIGN.md, "Units and
-    conventions": classification).
+    Post-classification hands the reference such a supersampled grid (docs/DESIGN.md, "Units
+    and conventions": classification).
 
     Parameters
     ----------

@@ -366,7 +366,7 @@ def reference(*tables: dict, source: str | None = None) -> Any:
     """The reference's settings from already validated partial tables.
 
     Later tables win; checks that ``spp`` splits evenly over the seeds and that every seed
-    fits in 32 bits (DESIGN.md, "Ground truth modes": noise from K independent seeds).
+    fits in 32 bits (docs/DESIGN.md, "Ground truth modes": noise from K independent seeds).
 
     Parameters
     ----------

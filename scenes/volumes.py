@@ -39,7 +39,7 @@ def orient(raw: np.ndarray, axes: tuple[str, str, str]) -> np.ndarray:
         A grid ``[z, y, x]`` as its file stores it (data axes).
     axes : tuple of str
         For world x, y and z in turn, the data axis it takes: ``"x"``, ``"y"`` or ``"z"``,
-        ``"-"`` in front to reverse it (DESIGN.md, "Units and conventions": +y is up).
+        ``"-"`` in front to reverse it (docs/DESIGN.md, "Units and conventions": +y is up).
 
     Returns
     -------

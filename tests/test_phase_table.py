@@ -1,5 +1,5 @@
-"""A tabulated phase of any length: the GL table the shader samples integrates to 1 (issue 23,
-class 2: a 4096-value table was resampled onto 512 texels and integrated to 8.01)."""
+"""A tabulated phase of any length: the GL table the shader samples integrates to 1 (a
+4096-value table was once resampled onto 512 texels and integrated to 8.01)."""
 
 import math
 
