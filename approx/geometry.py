@@ -126,7 +126,8 @@ def choose_slicing(
         if np.linalg.norm(hv) < 1e-6:
             raise UnsupportedGeometry(
                 "view and light directions are exactly opposed to the "
-                f"forced '{half_angle}' half-angle path"
+                f"forced '{half_angle}' half-angle path",
+                "approx.half_angle",
             )
         h = normalize(hv)
     s = box_corners(extent) @ h
@@ -145,7 +146,8 @@ def check_eye_order(camera, extent, slicing: Slicing) -> None:
         raise UnsupportedGeometry(
             "the camera is inside the volume or sees it at too wide an angle to the slice axis "
             f"(min cos = {float((sign * cos).min()):.3f}): half-angle slicing cannot order every "
-            "eye ray"
+            "eye ray",
+            "camera.origin",
         )
 
 
@@ -204,7 +206,7 @@ def light_projection(
         rel = corners - point
         w = rel @ axis
         if (rel @ slicing.h <= 1e-6 * np.linalg.norm(rel, axis=1)).any() or (w <= 1e-6).any():
-            raise UnsupportedGeometry(POINT_LIGHT_INSIDE)
+            raise UnsupportedGeometry(POINT_LIGHT_INSIDE, "light.position")
         a, b = (rel @ e1) / w, (rel @ e2) / w
         margin_world = margin_world / float(w.min())
     ca, cb = 0.5 * (a.max() + a.min()), 0.5 * (b.max() + b.min())

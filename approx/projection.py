@@ -19,7 +19,13 @@ ORIGIN = np.zeros(3)  # the box's centre
 
 
 class UnsupportedGeometry(ValueError):
-    """A camera/light configuration that half-angle slicing cannot render correctly."""
+    """A camera/light configuration that half-angle slicing cannot render correctly:
+    ``"<file>: <key>: <problem>"`` once :func:`approx.support.check` knows the file (the
+    scene's source, ``<dict>`` for a dict), ``key`` the scene key to change."""
+
+    def __init__(self, problem: str, key: str = "", source: str | None = None):
+        self.problem, self.key, self.source = problem, key, source
+        super().__init__(f"{source or '<dict>'}: {key}: {problem}" if key else problem)
 
 
 # --------------------------------------------------------------------------------------------
@@ -132,5 +138,5 @@ def light_direction(light, center=ORIGIN) -> np.ndarray:
         return normalize(light.direction)
     rel = center - np.asarray(light.position, dtype=np.float64)
     if np.linalg.norm(rel) < 1e-9:
-        raise UnsupportedGeometry(POINT_LIGHT_INSIDE)
+        raise UnsupportedGeometry(POINT_LIGHT_INSIDE, "light.position")
     return normalize(rel)

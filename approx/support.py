@@ -81,26 +81,57 @@ def check(scene: Any, settings: Any = None) -> None:
     >>> try:
     ...     check("point-light-inside")
     ... except geo.UnsupportedGeometry as refusal:
-    ...     print(str(refusal).split(":")[0])
-    the point light is inside or too close to the volume
+    ...     print(refusal.key, "|", refusal.problem.split(":")[0])
+    light.position | the point light is inside or too close to the volume
     """
     scene = scenes.load(scene)
     if settings is None or isinstance(settings, Mapping):
         opts = settings_for(scene, validate(APPROX, dict(settings or {})))
     else:
         opts = settings
+    where = scene.source
     if scene.light.type == "environment" and opts.mode != "transmittance":
-        raise geo.UnsupportedGeometry(ENVIRONMENT)
-    geo.slicing_for(
-        scene.camera,
-        scene.light,
-        scene.volume.extent,
-        slices=opts.slices,
-        lit=opts.mode not in UNLIT_MODES,
-        half_angle=opts.half_angle,
-        blur_radius=opts.blur_radius,
-        light_resolution=opts.light_resolution,
-    )
+        raise geo.UnsupportedGeometry(ENVIRONMENT, "light.type", where)
+    check_camera(scene)
+    try:
+        geo.slicing_for(
+            scene.camera,
+            scene.light,
+            scene.volume.extent,
+            slices=opts.slices,
+            lit=opts.mode not in UNLIT_MODES,
+            half_angle=opts.half_angle,
+            blur_radius=opts.blur_radius,
+            light_resolution=opts.light_resolution,
+        )
+    except geo.UnsupportedGeometry as refusal:  # name the scene's file beside the key
+        raise geo.UnsupportedGeometry(refusal.problem, refusal.key, where) from None
+
+
+CAMERA_INSIDE = (
+    "the camera is inside the volume (the box of volume.extent): half-angle slicing composites "
+    "whole slices and cannot start an eye ray inside the medium; render this view with the "
+    "reference, or move the camera outside"
+)
+ORTHOGRAPHIC_BEHIND = (
+    "the orthographic camera's image plane cuts the volume: the part of the box behind "
+    "camera.origin would be drawn; move the camera back until the whole box is in front of it"
+)
+
+
+def check_camera(scene: Any) -> None:
+    """Refuse (key ``camera.origin``) a camera whose eye rays would start inside the box: a
+    perspective camera whose origin is inside or on the box; an orthographic camera whose
+    image plane (through its origin, normal to the view) has any part of the box behind it —
+    the eye pass's orthographic projection draws both sides of that plane."""
+    cam, extent = scene.camera, scene.volume.extent
+    if cam.type == "perspective":
+        if np.all(np.abs(np.asarray(cam.origin, dtype=np.float64)) <= 0.5 * np.asarray(extent)):
+            raise geo.UnsupportedGeometry(CAMERA_INSIDE, "camera.origin", scene.source)
+        return
+    depth = (geo.box_corners(extent) - np.asarray(cam.origin, dtype=np.float64)) @ cam.forward
+    if depth.min() <= 0.0:
+        raise geo.UnsupportedGeometry(ORTHOGRAPHIC_BEHIND, "camera.origin", scene.source)
 
 
 def check_limits(
@@ -110,9 +141,10 @@ def check_limits(
     (``limits``: ``ctx.info``) or 80 % of the available memory: the volume texture's side, the
     eye or light buffer's side, the bytes of the textures and buffers."""
     shape = scene.values.shape
+    where = scene.source or "<dict>"
     if max(shape) > limits["GL_MAX_3D_TEXTURE_SIZE"]:
         raise GLUnavailable(
-            f"the volume's {max(shape)} voxels along one axis exceed "
+            f"{where}: volume.source: the volume's {max(shape)} voxels along one axis exceed "
             f"GL_MAX_3D_TEXTURE_SIZE = {limits['GL_MAX_3D_TEXTURE_SIZE']}"
         )
     eye_side = max(scene.camera.resolution) * opts.supersample
@@ -120,8 +152,9 @@ def check_limits(
     viewport = min(limits["GL_MAX_TEXTURE_SIZE"], *limits["GL_MAX_VIEWPORT_DIMS"])
     if side > viewport:
         which = "camera.resolution × supersample" if eye_side == side else "light_resolution"
+        key = "camera.resolution" if eye_side == side else "approx.light_resolution"
         raise GLUnavailable(
-            f"{which} {side} exceeds this GL's limit of {viewport} pixels "
+            f"{where}: {key}: {which} {side} exceeds this GL's limit of {viewport} pixels "
             "per side "
             f"(GL_MAX_TEXTURE_SIZE {limits['GL_MAX_TEXTURE_SIZE']}, "
             f"GL_MAX_VIEWPORT_DIMS {list(limits['GL_MAX_VIEWPORT_DIMS'])})"

@@ -36,6 +36,7 @@ from . import cache as cache_mod
 from . import variant as variant_mod
 from .passes import Pass
 from .request import check_memory, check_mode, passes_of, resolve_integrator, settings_for
+from .translate import camera_inside
 
 
 @dataclass
@@ -93,6 +94,7 @@ def prepare(
     scene = scenes.load(scene)
     for mode in modes:
         check_mode(scene, mode)
+    inside = camera_inside(scene)  # refuses a camera whose rays start inside and outside
     opts = settings_for(scene, spp, seeds, seed, rr_depth, integrator)
     check_memory(scene, opts)
     variant_name, why = variant_mod.choose(variant)
@@ -113,6 +115,8 @@ def prepare(
             "mitsuba": mi.__version__,
             "integrator": name,
             "integrator_options": int_opts,
+            # entries rendered before the sensor carried the medium (black) never match
+            **({"sensor_medium": True} if inside else {}),
         }
         keys[mode] = cache_mod.key(grids, scene, identity)
     return Plan(
@@ -166,6 +170,7 @@ def seed_key(plan: Plan, depth: int, sky: bool, seed_value: int) -> str:
         "mitsuba": mi.__version__,
         "integrator": plan.integrator,
         "integrator_options": plan.integrator_options,
+        **({"sensor_medium": True} if camera_inside(plan.scene) else {}),
     }
     return cache_mod.key(plan.grids, plan.scene, identity)
 

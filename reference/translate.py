@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from scenes import OpticalGrids, Scene
+from scenes import OpticalGrids, Scene, SceneError
 
 #: mode -> the integrator ``max_depth`` renders it is made of: one depth, or the difference
 #: of two renders with the same seeds. Order n (an int) is (n + 1, n).
@@ -147,15 +147,46 @@ def scene_dict(
         "sample_emitters": True,
         "phase": scene.medium.phase.mitsuba(),
     }
+    sensor = sensor_dict(scene.camera, spp)
+    inside = camera_inside(scene)
+    if inside:
+        # Mitsuba starts camera rays in the sensor's medium (vacuum without one): a camera
+        # inside the box must carry the box's medium, shared by reference, not copied.
+        sensor["medium"] = {"type": "ref", "id": "medium"}
+        sensor["near_clip"] = NEAR_CLIP_INSIDE * float(ext.max())
     return {
         "type": "scene",
         "integrator": integrator_dict(integrator, max_depth, rr_depth, integrator_options),
+        **({"medium": medium} if inside else {}),
         "volume": {
             "type": "cube",
             "to_world": mi.ScalarTransform4f().scale((0.5 * ext).tolist()),
             "bsdf": {"type": "null"},
-            "interior": medium,
+            "interior": {"type": "ref", "id": "medium"} if inside else medium,
         },
         "light": emitter_dict(scene, light_mode),
-        "sensor": sensor_dict(scene.camera, spp),
+        "sensor": sensor,
     }
+
+
+#: A camera inside the box starts its rays this close to its origin (in units of the box's
+#: largest side) instead of Mitsuba's default ``near_clip`` of 0.01, which would skip that
+#: much of the medium in front of the lens.
+NEAR_CLIP_INSIDE = 1e-6
+
+
+def camera_inside(scene: Scene) -> bool:
+    """Whether ``scene``'s camera rays start inside the box (the sensor must then carry the
+    box's medium). :class:`scenes.SceneError` (key ``camera.origin``) for an orthographic
+    image rectangle that cuts the box's boundary: rays would start both inside and outside
+    the medium, and a Mitsuba sensor has one medium."""
+    inside = scene.camera.starts_inside(scene.volume.extent)
+    if inside is None:
+        raise SceneError(
+            "the orthographic camera's image rectangle (camera.height wide) cuts the volume's "
+            "boundary: rays would start both inside and outside the medium; move the camera "
+            "wholly inside or outside the box",
+            "camera.origin",
+            scene.source,
+        )
+    return inside

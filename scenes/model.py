@@ -90,6 +90,34 @@ class Camera:
         r /= np.linalg.norm(r)
         return r, np.cross(r, f), f
 
+    def starts_inside(self, extent) -> bool | None:
+        """Where the camera's rays start against the box of size ``extent`` centred at the
+        origin (the boundary counts as inside): True all inside, False all outside, None
+        both — an orthographic image rectangle that cuts the box's boundary. A perspective
+        camera's rays all start at its origin."""
+        half = 0.5 * np.asarray(extent, dtype=np.float64)
+        o = np.asarray(self.origin, dtype=np.float64)
+        if self.type == "perspective":
+            return bool(np.all(np.abs(o) <= half))
+        r, u, f = self.basis()
+        width, height = self.resolution
+        hh = 0.5 * float(self.height or 0.0)
+        hw = hh * width / height
+        corners = np.array([o + a * hw * r + b * hh * u for a in (-1, 1) for b in (-1, 1)])
+        if np.all(np.abs(corners) <= half):
+            return True
+        # Separating axes of a rectangle and a box: the box's axes, the rectangle's normal,
+        # and the cross products of the box's axes with the rectangle's edges.
+        axes = [*np.eye(3), f] + [np.cross(e, v) for e in np.eye(3) for v in (r, u)]
+        for a in axes:
+            if np.linalg.norm(a) < 1e-9:
+                continue
+            p = corners @ a
+            radius = float(np.abs(a) @ half)
+            if p.min() > radius or p.max() < -radius:
+                return False
+        return None
+
 
 # --------------------------------------------------------------------------------------------
 # The Scene

@@ -126,3 +126,56 @@ def homogeneous(
             },
         }
     )
+
+
+def centre_camera_rays(camera, n):
+    """Origins and unit directions (H, W, n*n, 3) of n×n sub-pixel rays of a camera looking
+    along −z with +y up (perspective: from its origin, vertical ``fov``; orthographic: from
+    its image rectangle, ``height`` tall), pixel (0, 0) top-left, as Mitsuba samples them."""
+    width, height = camera.resolution
+    sx = (np.arange(width * n) + 0.5) / (width * n) * 2 - 1  # NDC, left to right
+    sy = 1 - (np.arange(height * n) + 0.5) / (height * n) * 2  # NDC, top to bottom
+    X, Y = np.meshgrid(sx, sy)
+    X, Y = (
+        a.reshape(height, n, width, n).transpose(0, 2, 1, 3).reshape(height, width, -1)
+        for a in (X, Y)
+    )
+    o = np.broadcast_to(np.asarray(camera.origin, float), X.shape + (3,)).copy()
+    if camera.type == "perspective":
+        t = math.tan(math.radians(camera.fov) / 2)
+        d = np.stack([X * t * width / height, Y * t, -np.ones_like(X)], -1)
+        return o, d / np.linalg.norm(d, axis=-1, keepdims=True)
+    hh = camera.height / 2
+    o[..., 0] += X * hh * width / height
+    o[..., 1] += Y * hh
+    return o, np.broadcast_to(np.array([0.0, 0.0, -1.0]), o.shape).copy()
+
+
+def chord_to_boundary(o, d, half):
+    """ℓ: the distance from o (inside the box [−half, half]) along unit d to its boundary."""
+    half = np.asarray(half, float)
+    with np.errstate(divide="ignore"):
+        t = np.where(d != 0, (np.sign(d) * half - o) / d, np.inf)
+    return t.min(-1)
+
+
+def inside_transmittance(sigma_t, o, d, half):
+    """A camera ray starting inside a homogeneous box of σt: T = e^{−σt ℓ} to the boundary
+    (seen against a unit sky)."""
+    return np.exp(-sigma_t * chord_to_boundary(o, d, half))
+
+
+def inside_single(sigma_t, albedo, phase_value, irradiance, o, d, half):
+    """Single scattering seen by a ray starting inside a homogeneous box [−half, half] of σt,
+    lit by a directional light along −y (irradiance E, entering at the top face y = h):
+
+    L = ∫₀^ℓ ϖ σt p E e^{−σt(h − o_y − t d_y)} e^{−σt t} dt
+      = ϖ p E e^{−σt(h − o_y)} (1 − e^{−σt ℓ (1 − d_y)}) / (1 − d_y),
+
+    ℓ the chord to the boundary; → ϖ p E e^{−σt(h − o_y)} σt ℓ as d_y → 1. ``phase_value``
+    is p at cos θ = d_y (θ between the light's propagation and the direction to the eye)."""
+    ell = chord_to_boundary(o, d, half)
+    k = 1.0 - d[..., 1]
+    x = sigma_t * ell * k
+    factor = np.where(k > 1e-12, -np.expm1(-x) / np.where(k > 1e-12, k, 1.0), sigma_t * ell)
+    return albedo * phase_value * irradiance * np.exp(-sigma_t * (half[1] - o[..., 1])) * factor
