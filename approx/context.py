@@ -108,7 +108,8 @@ def common_uniforms(plan: geo.FramePlan, scene, opts, table_size: int) -> dict:
     light = scene.light
     return {
         "u_extent": tuple(map(float, scene.volume.extent)),
-        "u_density_scale": float(scene.medium.density_scale),
+        # f16: σt is folded into the transfer table in float32 (approx/resources.py)
+        "u_density_scale": 1.0 if opts.precision == "f16" else float(scene.medium.density_scale),
         "u_perturb": float(opts.perturb),
         "u_perturb_frequency": float(opts.perturb_frequency),
         "u_table_size": float(table_size),

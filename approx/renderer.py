@@ -35,7 +35,7 @@ from .context import common_uniforms, context, indirect_glsl, info, mode_defines
 from .context import set_uniform as _set
 from .proxy import brick_ranges as brick_ranges  # re-exported: tests import it from here
 from .resources import TABLE_SIZE, Resources
-from .support import check, settings_for
+from .support import check, check_peak_f16, settings_for
 
 #: The modes whose passes include the indirect model's GLSL (the others never call it).
 INDIRECT_MODES = ("full", "indirect")
@@ -163,6 +163,8 @@ class Renderer(Resources):
                 "scene",
                 scene.source,
             )
+        if opts.precision == "f16" and opts.mode != "transmittance":
+            check_peak_f16(scene, self._peak)
         return {
             "pixels": pixels,
             "renderer": "approx",
@@ -338,6 +340,7 @@ class Renderer(Resources):
         width, height = camera.resolution
         raw = np.frombuffer(self._gl["eye_fbo"].read(components=4, dtype="f4"), dtype="f4")
         rgba = raw.reshape(height * k, width * k, 4)[::-1]
+        self._peak = float(np.max(rgba[..., :3], initial=0.0))  # before the box filter
         out = (
             np.repeat(1.0 - rgba[..., 3:4], 3, axis=2) if mode == "transmittance" else rgba[..., :3]
         )

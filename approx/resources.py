@@ -21,7 +21,7 @@ from . import geometry as geo
 from .context import set_uniform as _set
 from .context import shader_source
 from .proxy import BLOCK, brick_ranges, occupied_blocks
-from .support import check_limits
+from .support import check_limits, check_values_f16
 
 TABLE_SIZE = 4096
 #: The two rows of the transfer-function texture, as common.glsl's ``table_row`` reads them.
@@ -118,10 +118,20 @@ class Resources:
             data = np.ascontiguousarray(values, dtype=np.float32 if dtype == "f4" else np.float16)
             self._texture("values", values.shape[::-1], 1, data.tobytes(), dtype, holds=vkey)
         table = scene.table(TABLE_SIZE)
-        ckey = (vkey, table.tobytes(), classification, surface)
+        gl_table = table
+        if dtype == "f2":
+            check_values_f16(scene, values)
+            # σt = density_scale × extinction formed here in float32, so that the f16 property
+            # textures hold σt itself (common_uniforms then sets u_density_scale = 1): a large
+            # extinction with a small scale would overflow or round in f16 as separate factors.
+            gl_table = table.copy()
+            gl_table[:, TABLE_CHANNELS.index("extinction")] *= np.float32(
+                scene.medium.density_scale
+            )
+        ckey = (vkey, gl_table.tobytes(), classification, surface)
         if self._stale("table", ckey):
             rows = np.stack(
-                [table[:, [TABLE_CHANNELS.index(c) for c in row]] for row in TABLE_ROWS]
+                [gl_table[:, [TABLE_CHANNELS.index(c) for c in row]] for row in TABLE_ROWS]
             )
             self._texture("table", (TABLE_SIZE, 2), 4, rows.astype("f4").tobytes(), holds=ckey)
             self._classify(scene, classification, surface, dtype)

@@ -20,6 +20,14 @@ from scenes.sources import available_memory
 from . import geometry as geo
 from .context import GLUnavailable
 
+#: float16's largest finite value and its smallest normal one (buffers under precision "f16").
+F16_MAX = 65504.0
+F16_TINY = 2.0**-14
+#: Under f16, σt must round to within this relative error wherever it matters — where the
+#: optical depth across the box, σt × its largest side, is at least F16_DEPTH_FLOOR.
+F16_RELATIVE = 1e-3
+F16_DEPTH_FLOOR = 1e-3
+
 ENVIRONMENT = "the Kniss model has no environment lighting; use a directional or point light"
 
 
@@ -93,6 +101,8 @@ def check(scene: Any, settings: Any = None) -> None:
     if scene.light.type == "environment" and opts.mode != "transmittance":
         raise geo.UnsupportedGeometry(ENVIRONMENT, "light.type", where)
     check_camera(scene)
+    if opts.precision == "f16":
+        check_sigma_f16(scene)
     try:
         geo.slicing_for(
             scene.camera,
@@ -132,6 +142,64 @@ def check_camera(scene: Any) -> None:
     depth = (geo.box_corners(extent) - np.asarray(cam.origin, dtype=np.float64)) @ cam.forward
     if depth.min() <= 0.0:
         raise geo.UnsupportedGeometry(ORTHOGRAPHIC_BEHIND, "camera.origin", scene.source)
+
+
+def check_sigma_f16(scene: Any) -> None:
+    """Under precision "f16" the property textures hold σt = density_scale × extinction
+    (formed in float32, :mod:`approx.resources`): refuse (:class:`scenes.SettingsError`
+    naming the transfer point) a σt above :data:`F16_MAX`, or one that f16 rounds by more
+    than :data:`F16_RELATIVE` where the box's optical depth is at least
+    :data:`F16_DEPTH_FLOOR` (f16 subnormals)."""
+    scale, side = scene.medium.density_scale, float(max(scene.volume.extent))
+    for i, point in enumerate(scene.transfer.points):
+        sigma = float(np.float32(np.float32(point.extinction) * np.float32(scale)))
+        key = f"transfer.points[{i}].extinction"
+        if sigma > F16_MAX:
+            raise scenes.SettingsError(
+                f"σt = {point.extinction:g} × medium.density_scale {scale:g} = {sigma:g} "
+                f"per world unit exceeds float16's largest value {F16_MAX:g} "
+                '(approx.precision = "f16"); use precision "f32"',
+                key,
+                scene.source,
+            )
+        rounded = float(np.float16(sigma))
+        if sigma * side >= F16_DEPTH_FLOOR and abs(rounded - sigma) > F16_RELATIVE * sigma:
+            raise scenes.SettingsError(
+                f"σt = {sigma:g} per world unit is below float16's normal range ({F16_TINY:.3g}) "
+                f'and rounds to {rounded:g} (approx.precision = "f16"); use precision "f32"',
+                key,
+                scene.source,
+            )
+
+
+def check_values_f16(scene: Any, values: np.ndarray) -> None:
+    """Under precision "f16" the scalar volume texture is float16: refuse values beyond
+    :data:`F16_MAX` (key ``volume.normalize``: only ``"none"`` keeps raw values)."""
+    peak = float(np.abs(values).max()) if values.size else 0.0
+    if peak > F16_MAX:
+        raise scenes.SettingsError(
+            f"the volume's values reach {peak:g}, beyond float16's largest value {F16_MAX:g} "
+            '(approx.precision = "f16"); normalise the volume or use precision "f32"',
+            "volume.normalize",
+            scene.source,
+        )
+
+
+def check_peak_f16(scene: Any, peak: float) -> None:
+    """Under precision "f16" the eye buffer saturates at :data:`F16_MAX`: a frame whose
+    brightest sample reaches it is refused (:class:`scenes.RenderError` naming the light's
+    power), never returned capped."""
+    if not peak < F16_MAX * (1.0 - 2.0**-11):
+        light = scene.light
+        key = {"directional": "light.irradiance", "point": "light.intensity"}.get(
+            light.type, "light.radiance"
+        )
+        raise scenes.RenderError(
+            f"the image reaches float16's largest value {F16_MAX:g} (approx.precision = "
+            f'"f16" buffers saturate): lower {key} or use precision "f32"',
+            key,
+            scene.source,
+        )
 
 
 def check_limits(

@@ -29,6 +29,9 @@ from .errors import Checker, Field
 INV_4PI = 1.0 / (4.0 * math.pi)
 PHASE_FUNCTIONS: dict[str, type[PhaseFunction]] = {}
 FLOAT32_TINY = float(np.finfo(np.float32).tiny)
+#: The largest |g| of an HG phase: up to it float32 evaluates p(θ) at its peak,
+#: (1 − g²) / (4π (1 + g² − 2|g|)^{3/2}), within 1 % (scanned over float32 g).
+HG_G_MAX = 0.996
 
 
 def register(cls):
@@ -113,6 +116,13 @@ class HenyeyGreenstein(PhaseFunction):
         g = values["g"]
         if not -1.0 < g < 1.0:
             check.fail(f"{key}.g", f"must be {'< 1' if g > 0 else '> -1'}, got {g!r}")
+        if abs(g) > HG_G_MAX:  # validated in the precision that renders: float32
+            check.fail(
+                f"{key}.g",
+                f"must be within ±{HG_G_MAX:g}: both renderers evaluate HG in float32, where "
+                f"1 + g² − 2g cancels beyond it (the peak 1 % off at 0.997, 10 % at 0.999, "
+                f"infinite at 0.9999), got {g!r}",
+            )
         return values
 
 
