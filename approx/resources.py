@@ -21,7 +21,7 @@ from . import geometry as geo
 from .context import set_uniform as _set
 from .context import shader_source
 from .proxy import BLOCK, brick_ranges, occupied_blocks
-from .support import check_limits, check_values_f16
+from .support import check_limits
 
 TABLE_SIZE = 4096
 #: The two rows of the transfer-function texture, as common.glsl's ``table_row`` reads them.
@@ -120,7 +120,6 @@ class Resources:
         table = scene.table(TABLE_SIZE)
         gl_table = table
         if dtype == "f2":
-            check_values_f16(scene, values)
             # σt = density_scale × extinction formed here in float32, so that the f16 property
             # textures hold σt itself (common_uniforms then sets u_density_scale = 1): a large
             # extinction with a small scale would overflow or round in f16 as separate factors.

@@ -172,19 +172,6 @@ def check_sigma_f16(scene: Any) -> None:
             )
 
 
-def check_values_f16(scene: Any, values: np.ndarray) -> None:
-    """Under precision "f16" the scalar volume texture is float16: refuse values beyond
-    :data:`F16_MAX` (key ``volume.normalize``: only ``"none"`` keeps raw values)."""
-    peak = float(np.abs(values).max()) if values.size else 0.0
-    if peak > F16_MAX:
-        raise scenes.SettingsError(
-            f"the volume's values reach {peak:g}, beyond float16's largest value {F16_MAX:g} "
-            '(approx.precision = "f16"); normalise the volume or use precision "f32"',
-            "volume.normalize",
-            scene.source,
-        )
-
-
 def check_peak_f16(scene: Any, peak: float) -> None:
     """Under precision "f16" the eye buffer saturates at :data:`F16_MAX`: a frame whose
     brightest sample reaches it is refused (:class:`scenes.RenderError` naming the light's
