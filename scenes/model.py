@@ -43,6 +43,8 @@ TOP_KEYS = (
 MAX_RESOLUTION = 16384  # pixels per side (GL_MAX_TEXTURE_SIZE of common GL drivers)
 MAX_DESCRIPTION = 1000  # characters: copied into every output's metadata
 MAX_TOML_BYTES = 1 << 20
+#: The largest optical depth across the box (σt_max × its largest side): bounded work.
+MAX_OPTICAL_DEPTH = 1e4
 
 
 # --------------------------------------------------------------------------------------------
@@ -158,11 +160,14 @@ class Scene:
                 f"into every output), got {len(description)}",
             )
         medium = _medium(spec.get("medium", {}), check)
+        volume = volumes.parse(spec["volume"], check, base, source)
+        transfer = transfer_mod.parse(spec["transfer"], check, medium.phase.mean_cosine())
+        _check_work(volume, transfer, medium, check)
         return cls(
             name=name,
             description=description,
-            volume=volumes.parse(spec["volume"], check, base, source),
-            transfer=transfer_mod.parse(spec["transfer"], check, medium.phase.mean_cosine()),
+            volume=volume,
+            transfer=transfer,
             medium=medium,
             light=_light(spec["light"], check),
             camera=_camera(spec["camera"], check),
@@ -231,6 +236,22 @@ def _medium(m, check: Checker) -> Medium:
         ),
         phase=phase_mod.from_spec(m.get("phase"), check),
     )
+
+
+def _check_work(volume, transfer, medium, check: Checker) -> None:
+    """Bound the work a render may take: the optical depth of the densest σt across the box's
+    largest side, σt_max × max(extent), at most :data:`MAX_OPTICAL_DEPTH` (a path tracer takes
+    about that many null collisions per ray through the box; the library's densest scene,
+    ``bonsai``, has 160)."""
+    sigma = max(p.extinction for p in transfer.points) * medium.density_scale
+    depth = sigma * max(volume.extent)
+    if depth > MAX_OPTICAL_DEPTH:
+        check.fail(
+            "medium.density_scale",
+            f"with the transfer's largest extinction (× density_scale: σt = {sigma:g}) the "
+            f"box's largest side (volume.extent) is {depth:g} mean free paths across, more "
+            f"than {MAX_OPTICAL_DEPTH:g}: a render would take that many collisions per ray",
+        )
 
 
 def _light(li, check: Checker) -> Light:

@@ -69,7 +69,10 @@ def test_f16_saturation_is_refused_naming_the_light(tmp_path, capsys):
 
 def test_f16_out_of_range_or_resolution_is_refused_naming_the_key():
     with pytest.raises(SettingsError, match=r"transfer\.points\[1\]\.extinction: .*65504"):
-        approx.check(small(**{"medium.density_scale": 1e5}), {"precision": "f16"})
+        approx.check(
+            small(**{"medium.density_scale": 1e5, "volume.extent": [0.05] * 3}),
+            {"precision": "f16"},
+        )
     far = {"volume.extent": [1e4] * 3, "camera.origin": [0, 0, 5e4]}
     tiny = small(**{"medium.density_scale": 1e-6, **far})  # σt·side = 0.01, σt subnormal
     with pytest.raises(SettingsError, match=r"extinction: .*below float16's normal range"):

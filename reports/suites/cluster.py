@@ -157,6 +157,16 @@ def render_task(task: Task, cache_root: str, threads: int | None, host_workers: 
     return keys
 
 
+def max_workers() -> int:
+    """The most local Dask workers a run may start: the cores this process may run on
+    (``os.sched_getaffinity``, else ``os.cpu_count()``), and never fewer than 2."""
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        cores = os.cpu_count() or 1
+    return max(cores, 2)
+
+
 def _setting(value, name, kind=int):
     if value is None and os.environ.get(ENV[name]):
         text = os.environ[ENV[name]]
@@ -172,9 +182,18 @@ def _setting(value, name, kind=int):
 
 
 def settings(workers=None, scheduler=None, threads=None, seeds_per_task=None) -> dict:
-    """The four settings, each from its argument, else its environment variable (:data:`ENV`)."""
+    """The four settings, each from its argument, else its environment variable (:data:`ENV`).
+    Local workers are at most :func:`max_workers` (the machine's cores)."""
+    from_env = workers is None and bool(os.environ.get(ENV["workers"]))
+    workers = _setting(workers, "workers")
+    if workers is not None and workers > max_workers():
+        raise SettingsError(
+            f"must be at most {max_workers()} (the cores this process may use, at least 2: one "
+            f"local worker process per core), got {workers}",
+            ENV["workers"] if from_env else "--workers",
+        )
     return {
-        "workers": _setting(workers, "workers"),
+        "workers": workers,
         "scheduler": _setting(scheduler, "scheduler", str),
         "threads": _setting(threads, "threads"),
         "seeds_per_task": _setting(seeds_per_task, "seeds_per_task") or 1,
