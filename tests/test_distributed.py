@@ -144,6 +144,7 @@ def test_two_workers_give_the_serial_report_bit_for_bit_despite_a_dead_worker(
 
 
 def test_settings_come_from_flags_else_the_environment(monkeypatch):
+    monkeypatch.setattr(dist, "max_workers", lambda: 16)  # the cap: tests/test_bounded_work.py
     monkeypatch.setenv("VOLUMELIGHT_WORKERS", "3")
     monkeypatch.setenv("VOLUMELIGHT_WORKER_THREADS", "4")
     s = dist.settings()
