@@ -62,8 +62,25 @@ def cache_dir() -> Path:
 
 
 def mirror_url() -> str | None:
+    """``$VOLUMELIGHT_DATA_URL`` as a folder URL (ending in ``/``), or None where unset;
+    :class:`SceneError` naming the variable unless it is an http(s) URL with a host."""
     value = os.environ.get(URL_ENV, "").strip()
-    return value.rstrip("/") + "/" if value else None
+    if not value:
+        return None
+    from urllib.parse import urlsplit
+
+    try:
+        parts = urlsplit(value)
+        parts.port  # noqa: B018 — parses the port: ValueError if it is not a number
+        ok = parts.scheme in ("http", "https") and bool(parts.hostname)
+    except ValueError:
+        ok = False
+    if not ok:
+        raise SceneError(
+            f"must be the http:// or https:// URL of a mirror folder, got {value!r}",
+            source=f"${URL_ENV}",
+        )
+    return value.rstrip("/") + "/"
 
 
 def file_sha256(path: Path) -> str:
@@ -266,7 +283,10 @@ def fetch(name: str, *, progressbar: bool = True, log: Callable[[str], None] = p
     mirror = mirror_url()
     if mirror is not None:
         log(f"{name}: {mirror}{ds.file} -> {target}")
-        _download(name, mirror + ds.file, ds.sha256, target, progressbar)
+        try:
+            _download(name, mirror + ds.file, ds.sha256, target, progressbar)
+        except DataError as exc:  # say where the URL came from
+            raise DataError(name, f"{exc.problem} (the mirror ${URL_ENV})") from None
         return target
     if ds.conversion is None:  # not ds.converted
         up = ds.upstream[0]

@@ -67,3 +67,51 @@ def test_local_workers_are_capped_at_the_cores_naming_the_flag(tmp_path, capsys,
     code, _, err = run(capsys, "report", "--workers", "1000", "-o", str(tmp_path / "r"))
     assert code == 2 and err.count("\n") == 1 and "--workers: must be at most" in err
     assert "1000" in err and not (tmp_path / "r").exists()
+
+
+# -- class 12: every refusal names the file and key (or the flag, or the variable) ----------
+
+
+def test_approximation_refusals_name_the_file_and_key():
+    """On the starting code these messages named neither the scene file nor a key."""
+    from closed_forms import homogeneous
+
+    import approx
+
+    path = scenes.library()["point-light-inside"][0]
+    with pytest.raises(approx.UnsupportedGeometry, match=rf"^{path}: light\.position: the point"):
+        approx.check("point-light-inside")
+    env = homogeneous(light={"type": "environment", "radiance": 1.0})
+    with pytest.raises(approx.UnsupportedGeometry, match=r"^<dict>: light\.type: .*environment"):
+        approx.check(env)
+
+
+def test_the_gl_texture_limit_names_the_file_and_key():
+    import numpy as np
+
+    import approx
+
+    too_long = scenes.load("sphere-thin").with_(
+        {"volume": {"source": np.ones((1, 1, 2049), np.float32)}, "camera.resolution": [8, 8]}
+    )
+    path = scenes.library()["sphere-thin"][0]
+    with pytest.raises(approx.GLUnavailable, match=rf"^{path}: volume\.source: .*GL_MAX_3D"):
+        approx.render(too_long, slices=4)
+
+
+@pytest.mark.parametrize("url", ["notaurl", "ftp://host/x", "http://[bad", "http://h:port/"])
+def test_a_bad_mirror_url_names_the_variable(url, capsys, monkeypatch, tmp_path):
+    from scenes import data
+
+    monkeypatch.setenv(data.CACHE_ENV, str(tmp_path / "cache"))
+    monkeypatch.setenv(data.URL_ENV, url)
+    code, _, err = run(capsys, "data", "fetch", "bonsai", "--no-progress")
+    assert code == 2 and err.count("\n") == 1
+    assert err.startswith("volumelight: $VOLUMELIGHT_DATA_URL: must be the http")
+
+
+def test_bench_config_image_beyond_the_limit_names_the_flag(capsys):
+    """Reported as "<dict>: camera.resolution[0]" on the starting code."""
+    code, _, err = run(capsys, "bench", "--config", "image=20000")
+    assert code == 2 and err.count("\n") == 1
+    assert err.startswith("volumelight: --config image: must be at most 16384")

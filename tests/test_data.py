@@ -184,7 +184,7 @@ def test_no_network_is_one_line_exit_2_and_leaves_nothing(cache, monkeypatch, ca
     assert code == 2
     assert err == (
         f"volumelight: data fetch bonsai: cannot download {url}bonsai.nii.gz: "
-        "[Errno 111] Connection refused\n"
+        "[Errno 111] Connection refused (the mirror $VOLUMELIGHT_DATA_URL)\n"
     )
     assert not cache.exists() or files_under(cache) == []
 

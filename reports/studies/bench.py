@@ -31,6 +31,7 @@ import reference
 import scenes
 from reference.integrators import DEFAULT_MAJORANT_BRICK
 from scenes import SettingsError
+from scenes.model import MAX_RESOLUTION
 
 BENCH_SCENE = "bonsai"  # a real 256³ dataset; surface shading off (light transport only)
 QUICK_GRID = {"volume": (64,), "image": (128,), "slices": (64,), "precision": ("f16",)}
@@ -200,6 +201,12 @@ def select(grid: dict, config: dict | None) -> dict:
             raise SettingsError(
                 f"{name} must be one of {list(grid[name])} or a positive integer, got {value!r}",
                 "--config",
+            )
+        if name == "image" and value > MAX_RESOLUTION:
+            raise SettingsError(
+                f"must be at most {MAX_RESOLUTION} pixels per side (camera.resolution's "
+                f"limit), got {value!r}",
+                "--config image",
             )
         out[name] = (value,)
     return out
