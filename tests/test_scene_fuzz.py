@@ -177,3 +177,74 @@ def test_any_scene_dict_is_a_scene_or_one_scene_error_and_renders_finite(changes
         assert "\n" not in str(err) and str(err)
         return
     assert np.isfinite(image.pixels).all()
+
+
+# -- cameras inside and outside the box, f16 settings, tabulated phases of any length -------
+
+coordinate = st.floats(-6.0, 6.0, allow_nan=False)
+cameras = st.fixed_dictionaries(
+    {
+        "type": st.sampled_from(["perspective", "orthographic"]),
+        # inside the 2-unit box about a third of the time
+        "origin": st.one_of(
+            st.lists(st.floats(-1.0, 1.0), min_size=3, max_size=3),
+            st.lists(coordinate, min_size=3, max_size=3),
+        ),
+        "direction": st.lists(st.floats(-1.0, 1.0), min_size=3, max_size=3),
+        "lens": st.floats(1.0, 120.0),
+    }
+)
+phases = st.one_of(
+    st.builds(lambda g: {"type": "hg", "g": g}, st.floats(-1.0, 1.0)),
+    st.builds(
+        lambda n, head, seed: {
+            "type": "tabulated",
+            "values": [
+                float(v) for v in np.random.default_rng(seed).choice([0.0, 0.5, 3.0, 1e3], n)
+            ][: n - len(head)]
+            + head,
+        },
+        st.integers(2, 5000),
+        st.lists(st.floats(0.0, 1e6), max_size=2),
+        st.integers(0, 2**16),
+    ),
+)
+
+
+def _camera_spec(draw: dict) -> dict:
+    origin = draw["origin"]
+    target = [o + d for o, d in zip(origin, draw["direction"], strict=True)]
+    lens = {"fov": draw["lens"]} if draw["type"] == "perspective" else {"height": draw["lens"] / 30}
+    return {"type": draw["type"], "origin": origin, "target": target, "resolution": [4, 4], **lens}
+
+
+@settings(max_examples=15, deadline=None, suppress_health_check=list(HealthCheck))
+@given(
+    cameras,
+    phases,
+    st.sampled_from(["f32", "f16"]),
+    st.sampled_from([1e-3, 4.0, 1e3, 1e5, 1e7]),
+    st.sampled_from([1e-6, 0.75, 40.0, 1e4]),
+)
+def test_cameras_f16_and_long_phase_tables_give_an_image_or_one_line(
+    camera, phase, precision, power, density
+):
+    """Each draw gives a validated scene and a finite image from both renderers, or exactly
+    one SceneError / SettingsError / UnsupportedGeometry line (issue 23: classes 1, 2, 3)."""
+    import reference
+
+    spec = copy.deepcopy(BASE)
+    spec["camera"] = _camera_spec(camera)
+    spec["medium"] = {"density_scale": density, "phase": phase}
+    spec["light"]["irradiance"] = power
+    spec["approx"] = {"slices": 4, "light_resolution": 8, "precision": precision}
+    for render in (
+        lambda scene: approx.render(scene).pixels,
+        lambda s: reference.render(s, "single", spp=2, seeds=2, cache=False).pixels,
+    ):
+        try:
+            pixels = render(scenes.load(spec))
+        except (SceneError, approx.UnsupportedGeometry) as err:  # SettingsError, RenderError
+            assert "\n" not in str(err) and ": " in str(err)
+            continue
+        assert np.isfinite(pixels).all()
