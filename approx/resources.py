@@ -31,6 +31,16 @@ TABLE_ROWS = (
 )
 
 
+def _folded(table: np.ndarray, density_scale: float) -> np.ndarray:
+    """The transfer table with σt = density_scale × extinction formed in float32, for f16
+    property textures that then hold σt itself (``common_uniforms`` sets
+    ``u_density_scale = 1``): a large extinction with a small scale would overflow or round
+    in f16 as separate factors."""
+    out = table.copy()
+    out[:, TABLE_CHANNELS.index("extinction")] *= np.float32(density_scale)
+    return out
+
+
 class Resources:
     """The GL objects a renderer holds and the uploads that fill them (a base of
     :class:`~approx.renderer.Renderer`, which sets these attributes up)."""
@@ -118,15 +128,7 @@ class Resources:
             data = np.ascontiguousarray(values, dtype=np.float32 if dtype == "f4" else np.float16)
             self._texture("values", values.shape[::-1], 1, data.tobytes(), dtype, holds=vkey)
         table = scene.table(TABLE_SIZE)
-        gl_table = table
-        if dtype == "f2":
-            # σt = density_scale × extinction formed here in float32, so that the f16 property
-            # textures hold σt itself (common_uniforms then sets u_density_scale = 1): a large
-            # extinction with a small scale would overflow or round in f16 as separate factors.
-            gl_table = table.copy()
-            gl_table[:, TABLE_CHANNELS.index("extinction")] *= np.float32(
-                scene.medium.density_scale
-            )
+        gl_table = _folded(table, scene.medium.density_scale) if dtype == "f2" else table
         ckey = (vkey, gl_table.tobytes(), classification, surface)
         if self._stale("table", ckey):
             rows = np.stack(
