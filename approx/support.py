@@ -20,6 +20,14 @@ from scenes.sources import available_memory
 from . import geometry as geo
 from .context import GLUnavailable
 
+#: float16's largest finite value and its smallest normal one (buffers under precision "f16").
+F16_MAX = 65504.0
+F16_TINY = 2.0**-14
+#: Under f16, σt must round to within this relative error wherever it matters — where the
+#: optical depth across the box, σt × its largest side, is at least F16_DEPTH_FLOOR.
+F16_RELATIVE = 1e-3
+F16_DEPTH_FLOOR = 1e-3
+
 ENVIRONMENT = "the Kniss model has no environment lighting; use a directional or point light"
 
 
@@ -81,26 +89,104 @@ def check(scene: Any, settings: Any = None) -> None:
     >>> try:
     ...     check("point-light-inside")
     ... except geo.UnsupportedGeometry as refusal:
-    ...     print(str(refusal).split(":")[0])
-    the point light is inside or too close to the volume
+    ...     print(refusal.key, "|", refusal.problem.split(":")[0])
+    light.position | the point light is inside or too close to the volume
     """
     scene = scenes.load(scene)
     if settings is None or isinstance(settings, Mapping):
         opts = settings_for(scene, validate(APPROX, dict(settings or {})))
     else:
         opts = settings
+    where = scene.source
     if scene.light.type == "environment" and opts.mode != "transmittance":
-        raise geo.UnsupportedGeometry(ENVIRONMENT)
-    geo.slicing_for(
-        scene.camera,
-        scene.light,
-        scene.volume.extent,
-        slices=opts.slices,
-        lit=opts.mode not in UNLIT_MODES,
-        half_angle=opts.half_angle,
-        blur_radius=opts.blur_radius,
-        light_resolution=opts.light_resolution,
-    )
+        raise geo.UnsupportedGeometry(ENVIRONMENT, "light.type", where)
+    check_camera(scene)
+    if opts.precision == "f16":
+        check_sigma_f16(scene)
+    try:
+        geo.slicing_for(
+            scene.camera,
+            scene.light,
+            scene.volume.extent,
+            slices=opts.slices,
+            lit=opts.mode not in UNLIT_MODES,
+            half_angle=opts.half_angle,
+            blur_radius=opts.blur_radius,
+            light_resolution=opts.light_resolution,
+        )
+    except geo.UnsupportedGeometry as refusal:  # name the scene's file beside the key
+        raise geo.UnsupportedGeometry(refusal.problem, refusal.key, where) from None
+
+
+CAMERA_INSIDE = (
+    "the camera is inside the volume (the box of volume.extent): half-angle slicing composites "
+    "whole slices and cannot start an eye ray inside the medium; render this view with the "
+    "reference, or move the camera outside"
+)
+ORTHOGRAPHIC_BEHIND = (
+    "the orthographic camera's image plane cuts the volume: the part of the box behind "
+    "camera.origin would be drawn; move the camera back until the whole box is in front of it"
+)
+
+
+def check_camera(scene: Any) -> None:
+    """Refuse (key ``camera.origin``) a camera whose eye rays would start inside the box: a
+    perspective camera whose origin is inside or on the box; an orthographic camera whose
+    image plane (through its origin, normal to the view) has any part of the box behind it —
+    the eye pass's orthographic projection draws both sides of that plane."""
+    cam, extent = scene.camera, scene.volume.extent
+    if cam.type == "perspective":
+        if np.all(np.abs(np.asarray(cam.origin, dtype=np.float64)) <= 0.5 * np.asarray(extent)):
+            raise geo.UnsupportedGeometry(CAMERA_INSIDE, "camera.origin", scene.source)
+        return
+    depth = (geo.box_corners(extent) - np.asarray(cam.origin, dtype=np.float64)) @ cam.forward
+    if depth.min() <= 0.0:
+        raise geo.UnsupportedGeometry(ORTHOGRAPHIC_BEHIND, "camera.origin", scene.source)
+
+
+def check_sigma_f16(scene: Any) -> None:
+    """Under precision "f16" the property textures hold σt = density_scale × extinction
+    (formed in float32, :mod:`approx.resources`): refuse (:class:`scenes.SettingsError`
+    naming the transfer point) a σt above :data:`F16_MAX`, or one that f16 rounds by more
+    than :data:`F16_RELATIVE` where the box's optical depth is at least
+    :data:`F16_DEPTH_FLOOR` (f16 subnormals)."""
+    scale, side = scene.medium.density_scale, float(max(scene.volume.extent))
+    for i, point in enumerate(scene.transfer.points):
+        sigma = float(np.float32(np.float32(point.extinction) * np.float32(scale)))
+        key = f"transfer.points[{i}].extinction"
+        if sigma > F16_MAX:
+            raise scenes.SettingsError(
+                f"σt = {point.extinction:g} × medium.density_scale {scale:g} = {sigma:g} "
+                f"per world unit exceeds float16's largest value {F16_MAX:g} "
+                '(approx.precision = "f16"); use precision "f32"',
+                key,
+                scene.source,
+            )
+        rounded = float(np.float16(sigma))
+        if sigma * side >= F16_DEPTH_FLOOR and abs(rounded - sigma) > F16_RELATIVE * sigma:
+            raise scenes.SettingsError(
+                f"σt = {sigma:g} per world unit is below float16's normal range ({F16_TINY:.3g}) "
+                f'and rounds to {rounded:g} (approx.precision = "f16"); use precision "f32"',
+                key,
+                scene.source,
+            )
+
+
+def check_peak_f16(scene: Any, peak: float) -> None:
+    """Under precision "f16" the eye buffer saturates at :data:`F16_MAX`: a frame whose
+    brightest sample reaches it is refused (:class:`scenes.RenderError` naming the light's
+    power), never returned capped."""
+    if not peak < F16_MAX * (1.0 - 2.0**-11):
+        light = scene.light
+        key = {"directional": "light.irradiance", "point": "light.intensity"}.get(
+            light.type, "light.radiance"
+        )
+        raise scenes.RenderError(
+            f"the image reaches float16's largest value {F16_MAX:g} (approx.precision = "
+            f'"f16" buffers saturate): lower {key} or use precision "f32"',
+            key,
+            scene.source,
+        )
 
 
 def check_limits(
@@ -110,9 +196,10 @@ def check_limits(
     (``limits``: ``ctx.info``) or 80 % of the available memory: the volume texture's side, the
     eye or light buffer's side, the bytes of the textures and buffers."""
     shape = scene.values.shape
+    where = scene.source or "<dict>"
     if max(shape) > limits["GL_MAX_3D_TEXTURE_SIZE"]:
         raise GLUnavailable(
-            f"the volume's {max(shape)} voxels along one axis exceed "
+            f"{where}: volume.source: the volume's {max(shape)} voxels along one axis exceed "
             f"GL_MAX_3D_TEXTURE_SIZE = {limits['GL_MAX_3D_TEXTURE_SIZE']}"
         )
     eye_side = max(scene.camera.resolution) * opts.supersample
@@ -120,8 +207,9 @@ def check_limits(
     viewport = min(limits["GL_MAX_TEXTURE_SIZE"], *limits["GL_MAX_VIEWPORT_DIMS"])
     if side > viewport:
         which = "camera.resolution × supersample" if eye_side == side else "light_resolution"
+        key = "camera.resolution" if eye_side == side else "approx.light_resolution"
         raise GLUnavailable(
-            f"{which} {side} exceeds this GL's limit of {viewport} pixels "
+            f"{where}: {key}: {which} {side} exceeds this GL's limit of {viewport} pixels "
             "per side "
             f"(GL_MAX_TEXTURE_SIZE {limits['GL_MAX_TEXTURE_SIZE']}, "
             f"GL_MAX_VIEWPORT_DIMS {list(limits['GL_MAX_VIEWPORT_DIMS'])})"

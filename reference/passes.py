@@ -144,7 +144,7 @@ def load_pass(
         )
     ((depth, sky),) = passes_of(mode)
     opts = settings_for(scene, spp, 1, None, rr_depth, integrator)
-    variant_name, _ = variant_mod.choose(variant)
+    variant_name, _ = variant_mod.choose_setting(variant)
     name, int_opts, _ = resolve_integrator(
         scene, opts["integrator"], integrator_options, variant_name
     )

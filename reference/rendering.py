@@ -30,7 +30,7 @@ import numpy as np
 
 import scenes
 from scenes import Image
-from scenes.errors import RenderError, SettingsError
+from scenes.errors import RenderError
 
 from . import cache as cache_mod
 from . import variant as variant_mod
@@ -43,6 +43,7 @@ from .request import (
     resolve_integrator,
     settings_for,
 )
+from .translate import camera_inside
 
 
 @dataclass
@@ -75,19 +76,6 @@ def _request(scene, grids) -> dict:
     }
 
 
-def _choose_variant(variant) -> tuple[str, str]:
-    """:func:`reference.variant.choose`, its refusals as a :class:`SettingsError` naming
-    ``variant``."""
-    if variant is not None and not isinstance(variant, str):
-        raise SettingsError(
-            f"must be a Mitsuba variant name, got {type(variant).__name__}", "variant"
-        )
-    try:
-        return variant_mod.choose(variant)
-    except RuntimeError as err:
-        raise SettingsError(str(err), "variant") from None
-
-
 def prepare(
     scene,
     modes,
@@ -113,10 +101,11 @@ def prepare(
     scene = scenes.load(scene)
     for mode in modes:
         check_mode(scene, mode)
+    inside = camera_inside(scene)  # refuses a camera whose rays start inside and outside
     opts = settings_for(scene, spp, seeds, seed, rr_depth, integrator)
     check_memory(scene, opts)
     check_integrator_options(integrator_options)
-    variant_name, why = _choose_variant(variant)
+    variant_name, why = variant_mod.choose_setting(variant)
     import mitsuba as mi
 
     name, int_opts, int_why = resolve_integrator(
@@ -134,6 +123,8 @@ def prepare(
             "mitsuba": mi.__version__,
             "integrator": name,
             "integrator_options": int_opts,
+            # entries rendered before the sensor carried the medium (black) never match
+            **({"sensor_medium": True} if inside else {}),
         }
         keys[mode] = cache_mod.key(grids, scene, identity)
     return Plan(
@@ -187,6 +178,7 @@ def seed_key(plan: Plan, depth: int, sky: bool, seed_value: int) -> str:
         "mitsuba": mi.__version__,
         "integrator": plan.integrator,
         "integrator_options": plan.integrator_options,
+        **({"sensor_medium": True} if camera_inside(plan.scene) else {}),
     }
     return cache_mod.key(plan.grids, plan.scene, identity)
 

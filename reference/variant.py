@@ -116,3 +116,18 @@ def choose(variant: str | None = None) -> tuple[str, str]:
     mi.set_variant(variant)
     _chosen = (variant, why)
     return _chosen
+
+
+def choose_setting(variant) -> tuple[str, str]:
+    """:func:`choose` for a render's ``variant`` argument: its refusals as a
+    :class:`~scenes.SettingsError` naming ``variant``."""
+    from scenes import SettingsError
+
+    if variant is not None and not isinstance(variant, str):
+        raise SettingsError(
+            f"must be a Mitsuba variant name, got {type(variant).__name__}", "variant"
+        )
+    try:
+        return choose(variant)
+    except RuntimeError as err:
+        raise SettingsError(str(err), "variant") from None
