@@ -116,18 +116,23 @@ def job(scene, supersample: int = 1) -> dict:
     }
 
 
-def render(scene, supersample: int = 1, frames: int = 2) -> Image:
+def render(scene, supersample: int = 1, frames: int = 3) -> Image:
     """``scene`` through VTK, in a child process: (H, W, 3) linear RGB in VTK's units (8-bit
     quantised, k×k rays per pixel box-averaged), row 0 at the top. ``frames`` frames are
     drawn (the first compiles VTK's shaders); ``frame_s`` is the last one's render and
-    read-back."""
+    read-back, and the layer ``previous_frame`` is the frame before it (repeatability)."""
+    return render_all([scene], supersample, frames)[0]
+
+
+def render_all(scenes_, supersample: int = 1, frames: int = 3) -> list:
+    """:func:`render` of several scenes (an orbit's views) in one child process."""
     why = available()
     if why:
         raise ImportError(why)
-    spec = job(scene, supersample)
+    specs = [job(s, supersample) for s in scenes_]
     with tempfile.TemporaryDirectory(prefix="volumelight-vtk-") as tmp:
         request, answer = Path(tmp) / "job.pickle", Path(tmp) / "image.pickle"
-        request.write_bytes(pickle.dumps((spec, frames)))
+        request.write_bytes(pickle.dumps((specs, frames)))
         root = str(Path(__file__).resolve().parents[1])  # this copy of the packages, first
         env = {
             **os.environ,
@@ -141,14 +146,24 @@ def render(scene, supersample: int = 1, frames: int = 2) -> Image:
         )
         if done.returncode != 0:
             last = (done.stderr.strip().splitlines() or [f"exit code {done.returncode}"])[-1]
-            raise RenderError(f"VTK failed to render: {last}", "vtk", scenes.load(scene).source)
-        rgb8, frame_s, meta = pickle.loads(answer.read_bytes())
+            source = scenes.load(scenes_[0]).source
+            raise RenderError(f"VTK failed to render: {last}", "vtk", source)
+        drawn = pickle.loads(answer.read_bytes())
+    return [_image(spec, *result) for spec, result in zip(specs, drawn)]
+
+
+def _image(spec: dict, shots: list, frame_s: list, meta: dict) -> Image:
     k = spec["supersample"]
-    height, width = rgb8.shape[0] // k, rgb8.shape[1] // k
-    rgb = (rgb8 / 255.0).reshape(height, k, width, k, 3).mean(axis=(1, 3))
+    height, width = shots[-1].shape[0] // k, shots[-1].shape[1] // k
+
+    def boxed(rgb8):
+        return (rgb8 / 255.0).reshape(height, k, width, k, 3).mean(axis=(1, 3)).astype(np.float32)
+
+    layers = {"previous_frame": boxed(shots[-2])} if len(shots) > 1 else {}
     return Image(
-        rgb.astype(np.float32),
+        boxed(shots[-1]),
         {"renderer": "vtk", "frame_s": frame_s[-1], "frames_s": frame_s, "supersample": k, **meta},
+        layers,
     )
 
 
@@ -225,8 +240,8 @@ def _renderer(spec: dict, actor):
 
 def _draw(spec: dict, frames: int):
     """In the child (``python -m peers.vtk JOB ANSWER``): VTK's pipeline from :func:`job`'s
-    data; the last frame as 8-bit RGB (row 0 at the top), every frame's time, the window class
-    and VTK's version."""
+    data; the last two frames as 8-bit RGB (row 0 at the top), every frame's time, the window
+    class and VTK's version."""
     import vtkmodules.vtkRenderingOpenGL2  # noqa: F401  (registers the OpenGL window)
     import vtkmodules.vtkRenderingVolumeOpenGL2  # noqa: F401  (registers the GPU mapper)
     from vtkmodules import vtkCommonCore, vtkRenderingCore
@@ -241,16 +256,16 @@ def _draw(spec: dict, frames: int):
     window.AddRenderer(renderer)
     width, height = spec["size"]
     window.SetSize(width, height)
-    raw, times = vtkCommonCore.vtkUnsignedCharArray(), []
+    raw, times, shots = vtkCommonCore.vtkUnsignedCharArray(), [], []
     for _ in range(frames):
         start = time.perf_counter()
         window.Render()
         window.GetPixelData(0, 0, width - 1, height - 1, 0, raw, 0)
         times.append(time.perf_counter() - start)
-    rgb = numpy_support.vtk_to_numpy(raw).reshape(height, width, 3)[::-1].copy()
+        shots.append(numpy_support.vtk_to_numpy(raw).reshape(height, width, 3)[::-1].copy())
     meta = {"window": window.GetClassName(), "vtk": vtkCommonCore.vtkVersion.GetVTKVersion()}
     window.Finalize()
-    return rgb, times, meta
+    return shots[-2:], times, meta
 
 
 def fit_scale(image: np.ndarray, reference: np.ndarray, mask: np.ndarray) -> float:
@@ -263,5 +278,5 @@ def fit_scale(image: np.ndarray, reference: np.ndarray, mask: np.ndarray) -> flo
 
 
 if __name__ == "__main__":
-    _job, _frames = pickle.loads(Path(sys.argv[1]).read_bytes())
-    Path(sys.argv[2]).write_bytes(pickle.dumps(_draw(_job, _frames)))
+    _jobs, _frames = pickle.loads(Path(sys.argv[1]).read_bytes())
+    Path(sys.argv[2]).write_bytes(pickle.dumps([_draw(j, _frames) for j in _jobs]))

@@ -22,6 +22,8 @@ def test_vtk_renders_headless_beside_our_gl_context():
     before = approx.render(scene, slices=16).pixels
     image = vtk_peer.render(scene)
     assert image.meta["window"] == "vtkEGLRenderWindow" and image.pixels.shape == (8, 8, 3)
+    # its repeatability: the frame before the last, of the same view, in the same process
+    assert image.layers["previous_frame"].shape == (8, 8, 3) and len(image.meta["frames_s"]) == 3
     # in one process, VTK's window terminates the shared EGL display: "cannot create texture"
     assert np.array_equal(approx.render(scene, slices=16).pixels, before)
 

@@ -61,8 +61,10 @@ def orbit_flicker(frames, references) -> float:
 
 def orbit_noise_floor(references, stderrs) -> float:
     """What :func:`orbit_flicker` scores for a perfect method against references with
-    per-pixel standard errors ``stderrs``: the expected (Δrₜ noise)² = σₜ² + σₜ₊₁², in the
-    same units."""
+    per-pixel standard errors ``stderrs``, if their noise is independent: the expected
+    (Δrₜ noise)² = σₜ² + σₜ₊₁², in the same units. References of adjacent orbit frames that
+    share their seeds have correlated noise, whose difference is smaller: then this is an
+    upper bound."""
     r = [np.asarray(f, np.float64) for f in references]
     s = [np.asarray(e, np.float64) for e in stderrs]
     steps = []

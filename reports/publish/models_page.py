@@ -156,7 +156,8 @@ def models_section(report: dict) -> str:
         f" Orbit on {escape(name)}: {o['frames']} frames of {o['step_deg']:g}°, "
         f"{'across' if o['crosses_switch'] else 'not across'} the half-angle switch "
         f"({escape(' → '.join(dict.fromkeys(p for p in o['paths'] if p)))}); the reference's "
-        f"own noise floor {fmt(o['reference_noise_floor'])}."
+        f"own noise floor at most {fmt(o['reference_noise_floor'])} (adjacent references share "
+        "their seeds)."
         for name, o in orbit.items()
     )
     sentence = front_sentence(models, report.get("suite", "?"), report.get("machine", "?"))

@@ -230,8 +230,7 @@ def _vtk(scene, ref, mask, supersample) -> dict:
     why = vtk_peer.available()
     if why:
         return {"unavailable": why, "kind": "vtk"}
-    image = vtk_peer.render(scene, supersample)  # its second, warm frame
-    again = vtk_peer.render(scene, supersample)
+    image = vtk_peer.render(scene, supersample)  # its last, warm frame and the one before
     scores = _scores(
         metrics.compare(image.pixels, ref.pixels, ref.stderr, mask),
         image.pixels,
@@ -242,5 +241,7 @@ def _vtk(scene, ref, mask, supersample) -> dict:
         {"supersample": supersample, "window": image.meta["window"]},
         vtk=image.meta["vtk"],
     )
-    scores["repeatability"] = temporal.repeatability([image.pixels, again.pixels], ref.pixels)
+    scores["repeatability"] = temporal.repeatability(
+        [image.pixels, image.layers["previous_frame"]], ref.pixels
+    )
     return scores

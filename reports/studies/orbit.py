@@ -106,7 +106,7 @@ def of_scene(scene, models: dict, peers: dict, supersample: int, cache=True, pro
         for label, settings in {**models, **peers}.items():
             if settings is None:
                 if vtk_peer.available() is None:
-                    shots = [vtk_peer.render(s, supersample).pixels for s in orbit]
+                    shots = [i.pixels for i in vtk_peer.render_all(orbit, supersample, frames=2)]
                     flicker[label] = temporal.orbit_flicker(shots, ref_pixels)
                 continue
             own = {"supersample": supersample, "mode": "full", **settings}
@@ -133,13 +133,11 @@ def _path_tracing(orbit, ref_pixels, direct) -> dict:
     from reports.studies.pathpeers import LABELS, SHOWN_SPP
 
     why = pathtrace.denoiser()
+    tracers = [pathtrace.PathTracer(s) for s in orbit]  # each frame's passes, shared by the peers
     out = {}
     for kind, label in LABELS.items():
         if kind != "raw" and why:
             continue
-        shots = [
-            pathtrace.PathTracer(s).frame(kind, SHOWN_SPP, t, direct[t]).pixels
-            for t, s in enumerate(orbit)
-        ]
+        shots = [t.frame(kind, SHOWN_SPP, i, direct[i]).pixels for i, t in enumerate(tracers)]
         out[label] = temporal.orbit_flicker(shots, ref_pixels)
     return out

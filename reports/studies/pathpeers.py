@@ -24,7 +24,7 @@ LABELS = {
     "hybrid": "hybrid (direct + traced orders ≥ 2, OIDN)",
 }
 #: Independent frames per spp (repeatability; the relMSE is their mean).
-FRAMES = 4
+FRAMES = 3
 #: The spp of each peer's row in the table (its curve has all of :data:`peers.pathtrace.SPP`).
 SHOWN_SPP = 4
 
