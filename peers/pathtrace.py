@@ -42,6 +42,9 @@ SPP = (1, 2, 4, 8, 16)
 #: The first seed of the peers' frames (Mitsuba seeds are 32-bit).
 SEED = 2**31
 KINDS = ("raw", "denoised", "hybrid")
+#: The approximation's settings for the denoiser's auxiliary coverage image: one sample per
+#: pixel (the path tracer's pixels are the image's) and few slices — a feature, not a result.
+COVERAGE_SETTINGS = {"mode": "transmittance", "supersample": 1, "slices": 64}
 
 
 def denoiser() -> str | None:

@@ -4,8 +4,8 @@
 ``python tools/denoiser_aux.py`` (after ``make report``: it reads the quick suite's cached
 references). For each scene and 1 and 4 spp, the mean relMSE over three frames of the
 denoised path tracer against the 512-spp reference, with no auxiliary image, with the
-approximation's coverage 1 − T along the eye ray, and with coverage × the transfer
-function's mean albedo.
+approximation's coverage 1 − T along the eye ray (``peers.pathtrace.COVERAGE_SETTINGS``), and
+with coverage × the transfer function's mean albedo.
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ def main() -> int:
     for name in suite.scenes:
         scene = scenes.load(name)
         ref = reference.render(scene, "multiple", spp=suite.spp, seeds=suite.seeds)
-        cover = pathtrace.coverage(approx.render(scene, mode="transmittance", supersample=4))
+        cover = pathtrace.coverage(approx.render(scene, **pathtrace.COVERAGE_SETTINGS))
         points = scene.to_dict()["transfer"]["points"]
         albedo = float(np.mean([np.mean(p.get("albedo", 0.75)) for p in points]))
         aux = {"none": None, "coverage": cover.pixels, "coverage × albedo": cover.pixels * albedo}

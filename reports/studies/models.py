@@ -94,11 +94,13 @@ def _path_peers(ctx: _Context, base) -> dict:
     """The path-tracing peers (:mod:`reports.studies.pathpeers`) against the same reference;
     the hybrid takes the paper's ``direct`` term at the comparison's settings, warm."""
     warm = {}
-    for mode in ("direct", "transmittance"):
-        own = {**base.settings, "mode": mode}
+    for name, own in (
+        ("direct", {**base.settings, "mode": "direct"}),
+        ("coverage", {**base.settings, **pathtrace.COVERAGE_SETTINGS}),
+    ):
         ctx.renderer.render(ctx.scene, **own)
-        warm[mode] = ctx.renderer.render(ctx.scene, **own)
-    coverage = pathtrace.coverage(warm["transmittance"])
+        warm[name] = ctx.renderer.render(ctx.scene, **own)
+    coverage = pathtrace.coverage(warm["coverage"])
     return pathpeers.of_scene(
         ctx.scene, base.rows["full"].reference, base.mask, warm["direct"], coverage=coverage
     )

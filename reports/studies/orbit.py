@@ -115,7 +115,10 @@ def of_scene(scene, models: dict, peers: dict, supersample: int, cache=True, pro
             )
         direct = [renderer.render(s, supersample=supersample, mode="direct") for s in orbit]
         paths = [d.meta.get("compositing") for d in direct]
-    flicker.update(_path_tracing(orbit, ref_pixels, direct))
+        cover = [
+            pathtrace.coverage(renderer.render(s, **pathtrace.COVERAGE_SETTINGS)) for s in orbit
+        ]
+    flicker.update(_path_tracing(orbit, ref_pixels, direct, cover))
     return {
         "frames": len(orbit),
         "step_deg": STEP,
@@ -129,7 +132,7 @@ def of_scene(scene, models: dict, peers: dict, supersample: int, cache=True, pro
     }
 
 
-def _path_tracing(orbit, ref_pixels, direct) -> dict:
+def _path_tracing(orbit, ref_pixels, direct, cover) -> dict:
     from reports.studies.pathpeers import LABELS, SHOWN_SPP
 
     why = pathtrace.denoiser()
@@ -138,6 +141,8 @@ def _path_tracing(orbit, ref_pixels, direct) -> dict:
     for kind, label in LABELS.items():
         if kind != "raw" and why:
             continue
-        shots = [t.frame(kind, SHOWN_SPP, i, direct[i]).pixels for i, t in enumerate(tracers)]
+        shots = [
+            t.frame(kind, SHOWN_SPP, i, direct[i], cover[i]).pixels for i, t in enumerate(tracers)
+        ]
         out[label] = temporal.orbit_flicker(shots, ref_pixels)
     return out
