@@ -12,9 +12,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_run import one_line_exit_2, run
 
 import scenes
-from volumelight import cli
 
 ROOT = Path(__file__).resolve().parents[1]
 LIBRARY = Path(scenes.library()["sphere-thin"][0])
@@ -26,19 +26,6 @@ def _tiny(tmp_path, name="tiny") -> Path:
     path = tmp_path / f"{name}.toml"
     path.write_text(text + "\n[approx]\nslices = 8\n\n[reference]\nspp = 4\nseeds = 2\n")
     return path
-
-
-def run(capsys, *argv):
-    code = cli.main([str(a) for a in argv])
-    captured = capsys.readouterr()
-    return code, captured.out, captured.err
-
-
-def one_line_exit_2(code, err, *needles):
-    assert code == 2, err
-    assert err.count("\n") == 1 and err.startswith("volumelight: "), err
-    for needle in needles:
-        assert needle in err, err
 
 
 # --------------------------------------------------------------------------------------------

@@ -7,20 +7,15 @@ import json
 import pickle
 
 import pytest
+from cli_run import run
 
 import reference
 import scenes
 from reports.studies import bench
 from scenes import SettingsError
-from volumelight import cli, viewer
+from volumelight import viewer
 
 TINY = ["--slices", "8", "--scene-set", "camera.resolution=[16, 16]"]
-
-
-def run(capsys, *argv):
-    code = cli.main([str(a) for a in argv])
-    captured = capsys.readouterr()
-    return code, captured.out, captured.err
 
 
 def one_line(err: str, *needles: str) -> None:

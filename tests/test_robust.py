@@ -11,9 +11,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_run import one_line_exit_2, run
 
 import scenes
-from volumelight import cli
 
 LIBRARY = Path(scenes.library()["sphere-thin"][0])
 
@@ -40,20 +40,6 @@ def black(tmp_path):
     path = tmp_path / "black.toml"
     path.write_text(_ok_text(name="black", irradiance="[0.0, 0.0, 0.0]"))
     return path
-
-
-def run(capsys, *argv):
-    code = cli.main([str(a) for a in argv])
-    captured = capsys.readouterr()
-    return code, captured.out, captured.err
-
-
-def one_line_exit_2(code, err, *needles):
-    assert code == 2, err
-    assert err.count("\n") == 1 and err.startswith("volumelight: "), err
-    assert "Traceback" not in err
-    for needle in needles:
-        assert needle in err, err
 
 
 def hidden(folder: Path):
