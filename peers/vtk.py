@@ -1,9 +1,10 @@
 """The VTK peer: a scene rendered with VTK's GPU ray caster and its volumetric scattering
 (``vtkGPUVolumeRayCastMapper``, VTK ≥ 9.2), an optional extra (``pip install .[vtk]``).
 
-VTK's units are not physical, so its image is compared after one global scale per scene
-(:func:`fit_scale`, least squares against the reference over the covered pixels). The scene
-maps onto VTK as follows (docs/DESIGN.md, "Units and conventions" on our side):
+VTK's units are not physical: the models table measures its image as rendered and, like
+every row, after its best single scale (:func:`reports.measures.temporal.best_scale`);
+:func:`fit_scale` (least squares over the covered pixels) compares the shape of its light in
+the tests. The scene maps onto VTK as follows (docs/DESIGN.md, "Units and conventions" on our side):
 
 =================== =========================================================================
 ours                VTK

@@ -15,30 +15,12 @@ import numpy as np
 
 from reports.measures.budget import PARTS, TITLES
 from reports.publish.models_page import models_section
+from reports.publish.text import fmt
 from scenes.image import atomic_path
 
 TEMPLATES = Path(__file__).with_name("templates")
 SHOWN = ("relmse", "rmse", "smape", "bias", "psnr", "ssim", "ciede2000", "flip")
 ROW_ORDER = ("transmittance", "direct", "indirect", "full")
-
-
-def fmt(x) -> str:
-    if x is None:
-        return "–"
-    if isinstance(x, bool):
-        return "yes" if x else "no"
-    if isinstance(x, (int, np.integer)):
-        return str(int(x))
-    x = float(x)
-    if x == float("inf"):
-        return "∞"
-    if x != x:
-        return "nan"
-    if x == 0:
-        return "0"
-    if abs(x) >= 100 or abs(x) < 1e-3:
-        return f"{x:.3g}" if abs(x) >= 100 else f"{x:.2e}"
-    return f"{x:.4f}" if abs(x) < 1 else f"{x:.3f}"
 
 
 def _copy_assets(folder: Path):

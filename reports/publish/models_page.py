@@ -13,16 +13,9 @@ from html import escape
 
 from reports.measures import front
 from reports.measures.budget import LINES
+from reports.publish.text import fmt
 
 QUANTITIES = ("relmse", "relmse_scaled", "flip", "energy", "frame_s", "repeatability")
-
-
-def fmt(x) -> str:
-    if x is None:
-        return "n/a"
-    if isinstance(x, float):
-        return f"{x:.4g}"
-    return escape(str(x))
 
 
 def _mean(values) -> float | None:

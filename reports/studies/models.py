@@ -10,8 +10,9 @@ energy error, a warm frame time, and the error-budget lines that apply to it
 - :data:`PEERS`: unlit slicing (``mode = unlit``: emission–absorption, each sample emitting
   ϖ E p(θ), no shadows), gradient-only shading (``mode = gradient``: unlit × Blinn-Phong with
   S = 1), both at the comparison's k×k samples; and VTK's volumetric scattering
-  (:mod:`peers.vtk`, the optional extra), at k×k rays per pixel, after one global
-  scale fitted per scene (its units are not physical).
+  (:mod:`peers.vtk`, the optional extra), at k×k rays per pixel (its units are not
+  physical: read its relMSE after the best scale, which every row gets); and the
+  path-tracing peers (:mod:`reports.studies.pathpeers`).
 """
 
 from __future__ import annotations

@@ -86,9 +86,10 @@ def frames(scene, count: int | None = None, step: float | None = None) -> tuple[
     return out, centre
 
 
-def references(scene) -> list:
-    """The orbit's reference requests (the suite's plan lists them)."""
-    return [Request(s, ("multiple",), SPP, SEEDS) for s in frames(scene)[0]]
+def references(scene, orbit=None) -> list:
+    """The orbit's reference requests (the suite's plan lists them); ``orbit``: its scenes,
+    if :func:`frames` has made them already."""
+    return [Request(s, ("multiple",), SPP, SEEDS) for s in orbit or frames(scene)[0]]
 
 
 def _approx_frames(orbit, renderer, settings) -> list:
@@ -99,7 +100,7 @@ def of_scene(scene, models: dict, peers: dict, supersample: int, cache=True, pro
     """Orbit flicker of every method on ``scene``: ``models`` and ``peers`` (label → approx
     settings; a peer of None is VTK), and the path-tracing peers."""
     orbit, centre = frames(scene)
-    refs = [r.render(cache=cache, progress=progress)["multiple"] for r in references(scene)]
+    refs = [r.render(cache=cache, progress=progress)["multiple"] for r in references(scene, orbit)]
     ref_pixels = [r.pixels for r in refs]
     flicker = {}
     with approx.Renderer(orbit[0]) as renderer:
