@@ -28,6 +28,7 @@ References
 
 from __future__ import annotations
 
+import functools
 import time
 from dataclasses import dataclass
 
@@ -60,7 +61,9 @@ def denoiser() -> str | None:
     return None
 
 
+@functools.cache
 def _device() -> str:
+    """The denoiser's device, found once (``cuda`` where torch sees a GPU)."""
     try:
         import torch
 

@@ -74,7 +74,8 @@ def unique(requests) -> list:
     """``requests`` in order, each identical request once."""
     seen, out = set(), []
     for r in requests:
-        if r.identity() not in seen:
-            seen.add(r.identity())
+        key = r.identity()  # hashes the scene: once per request
+        if key not in seen:
+            seen.add(key)
             out.append(r)
     return out
