@@ -22,13 +22,13 @@ import numpy as np
 
 from scenes.settings import MAX_TAPS
 
+from .auto import light_resolution_for, slices_for, voxels_along
 from .projection import (
     POINT_LIGHT_INSIDE,
     UnsupportedGeometry,
     camera_matrices,
     eye_footprint,
     light_direction,
-    light_resolution_for,
     plane_maps,
     view_direction,
 )
@@ -78,6 +78,7 @@ __all__ = [  # the slicing plan, and the proxy geometry (approx.proxy) it draws 
     "eye_triangles",
     "fan_triangles",
     "light_direction",
+    "light_footprint",
     "light_projection",
     "light_resolution_for",
     "light_slab_triangles",
@@ -89,8 +90,10 @@ __all__ = [  # the slicing plan, and the proxy geometry (approx.proxy) it draws 
     "plane_maps",
     "polytope_slices",
     "slice_polygons",
+    "slices_for",
     "slicing_for",
     "view_direction",
+    "voxels_along",
 ]
 
 
@@ -132,6 +135,25 @@ def choose_slicing(
         h = normalize(hv)
     s = box_corners(extent) @ h
     return Slicing(h, back, float(s.min()), float(s.max() - s.min()) / slices, slices)
+
+
+def light_footprint(light, extent, h) -> float:
+    """The side of the box as the light sees it, world units: its larger extent across the
+    light's axis (a point light: on the plane through the box's nearest point, normal to the
+    axis). ``h`` is unused by a directional light; a point light on the box refuses as
+    :func:`light_projection` does."""
+    corners = box_corners(extent)
+    axis = normalize(light.direction) if light.type == "directional" else light_direction(light)
+    e1, e2 = orthonormal_basis(axis)
+    if light.type != "point":
+        a, b = corners @ e1, corners @ e2
+        return float(max(np.ptp(a), np.ptp(b)))
+    rel = corners - np.asarray(light.position, dtype=np.float64)
+    w = rel @ axis
+    if (w <= 1e-6).any():
+        raise UnsupportedGeometry(POINT_LIGHT_INSIDE, "light.position")
+    a, b = (rel @ e1) / w, (rel @ e2) / w
+    return float(max(np.ptp(a), np.ptp(b)) * w.min())
 
 
 def check_eye_order(camera, extent, slicing: Slicing) -> None:

@@ -1,8 +1,7 @@
 """The camera's side of half-angle slicing, in numpy: no GL here.
 
 The camera's projection (:func:`camera_matrices`) and its pixel → slice-plane maps
-(:func:`plane_maps`), the eye buffer's footprint of the volume and the light buffer's side
-that follows from it (:func:`light_resolution_for`), the view and light directions at the
+(:func:`plane_maps`), the eye buffer's footprint of the volume, the view and light directions at the
 volume's centre, and :class:`UnsupportedGeometry`. :mod:`approx.geometry` builds the frame
 plan from them (and re-exports them).
 """
@@ -87,15 +86,6 @@ def plane_maps(camera, h, planes) -> tuple[np.ndarray, np.ndarray]:
     return m, np.broadcast_to(np.array([1.0, 0.0, 0.0]), (len(s), 3)).copy()
 
 
-#: light_resolution = "auto": the light buffer's side follows the eye buffer's footprint of the
-#: volume — the side, in eye-buffer pixels, of the box's projection clipped to the image —
-#: times LIGHT_PER_EYE_PIXEL, rounded up to a multiple of 16 within LIGHT_AUTO_RANGE. The floor
-#: is measured (README, "Speed"): below 256 texels the side-lit cube's closed-form error at 256
-#: slices grows from 0.012 to 0.019 whatever the image size (the light's slice pattern aliases).
-LIGHT_PER_EYE_PIXEL = 0.5
-LIGHT_AUTO_RANGE = (256, 1024)
-
-
 def eye_footprint(camera, extent, supersample: int = 1) -> float:
     """The larger side, in eye-buffer pixels (``supersample`` per image pixel), of the
     rectangle that the box's projection covers within the image."""
@@ -106,16 +96,6 @@ def eye_footprint(camera, extent, supersample: int = 1) -> float:
         return float(size.max())
     ndc = np.clip(clip[:, :2] / clip[:, 3:4], -1.0, 1.0)
     return float(((ndc.max(axis=0) - ndc.min(axis=0)) / 2.0 * size).max())
-
-
-def light_resolution_for(setting, camera, extent, supersample: int = 1) -> int:
-    """The light buffer's texels per side: ``setting`` itself when it is a number; for "auto",
-    :func:`eye_footprint` × :data:`LIGHT_PER_EYE_PIXEL`, rounded up to a multiple of 16,
-    clamped to :data:`LIGHT_AUTO_RANGE`."""
-    if setting != "auto":
-        return int(setting)
-    side = LIGHT_PER_EYE_PIXEL * eye_footprint(camera, extent, supersample)
-    return int(np.clip(16 * math.ceil(side / 16), *LIGHT_AUTO_RANGE))
 
 
 def view_direction(camera, center=ORIGIN) -> np.ndarray:

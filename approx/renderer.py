@@ -89,8 +89,8 @@ class Renderer(Resources):
         Returns
         -------
         scenes.settings.ApproxSettings
-            Every setting, ``light_resolution = "auto"`` resolved to texels per side for this
-            scene's camera (:func:`approx.geometry.light_resolution_for`).
+            Every setting, ``slices`` and ``light_resolution`` = "auto" resolved for this
+            scene (:func:`approx.support.settings_for`).
         """
         return settings_for(scene, self.defaults, validate(APPROX, overrides))
 

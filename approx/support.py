@@ -8,6 +8,7 @@ can ask before it schedules a comparison.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from typing import Any
 
@@ -17,6 +18,7 @@ import scenes
 from scenes.settings import APPROX, UNLIT_MODES, validate
 from scenes.sources import available_memory
 
+from . import auto
 from . import geometry as geo
 from .context import GLUnavailable
 
@@ -28,13 +30,18 @@ F16_TINY = 2.0**-14
 F16_RELATIVE = 1e-3
 F16_DEPTH_FLOOR = 1e-3
 
+#: The modes whose light buffer carries the blurred indirect term (the blur term of the light
+#: buffer's auto size).
+BLURRED_MODES = ("full", "indirect")
+
 ENVIRONMENT = "the Kniss model has no environment lighting; use a directional or point light"
 
 
 def settings_for(scene: scenes.Scene, *tables: dict) -> Any:
     """A frame's settings: the defaults < the scene's ``[approx]`` < ``tables`` (validated
-    partial tables, later ones winning), with ``light_resolution = "auto"`` resolved to texels
-    for the scene's camera (:func:`approx.geometry.light_resolution_for`).
+    partial tables, later ones winning), with ``slices = "auto"`` resolved to a count for the
+    scene's volume, camera and light (:func:`approx.auto.slices_for`), then
+    ``light_resolution = "auto"`` to texels (:func:`approx.auto.light_resolution_for`).
 
     Parameters
     ----------
@@ -46,14 +53,31 @@ def settings_for(scene: scenes.Scene, *tables: dict) -> Any:
     Returns
     -------
     scenes.settings.ApproxSettings
-        Every setting, ``light_resolution`` in texels per side.
+        Every setting, ``slices`` a count and ``light_resolution`` in texels per side: what
+        the frame draws and what its ``meta["settings"]`` records.
     """
     opts: Any = scenes.settings.approx(scene.approx, *tables)
-    return opts.replace(
-        light_resolution=geo.light_resolution_for(
-            opts.light_resolution, scene.camera, scene.volume.extent, opts.supersample
-        )
+    extent, lit = scene.volume.extent, opts.mode not in UNLIT_MODES
+    v = geo.view_direction(scene.camera)
+    try:
+        ld = v if scene.light.type == "environment" else geo.light_direction(scene.light)
+        h = geo.choose_slicing(v, ld, extent, 1, opts.half_angle, lit).h
+        footprint = geo.light_footprint(scene.light, extent, h) if lit else 0.0
+    except geo.UnsupportedGeometry:  # refused by check(); any size will do until then
+        h, footprint = v, 0.0
+    shape = scene.values.shape
+    slices = auto.slices_for(opts.slices, h, shape, extent)
+    voxel = float(min(np.asarray(extent, dtype=np.float64) / np.asarray(shape[:3][::-1])))
+    blur = opts.blur_radius / math.sqrt(slices) if opts.mode in BLURRED_MODES else 0.0
+    spacing = float(np.ptp(geo.box_corners(extent) @ h)) / slices
+    light = (
+        auto.light_resolution_for(opts.light_resolution, footprint, voxel, spacing, blur)
+        if footprint > 0.0
+        else auto.LIGHT_AUTO_RANGE[0]
+        if opts.light_resolution == "auto"
+        else int(opts.light_resolution)
     )
+    return opts.replace(slices=slices, light_resolution=light)
 
 
 def check(scene: Any, settings: Any = None) -> None:

@@ -115,7 +115,16 @@ APPROX = {
         "gradient-only peer)",
         choices=MODES,
     ),
-    "slices": Field("int", 256, "slices across the box along the slice axis", lo=1, hi=16384),
+    "slices": Field(
+        "int",
+        "auto",
+        "slices across the box along the slice axis; auto = half a slice per voxel layer the "
+        "slice axis crosses, 48–512 (approx.auto.slices_for; the resolved count is in "
+        'meta["settings"])',
+        lo=1,
+        hi=16384,
+        choices=("auto",),
+    ),
     "opacity": Field(
         "choice",
         "physical",
@@ -140,9 +149,8 @@ APPROX = {
     "light_resolution": Field(
         "int",
         "auto",
-        "light-buffer texels per side; auto = half the eye "
-        "buffer's footprint of the volume in pixels (approx.geometry."
-        "light_resolution_for; 256–1024)",
+        "light-buffer texels per side; auto = one texel per voxel across the light's view of "
+        "the box and per blur radius of one slice, 128–1024 (approx.auto.light_resolution_for)",
         lo=2,
         hi=16384,
         choices=("auto",),

@@ -544,32 +544,6 @@ def test_chunked_schedule_is_the_interleaved_algorithm(scene_name):
         assert np.abs(chunked - interleaved).max() <= 2e-6 * interleaved.max()
 
 
-def test_auto_light_resolution_is_half_the_eye_footprint_of_the_box():
-    """An orthographic view along −z of the 2-unit box with a 4-unit-high image: the box covers
-    half the image's side, so the footprint is resolution / 2 eye-buffer pixels, and "auto"
-    gives half of that in texels (rounded up to 16), never below the 256 floor."""
-    from approx.geometry import eye_footprint, light_resolution_for
-
-    scene = scenes.load("cube-side-lit")
-    for pixels, k, texels in ((2000, 1, 512), (500, 4, 512), (1000, 1, 256), (48, 1, 256)):
-        camera = scene.with_(
-            {
-                "camera": {
-                    "type": "orthographic",
-                    "origin": [0, 0, 4],
-                    "target": [0, 0, 0],
-                    "height": 4.0,
-                    "resolution": [pixels, pixels],
-                }
-            }
-        ).camera
-        assert eye_footprint(camera, scene.volume.extent, k) == pytest.approx(pixels * k / 2)
-        assert light_resolution_for("auto", camera, scene.volume.extent, k) == texels
-        assert light_resolution_for(96, camera, scene.volume.extent, k) == 96
-    image = approx.render(scene.with_({"camera.resolution": [16, 16]}), slices=8)
-    assert image.meta["settings"]["light_resolution"] == 256  # outputs record the size
-
-
 #: An isolated blob that pokes through the box's top face, seen from above: σt > 0 on the face
 #: (the case where an interpolated sample position decided box coverage by its last bit).
 BLOB = {

@@ -1,0 +1,119 @@
+"""What ``slices = "auto"`` and ``light_resolution = "auto"`` resolve to, in numpy: no GL here.
+
+Both follow the sampling the frame actually needs rather than one fixed size:
+
+- **Slices** (:func:`slices_for`): the number of voxel layers the slice axis crosses. A
+  trilinearly reconstructed grid of n_i voxels over e_i world units along axis i is band-limited
+  to n_i / (2 e_i) cycles per unit along that axis, so along the unit slice axis h it varies at
+  up to Σ|h_i| n_i / (2 e_i); sampled at the Nyquist rate across the box's span Σ|h_i| e_i along
+  h, that is ``voxels_along(h) = (Σ|h_i| e_i)(Σ|h_i| n_i / e_i)`` planes (n for a cube seen along
+  an axis, 3n along its diagonal). ``slices = ceil(SLICES_PER_VOXEL × voxels_along)`` within
+  :data:`SLICES_AUTO_RANGE`. The paper's opacity correction (physical α per slice, the distance
+  travelled between slices) keeps the image independent of the count for piecewise-constant
+  media, so only the density's variation between planes is at stake; the blur per slice scales
+  with 1/√slices so the total spread is the same at every count.
+- **Light buffer** (:func:`light_resolution_for`): the texels the light's view of the box needs
+  — :data:`TEXELS_PER_VOXEL` texels per voxel across the box as the light sees it (shadows as
+  sharp as the data), :data:`TEXELS_PER_SLICE` texels per slice spacing (each slab's
+  attenuation is written where the slab lies in the buffer: coarser texels alias the slab
+  pattern, and the direct term stops converging with the slice count), and
+  :data:`TEXELS_PER_BLUR` texels per blur radius of one slice (each
+  slice resamples the buffer at the blur taps' sub-texel offsets; the bilinear resampling's own
+  diffusion, about a texel² per slice, must stay below the blur it models, whose variance per
+  slice is radius² / slices) — rounded up to a multiple of 16 within :data:`LIGHT_AUTO_RANGE`.
+
+References
+----------
+Kniss, Premože, Hansen, Shirley, McPherson, "A Model for Volume Lighting and Modeling", IEEE
+TVCG 9(2), 2003, §4 (half-angle slicing, opacity correction) and §5 (the blurred light buffer).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+#: slices = "auto": slices per voxel layer crossed along the slice axis (Nyquist = 1), and the
+#: range the count is kept in. Measured on every library scene against its reference
+#: (docs/results/auto-settings.md, tools/auto_settings.py): at this factor the slicing line of
+#: the error budget stays ≤ 1 % of the energy and relMSE within +10 % of its 256-slice value.
+SLICES_PER_VOXEL = 0.5
+SLICES_AUTO_RANGE = (48, 512)
+
+#: light_resolution = "auto": texels per voxel across the light's view of the box, per slice
+#: spacing, per blur radius of one slice, and the range (texels per side, rounded up to 16).
+#: The floor is bounded by the side-lit cube's closed form (tests/test_approx.py::test_direct_
+#: mode_converges_to_the_cube_lit_at_90_degrees): at 32 slices its direct term's error is 0.066
+#: at 128 texels and 0.087 at 64 (the light's slice pattern aliases).
+TEXELS_PER_VOXEL = 1.0
+TEXELS_PER_SLICE = 1.0
+TEXELS_PER_BLUR = 1.0
+LIGHT_AUTO_RANGE = (128, 1024)
+
+
+def voxels_along(h, shape_zyx, extent) -> float:
+    """Voxel layers crossed along the unit axis ``h`` across the box: the span
+    Σ|h_i| e_i (world units) times the grid's sampling rate along h, Σ|h_i| n_i / e_i (planes
+    per world unit); ``shape_zyx`` the grid's shape ``[z, y, x]``, ``extent`` (x, y, z)."""
+    h = np.abs(np.asarray(h, dtype=np.float64))
+    n = np.asarray(shape_zyx[:3][::-1], dtype=np.float64)
+    e = np.asarray(extent, dtype=np.float64)
+    return float((h @ e) * (h @ (n / e)))
+
+
+def slices_for(setting, h, shape_zyx, extent) -> int:
+    """The slice count: ``setting`` itself when it is a number; for "auto",
+    ceil(:data:`SLICES_PER_VOXEL` × :func:`voxels_along`) within :data:`SLICES_AUTO_RANGE`.
+
+    Examples
+    --------
+    >>> slices_for("auto", [0.0, 0.0, 1.0], (64, 64, 64), (2.0, 2.0, 2.0))
+    48
+    >>> slices_for("auto", np.ones(3) / math.sqrt(3), (256, 256, 256), (2.0, 2.0, 2.0))
+    384
+    >>> slices_for(100, [0.0, 0.0, 1.0], (64, 64, 64), (2.0, 2.0, 2.0))
+    100
+    """
+    if setting != "auto":
+        return int(setting)
+    count = math.ceil(SLICES_PER_VOXEL * voxels_along(h, shape_zyx, extent) - 1e-9)
+    return int(np.clip(count, *SLICES_AUTO_RANGE))
+
+
+def light_resolution_for(
+    setting, footprint_world: float, voxel_world: float, spacing_world: float, blur_world: float
+) -> int:
+    """The light buffer's texels per side: ``setting`` itself when it is a number; for "auto",
+    the largest of :data:`TEXELS_PER_VOXEL` × footprint / voxel, :data:`TEXELS_PER_SLICE` ×
+    footprint / spacing and :data:`TEXELS_PER_BLUR` × footprint / blur, rounded up to a
+    multiple of 16 within :data:`LIGHT_AUTO_RANGE`.
+
+    Parameters
+    ----------
+    setting : int or "auto"
+    footprint_world : float
+        The side of the box as the light sees it (world units; for a point light, on the
+        plane through the box's nearest point, normal to the light's axis).
+    voxel_world : float
+        The grid's smallest voxel side, world units.
+    spacing_world : float
+        The distance between slices, world units.
+    blur_world : float
+        The indirect blur's radius per slice, world units (0: no blur term).
+
+    Examples
+    --------
+    >>> light_resolution_for("auto", 3.0, 2.0 / 256, 3.46 / 384, 0.25 / math.sqrt(384))
+    384
+    >>> light_resolution_for("auto", 3.0, 2.0 / 8, 3.46 / 48, 0.0)
+    128
+    >>> light_resolution_for(96, 3.0, 0.01, 0.01, 0.01)
+    96
+    """
+    if setting != "auto":
+        return int(setting)
+    side = footprint_world * max(TEXELS_PER_VOXEL / voxel_world, TEXELS_PER_SLICE / spacing_world)
+    if blur_world > 0.0:
+        side = max(side, TEXELS_PER_BLUR * footprint_world / blur_world)
+    return int(np.clip(16 * math.ceil(side / 16 - 1e-9), *LIGHT_AUTO_RANGE))
