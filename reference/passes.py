@@ -55,6 +55,9 @@ class Pass:
         ``"volpath"`` or ``"vl_volpath"`` (resolved).
     integrator_options : dict or None
         ``vl_volpath`` switches.
+    hide_emitters : bool
+        The integrator hides emitters seen directly from a ray's origin: the probes' pass
+        (:func:`reference.probe`), never an image's.
     """
 
     def __init__(
@@ -67,6 +70,7 @@ class Pass:
         rr_depth: int,
         integrator: str,
         integrator_options: dict | None,
+        hide_emitters: bool = False,
     ):
         import mitsuba as mi
 
@@ -84,6 +88,7 @@ class Pass:
                 "transmittance" if sky else "scene",
                 integrator,
                 integrator_options,
+                hide_emitters,
             )
         )
 

@@ -105,6 +105,7 @@ def scene_dict(
     light_mode: str,
     integrator: str = "volpath",
     integrator_options: dict | None = None,
+    hide_emitters: bool = False,
 ) -> dict:
     """The complete Mitsuba scene dict of a Scene.
 
@@ -127,6 +128,8 @@ def scene_dict(
         default ``"auto"`` is resolved by :func:`reference.integrators.resolve` before this.
     integrator_options : dict, optional
         ``vl_volpath`` switches (:func:`reference.integrators.check_options`).
+    hide_emitters : bool
+        The integrator hides emitters seen directly from a ray's origin (probes only).
 
     Returns
     -------
@@ -156,7 +159,9 @@ def scene_dict(
         sensor["near_clip"] = NEAR_CLIP_INSIDE * float(ext.max())
     return {
         "type": "scene",
-        "integrator": integrator_dict(integrator, max_depth, rr_depth, integrator_options),
+        "integrator": integrator_dict(
+            integrator, max_depth, rr_depth, integrator_options, hide_emitters
+        ),
         **({"medium": medium} if inside else {}),
         "volume": {
             "type": "cube",

@@ -193,7 +193,13 @@ def resolve(name: str, options: dict | None, variant: str) -> tuple[str, dict | 
     )
 
 
-def integrator_dict(name: str, max_depth: int, rr_depth: int, options: dict | None = None) -> dict:
+def integrator_dict(
+    name: str,
+    max_depth: int,
+    rr_depth: int,
+    options: dict | None = None,
+    hide_emitters: bool = False,
+) -> dict:
     """The integrator entry of a Mitsuba scene dict (used by :func:`reference.scene_dict`).
 
     Parameters
@@ -206,11 +212,14 @@ def integrator_dict(name: str, max_depth: int, rr_depth: int, options: dict | No
         The depth at which Russian roulette starts.
     options : dict or None
         ``vl_volpath`` switches, filled in by :func:`check_options`; none for ``volpath``.
+    hide_emitters : bool
+        Hide emitters seen directly from the ray's origin (depth 0): True only for probes
+        (:func:`reference.probe`), which count light that has scattered at least once.
 
     Returns
     -------
     dict
-        ``{"type": name, "max_depth": …, "rr_depth": …, "hide_emitters": False, …}``; for
+        ``{"type": name, "max_depth": …, "rr_depth": …, "hide_emitters": …, …}``; for
         ``vl_volpath`` the plugin is registered first (:func:`register`).
 
     Raises
@@ -225,7 +234,7 @@ def integrator_dict(name: str, max_depth: int, rr_depth: int, options: dict | No
             "type": "volpath",
             "max_depth": max_depth,
             "rr_depth": rr_depth,
-            "hide_emitters": False,
+            "hide_emitters": bool(hide_emitters),
         }
     if name == NAME:
         import mitsuba as mi
@@ -239,7 +248,7 @@ def integrator_dict(name: str, max_depth: int, rr_depth: int, options: dict | No
             "type": NAME,
             "max_depth": max_depth,
             "rr_depth": rr_depth,
-            "hide_emitters": False,
+            "hide_emitters": bool(hide_emitters),
             **check_options(options),
         }
     raise ValueError(f"integrator must be 'volpath' or '{NAME}', got {name!r}")

@@ -31,7 +31,7 @@ a time, or choose an estimator):
 ``rr_depth`` : int, default 5
     Depth at which Russian roulette starts (the reference passes its own, 64).
 ``hide_emitters`` : bool, default False
-    Hide emitters seen directly from the camera.
+    Hide emitters seen directly from the camera (or a probe's origin: :meth:`probe`).
 ``eye_indirect_phase`` = ``"exact"`` (default) | ``"isotropic"``
     At the first real scattering vertex seen from the camera (depth 1), light that has
     already scattered — the radiance carried by every path that continues from that vertex
@@ -332,6 +332,20 @@ class VolumePathTracer(mi.SamplingIntegrator):
             active &= active_surface | active_medium
 
         return L, valid_ray, []
+
+    def probe(self, scene, sampler, origins, directions, medium):
+        """Radiance at ``origins`` propagating along ``directions`` that has scattered at
+        least once: :meth:`sample`'s estimator on the ray from each origin toward
+        −direction (where that light comes from), started in ``medium`` (a ``MediumPtr``
+        per lane; null where the origin is in vacuum). The origin is not a scattering vertex:
+        ``max_depth`` counts as for a camera ray (2: light scattered exactly once). The
+        plugin must hide emitters (``hide_emitters=True``), so a sky seen directly from the
+        origin does not count. Returns a ``Spectrum`` per lane (:func:`reference.probe`)."""
+        if not self.hide_emitters:
+            raise ValueError(f"{NAME}.probe needs the plugin built with hide_emitters=True")
+        ray = mi.Ray3f(mi.Point3f(origins), -mi.Vector3f(directions))
+        L, _, _ = self.sample(scene, sampler, ray, mi.MediumPtr(medium), True)
+        return L
 
     @dr.syntax
     def _sample_emitter(self, scene, sampler, mei, medium, channel, active):
