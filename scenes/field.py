@@ -1,0 +1,145 @@
+"""The learned multiple-scattering field (``indirect_model = "learned"``): its inputs, its
+network and the field itself, in numpy.
+
+What the network predicts, at a point x of the field's grid and per colour channel, is the
+fluence φ(x) = ∫ L dω and first moment E(x) = ∫ ω L dω (ω the direction of propagation) of the
+radiance arriving at x that has already scattered at least once — what a probe estimates
+(docs/DESIGN.md, "Probes and learned fields") — divided by E₀(x), the light's *unattenuated*
+irradiance at x (directional: its irradiance; point: I/r²). E is expressed in the light's frame
+at x, (E·l, E·t₁, E·t₂) (:data:`OUTPUTS`; ``scenes.stencil.light_frame``). The observer pass
+adds, per channel, the in-scattered indirect radiance to first order in ω (P1, exact for
+isotropic scattering and for HG's first moment):
+
+    L_s(x, ω_o) = σs(x)/(4π) · E₀(x) · max(0, φ̃ + 3 ḡ Ẽ·ω_o),
+
+ω_o the direction toward the eye, ḡ the phase function's mean cosine (0 with ``phase = false``),
+φ̃ = φ/E₀ and Ẽ = E/E₀ (dimensionless). Kallweit et al. 2017 ("Deep Scattering", ACM TOG 36(6))
+predict radiance from a hierarchical density stencil the same way; here the network runs once
+per grid point (``approx/shaders/field.comp``) instead of once per shading point.
+
+The input (:data:`DESCRIPTOR`, :func:`descriptors`) is ``scenes/stencil.py``'s stencil, then
+the channel's albedo and ḡ. The network (:class:`Network`, saved as ``.npz``) is a residual
+MLP; :func:`forward` is its numpy definition — what training builds inputs and outputs with,
+and the oracle of the GLSL.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import stencil
+from .network import (
+    FORMAT,
+    KEYS,
+    OUTPUTS,
+    WEIGHTS,
+    Network,
+    constant_network,
+    forward,
+    initial_network,
+    load_network,
+    outputs,
+    raw_outputs,
+)
+from .stencil import DESCRIPTOR
+
+__all__ = [
+    "DESCRIPTOR",
+    "FIELD_RESOLUTION",
+    "FORMAT",
+    "KEYS",
+    "OUTPUTS",
+    "WEIGHTS",
+    "Network",
+    "constant_network",
+    "descriptors",
+    "field_grid",
+    "forward",
+    "initial_network",
+    "load_network",
+    "outputs",
+    "raw_outputs",
+]
+
+#: The field's default cells per side (``field_resolution``).
+FIELD_RESOLUTION = 64
+#: Points per chunk of :func:`field_grid` (bounds its memory: ~200 MB at the default net).
+CHUNK = 1 << 16
+
+
+def descriptors(
+    sigma_t, albedo, g: float, extent, light, points, resolution: int = FIELD_RESOLUTION
+) -> np.ndarray:
+    """The network's inputs at world points, per colour channel.
+
+    Parameters
+    ----------
+    sigma_t : numpy.ndarray
+        Extinction ``[z, y, x]`` at voxel centres, world units⁻¹ (achromatic).
+    albedo : numpy.ndarray
+        Single-scattering albedo, RGB ``[z, y, x, 3]`` per voxel or (3,) for the volume.
+    g : float
+        The phase function's mean cosine ḡ.
+    extent : sequence of float
+        The box's size (x, y, z), world units (the box is centred at the origin).
+    light : scenes.Light
+        ``directional`` (``direction`` of propagation) or ``point`` (``position``).
+    points : numpy.ndarray
+        World positions (n, 3).
+    resolution : int, optional
+        The field's cells per side R (sets the stencil's cell c = max(extent)/R).
+
+    Returns
+    -------
+    numpy.ndarray
+        float32 (n, 3, len(:data:`DESCRIPTOR`)): channel c's features at each point
+        (dimensionless; only ``albedo`` differs between channels).
+
+    References
+    ----------
+    Kallweit et al., "Deep Scattering", ACM TOG 36(6), 2017, §4 (the hierarchical stencil).
+    """
+    pyr = stencil.pyramid(sigma_t, albedo, extent, resolution)
+    return _descriptors(pyr, g, light, np.asarray(points, dtype=np.float64).reshape(-1, 3))
+
+
+def _descriptors(pyr: stencil.Pyramid, g: float, light, points: np.ndarray) -> np.ndarray:
+    achromatic = stencil.stencil_features(pyr, light, points)
+    albedo = stencil.sample_trilinear(pyr.albedo, points / pyr.extent + 0.5)
+    out = np.empty((len(points), 3, len(DESCRIPTOR)), dtype=np.float32)
+    out[..., : achromatic.shape[1]] = achromatic[:, None, :]
+    out[..., DESCRIPTOR.index("albedo")] = albedo
+    out[..., DESCRIPTOR.index("g")] = g
+    return out
+
+
+def field_grid(
+    sigma_t, albedo, g: float, extent, light, net: Network, resolution: int = FIELD_RESOLUTION
+) -> tuple[np.ndarray, np.ndarray]:
+    """The field at its grid's cell centres: the numpy oracle of ``approx/shaders/field.comp``.
+
+    Parameters
+    ----------
+    sigma_t, albedo, g, extent, light
+        As :func:`descriptors`.
+    net : Network
+        The network.
+    resolution : int, optional
+        R, cells per side over the box.
+
+    Returns
+    -------
+    phi : numpy.ndarray
+        float32 ``[z, y, x, 3]``: φ̃ per channel (φ / E₀, dimensionless, ≥ 0).
+    E : numpy.ndarray
+        float32 ``[z, y, x, 3, 3]``: Ẽ per channel (axis −2) in the light's frame (axis −1:
+        l, t₁, t₂), E / E₀.
+    """
+    pyr = stencil.pyramid(sigma_t, albedo, extent, resolution)
+    points = stencil.cell_centres(extent, resolution).reshape(-1, 3)
+    out = np.empty((len(points), 3, len(OUTPUTS)), dtype=np.float32)
+    for start in range(0, len(points), CHUNK):
+        chunk = points[start : start + CHUNK]
+        out[start : start + CHUNK] = forward(net, _descriptors(pyr, g, light, chunk))
+    grid = out.reshape((resolution,) * 3 + (3, len(OUTPUTS)))
+    return np.ascontiguousarray(grid[..., 0]), np.ascontiguousarray(grid[..., 1:])
