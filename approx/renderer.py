@@ -33,6 +33,7 @@ from scenes.settings import APPROX, MAX_TAPS, validate
 from . import geometry as geo
 from .context import common_uniforms, context, indirect_glsl, info, mode_defines
 from .context import set_uniform as _set
+from .field import FIELD_UNITS, update_field
 from .proxy import brick_ranges as brick_ranges  # re-exported: tests import it from here
 from .resources import TABLE_SIZE, Resources
 from .support import check, check_peak_f16, settings_for
@@ -74,6 +75,7 @@ class Renderer(Resources):
         self._brick_ranges: dict = {}  # volume key -> per-brick (min, max) values (one entry)
         self._occupied = None  # (occupancy, grid shape, extent) of the last classification
         self._hull = None  # (its world-space hull,), built when tight_geometry asks
+        self._field_inputs: dict = {}  # the learned field's inputs (approx/field.py), one entry
 
     # -- public ------------------------------------------------------------------------------
     def settings_for(self, scene, overrides: dict) -> scenes.settings.ApproxSettings:
@@ -136,6 +138,10 @@ class Renderer(Resources):
         check(scene, opts)
         t0 = time.perf_counter()
         state = self._upload(scene, opts)
+        model = INDIRECT_MODELS[opts.indirect_model]
+        learned = None
+        if model.needs_field and opts.mode in INDIRECT_MODES:
+            learned = update_field(self, scene, opts)  # only when the field's inputs changed
         upload_s = time.perf_counter() - t0
         self.ctx.finish()
         start, cpu_start = time.perf_counter(), time.process_time()
@@ -170,6 +176,7 @@ class Renderer(Resources):
             "renderer": "approx",
             "settings": opts.as_dict(),
             "classification": state["classification"],
+            **({"field": learned} if learned is not None else {}),
             "gl": info(),
             "llvmpipe_threads": os.environ.get("LP_NUM_THREADS"),
             "upload_s": upload_s,
@@ -206,6 +213,7 @@ class Renderer(Resources):
             obj.release()
         self._gl.clear()
         self._holds.clear()
+        self._field_inputs = {}
 
     def __enter__(self):
         return self
@@ -263,13 +271,14 @@ class Renderer(Resources):
 
     def _bind_textures(self, programs, classification):
         # Texture units: 0 light buffer, 1/2 properties (or 1 scalar), 3 table, 4 surface,
-        # 5 noise, 6 phase table, 7 occupancy.
+        # 5 noise, 6 phase table, 7 occupancy, 8-11 the learned field (approx/field.py).
         units = {
             "u_table": ("table", 3),
             "u_surface": ("surface", 4),
             "u_noise": ("noise", 5),
             "u_phase_table": ("phase_table", 6),
             "u_occupancy": ("occupancy", 7),
+            **FIELD_UNITS,
         }
         if classification == "post":
             units["u_scalar"] = ("values", 1)

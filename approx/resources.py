@@ -24,6 +24,8 @@ from .proxy import BLOCK, brick_ranges, occupied_blocks
 from .support import check_limits
 
 TABLE_SIZE = 4096
+#: The compute passes (``shaders/<kind>.comp``); the other programs are slice.vert + <kind>.frag.
+COMPUTE = ("classify", "field")
 #: The two rows of the transfer-function texture, as common.glsl's ``table_row`` reads them.
 TABLE_ROWS = (
     ("albedo_r", "albedo_g", "albedo_b", "extinction"),
@@ -51,6 +53,7 @@ class Resources:
     _brick_ranges: dict  # volume key -> per-brick (min, max) values (one entry)
     _occupied: tuple | None  # (occupancy, grid shape, extent) of the last classification
     _hull: tuple | None  # (its world-space hull,), built when tight_geometry asks
+    _field_inputs: dict  # inputs key -> the learned field's Pyramid (one entry; approx/field.py)
 
     # -- GL objects --------------------------------------------------------------------------
     def _put(self, name, obj, holds=None):
@@ -99,8 +102,8 @@ class Resources:
     def _program(self, kind: str, defines: dict, includes: tuple = ()):
         name = ("program", kind, tuple(sorted(defines.items())), includes)
         if name not in self._gl:
-            if kind == "classify":
-                prog = self.ctx.compute_shader(shader_source("classify.comp", defines))
+            if kind in COMPUTE:
+                prog = self.ctx.compute_shader(shader_source(f"{kind}.comp", defines))
             else:
                 prog = self.ctx.program(
                     vertex_shader=shader_source("slice.vert", defines),

@@ -17,7 +17,7 @@ The registry lives in ``scenes`` (pure data, no GL) because a scene's ``[approx]
 validated when :func:`scenes.load` runs, before — and without — ``approx`` being imported.
 
 >>> sorted(INDIRECT_MODELS)
-['forward', 'octaves', 'paper', 'scattered']
+['forward', 'learned', 'octaves', 'paper', 'scattered']
 >>> [p[0] for p in INDIRECT_MODELS["octaves"].fit]
 ['octave_a', 'octave_b', 'octave_c']
 """
@@ -56,6 +56,10 @@ class IndirectModel:
         The error-budget lines that apply to the model (a subset of :data:`ALL_LINES`).
     glsl : pathlib.Path or None
         Its GLSL file; None: ``approx/shaders/indirect/<name>.glsl``.
+    needs_field : bool
+        The observer pass reads the learned field (``approx/field.py``): the renderer computes
+        it (from the settings ``field_resolution`` and ``learned_weights``) and binds its
+        textures.
     """
 
     name: ClassVar[str]
@@ -64,6 +68,7 @@ class IndirectModel:
     fit: ClassVar[tuple[tuple[str, float, float, float], ...]] = ()
     budget: ClassVar[tuple[str, ...]] = ("reconstruction", "slicing", "diffusion", "total")
     glsl: ClassVar[Path | None] = None
+    needs_field: ClassVar[bool] = False
 
     @classmethod
     def gl_uniforms(cls, settings: Any, phase: Any) -> dict[str, Any]:
@@ -263,3 +268,41 @@ class Forward(IndirectModel):
             "u_mean_cosine": float(phase.mean_cosine()),
             "u_octave_c": float(settings.octave_c),
         }
+
+
+FIELD_RESOLUTION = Field(
+    "int",
+    64,
+    "indirect_model = learned: the field's cells per side over the box (its grid: R³)",
+    lo=4,
+    hi=256,
+)
+LEARNED_WEIGHTS = Field(
+    "string",
+    None,
+    "indirect_model = learned: the network's .npz (scenes/field.py's format); "
+    "unset: the shipped scenes/data/learned_field.npz",
+)
+
+
+@register
+class Learned(IndirectModel):
+    """A learned multiple-scattering field (``scenes/field.py``): a residual MLP predicts, on a
+    grid over the box, the fluence φ̃ and first moment Ẽ of the light that has scattered at
+    least once (over the unattenuated irradiance E₀), from a light-oriented hierarchical σt
+    stencil (Kallweit et al. 2017); the eye sees, per channel, σs/(4π)·E₀·(φ̃ + 3ḡ Ẽ·ω_o) (P1).
+    The light buffer carries the direct light only. Its indirect light has a phase of its own
+    and no unscattered light: the default budget lines."""
+
+    name = "learned"
+    summary = (
+        "a learned multiple-scattering field (φ, E per channel on a grid, from a light-oriented "
+        "density stencil), seen through its P1 phase"
+    )
+    params = {"field_resolution": FIELD_RESOLUTION, "learned_weights": LEARNED_WEIGHTS}
+    fit = ()
+    needs_field = True
+
+    @classmethod
+    def gl_uniforms(cls, settings, phase):
+        return {"u_mean_cosine": float(phase.mean_cosine())}

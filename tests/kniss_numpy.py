@@ -17,7 +17,9 @@ transmittances T_1..T_3 (starting at 1) attenuated by bⁱσt, seen at the eye w
 (times ϖⁱ with ``octave_albedo``)
 and a phase whose mean cosine is scaled by cⁱ (HG: g cⁱ; others: cⁱ p + (1 − cⁱ)/4π);
 ``forward`` is ``scattered`` whose S is attenuated by τᵢσt(1 − ϖḡ) (ḡ the phase's mean
-cosine: the similarity-reduced extinction) and seen with the phase of mean cosine c¹ḡ.
+cosine: the similarity-reduced extinction) and seen with the phase of mean cosine c¹ḡ;
+``learned`` leaves the buffer's indirect channels alone and sees max(0, φ̃ + 3ḡ Ẽ·ω_o)/4π from
+``scenes.field.field_grid`` sampled trilinearly at the sample (ḡ = 0 without the phase).
 Without a light buffer, ``unlit`` emits ϖ E p(θ) per sample (the direct term without shadows)
 and ``gradient`` multiplies that by Blinn-Phong on the gradient with S = 1.
 """
@@ -32,9 +34,11 @@ from types import SimpleNamespace
 import numpy as np
 
 from approx.geometry import Slicing, light_projection
+from scenes import field as learned_field
 from scenes.indirect import INDIRECT_MODELS, parameters
 from scenes.perturb import displace
 from scenes.sampling import sample_trilinear
+from scenes.stencil import light_frame, propagation
 from scenes.transfer import classify_values
 
 INV_4PI = 1.0 / (4.0 * math.pi)
@@ -113,6 +117,39 @@ ORACLES["octaves"] = Oracle(
         blurred, sigma_t, dl, m.octave_b ** np.arange(1, 4)
     ),
     eye=_octaves_eye,
+)
+
+
+def _learned_eye(channels, albedo, cos_theta, m):
+    """P1 in-scattering from the learned field (scenes/field.py's numpy field, sampled
+    trilinearly where the sample is): max(0, φ̃ + 3ḡ Ẽ·ω_o)/4π per channel."""
+    if getattr(m, "field", None) is None:
+        scene = m.scene
+        grids = classify_values(scene.values, scene.transfer, scene.medium.density_scale)
+        net = learned_field.load_network(m.learned_weights)
+        g = scene.medium.phase.mean_cosine()
+        m.field = learned_field.field_grid(
+            grids.sigma_t,
+            grids.albedo,
+            g,
+            scene.volume.extent,
+            scene.light,
+            net,
+            m.field_resolution,
+        )
+    phi_grid, e_grid = m.field
+    phi = sample_trilinear(phi_grid, m.tc)
+    e = sample_trilinear(e_grid, m.tc)  # (H, W, channel, light-frame component)
+    l = propagation(m.scene.light, m.world)
+    t1, t2 = light_frame(l)
+    dots = np.stack([np.sum(d * m.to_eye, -1) for d in (l, t1, t2)], -1)
+    g = m.phase_fn.mean_cosine() if m.use_phase else 0.0
+    return np.maximum(phi + 3 * g * np.sum(e * dots[..., None, :], -1), 0.0) * INV_4PI
+
+
+#: learned: the light buffer carries the direct light only; the field does the rest.
+ORACLES["learned"] = Oracle(
+    light=lambda blurred, prev, sigma_t, dl, albedo, indirect, m: prev[..., :3], eye=_learned_eye
 )
 
 
@@ -310,6 +347,8 @@ def render(
         **{**{k: f.default for k, f in parameters().items()}, **model_settings},
         phase_fn=phase_fn,
         scaled_phase=scaled_phase,
+        scene=scene,
+        use_phase=phase,
     )
 
     for k in range(slices):
@@ -340,6 +379,7 @@ def render(
                 if mode in ("full", "direct"):
                     transport += (pv * lb[..., 3])[..., None]
                 if mode in ("full", "indirect"):
+                    model.world, model.tc, model.to_eye = p, tc, -dirs  # where the sample is
                     transport = transport + oracle.eye(lb[..., :3], albedo, cos_theta, model)
                 c = alpha[..., None] * albedo * E * transport
             if shaded:

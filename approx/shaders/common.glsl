@@ -89,3 +89,22 @@ float travelled(vec3 direction) {
 }
 
 uniform mat4 u_light_matrix;      // world -> light-buffer clip coordinates
+
+// The orthonormal frame (t1, t2) around the unit vector l, (t1, t2, l) right-handed: Duff et
+// al., "Building an Orthonormal Basis, Revisited", JCGT 6(1), 2017, with sign(l.z) = +1 at 0
+// (scenes/stencil.py:light_frame is the same formula). The learned field's light frame.
+void light_frame(vec3 l, out vec3 t1, out vec3 t2) {
+    float s = l.z >= 0.0 ? 1.0 : -1.0;
+    float a = -1.0 / (s + l.z);
+    float b = l.x * l.y * a;
+    t1 = vec3(1.0 + s * l.x * l.x * a, s * b, -s * l.x);
+    t2 = vec3(b, s + l.y * l.y * a, -l.y);
+}
+
+#ifdef EYE_PASS
+// The observer pass's current sample, set by eye.frag before it calls indirect_eye (for the
+// models that look something up where the sample is): world position, volume coordinate (as
+// the properties are read, perturbed or not) and the unit direction toward the eye.
+struct Observed { vec3 world; vec3 tc; vec3 to_eye; };
+Observed observed;
+#endif

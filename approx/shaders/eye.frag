@@ -5,7 +5,8 @@
 // the indirect model's: indirect/<model>.glsl, included before this file, defines
 //   vec3 indirect_eye(vec4 light, vec3 albedo, float cos_theta)
 // (light: the light buffer here; albedo: the sample's; the paper's is T_indirect / 4pi), and
-// may use phase_octave and u_use_phase (phase_octave.glsl).
+// may use phase_octave and u_use_phase (phase_octave.glsl), and `observed` (common.glsl: the
+// sample's world position, volume coordinate and direction toward the eye).
 // Without a light buffer: unlit = alpha_eye * albedo * E * p(theta), the direct term without
 // shadows (emission-absorption); gradient = unlit * f_s, surface shading with S = 1 everywhere.
 out vec4 f_color;
@@ -67,6 +68,7 @@ void main() {
     transport = direct_phase * light.a;
 #endif
 #if MODE == MODE_FULL || MODE == MODE_INDIRECT
+    observed = Observed(v_world, tc, -ray);
     indirect = indirect_eye(light, props.rgb, dot(-to_light, -ray));
 #endif
     radiance *= transport + indirect;

@@ -1,0 +1,233 @@
+"""The learned multiple-scattering field on the GPU (``indirect_model = "learned"``).
+
+``field.comp`` evaluates ``scenes/field.py``'s descriptor and network at every cell centre of
+an R³ grid over the box (R = ``field_resolution``) and writes φ̃ and Ẽ (light frame) per channel
+into four RGBA32F 3D textures that the observer pass (``indirect/learned.glsl``) samples
+trilinearly. Two caches keep the work off camera-only frames:
+
+- the inputs — the box-filtered σt levels and the albedo grid (``scenes.stencil.pyramid``, on
+  the CPU in float64, uploaded as float32) — re-made when the volume, the transfer function,
+  the density scale or R changes (:func:`inputs_key`);
+- the field itself — one compute dispatch — re-run when, besides those, the light's direction
+  or position, the phase's mean cosine or the network changes (:func:`field_key`). The light's
+  power is not in the key: the field is normalised by the unattenuated irradiance.
+
+A model says it needs the field with ``needs_field = True`` (``scenes/indirect.py``); the
+renderer then calls :func:`update_field` and binds :data:`FIELD_UNITS`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+
+import numpy as np
+
+from scenes import field as learned
+from scenes import stencil
+from scenes.transfer import classify_values
+
+from . import geometry as geo
+from .context import set_uniform as _set
+
+#: The field's textures (φ̃, Ẽ·l, Ẽ·t₁, Ẽ·t₂; rgb = the channels) and the units the observer
+#: pass reads them on.
+FIELD_TEXTURES = ("field_phi", "field_el", "field_et1", "field_et2")
+FIELD_UNITS = {
+    f"u_{name}": (name, unit) for name, unit in zip(FIELD_TEXTURES, range(8, 12), strict=True)
+}
+#: The compute pass's inputs, uniform → texture (units 8…): the padded σt levels, the albedo.
+INPUT_TEXTURES = {
+    **{f"u_mip{level}": f"field_mip{level}" for level in range(stencil.LEVELS)},
+    "u_field_albedo": "field_albedo",
+}
+LOCAL_SIZE = 4
+
+
+def defines(net: learned.Network, descriptor: bool = False) -> dict:
+    """``field.comp``'s ``#define``s for ``net`` (its shape is compiled in)."""
+    out = {
+        "FIELD_VEC4S": len(gl_weights(net)),
+        "FIELD_FEATURES": len(learned.DESCRIPTOR),
+        "FIELD_WIDTH": net.width,
+        "FIELD_BLOCKS": net.blocks,
+        "FIELD_LEVELS": stencil.LEVELS,
+        "FIELD_STENCIL": len(stencil.STENCIL),
+        "FIELD_TAU": learned.DESCRIPTOR.index("tau_light"),
+        "FIELD_ALBEDO": learned.DESCRIPTOR.index("albedo"),
+        "FIELD_G": learned.DESCRIPTOR.index("g"),
+        "MARCH_STEPS": stencil.MARCH_STEPS,
+        "MARCH_LEVEL": stencil.MARCH_LEVEL,
+    }
+    if descriptor:
+        out["WRITE_DESCRIPTOR"] = 1
+    return out
+
+
+def _blocks(w: np.ndarray, rows: int, cols: int) -> np.ndarray:
+    """``w`` zero-padded to (4·rows, 4·cols), as rows × cols GLSL mat4s (columns first), row-major
+    over the blocks: (rows·cols·4, 4)."""
+    padded = np.zeros((4 * rows, 4 * cols))
+    padded[: w.shape[0], : w.shape[1]] = w
+    return np.concatenate(
+        [padded[4 * q : 4 * q + 4, 4 * p : 4 * p + 4].T for q in range(rows) for p in range(cols)]
+    )
+
+
+def _quads(v: np.ndarray, count: int) -> np.ndarray:
+    out = np.zeros(4 * count)
+    out[: len(v)] = v
+    return out.reshape(count, 4)
+
+
+def gl_weights(net: learned.Network) -> np.ndarray:
+    """The network as ``field.comp`` reads it: float32 vec4s (n, 4) — the input layer with the
+    normalisation folded in (W/std, b − W·mean/std) and its albedo column apart, then per block
+    W1, b1, W2, b2, then the output layer; matrices as 4×4 blocks (:func:`_blocks`), the hidden
+    width zero-padded to a multiple of 4 (padded units stay 0: exact)."""
+    features, hidden = len(learned.DESCRIPTOR), net.width
+    Q, P = -(-hidden // 4), -(-features // 4)
+    albedo = learned.DESCRIPTOR.index("albedo")
+    w_in = net.w_in.astype(np.float64) / net.std
+    b_in = net.b_in - w_in @ net.mean.astype(np.float64)
+    w_albedo = w_in[:, albedo].copy()
+    w_in[:, albedo] = 0.0
+    parts = [_blocks(w_in, Q, P), _quads(b_in, Q), _quads(w_albedo, Q)]
+    for k in range(net.blocks):
+        parts += [_blocks(net.w1[k], Q, Q), _quads(net.b1[k], Q)]
+        parts += [_blocks(net.w2[k], Q, Q), _quads(net.b2[k], Q)]
+    parts += [_blocks(net.w_out, 1, Q), net.b_out.reshape(1, 4)]
+    return np.concatenate(parts).astype(np.float32)
+
+
+def _digest(*parts) -> str:
+    blob = json.dumps(parts, sort_keys=True, default=str).encode()
+    return hashlib.sha256(blob).hexdigest()
+
+
+def inputs_key(scene, resolution: int) -> str:
+    """What the σt levels and the albedo grid depend on: the volume, the transfer function, the
+    density scale and R."""
+    transfer = scene.describe()["transfer"]
+    return _digest(scene.volume.key, transfer, scene.medium.density_scale, resolution)
+
+
+def field_key(scene, resolution: int, net: learned.Network) -> str:
+    """What the field depends on: :func:`inputs_key`, the light's type, direction and
+    position, the phase's mean cosine and the network's weights."""
+    light = scene.light
+    return _digest(
+        inputs_key(scene, resolution),
+        light.type,
+        light.direction,
+        light.position,
+        float(scene.medium.phase.mean_cosine()),
+        hashlib.sha256(net.digest()).hexdigest(),
+        net.width,
+        net.blocks,
+    )
+
+
+def upload_inputs(res, pyr: stencil.Pyramid, holds=None) -> None:
+    """The padded σt levels and the albedo grid as float32 3D textures (linear, clamp)."""
+    for level, grid in enumerate(pyr.sigma):
+        res._texture(f"field_mip{level}", grid.shape[::-1], 1, grid.tobytes(), "f4", holds=holds)
+    albedo = np.ascontiguousarray(np.concatenate([pyr.albedo, pyr.albedo[..., :1]], -1))
+    res._texture("field_albedo", albedo.shape[2::-1], 4, albedo.tobytes(), "f4", holds=holds)
+
+
+def compute(res, light, extent, g: float, net, pyr, descriptor: bool = False):
+    """Run ``field.comp`` into the field's textures (made here, R = the albedo grid's side).
+
+    Parameters
+    ----------
+    res : approx.resources.Resources
+        The renderer whose context and GL objects to use (the inputs uploaded).
+    light : scenes.Light
+        Directional or point.
+    extent : sequence of float
+        The box, world units.
+    g : float
+        The phase's mean cosine (the ``g`` feature).
+    net : scenes.field.Network
+        The network.
+    pyr : scenes.stencil.Pyramid
+        The inputs (for R and c; :func:`upload_inputs` uploaded them).
+    descriptor : bool
+        Also return every descriptor the pass computed: float32 (R³, 3, F), [z, y, x] order.
+    """
+    resolution = pyr.albedo.shape[0]
+    cs = res._program("field", defines(net, descriptor))
+    for unit, (uniform, name) in enumerate(INPUT_TEXTURES.items(), start=8):
+        res._gl[name].use(unit)
+        _set(cs, uniform, unit)
+    direction = geo.light_direction(light) if light.type == "directional" else (0.0, 0.0, 1.0)
+    for name, value in {
+        "u_extent": tuple(map(float, extent)),
+        "u_resolution": resolution,
+        "u_cell": float(pyr.cell),
+        "u_g": float(g),
+        "u_channels": 3,
+        "u_point_light": light.type == "point",
+        "u_light_direction": tuple(map(float, direction)),
+        "u_light_position": tuple(map(float, light.position or (0.0, 0.0, 0.0))),
+    }.items():
+        _set(cs, name, value)
+    weights = res._put("field_weights", res.ctx.buffer(gl_weights(net).tobytes()))
+    weights.bind_to_uniform_block(0)
+    cs["Weights"].binding = 0
+    for unit, name in enumerate(FIELD_TEXTURES):
+        tex = res._texture(name, (resolution,) * 3, 4, dtype="f4")
+        tex.bind_to_image(unit, read=False, write=True)
+    out = None
+    if descriptor:
+        size = resolution**3 * 3 * len(learned.DESCRIPTOR) * 4
+        out = res._put("field_descriptor", res.ctx.buffer(reserve=size))
+        out.bind_to_storage_buffer(1)
+    groups = -(-resolution // LOCAL_SIZE)
+    cs.run(groups, groups, groups)
+    res.ctx.memory_barrier()
+    res.ctx.finish()
+    if out is None:
+        return None
+    return np.frombuffer(out.read(), dtype="f4").reshape(-1, 3, len(learned.DESCRIPTOR))
+
+
+def read_field(res) -> tuple[np.ndarray, np.ndarray]:
+    """The field's textures read back: φ̃ ``[z, y, x, 3]`` and Ẽ ``[z, y, x, 3 channels, 3]``
+    (light frame), as ``scenes.field.field_grid`` returns them."""
+    grids = []
+    for name in FIELD_TEXTURES:
+        tex = res._gl[name]
+        data = np.frombuffer(tex.read(), dtype="f4").reshape(*tex.size[::-1], 4)
+        grids.append(data[..., :3])
+    return grids[0].copy(), np.stack(grids[1:], -1)
+
+
+def update_field(res, scene, opts) -> dict:
+    """The renderer's hook: the field for this frame, computed only when :func:`field_key`
+    changed. Returns ``{"computed": bool, "s": seconds, "resolution": R}`` for the frame's meta.
+
+    Raises
+    ------
+    scenes.SettingsError
+        The weights file (``learned_weights``) is missing or bad (one line naming it).
+    """
+    net = learned.load_network(opts.learned_weights)
+    resolution = int(opts.field_resolution)
+    key = field_key(scene, resolution, net)
+    if not res._stale("field_phi", key):
+        return {"computed": False, "s": 0.0, "resolution": resolution}
+    start = time.perf_counter()
+    ikey = inputs_key(scene, resolution)
+    pyr = res._field_inputs.get(ikey)
+    if pyr is None:
+        grids = classify_values(scene.values, scene.transfer, scene.medium.density_scale)
+        pyr = stencil.pyramid(grids.sigma_t, grids.albedo, scene.volume.extent, resolution)
+        upload_inputs(res, pyr, holds=ikey)
+        res._field_inputs = {ikey: pyr}  # one entry: the inputs' textures hold only these
+    g = float(scene.medium.phase.mean_cosine())
+    compute(res, scene.light, scene.volume.extent, g, net, pyr)
+    res._holds["field_phi"] = key
+    return {"computed": True, "s": time.perf_counter() - start, "resolution": resolution}

@@ -1,0 +1,158 @@
+// The learned multiple-scattering field (indirect_model = learned): at each cell centre x of an
+// R^3 grid over the box, the descriptor (scenes/stencil.py: a light-oriented hierarchical sigma_t
+// stencil, the optical depth toward the light, the channel's albedo, gbar) and the residual MLP
+// (scenes/network.py), per colour channel; written as four RGBA32F images: phi~ (r, g, b) and
+// E~ along l, t1, t2 (r, g, b), all over E0 (the unattenuated irradiance). Runs when the light,
+// the transfer function, the medium or the volume changes, never for a camera-only frame.
+// Defines: FIELD_FEATURES (F), FIELD_WIDTH (H), FIELD_BLOCKS (K), FIELD_LEVELS, FIELD_STENCIL,
+// FIELD_ALBEDO / FIELD_G / FIELD_TAU (feature indices), MARCH_STEPS, MARCH_LEVEL; WRITE_DESCRIPTOR
+// also stores every descriptor (the tests compare it with numpy's).
+layout(local_size_x = 4, local_size_y = 4, local_size_z = 4) in;
+
+#if FIELD_LEVELS != 4 || FIELD_STENCIL != 7
+#error "field.comp reads four mip levels with a 7-point stencil"
+#endif
+
+// Level l: box-filtered sigma_t (world units^-1), max(1, R >> l) cells per side plus one cell of
+// zeros around them (scenes/stencil.py:pyramid).
+uniform sampler3D u_mip0;
+uniform sampler3D u_mip1;
+uniform sampler3D u_mip2;
+uniform sampler3D u_mip3;
+uniform sampler3D u_field_albedo;   // box-filtered albedo, R per side
+uniform int u_resolution;           // R
+uniform float u_cell;               // c = max(extent) / R, world units
+uniform float u_g;                  // the phase's mean cosine (an input feature)
+
+// The network as 4x4 blocks (approx/field.py:gl_weights): with Q = ceil(H/4) hidden quads and
+// P = ceil(F/4) input quads, every loop bound below is a compile-time constant, so the
+// compiler unrolls the MLP into mat4 * vec4 products on registers (no indexed local arrays).
+layout(std140) uniform Weights { vec4 wv[FIELD_VEC4S]; };   // a uniform block: uniform loads
+layout(rgba32f, binding = 0) writeonly uniform image3D u_phi_out;
+layout(rgba32f, binding = 1) writeonly uniform image3D u_el_out;
+layout(rgba32f, binding = 2) writeonly uniform image3D u_et1_out;
+layout(rgba32f, binding = 3) writeonly uniform image3D u_et2_out;
+#ifdef WRITE_DESCRIPTOR
+layout(std430, binding = 1) writeonly buffer Descriptor { float descriptor[]; };
+#endif
+uniform int u_channels;             // 3 (a uniform: the channel loop is not unrolled)
+
+const int F = FIELD_FEATURES;
+const int Q = (FIELD_WIDTH + 3) / 4;
+const int P = (FIELD_FEATURES + 3) / 4;
+const int OFF_IN = 0;                        // Q x P blocks: the input layer, albedo column 0
+const int OFF_B_IN = OFF_IN + 4 * Q * P;     // Q: its bias (the normalisation folded in)
+const int OFF_ALBEDO = OFF_B_IN + Q;         // Q: its albedo column
+const int OFF_BLOCKS = OFF_ALBEDO + Q;       // per block: W1 (Q x Q), b1 (Q), W2, b2
+const int BLOCK = 8 * Q * Q + 2 * Q;
+const int OFF_OUT = OFF_BLOCKS + FIELD_BLOCKS * BLOCK;   // Q blocks (4 outputs x 4 hidden)
+const int OFF_B_OUT = OFF_OUT + 4 * Q;
+
+mat4 block_at(int i) { return mat4(wv[i], wv[i + 1], wv[i + 2], wv[i + 3]); }
+
+vec3 padded(vec3 world, ivec3 size) {       // volume coordinate in a padded level
+    vec3 n = vec3(size) - 2.0;
+    return ((world / u_extent + 0.5) * n + 1.0) / (n + 2.0);
+}
+
+float sigma_at(int level, vec3 world) {
+    if (level == 0) return textureLod(u_mip0, padded(world, textureSize(u_mip0, 0)), 0.0).r;
+    if (level == 1) return textureLod(u_mip1, padded(world, textureSize(u_mip1, 0)), 0.0).r;
+    if (level == 2) return textureLod(u_mip2, padded(world, textureSize(u_mip2, 0)), 0.0).r;
+    return textureLod(u_mip3, padded(world, textureSize(u_mip3, 0)), 0.0).r;
+}
+
+// World distance from x toward the light (along -l) to the box, or to a point light if nearer.
+float exit_distance(vec3 x, vec3 l) {
+    vec3 hb = 0.5 * u_extent;
+    float t = 1e30;
+    for (int i = 0; i < 3; ++i) {
+        if (-l[i] > 0.0) t = min(t, (hb[i] - x[i]) / -l[i]);
+        else if (-l[i] < 0.0) t = min(t, (-hb[i] - x[i]) / -l[i]);
+    }
+    t = max(t, 0.0);
+    return u_point_light ? min(t, length(x - u_light_position)) : t;
+}
+
+// The achromatic features (all but albedo and g), scenes/stencil.py:stencil_features.
+void stencil_features(vec3 x, inout float feature[FIELD_FEATURES]) {
+    vec3 l = light_direction_at(x);
+    vec3 t1, t2;
+    light_frame(l, t1, t2);
+    vec3 directions[7] = vec3[7](vec3(0.0), l, -l, t1, -t1, t2, -t2);
+    for (int level = 0; level < FIELD_LEVELS; ++level) {
+        float s = u_cell * exp2(float(level));
+        for (int d = 0; d < 7; ++d) {
+            feature[level * 7 + d] = log(1.0 + sigma_at(level, x + s * directions[d]) * s);
+        }
+    }
+    float t_exit = exit_distance(x, l);
+    float tau = 0.0;
+    for (int k = 0; k < MARCH_STEPS; ++k) {
+        tau += sigma_at(MARCH_LEVEL, x - ((float(k) + 0.5) / float(MARCH_STEPS) * t_exit) * l);
+    }
+    feature[FIELD_TAU] = log(1.0 + tau * t_exit / float(MARCH_STEPS));
+}
+
+// The MLP for one channel from its input layer's output h (scenes/network.py:forward):
+// (phi~, E~_l, E~_t1, E~_t2).
+vec4 network(vec4 h[Q]) {
+    for (int k = 0; k < FIELD_BLOCKS; ++k) {
+        int base = OFF_BLOCKS + k * BLOCK;
+        vec4 a[Q];
+        for (int q = 0; q < Q; ++q) {
+            vec4 s = wv[base + 4 * Q * Q + q];
+            for (int p = 0; p < Q; ++p) s += block_at(base + 4 * (q * Q + p)) * h[p];
+            a[q] = max(s, 0.0);
+        }
+        int base2 = base + 4 * Q * Q + Q;
+        vec4 r[Q];
+        for (int q = 0; q < Q; ++q) {
+            vec4 s = wv[base2 + 4 * Q * Q + q];
+            for (int p = 0; p < Q; ++p) s += block_at(base2 + 4 * (q * Q + p)) * a[p];
+            r[q] = s;
+        }
+        for (int q = 0; q < Q; ++q) h[q] += r[q];
+    }
+    vec4 o = wv[OFF_B_OUT];
+    for (int p = 0; p < Q; ++p) o += block_at(OFF_OUT + 4 * p) * max(h[p], 0.0);
+    float phi = max(o.x, 0.0) + log(1.0 + exp(-abs(o.x)));      // softplus
+    return vec4(phi, phi * o.yzw / (1.0 + length(o.yzw)));
+}
+
+void main() {
+    ivec3 id = ivec3(gl_GlobalInvocationID);
+    if (any(greaterThanEqual(id, ivec3(u_resolution)))) return;
+    vec3 x = ((vec3(id) + 0.5) / float(u_resolution) - 0.5) * u_extent;
+    float feature[FIELD_FEATURES];
+    stencil_features(x, feature);
+    feature[FIELD_G] = u_g;
+    feature[FIELD_ALBEDO] = 0.0;
+    vec3 albedo = textureLod(u_field_albedo, x / u_extent + 0.5, 0.0).rgb;
+    // the input layer without the albedo feature, shared by the three channels
+    vec4 x4[P];
+    for (int p = 0; p < P; ++p) {
+        for (int i = 0; i < 4; ++i) x4[p][i] = 4 * p + i < F ? feature[min(4 * p + i, F - 1)] : 0.0;
+    }
+    vec4 common_part[Q];
+    for (int q = 0; q < Q; ++q) {
+        vec4 s = wv[OFF_B_IN + q];
+        for (int p = 0; p < P; ++p) s += block_at(OFF_IN + 4 * (q * P + p)) * x4[p];
+        common_part[q] = s;
+    }
+    mat4 result = mat4(0.0);   // column c: channel c's (phi, E_l, E_t1, E_t2)
+    for (int c = 0; c < u_channels; ++c) {
+        vec4 h[Q];
+        for (int q = 0; q < Q; ++q) h[q] = common_part[q] + wv[OFF_ALBEDO + q] * albedo[c];
+        result[c] = network(h);
+#ifdef WRITE_DESCRIPTOR
+        int at = (((id.z * u_resolution + id.y) * u_resolution + id.x) * 3 + c) * F;
+        for (int f = 0; f < F; ++f) descriptor[at + f] = f == FIELD_ALBEDO ? albedo[c] : feature[f];
+#endif
+    }
+    mat4 m = transpose(result);   // row k: output k for (r, g, b, -)
+    imageStore(u_phi_out, id, vec4(m[0].xyz, 0.0));
+    imageStore(u_el_out, id, vec4(m[1].xyz, 0.0));
+    imageStore(u_et1_out, id, vec4(m[2].xyz, 0.0));
+    imageStore(u_et2_out, id, vec4(m[3].xyz, 0.0));
+}

@@ -1,0 +1,126 @@
+"""indirect_model = learned: the descriptor, the network and the field in GLSL against their numpy
+definitions (scenes/field.py), the image against the slicing oracle, the P1 eye term against a
+closed form, the field's reuse across camera-only frames, and a bad weights file's one line."""
+
+import math
+
+import kniss_numpy
+import numpy as np
+import pytest
+from cli_run import one_line_exit_2, run
+from closed_forms import homogeneous
+from test_approx import TINY, VARIANTS
+
+import approx
+import scenes
+from approx import field as gpu_field
+from scenes import SettingsError, field, stencil
+from scenes.transfer import classify_values
+
+SMALL = dict(slices=9, light_resolution=16, blur_taps=5, blur_radius=0.3, field_resolution=8)
+
+
+@pytest.fixture(scope="module")
+def weights(tmp_path_factory):
+    """Seeded random weights (small: llvmpipe compiles the unrolled MLP per shape)."""
+    net = field.initial_network(seed=7, width=8, blocks=1)
+    return str(net.save(tmp_path_factory.mktemp("net") / "random.npz"))
+
+
+def _inputs(scene, resolution):
+    grids = classify_values(scene.values, scene.transfer, scene.medium.density_scale)
+    g = scene.medium.phase.mean_cosine()
+    return grids, g, stencil.pyramid(grids.sigma_t, grids.albedo, scene.volume.extent, resolution)
+
+
+@pytest.mark.parametrize("variant", ["perspective", "point-light"])
+def test_glsl_descriptor_and_field_match_numpy(weights, variant):
+    """field.comp's descriptor and field at every cell centre are scenes/field.py's, to 1e-4
+    of the peak (float32 rounding, trilinear lookups and a reordered input layer)."""
+    scene = scenes.load(TINY).with_(VARIANTS[variant])
+    net = field.load_network(weights)
+    R = 8
+    grids, g, pyr = _inputs(scene, R)
+    extent, light = scene.volume.extent, scene.light
+    points = stencil.cell_centres(extent, R).reshape(-1, 3)
+    want_x = field.descriptors(grids.sigma_t, grids.albedo, g, extent, light, points, R)
+    want_phi, want_e = field.field_grid(grids.sigma_t, grids.albedo, g, extent, light, net, R)
+    with approx.Renderer(scene) as r:
+        gpu_field.upload_inputs(r, pyr)
+        got_x = gpu_field.compute(r, light, extent, g, net, pyr, descriptor=True)
+        got_phi, got_e = gpu_field.read_field(r)
+    assert np.abs(got_x - want_x).max() <= 1e-4 * np.abs(want_x).max()
+    peak = np.abs(want_phi).max()
+    assert peak > 0.1 and np.abs(want_e).max() > 0.05 * peak  # a field with structure
+    assert np.abs(got_phi - want_phi).max() <= 1e-4 * peak
+    assert np.abs(got_e - want_e).max() <= 1e-4 * peak
+
+
+@pytest.mark.parametrize("variant", ["perspective", "point-light", "back-lit"])
+@pytest.mark.parametrize("mode", ["full", "indirect"])
+def test_learned_image_matches_its_oracle(weights, variant, mode):
+    """The observer pass's P1 term over the field, composited like every model's indirect
+    term: the numpy slicing oracle's image, to the oracle tests' float32 tolerance."""
+    scene = scenes.load(TINY).with_(VARIANTS[variant])
+    kw = dict(SMALL, mode=mode, indirect_model="learned", learned_weights=weights)
+    glsl = approx.render(scene, **kw).pixels
+    oracle = kniss_numpy.render(scene, **kw)
+    assert oracle.max() > 0.01
+    assert np.abs(glsl - oracle).max() <= 2e-5 * np.abs(oracle).max()
+
+
+def test_p1_eye_term_of_a_constant_field_is_closed_form(tmp_path):
+    """φ̃ = 1, Ẽ = 0.2 t₂ everywhere on a homogeneous box (light along −y, so t₂ = +z, the
+    direction toward the orthographic eye): indirect = ϖ E₀/(4π) (1 + 3ḡ·0.2) (1 − T_eye),
+    T_eye the renderer's own transmittance (exact for the slices), ≈ e^{−2σt} (closed form)."""
+    path = str(field.constant_network(1.0, (0.0, 0.0, 0.2)).save(tmp_path / "c.npz"))
+    sigma, albedo, g, irradiance = 0.7, 0.8, 0.5, 3.0
+    scene = homogeneous(density=sigma, albedo=albedo, phase={"type": "hg", "g": g})
+    scene = scene.with_({"camera.resolution": [12, 12]})
+    kw = dict(slices=64, light_resolution=16, field_resolution=4)
+    with approx.Renderer(scene) as r:
+        indirect = r.render(mode="indirect", indirect_model="learned", learned_weights=path, **kw)
+        T = r.render(mode="transmittance", **kw).pixels
+    inside = T[..., 0] < 0.999
+    expected = albedo * irradiance / (4 * math.pi) * (1 + 3 * g * 0.2) * (1 - T)
+    got = indirect.pixels
+    assert inside.sum() > 30
+    assert np.abs(got - expected).max() <= 1e-5 * expected.max()
+    closed = albedo * irradiance / (4 * math.pi) * 1.3 * (1 - math.exp(-2 * sigma))
+    assert np.abs(got[inside] / closed - 1).max() < 0.02
+
+
+def test_the_field_is_reused_on_camera_only_frames(weights):
+    """A new camera or light power reuses the field; a new light direction recomputes it."""
+    scene = scenes.load(TINY)
+    kw = dict(SMALL, indirect_model="learned", learned_weights=weights)
+    with approx.Renderer(scene) as r:
+        assert r.render(**kw).meta["field"]["computed"]
+        moved = scene.with_({"camera.origin": [0.9, 0.7, 3.0]})
+        assert not r.render(moved, **kw).meta["field"]["computed"]
+        brighter = moved.with_({"light.irradiance": [4, 5, 6]})
+        assert not r.render(brighter, **kw).meta["field"]["computed"]
+        turned = brighter.with_({"light.direction": [-0.2, -1.0, -0.5]})
+        assert r.render(turned, **kw).meta["field"]["computed"]
+        assert not r.render(turned, **kw).meta["field"]["computed"]
+        assert "field" not in r.render(turned, **dict(kw, mode="direct")).meta
+
+
+def test_bad_weights_file_is_one_line_naming_it(tmp_path, capsys):
+    bad = tmp_path / "bad.npz"
+    bad.write_text("not an npz")
+    with pytest.raises(SettingsError, match=r"bad\.npz: learned_weights: not a readable \.npz"):
+        approx.render(TINY, indirect_model="learned", learned_weights=str(bad), **SMALL)
+    arrays = field.initial_network(width=8, blocks=1).arrays()
+    np.savez(tmp_path / "short.npz", **{k: v for k, v in arrays.items() if k != "w_out"})
+    with pytest.raises(SettingsError, match="short.npz: learned_weights: missing keys format"):
+        field.load_network(tmp_path / "short.npz")
+    with pytest.raises(SettingsError, match="no such weights file"):
+        field.load_network(tmp_path / "absent.npz")
+    code, _, err = run(
+        capsys,
+        *("render", "sphere-thin", "--slices", "8", "--scene-set", "camera.resolution=[16, 16]"),
+        *("--set", "indirect_model=learned", "--set", f"learned_weights={bad}"),
+        *("-o", tmp_path / "x.exr"),
+    )
+    one_line_exit_2(code, err, "bad.npz", "learned_weights")
