@@ -138,10 +138,7 @@ class Renderer(Resources):
         check(scene, opts)
         t0 = time.perf_counter()
         state = self._upload(scene, opts)
-        model = INDIRECT_MODELS[opts.indirect_model]
-        learned = None
-        if model.needs_field and opts.mode in INDIRECT_MODES:
-            learned = update_field(self, scene, opts)  # only when the field's inputs changed
+        learned = self._learned_field(scene, opts)
         upload_s = time.perf_counter() - t0
         self.ctx.finish()
         start, cpu_start = time.perf_counter(), time.process_time()
@@ -222,6 +219,13 @@ class Renderer(Resources):
         self.release()
 
     # -- a frame -----------------------------------------------------------------------------
+    def _learned_field(self, scene, opts) -> dict | None:
+        """The learned field, for a model that reads it (``needs_field``), recomputed only when
+        its inputs changed (:func:`approx.field.update_field`): its meta, or None."""
+        if INDIRECT_MODELS[opts.indirect_model].needs_field and opts.mode in INDIRECT_MODES:
+            return update_field(self, scene, opts)
+        return None
+
     def _bind(self, plan: geo.FramePlan, scene, opts, state) -> dict:
         """Programs, vertex arrays, textures and uniforms for ``plan``."""
         defines = {**mode_defines(opts.mode), "MAX_TAPS": MAX_TAPS}

@@ -24,6 +24,7 @@ import math
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -106,13 +107,13 @@ class Network:
     def save(self, path) -> Path:
         """Write the ``.npz`` (:data:`KEYS`); returns its path."""
         path = Path(path)
-        np.savez(
-            path,
-            format=np.array(FORMAT),
-            descriptor=np.array(DESCRIPTOR),
-            outputs=np.array(OUTPUTS),
+        payload: dict[str, Any] = {
+            "format": np.array(FORMAT),
+            "descriptor": np.array(DESCRIPTOR),
+            "outputs": np.array(OUTPUTS),
             **self.arrays(),
-        )
+        }
+        np.savez(path, **payload)
         return path
 
 
@@ -150,7 +151,10 @@ def forward(net: Network, X: np.ndarray) -> np.ndarray:
 
 
 def _f32(**arrays) -> Network:
-    return Network(**{k: np.ascontiguousarray(v, dtype=np.float32) for k, v in arrays.items()})
+    converted: dict[str, Any] = {
+        k: np.ascontiguousarray(v, dtype=np.float32) for k, v in arrays.items()
+    }
+    return Network(**converted)
 
 
 def initial_network(seed: int = 0, width: int = 24, blocks: int = 2, scale: float = 1.0):

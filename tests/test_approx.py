@@ -24,6 +24,8 @@ from scenes.indirect import IndirectModel, register, unregister
 from scenes.perturb import bake
 from scenes.phase import INV_4PI
 
+#: Seeded random weights of the learned field (scenes.field.initial_network(7, 8, 1)), for tests.
+LEARNED_TEST = str(Path(__file__).with_name("learned_random.npz"))
 RNG_VOLUME = np.random.default_rng(3).random((5, 6, 7)).astype(np.float32)
 TINY = {
     "name": "tiny",
@@ -104,6 +106,9 @@ SETTINGS = {
     "forward": dict(mode="full", indirect_model="forward", octave_c=0.6, indirect_scale=1.3),
     "octaves-indirect": dict(
         mode="indirect", indirect_model="octaves", octaves=3, phase=False, octave_albedo=True
+    ),
+    "learned": dict(
+        mode="full", indirect_model="learned", field_resolution=8, learned_weights=LEARNED_TEST
     ),
 }
 SURFACE_TF = {

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from cli_run import one_line_exit_2, run
 from closed_forms import homogeneous
-from test_approx import TINY, VARIANTS
+from test_approx import LEARNED_TEST, TINY, VARIANTS
 
 import approx
 import scenes
@@ -21,10 +21,11 @@ SMALL = dict(slices=9, light_resolution=16, blur_taps=5, blur_radius=0.3, field_
 
 
 @pytest.fixture(scope="module")
-def weights(tmp_path_factory):
+def weights():
     """Seeded random weights (small: llvmpipe compiles the unrolled MLP per shape)."""
-    net = field.initial_network(seed=7, width=8, blocks=1)
-    return str(net.save(tmp_path_factory.mktemp("net") / "random.npz"))
+    want = field.initial_network(seed=7, width=8, blocks=1).packed()
+    assert np.array_equal(field.load_network(LEARNED_TEST).packed(), want)
+    return LEARNED_TEST
 
 
 def _inputs(scene, resolution):
