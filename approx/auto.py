@@ -14,9 +14,11 @@ Both follow the sampling the frame actually needs rather than one fixed size:
   with 1/√slices so the total spread is the same at every count.
 - **Light buffer** (:func:`light_resolution_for`): the texels the light's view of the box needs
   — :data:`TEXELS_PER_VOXEL` texels per voxel across the box as the light sees it (shadows as
-  sharp as the data), :data:`TEXELS_PER_SLICE` texels per slice spacing (each slab's
-  attenuation is written where the slab lies in the buffer: coarser texels alias the slab
-  pattern, and the direct term stops converging with the slice count), and
+  sharp as the data, but no sharper than the eye resolves: at most
+  :data:`TEXELS_PER_EYE_PIXEL` per eye-buffer pixel across the box's image),
+  :data:`TEXELS_PER_SLICE` texels per slice spacing (each slab's attenuation is written where
+  the slab lies in the buffer: coarser texels alias the slab pattern, and the direct term
+  stops converging with the slice count), and
   :data:`TEXELS_PER_BLUR` texels per blur radius of one slice (each
   slice resamples the buffer at the blur taps' sub-texel offsets; the bilinear resampling's own
   diffusion, about a texel² per slice, must stay below the blur it models, whose variance per
@@ -36,10 +38,15 @@ import numpy as np
 
 #: slices = "auto": slices per voxel layer crossed along the slice axis (Nyquist = 1), and the
 #: range the count is kept in. Measured on every library scene against its reference
-#: (docs/results/auto-settings.md, tools/auto_settings.py): at this factor the slicing line of
-#: the error budget stays ≤ 1 % of the energy and relMSE within +10 % of its 256-slice value.
+#: (docs/results/auto-settings.md, ``tools/auto_settings.py``): at half a slice per voxel layer
+#: relMSE stays within +10 % of its 256-slice value on the scenes whose voxels set the count;
+#: the floor of 96 is set by the scenes they don't — the 8³ cubes and the optically thick smoke
+#: (at 64 slices the back-lit cube's ``recommended`` relMSE rises 13 %, the smoke's 12 %; at 96,
+#: 7 % and 5 %). One library scene still rises more than 10 % (sphere-low-albedo, whose sharp
+#: surface and nearly single-scattered light make the slice rings the largest part of its small
+#: error): the note in docs/results/auto-settings.md.
 SLICES_PER_VOXEL = 0.5
-SLICES_AUTO_RANGE = (48, 512)
+SLICES_AUTO_RANGE = (96, 512)
 
 #: light_resolution = "auto": texels per voxel across the light's view of the box, per slice
 #: spacing, per blur radius of one slice, and the range (texels per side, rounded up to 16).
@@ -47,6 +54,7 @@ SLICES_AUTO_RANGE = (48, 512)
 #: mode_converges_to_the_cube_lit_at_90_degrees): at 32 slices its direct term's error is 0.066
 #: at 128 texels and 0.087 at 64 (the light's slice pattern aliases).
 TEXELS_PER_VOXEL = 1.0
+TEXELS_PER_EYE_PIXEL = 1.0
 TEXELS_PER_SLICE = 1.0
 TEXELS_PER_BLUR = 1.0
 LIGHT_AUTO_RANGE = (128, 1024)
@@ -69,7 +77,9 @@ def slices_for(setting, h, shape_zyx, extent) -> int:
     Examples
     --------
     >>> slices_for("auto", [0.0, 0.0, 1.0], (64, 64, 64), (2.0, 2.0, 2.0))
-    48
+    96
+    >>> slices_for("auto", [0.0, 0.0, 1.0], (256, 256, 256), (2.0, 2.0, 2.0))
+    128
     >>> slices_for("auto", np.ones(3) / math.sqrt(3), (256, 256, 256), (2.0, 2.0, 2.0))
     384
     >>> slices_for(100, [0.0, 0.0, 1.0], (64, 64, 64), (2.0, 2.0, 2.0))
@@ -82,10 +92,16 @@ def slices_for(setting, h, shape_zyx, extent) -> int:
 
 
 def light_resolution_for(
-    setting, footprint_world: float, voxel_world: float, spacing_world: float, blur_world: float
+    setting,
+    footprint_world: float,
+    voxel_world: float,
+    spacing_world: float,
+    blur_world: float,
+    eye_pixels: float = math.inf,
 ) -> int:
     """The light buffer's texels per side: ``setting`` itself when it is a number; for "auto",
-    the largest of :data:`TEXELS_PER_VOXEL` × footprint / voxel, :data:`TEXELS_PER_SLICE` ×
+    the largest of :data:`TEXELS_PER_VOXEL` × footprint / voxel (at most
+    :data:`TEXELS_PER_EYE_PIXEL` × ``eye_pixels``), :data:`TEXELS_PER_SLICE` ×
     footprint / spacing and :data:`TEXELS_PER_BLUR` × footprint / blur, rounded up to a
     multiple of 16 within :data:`LIGHT_AUTO_RANGE`.
 
@@ -101,19 +117,27 @@ def light_resolution_for(
         The distance between slices, world units.
     blur_world : float
         The indirect blur's radius per slice, world units (0: no blur term).
+    eye_pixels : float
+        The larger side of the box's image in eye-buffer pixels (supersamples), the
+        detail the eye resolves (:func:`approx.projection.eye_footprint`).
 
     Examples
     --------
     >>> light_resolution_for("auto", 3.0, 2.0 / 256, 3.46 / 384, 0.25 / math.sqrt(384))
     384
-    >>> light_resolution_for("auto", 3.0, 2.0 / 8, 3.46 / 48, 0.0)
+    >>> light_resolution_for("auto", 3.0, 2.0 / 256, 3.46 / 128, 0.0, eye_pixels=200)
+    208
+    >>> light_resolution_for("auto", 3.0, 2.0 / 8, 3.46 / 96, 0.0)
     128
     >>> light_resolution_for(96, 3.0, 0.01, 0.01, 0.01)
     96
     """
     if setting != "auto":
         return int(setting)
-    side = footprint_world * max(TEXELS_PER_VOXEL / voxel_world, TEXELS_PER_SLICE / spacing_world)
+    voxels = min(
+        TEXELS_PER_VOXEL * footprint_world / voxel_world, TEXELS_PER_EYE_PIXEL * eye_pixels
+    )
+    side = max(voxels, TEXELS_PER_SLICE * footprint_world / spacing_world)
     if blur_world > 0.0:
         side = max(side, TEXELS_PER_BLUR * footprint_world / blur_world)
     return int(np.clip(16 * math.ceil(side / 16 - 1e-9), *LIGHT_AUTO_RANGE))

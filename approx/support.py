@@ -71,7 +71,14 @@ def settings_for(scene: scenes.Scene, *tables: dict) -> Any:
     blur = opts.blur_radius / math.sqrt(slices) if opts.mode in BLURRED_MODES else 0.0
     spacing = float(np.ptp(geo.box_corners(extent) @ h)) / slices
     light = (
-        auto.light_resolution_for(opts.light_resolution, footprint, voxel, spacing, blur)
+        auto.light_resolution_for(
+            opts.light_resolution,
+            footprint,
+            voxel,
+            spacing,
+            blur,
+            geo.eye_footprint(scene.camera, extent, opts.supersample),
+        )
         if footprint > 0.0
         else auto.LIGHT_AUTO_RANGE[0]
         if opts.light_resolution == "auto"

@@ -119,7 +119,7 @@ APPROX = {
         "int",
         "auto",
         "slices across the box along the slice axis; auto = half a slice per voxel layer the "
-        "slice axis crosses, 48–512 (approx.auto.slices_for; the resolved count is in "
+        "slice axis crosses, 96–512 (approx.auto.slices_for; the resolved count is in "
         'meta["settings"])',
         lo=1,
         hi=16384,

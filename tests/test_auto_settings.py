@@ -57,11 +57,11 @@ def test_auto_slices_count_the_voxel_layers_along_the_slice_axis(direction, cros
 
 
 def test_auto_slices_follow_the_grid_not_the_box():
-    """The same box and view at 4× the voxels per side take 4× the slices, up to the cap."""
+    """The same box and view at 8× the voxels per side take 8× the slices, up to the cap."""
     low = _view(scenes.load("cube-front-lit").with_({"volume.resolution": 32}), (0, 0, 1))
-    high = _view(scenes.load("cube-front-lit").with_({"volume.resolution": 128}), (0, 0, 1))
+    high = _view(scenes.load("cube-front-lit").with_({"volume.resolution": 256}), (0, 0, 1))
     assert _settings(low).slices == auto.SLICES_AUTO_RANGE[0]  # 16 → floor
-    assert _settings(high).slices == math.ceil(auto.SLICES_PER_VOXEL * 128)
+    assert _settings(high).slices == math.ceil(auto.SLICES_PER_VOXEL * 256)
     assert (
         auto.slices_for("auto", np.ones(3) / math.sqrt(3), (1024,) * 3, (2.0,) * 3)
         == (auto.SLICES_AUTO_RANGE[1])
