@@ -69,7 +69,34 @@ def table(result: dict) -> str:
                 f"{e['reference_time_for_equal_error_s']:.3f} | "
                 f"{e['speedup']:.1f}× | {_denoised_cells(e.get('denoised'))} |"
             )
-    return "\n".join(lines) + "\n" + _integrator_table(result)
+    return "\n".join(lines) + "\n" + _integrator_table(result) + _auto_table(result)
+
+
+def _auto_table(result: dict) -> str:
+    """The auto defaults against the fixed 256 slices and 256² light buffer."""
+    rows = result.get("auto_defaults")
+    if not rows:
+        return ""
+    lines = [
+        "",
+        "| scene | model | fixed: slices, texels, s | auto: slices, texels, s | speed-up "
+        "| relMSE fixed → auto (noise floor) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for row in rows:
+        for model, m in row["models"].items():
+            f, a = m["fixed"], m["auto"]
+            error = (
+                f"{f['relmse']:.4f} → {a['relmse']:.4f} ({row['noise_floor']:.4f})"
+                if "relmse" in a
+                else "no cached reference"
+            )
+            lines.append(
+                f"| {row['scene']} | {model} | {f['slices']}, {f['light_resolution']}², "
+                f"{f['frame_s']:.3f} | {a['slices']}, {a['light_resolution']}², "
+                f"{a['frame_s']:.3f} | {m['speedup']:.1f}× | {error} |"
+            )
+    return "\n".join(lines) + "\n"
 
 
 def _denoised_cells(d: dict | None) -> str:

@@ -171,6 +171,42 @@ def equal_error(scene_name: str, spp_high: int, seeds: int, frames: int) -> dict
     }
 
 
+#: The approximation's fixed defaults before ``slices`` and ``light_resolution`` were "auto".
+FIXED_DEFAULTS = {"slices": 256, "light_resolution": 256}
+
+
+def auto_defaults(scene_name: str, spp: int, seeds: int, frames: int) -> dict:
+    """The auto defaults against the old fixed ones on one scene at its own resolution, one
+    sample per pixel, ``full``: the median frame times (their ratio is the speed-up) and, where
+    the suite's reference (``spp`` over ``seeds``) is in the cache, both relMSEs against it and
+    its noise floor; for the paper's defaults and the ``recommended`` preset."""
+    from reports.measures.metrics import EPS
+
+    scene = scenes.load(scene_name)
+    ref = reference.render(scene, "multiple", spp=spp, seeds=seeds, cache_only=True)
+    out: dict = {"scene": scene_name, "models": {}}
+    if ref is not None:
+        r, se = ref.pixels.astype(np.float64), ref.stderr.astype(np.float64)
+        out["noise_floor"] = float((se * se / (r * r + EPS)).mean())
+    with approx.Renderer(scene) as renderer:
+        for model, preset in (("paper", {}), ("recommended", {"preset": "recommended"})):
+            row = {}
+            for name, settings in (("fixed", FIXED_DEFAULTS), ("auto", {})):
+                settings = {**preset, **settings, "mode": "full"}
+                image = renderer.render(scene, **settings)
+                row[name] = {
+                    "frame_s": _median_frame(renderer, scene, settings, ("eye", "light"), frames),
+                    "slices": image.meta["settings"]["slices"],
+                    "light_resolution": image.meta["settings"]["light_resolution"],
+                }
+                if ref is not None:
+                    d = image.pixels.astype(np.float64) - r
+                    row[name]["relmse"] = float((d * d / (r * r + EPS)).mean())
+            row["speedup"] = row["fixed"]["frame_s"] / row["auto"]["frame_s"]
+            out["models"][model] = row
+    return out
+
+
 def denoised_at_equal_error(scene, high, approx_rmse: float, approx_frame_s: float) -> dict:
     """The path tracer + OIDN peer (:mod:`peers.pathtrace`) beside the approximation: the
     fewest spp of its curve whose RMSE (against ``high``, its noise removed, mean of two
@@ -337,6 +373,10 @@ def run(
     saved()
     if not quick and not config and equal_error_suite is not None:
         suite = equal_error_suite
+        result["auto_defaults"] = []
+        for name in tqdm(suite.scenes, desc="bench auto defaults", disable=progress is False):
+            result["auto_defaults"].append(auto_defaults(name, suite.spp, suite.seeds, frames))
+            saved()
         result["equal_error"] = []
         for name in tqdm(suite.scenes, desc="bench equal error", disable=progress is False):
             result["equal_error"].append(equal_error(name, suite.spp, suite.seeds, frames))
