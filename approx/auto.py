@@ -50,10 +50,13 @@ SLICES_AUTO_RANGE = (96, 512)
 
 #: light_resolution = "auto": texels per voxel across the light's view of the box, per slice
 #: spacing, per blur radius of one slice, and the range (texels per side, rounded up to 16).
+#: Half a texel per voxel: on the bonsai (256³, 4×4 samples per pixel) ``recommended``'s relMSE
+#: is 0.0056 at 432 texels (one per voxel), 0.0058 at 256 and 0.0064 at 128; the paper's model
+#: does not change (0.125–0.128).
 #: The floor is bounded by the side-lit cube's closed form (tests/test_approx.py::test_direct_
 #: mode_converges_to_the_cube_lit_at_90_degrees): at 32 slices its direct term's error is 0.066
 #: at 128 texels and 0.087 at 64 (the light's slice pattern aliases).
-TEXELS_PER_VOXEL = 1.0
+TEXELS_PER_VOXEL = 0.5
 TEXELS_PER_EYE_PIXEL = 1.0
 TEXELS_PER_SLICE = 1.0
 TEXELS_PER_BLUR = 1.0
@@ -124,8 +127,8 @@ def light_resolution_for(
     Examples
     --------
     >>> light_resolution_for("auto", 3.0, 2.0 / 256, 3.46 / 384, 0.25 / math.sqrt(384))
-    384
-    >>> light_resolution_for("auto", 3.0, 2.0 / 256, 3.46 / 128, 0.0, eye_pixels=200)
+    336
+    >>> light_resolution_for("auto", 3.0, 2.0 / 512, 3.46 / 128, 0.0, eye_pixels=200)
     208
     >>> light_resolution_for("auto", 3.0, 2.0 / 8, 3.46 / 96, 0.0)
     128

@@ -149,8 +149,8 @@ APPROX = {
     "light_resolution": Field(
         "int",
         "auto",
-        "light-buffer texels per side; auto = one texel per voxel across the light's view of "
-        "the box and per blur radius of one slice, 128–1024 (approx.auto.light_resolution_for)",
+        "light-buffer texels per side; auto = half a texel per voxel across the light's view "
+        "of the box, one per slice spacing and per blur radius of a slice, 128–1024 (approx.auto.light_resolution_for)",
         lo=2,
         hi=16384,
         choices=("auto",),
