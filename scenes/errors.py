@@ -260,8 +260,8 @@ class Field:
             return check.choice(value, key, self.choices)
         if self.kind == "vector":
             return check.vector(value, key, self.n, lo=self.lo, hi=self.hi)
-        if self.kind == "string":
-            return check.string(value, key)
+        if self.kind == "string":  # a string field whose default is None may be unset again
+            return None if value is None and self.default is None else check.string(value, key)
         raise AssertionError(f"unknown field kind {self.kind!r}")
 
 

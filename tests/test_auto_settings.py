@@ -139,3 +139,16 @@ def test_auto_light_resolution_resolves_voxels_slices_and_the_blur():
     assert fixed.light_resolution == 96
     image = approx.render(scene, slices=64, blur_radius=0.0)
     assert image.meta["settings"]["light_resolution"] == 128
+
+
+def test_a_frames_recorded_settings_reproduce_it_bit_for_bit():
+    """``meta["settings"]`` holds every setting resolved (the auto slice count and light
+    buffer included; settings left unset, such as ``learned_weights``, as None): handed back,
+    they validate and draw the same image."""
+    scene = scenes.load("cloud-procedural").with_({"camera.resolution": [32, 32]})
+    with approx.Renderer(scene) as r:
+        first = r.render(scene)
+        settings = dict(first.meta["settings"])
+        assert isinstance(settings["slices"], int) and settings["learned_weights"] is None
+        again = r.render(scene, **settings)
+    assert np.array_equal(first.pixels, again.pixels)
