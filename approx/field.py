@@ -29,7 +29,10 @@ from scenes import stencil
 from scenes.transfer import classify_values
 
 from . import geometry as geo
+from .context import GLUnavailable
 from .context import set_uniform as _set
+from .proxy import occupied_blocks
+from .resources import TABLE_SIZE
 
 #: The field's textures (φ̃, Ẽ·l, Ẽ·t₁, Ẽ·t₂; rgb = the channels) and the units the observer
 #: pass reads them on.
@@ -42,11 +45,13 @@ INPUT_TEXTURES = {
     **{f"u_mip{level}": f"field_mip{level}" for level in range(stencil.LEVELS)},
     "u_field_albedo": "field_albedo",
 }
-LOCAL_SIZE = 4
+#: ``field.comp``'s work group: invocations, one per cell of the list.
+LOCAL_SIZE = 64
 
 
-def defines(net: learned.Network, descriptor: bool = False) -> dict:
-    """``field.comp``'s ``#define``s for ``net`` (its shape is compiled in)."""
+def defines(net: learned.Network, descriptor: bool = False, channels: int = 3) -> dict:
+    """``field.comp``'s ``#define``s for ``net`` (its shape is compiled in) and ``channels``
+    (1: the program for grey cells, 3: the others)."""
     out = {
         "FIELD_VEC4S": len(gl_weights(net)),
         "FIELD_FEATURES": len(learned.DESCRIPTOR),
@@ -59,6 +64,8 @@ def defines(net: learned.Network, descriptor: bool = False) -> dict:
         "FIELD_G": learned.DESCRIPTOR.index("g"),
         "MARCH_STEPS": stencil.MARCH_STEPS,
         "MARCH_LEVEL": stencil.MARCH_LEVEL,
+        "LOCAL_SIZE": LOCAL_SIZE,
+        "CHANNELS": channels,
     }
     if descriptor:
         out["WRITE_DESCRIPTOR"] = 1
@@ -137,7 +144,89 @@ def upload_inputs(res, pyr: stencil.Pyramid, holds=None) -> None:
     res._texture("field_albedo", albedo.shape[2::-1], 4, albedo.tobytes(), "f4", holds=holds)
 
 
-def compute(res, light, extent, g: float, net, pyr, descriptor: bool = False):
+def check_weights(net: learned.Network, limits) -> None:
+    """Raise :class:`~approx.context.GLUnavailable` (one line naming ``learned_weights``) where
+    the network's weights (:func:`gl_weights`) exceed ``limits["GL_MAX_UNIFORM_BLOCK_SIZE"]``
+    (``ctx.info``): the uniform block ``field.comp`` reads them from."""
+    size, limit = gl_weights(net).nbytes, int(limits["GL_MAX_UNIFORM_BLOCK_SIZE"])
+    if size > limit:
+        raise GLUnavailable(
+            f"{net.source}: learned_weights: the network's weights (H = {net.width}, "
+            f"K = {net.blocks}) take {size} bytes, over this GL's GL_MAX_UNIFORM_BLOCK_SIZE = "
+            f"{limit}: a narrower or shallower network fits"
+        )
+
+
+def _support(n: int, resolution: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per field cell i along an axis of ``n`` voxels: the first and last voxel (clamped) that a
+    trilinear sample can mix anywhere the field's cell i is read — its trilinear support, the
+    open interval ((i − ½)/R, (i + 3/2))/R of volume coordinates, unbounded at the two edge cells
+    (clamp-to-edge) — widened by 10⁻³ voxel against rounding."""
+    i = np.arange(resolution)
+    first = np.floor((i - 0.5) / resolution * n - 0.5 - 1e-3).astype(np.int64)
+    last = np.floor((i + 1.5) / resolution * n - 0.5 + 1e-3).astype(np.int64) + 1
+    first[0], last[-1] = 0, n - 1
+    return np.clip(first, 0, n - 1), np.clip(last, 0, n - 1)
+
+
+def needed_cells(values: np.ndarray, table: np.ndarray, resolution: int) -> np.ndarray:
+    """The field's cells some eye sample with σt > 0 reads, as flat indices ((z·R + y)·R + x).
+
+    The observer pass reads the field trilinearly at a sample's volume coordinate (perturbed or
+    not) and multiplies what it reads by the sample's α = 1 − exp(−σt·Δ) (``eye.frag``), σt
+    looked up at that same coordinate, trilinear, pre- or post-classified. A cell is read only
+    by samples in its trilinear support (:func:`_support`); every σt a sample there can take
+    comes from a value in [lo, hi], the range of the voxels it can mix; where ``table`` has no
+    non-zero extinction over that range (``approx.proxy.occupied_blocks``, the test empty-space
+    skipping uses) α = 0 for all of them, and the cell provably contributes nothing: it is
+    skipped (left 0).
+
+    Parameters
+    ----------
+    values : numpy.ndarray
+        The volume's values ``[z, y, x]`` (the renderer's ``values`` texture: float32, or
+        rounded to float16 — both are covered).
+    table : numpy.ndarray
+        The transfer-function table (``scene.table(TABLE_SIZE)``).
+    resolution : int
+        R, the field's cells per side.
+
+    Returns
+    -------
+    numpy.ndarray
+        uint32 flat indices, ascending.
+    """
+    lo = np.asarray(values, dtype=np.float32)
+    rounded = lo.astype(np.float16).astype(np.float32)  # the f16 precision's values texture
+    lo, hi = np.minimum(lo, rounded), np.maximum(lo, rounded)
+    for axis in range(3):
+        first, last = _support(values.shape[axis], resolution)
+        lo = _windows(lo, axis, first, last, np.min)
+        hi = _windows(hi, axis, first, last, np.max)
+    return np.flatnonzero(occupied_blocks(lo, hi, table)).astype(np.uint32)
+
+
+def _windows(grid: np.ndarray, axis: int, first, last, reduce) -> np.ndarray:
+    """``reduce`` (``np.min``, ``np.max``, ``np.all``) of ``grid`` over the index windows
+    [first[i], last[i]] along ``axis``: the axis's length becomes ``len(first)``."""
+    g = np.moveaxis(grid, axis, 0)
+    out = np.stack([reduce(g[a : b + 1], axis=0) for a, b in zip(first, last, strict=True)])
+    return np.moveaxis(out, 0, axis)
+
+
+def grey_cells(albedo: np.ndarray) -> np.ndarray:
+    """``[z, y, x]`` bool: the cells of the albedo grid (R³ × 3) where ``field.comp``'s trilinear
+    albedo lookup at the cell centre is grey — the cell and its 26 neighbours (clamped) have
+    r = g = b, so the three channels interpolate identically — and one evaluation of the network
+    is the three channels' exactly."""
+    grey = (albedo[..., 0] == albedo[..., 1]) & (albedo[..., 1] == albedo[..., 2])
+    for axis in range(3):
+        i = np.arange(grey.shape[axis])
+        grey = _windows(grey, axis, np.maximum(i - 1, 0), np.minimum(i + 1, len(i) - 1), np.all)
+    return grey
+
+
+def compute(res, light, extent, g: float, net, pyr, descriptor: bool = False, cells=None):
     """Run ``field.comp`` into the field's textures (made here, R = the albedo grid's side).
 
     Parameters
@@ -155,39 +244,61 @@ def compute(res, light, extent, g: float, net, pyr, descriptor: bool = False):
     pyr : scenes.stencil.Pyramid
         The inputs (for R and c; :func:`upload_inputs` uploaded them).
     descriptor : bool
-        Also return every descriptor the pass computed: float32 (R³, 3, F), [z, y, x] order.
+        Also return every descriptor the pass computed: float32 (R³, 3, F), [z, y, x] order
+        (zeros for the cells not evaluated).
+    cells : numpy.ndarray, optional
+        The flat indices ((z·R + y)·R + x) of the cells to evaluate (:func:`needed_cells`); the
+        others hold 0. All of them by default.
+
+    Raises
+    ------
+    GLUnavailable
+        The weights exceed the GL's uniform block (:func:`check_weights`).
     """
+    check_weights(net, res.ctx.info)
     resolution = pyr.albedo.shape[0]
-    cs = res._program("field", defines(net, descriptor))
-    for unit, (uniform, name) in enumerate(INPUT_TEXTURES.items(), start=8):
-        res._gl[name].use(unit)
-        _set(cs, uniform, unit)
+    if cells is None:
+        cells = np.arange(resolution**3, dtype=np.uint32)
+    cells = np.asarray(cells, dtype=np.uint32)
+    grey = grey_cells(pyr.albedo).ravel()[cells]
+    zeros = None if len(cells) == resolution**3 else bytes(16 * resolution**3)
+    for unit, name in enumerate(FIELD_TEXTURES):
+        tex = res._texture(name, (resolution,) * 3, 4, zeros, dtype="f4")
+        tex.bind_to_image(unit, read=False, write=True)
+    weights = res._put("field_weights", res.ctx.buffer(gl_weights(net).tobytes()))
+    weights.bind_to_uniform_block(0)
+    out = None
+    if descriptor:
+        size = resolution**3 * 3 * len(learned.DESCRIPTOR) * 4
+        out = res._put("field_descriptor", res.ctx.buffer(bytes(size)))
+        out.bind_to_storage_buffer(1)
     direction = geo.light_direction(light) if light.type == "directional" else (0.0, 0.0, 1.0)
-    for name, value in {
+    uniforms = {
         "u_extent": tuple(map(float, extent)),
         "u_resolution": resolution,
         "u_cell": float(pyr.cell),
         "u_g": float(g),
-        "u_channels": 3,
+        "u_blocks": net.blocks,
+        "u_quads": -(-net.width // 4),
+        "u_in_quads": -(-len(learned.DESCRIPTOR) // 4),
         "u_point_light": light.type == "point",
         "u_light_direction": tuple(map(float, direction)),
         "u_light_position": tuple(map(float, light.position or (0.0, 0.0, 0.0))),
-    }.items():
-        _set(cs, name, value)
-    weights = res._put("field_weights", res.ctx.buffer(gl_weights(net).tobytes()))
-    weights.bind_to_uniform_block(0)
-    cs["Weights"].binding = 0
-    for unit, name in enumerate(FIELD_TEXTURES):
-        tex = res._texture(name, (resolution,) * 3, 4, dtype="f4")
-        tex.bind_to_image(unit, read=False, write=True)
-    out = None
-    if descriptor:
-        size = resolution**3 * 3 * len(learned.DESCRIPTOR) * 4
-        out = res._put("field_descriptor", res.ctx.buffer(reserve=size))
-        out.bind_to_storage_buffer(1)
-    groups = -(-resolution // LOCAL_SIZE)
-    cs.run(groups, groups, groups)
-    res.ctx.memory_barrier()
+    }
+    for channels, part in ((1, cells[grey]), (3, cells[~grey])):
+        if len(part) == 0:
+            continue  # a program only for the cells that need it: one compile for grey media
+        cs = res._program("field", defines(net, descriptor, channels))
+        for unit, (uniform, name) in enumerate(INPUT_TEXTURES.items(), start=8):
+            res._gl[name].use(unit)
+            _set(cs, uniform, unit)
+        for name, value in {**uniforms, "u_count": len(part)}.items():
+            _set(cs, name, value)
+        cs["Weights"].binding = 0
+        index = res._put(f"field_cells{channels}", res.ctx.buffer(part.tobytes()))
+        index.bind_to_storage_buffer(2)
+        cs.run(-(-len(part) // LOCAL_SIZE))
+        res.ctx.memory_barrier()
     res.ctx.finish()
     if out is None:
         return None
@@ -207,12 +318,16 @@ def read_field(res) -> tuple[np.ndarray, np.ndarray]:
 
 def update_field(res, scene, opts) -> dict:
     """The renderer's hook: the field for this frame, computed only when :func:`field_key`
-    changed. Returns ``{"computed": bool, "s": seconds, "resolution": R}`` for the frame's meta.
+    changed (on the cells :func:`needed_cells` keeps). Returns ``{"computed": bool, "s":
+    seconds, "resolution": R}`` for the frame's meta, and ``"cells"``, how many were evaluated,
+    when computed.
 
     Raises
     ------
     scenes.SettingsError
         The weights file (``learned_weights``) is missing or bad (one line naming it).
+    GLUnavailable
+        Its weights exceed the GL's uniform block (:func:`check_weights`).
     """
     net = learned.load_network(opts.learned_weights)
     resolution = int(opts.field_resolution)
@@ -220,14 +335,23 @@ def update_field(res, scene, opts) -> dict:
     if not res._stale("field_phi", key):
         return {"computed": False, "s": 0.0, "resolution": resolution}
     start = time.perf_counter()
+    check_weights(net, res.ctx.info)
     ikey = inputs_key(scene, resolution)
-    pyr = res._field_inputs.get(ikey)
-    if pyr is None:
+    inputs = res._field_inputs.get(ikey)
+    if inputs is None:
         grids = classify_values(scene.values, scene.transfer, scene.medium.density_scale)
         pyr = stencil.pyramid(grids.sigma_t, grids.albedo, scene.volume.extent, resolution)
         upload_inputs(res, pyr, holds=ikey)
-        res._field_inputs = {ikey: pyr}  # one entry: the inputs' textures hold only these
+        cells = needed_cells(scene.values, scene.table(TABLE_SIZE), resolution)
+        inputs = (pyr, cells)
+        res._field_inputs = {ikey: inputs}  # one entry: the inputs' textures hold only these
+    pyr, cells = inputs
     g = float(scene.medium.phase.mean_cosine())
-    compute(res, scene.light, scene.volume.extent, g, net, pyr)
+    compute(res, scene.light, scene.volume.extent, g, net, pyr, cells=cells)
     res._holds["field_phi"] = key
-    return {"computed": True, "s": time.perf_counter() - start, "resolution": resolution}
+    return {
+        "computed": True,
+        "s": time.perf_counter() - start,
+        "resolution": resolution,
+        "cells": len(cells),
+    }

@@ -53,7 +53,9 @@ class Resources:
     _brick_ranges: dict  # volume key -> per-brick (min, max) values (one entry)
     _occupied: tuple | None  # (occupancy, grid shape, extent) of the last classification
     _hull: tuple | None  # (its world-space hull,), built when tight_geometry asks
-    _field_inputs: dict  # inputs key -> the learned field's Pyramid (one entry; approx/field.py)
+    _field_inputs: (
+        dict  # inputs key -> the learned field's (Pyramid, cells) (one entry; approx/field.py)
+    )
 
     # -- GL objects --------------------------------------------------------------------------
     def _put(self, name, obj, holds=None):

@@ -1,13 +1,17 @@
-// The learned multiple-scattering field (indirect_model = learned): at each cell centre x of an
-// R^3 grid over the box, the descriptor (scenes/stencil.py: a light-oriented hierarchical sigma_t
+// The learned multiple-scattering field (indirect_model = learned): at cell centres x of an R^3
+// grid over the box, the descriptor (scenes/stencil.py: a light-oriented hierarchical sigma_t
 // stencil, the optical depth toward the light, the channel's albedo, gbar) and the residual MLP
 // (scenes/network.py), per colour channel; written as four RGBA32F images: phi~ (r, g, b) and
 // E~ along l, t1, t2 (r, g, b), all over E0 (the unattenuated irradiance). Runs when the light,
 // the transfer function, the medium or the volume changes, never for a camera-only frame.
+// One invocation per cell of a list (approx/field.py:needed_cells: the cells some eye sample
+// with sigma_t > 0 reads; the others stay 0), in two programs: CHANNELS = 1 for cells whose
+// albedo is grey (one evaluation gives the three channels exactly), CHANNELS = 3 for the rest
+// (the three channels at once, sharing every weight's load).
 // Defines: FIELD_FEATURES (F), FIELD_WIDTH (H), FIELD_BLOCKS (K), FIELD_LEVELS, FIELD_STENCIL,
-// FIELD_ALBEDO / FIELD_G / FIELD_TAU (feature indices), MARCH_STEPS, MARCH_LEVEL; WRITE_DESCRIPTOR
-// also stores every descriptor (the tests compare it with numpy's).
-layout(local_size_x = 4, local_size_y = 4, local_size_z = 4) in;
+// FIELD_ALBEDO / FIELD_G / FIELD_TAU (feature indices), MARCH_STEPS, MARCH_LEVEL, LOCAL_SIZE,
+// CHANNELS; WRITE_DESCRIPTOR also stores every descriptor (the tests compare it with numpy's).
+layout(local_size_x = LOCAL_SIZE) in;
 
 #if FIELD_LEVELS != 4 || FIELD_STENCIL != 7
 #error "field.comp reads four mip levels with a 7-point stencil"
@@ -24,10 +28,12 @@ uniform int u_resolution;           // R
 uniform float u_cell;               // c = max(extent) / R, world units
 uniform float u_g;                  // the phase's mean cosine (an input feature)
 
-// The network as 4x4 blocks (approx/field.py:gl_weights): with Q = ceil(H/4) hidden quads and
-// P = ceil(F/4) input quads, every loop bound below is a compile-time constant, so the
-// compiler unrolls the MLP into mat4 * vec4 products on registers (no indexed local arrays).
-layout(std140) uniform Weights { vec4 wv[FIELD_VEC4S]; };   // a uniform block: uniform loads
+// The network as 4x4 blocks (approx/field.py:gl_weights), Q = ceil(H/4) hidden quads and
+// P = ceil(F/4) input quads, in a uniform block (uniform loads: an SSBO is ~7x slower on
+// llvmpipe; its size is checked against GL_MAX_UNIFORM_BLOCK_SIZE before this compiles). The
+// MLP's loops run to uniforms (u_blocks, u_quads, u_in_quads), so the compiler keeps them rolled:
+// unrolled, H = 24, K = 2 took ~20 s to compile and ran ~4x slower (register spills).
+layout(std140) uniform Weights { vec4 wv[FIELD_VEC4S]; };
 layout(rgba32f, binding = 0) writeonly uniform image3D u_phi_out;
 layout(rgba32f, binding = 1) writeonly uniform image3D u_el_out;
 layout(rgba32f, binding = 2) writeonly uniform image3D u_et1_out;
@@ -35,7 +41,12 @@ layout(rgba32f, binding = 3) writeonly uniform image3D u_et2_out;
 #ifdef WRITE_DESCRIPTOR
 layout(std430, binding = 1) writeonly buffer Descriptor { float descriptor[]; };
 #endif
-uniform int u_channels;             // 3 (a uniform: the channel loop is not unrolled)
+// The cells to evaluate (approx/field.py:needed_cells), (z * R + y) * R + x; the others stay 0.
+layout(std430, binding = 2) readonly buffer Cells { uint cells[]; };
+uniform int u_count;                // how many
+uniform int u_blocks;               // K  } the MLP's loop bounds: uniforms, so that the
+uniform int u_quads;                // Q  } compiler keeps the loops rolled (the values are
+uniform int u_in_quads;             // P  } the constants FIELD_BLOCKS, Q and P)
 
 const int F = FIELD_FEATURES;
 const int Q = (FIELD_WIDTH + 3) / 4;
@@ -94,36 +105,88 @@ void stencil_features(vec3 x, inout float feature[FIELD_FEATURES]) {
     feature[FIELD_TAU] = log(1.0 + tau * t_exit / float(MARCH_STEPS));
 }
 
-// The MLP for one channel from its input layer's output h (scenes/network.py:forward):
-// (phi~, E~_l, E~_t1, E~_t2).
-vec4 network(vec4 h[Q]) {
-    for (int k = 0; k < FIELD_BLOCKS; ++k) {
-        int base = OFF_BLOCKS + k * BLOCK;
-        vec4 a[Q];
-        for (int q = 0; q < Q; ++q) {
-            vec4 s = wv[base + 4 * Q * Q + q];
-            for (int p = 0; p < Q; ++p) s += block_at(base + 4 * (q * Q + p)) * h[p];
-            a[q] = max(s, 0.0);
-        }
-        int base2 = base + 4 * Q * Q + Q;
-        vec4 r[Q];
-        for (int q = 0; q < Q; ++q) {
-            vec4 s = wv[base2 + 4 * Q * Q + q];
-            for (int p = 0; p < Q; ++p) s += block_at(base2 + 4 * (q * Q + p)) * a[p];
-            r[q] = s;
-        }
-        for (int q = 0; q < Q; ++q) h[q] += r[q];
-    }
-    vec4 o = wv[OFF_B_OUT];
-    for (int p = 0; p < Q; ++p) o += block_at(OFF_OUT + 4 * p) * max(h[p], 0.0);
+// The output layer's activations o -> (phi~, E~_l, E~_t1, E~_t2) (scenes/network.py:outputs).
+vec4 outputs(vec4 o) {
     float phi = max(o.x, 0.0) + log(1.0 + exp(-abs(o.x)));      // softplus
     return vec4(phi, phi * o.yzw / (1.0 + length(o.yzw)));
 }
 
+#if CHANNELS == 1
+// The MLP for one channel from its input layer's output h (scenes/network.py:forward):
+// (phi~, E~_l, E~_t1, E~_t2).
+vec4 network(vec4 h[Q]) {
+    for (int k = 0; k < u_blocks; ++k) {
+        int base = OFF_BLOCKS + k * BLOCK;
+        int base2 = base + 4 * Q * Q + Q;
+        vec4 a[Q];
+        for (int q = 0; q < u_quads; ++q) {
+            vec4 s = wv[base + 4 * Q * Q + q];
+            for (int p = 0; p < u_quads; ++p) s += block_at(base + 4 * (q * Q + p)) * h[p];
+            a[q] = max(s, 0.0);
+        }
+        for (int q = 0; q < u_quads; ++q) {
+            vec4 s = wv[base2 + 4 * Q * Q + q];
+            for (int p = 0; p < u_quads; ++p) s += block_at(base2 + 4 * (q * Q + p)) * a[p];
+            h[q] += s;
+        }
+    }
+    vec4 o = wv[OFF_B_OUT];
+    for (int p = 0; p < u_quads; ++p) o += block_at(OFF_OUT + 4 * p) * max(h[p], 0.0);
+    return outputs(o);
+}
+
+#else
+// The same for the three channels at once (h0, h1, h2: r, g, b), sharing every weight's load:
+// the columns of the result.
+mat4 network3(vec4 h0[Q], vec4 h1[Q], vec4 h2[Q]) {
+    for (int k = 0; k < u_blocks; ++k) {
+        int base = OFF_BLOCKS + k * BLOCK;
+        int base2 = base + 4 * Q * Q + Q;
+        vec4 a0[Q], a1[Q], a2[Q];
+        for (int q = 0; q < u_quads; ++q) {
+            vec4 b = wv[base + 4 * Q * Q + q];
+            vec4 s0 = b, s1 = b, s2 = b;
+            for (int p = 0; p < u_quads; ++p) {
+                mat4 w = block_at(base + 4 * (q * Q + p));
+                s0 += w * h0[p];
+                s1 += w * h1[p];
+                s2 += w * h2[p];
+            }
+            a0[q] = max(s0, 0.0);
+            a1[q] = max(s1, 0.0);
+            a2[q] = max(s2, 0.0);
+        }
+        for (int q = 0; q < u_quads; ++q) {
+            vec4 b = wv[base2 + 4 * Q * Q + q];
+            vec4 s0 = b, s1 = b, s2 = b;
+            for (int p = 0; p < u_quads; ++p) {
+                mat4 w = block_at(base2 + 4 * (q * Q + p));
+                s0 += w * a0[p];
+                s1 += w * a1[p];
+                s2 += w * a2[p];
+            }
+            h0[q] += s0;
+            h1[q] += s1;
+            h2[q] += s2;
+        }
+    }
+    vec4 o0 = wv[OFF_B_OUT], o1 = o0, o2 = o0;
+    for (int p = 0; p < u_quads; ++p) {
+        mat4 w = block_at(OFF_OUT + 4 * p);
+        o0 += w * max(h0[p], 0.0);
+        o1 += w * max(h1[p], 0.0);
+        o2 += w * max(h2[p], 0.0);
+    }
+    return mat4(outputs(o0), outputs(o1), outputs(o2), vec4(0.0));
+}
+#endif
+
 void main() {
-    ivec3 id = ivec3(gl_GlobalInvocationID);
-    if (any(greaterThanEqual(id, ivec3(u_resolution)))) return;
-    vec3 x = ((vec3(id) + 0.5) / float(u_resolution) - 0.5) * u_extent;
+    if (int(gl_GlobalInvocationID.x) >= u_count) return;
+    int index = int(cells[gl_GlobalInvocationID.x]);
+    int R = u_resolution;
+    ivec3 id = ivec3(index % R, (index / R) % R, index / (R * R));
+    vec3 x = ((vec3(id) + 0.5) / float(R) - 0.5) * u_extent;
     float feature[FIELD_FEATURES];
     stencil_features(x, feature);
     feature[FIELD_G] = u_g;
@@ -135,21 +198,34 @@ void main() {
         for (int i = 0; i < 4; ++i) x4[p][i] = 4 * p + i < F ? feature[min(4 * p + i, F - 1)] : 0.0;
     }
     vec4 common_part[Q];
-    for (int q = 0; q < Q; ++q) {
+    for (int q = 0; q < u_quads; ++q) {
         vec4 s = wv[OFF_B_IN + q];
-        for (int p = 0; p < P; ++p) s += block_at(OFF_IN + 4 * (q * P + p)) * x4[p];
+        for (int p = 0; p < u_in_quads; ++p) s += block_at(OFF_IN + 4 * (q * P + p)) * x4[p];
         common_part[q] = s;
     }
-    mat4 result = mat4(0.0);   // column c: channel c's (phi, E_l, E_t1, E_t2)
-    for (int c = 0; c < u_channels; ++c) {
-        vec4 h[Q];
-        for (int q = 0; q < Q; ++q) h[q] = common_part[q] + wv[OFF_ALBEDO + q] * albedo[c];
-        result[c] = network(h);
-#ifdef WRITE_DESCRIPTOR
-        int at = (((id.z * u_resolution + id.y) * u_resolution + id.x) * 3 + c) * F;
-        for (int f = 0; f < F; ++f) descriptor[at + f] = f == FIELD_ALBEDO ? albedo[c] : feature[f];
-#endif
+    mat4 result;   // column c: channel c's (phi, E_l, E_t1, E_t2)
+    // Only the albedo differs between channels: CHANNELS = 1 runs on cells whose albedo reads
+    // grey (approx/field.py:grey_cells), where one evaluation is the three channels' exactly.
+#if CHANNELS == 1
+    vec4 h[Q];
+    for (int q = 0; q < Q; ++q) h[q] = common_part[q] + wv[OFF_ALBEDO + q] * albedo.r;
+    vec4 o = network(h);
+    result = mat4(o, o, o, vec4(0.0));
+#else
+    vec4 h0[Q], h1[Q], h2[Q];
+    for (int q = 0; q < Q; ++q) {
+        h0[q] = common_part[q] + wv[OFF_ALBEDO + q] * albedo.r;
+        h1[q] = common_part[q] + wv[OFF_ALBEDO + q] * albedo.g;
+        h2[q] = common_part[q] + wv[OFF_ALBEDO + q] * albedo.b;
     }
+    result = network3(h0, h1, h2);
+#endif
+#ifdef WRITE_DESCRIPTOR
+    for (int c = 0; c < 3; ++c) {
+        int at = (index * 3 + c) * F;
+        for (int f = 0; f < F; ++f) descriptor[at + f] = f == FIELD_ALBEDO ? albedo[c] : feature[f];
+    }
+#endif
     mat4 m = transpose(result);   // row k: output k for (r, g, b, -)
     imageStore(u_phi_out, id, vec4(m[0].xyz, 0.0));
     imageStore(u_el_out, id, vec4(m[1].xyz, 0.0));
