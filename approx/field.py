@@ -34,11 +34,11 @@ from .context import set_uniform as _set
 from .proxy import occupied_blocks
 from .resources import TABLE_SIZE
 
-#: The field's textures (φ̃, Ẽ·l, Ẽ·t₁, Ẽ·t₂; rgb = the channels) and the units the observer
-#: pass reads them on.
-FIELD_TEXTURES = ("field_phi", "field_el", "field_et1", "field_et2")
+#: The field's textures, one per channel (r, g, b): (φ̃, Ẽ·l, Ẽ·t₁, Ẽ·t₂); and the units the
+#: observer pass reads them on (a grey field: ``u_field_r`` alone, ``FIELD_GREY``).
+FIELD_TEXTURES = ("field_r", "field_g", "field_b")
 FIELD_UNITS = {
-    f"u_{name}": (name, unit) for name, unit in zip(FIELD_TEXTURES, range(8, 12), strict=True)
+    f"u_{name}": (name, unit) for name, unit in zip(FIELD_TEXTURES, range(8, 11), strict=True)
 }
 #: The compute pass's inputs, uniform → texture (units 8…): the padded σt levels, the albedo.
 INPUT_TEXTURES = {
@@ -311,16 +311,17 @@ def read_field(res) -> tuple[np.ndarray, np.ndarray]:
     grids = []
     for name in FIELD_TEXTURES:
         tex = res._gl[name]
-        data = np.frombuffer(tex.read(), dtype="f4").reshape(*tex.size[::-1], 4)
-        grids.append(data[..., :3])
-    return grids[0].copy(), np.stack(grids[1:], -1)
+        grids.append(np.frombuffer(tex.read(), dtype="f4").reshape(*tex.size[::-1], 4))
+    channels = np.stack(grids, -2)  # [z, y, x, channel, output]
+    return channels[..., 0].copy(), channels[..., 1:].copy()
 
 
 def update_field(res, scene, opts) -> dict:
     """The renderer's hook: the field for this frame, computed only when :func:`field_key`
     changed (on the cells :func:`needed_cells` keeps). Returns ``{"computed": bool, "s":
-    seconds, "resolution": R}`` for the frame's meta, and ``"cells"``, how many were evaluated,
-    when computed.
+    seconds, "resolution": R, "grey": bool}`` for the frame's meta (``grey``: every evaluated
+    cell is grey, the observer pass reads one texture), and ``"cells"``, how many were
+    evaluated, when computed.
 
     Raises
     ------
@@ -332,26 +333,29 @@ def update_field(res, scene, opts) -> dict:
     net = learned.load_network(opts.learned_weights)
     resolution = int(opts.field_resolution)
     key = field_key(scene, resolution, net)
-    if not res._stale("field_phi", key):
-        return {"computed": False, "s": 0.0, "resolution": resolution}
+    ikey = inputs_key(scene, resolution)
+    if not res._stale("field_r", key):
+        grey = res._field_inputs[ikey][2]
+        return {"computed": False, "s": 0.0, "resolution": resolution, "grey": grey}
     start = time.perf_counter()
     check_weights(net, res.ctx.info)
-    ikey = inputs_key(scene, resolution)
     inputs = res._field_inputs.get(ikey)
     if inputs is None:
         grids = classify_values(scene.values, scene.transfer, scene.medium.density_scale)
         pyr = stencil.pyramid(grids.sigma_t, grids.albedo, scene.volume.extent, resolution)
         upload_inputs(res, pyr, holds=ikey)
         cells = needed_cells(scene.values, scene.table(TABLE_SIZE), resolution)
-        inputs = (pyr, cells)
+        grey = bool(grey_cells(pyr.albedo).ravel()[cells].all())
+        inputs = (pyr, cells, grey)
         res._field_inputs = {ikey: inputs}  # one entry: the inputs' textures hold only these
-    pyr, cells = inputs
+    pyr, cells, grey = inputs
     g = float(scene.medium.phase.mean_cosine())
     compute(res, scene.light, scene.volume.extent, g, net, pyr, cells=cells)
-    res._holds["field_phi"] = key
+    res._holds["field_r"] = key
     return {
         "computed": True,
         "s": time.perf_counter() - start,
         "resolution": resolution,
+        "grey": grey,
         "cells": len(cells),
     }

@@ -156,6 +156,7 @@ class Renderer(Resources):
             occupied=state["occupied"],
             tight=state["tight"],
         )
+        state["field_grey"] = learned is not None and learned["grey"]
         programs = self._bind(plan, scene, opts, state)
         passes_s = self._run(plan, programs, passes)
         pixels = self._read(scene.camera, opts.mode, opts.supersample)
@@ -236,6 +237,8 @@ class Renderer(Resources):
         phase = scene.medium.phase
         model = (indirect_glsl(opts.indirect_model),) if opts.mode in INDIRECT_MODES else ()
         eye_defines = dict(defines, EYE_PASS=1, **({"SURFACE": 1} if state["surface"] else {}))
+        if state["field_grey"]:
+            eye_defines["FIELD_GREY"] = 1  # the learned field's channels are equal
         progs = {
             "eye": self._program(
                 "eye", eye_defines, (f"phase/{phase.type}.glsl", "phase_octave.glsl", *model)
@@ -275,7 +278,7 @@ class Renderer(Resources):
 
     def _bind_textures(self, programs, classification):
         # Texture units: 0 light buffer, 1/2 properties (or 1 scalar), 3 table, 4 surface,
-        # 5 noise, 6 phase table, 7 occupancy, 8-11 the learned field (approx/field.py).
+        # 5 noise, 6 phase table, 7 occupancy, 8-10 the learned field (approx/field.py).
         units = {
             "u_table": ("table", 3),
             "u_surface": ("surface", 4),

@@ -14,6 +14,7 @@ from test_approx import LEARNED_TEST, TINY, VARIANTS
 import approx
 import scenes
 from approx import field as gpu_field
+from approx.resources import TABLE_SIZE
 from scenes import SettingsError, field, stencil
 from scenes.transfer import classify_values
 
@@ -125,3 +126,104 @@ def test_bad_weights_file_is_one_line_naming_it(tmp_path, capsys):
         *("-o", tmp_path / "x.exr"),
     )
     one_line_exit_2(code, err, "bad.npz", "learned_weights")
+
+
+# A volume empty (σt = 0) over its low-x part, grey where dense enough to be lit weakly and
+# coloured at its high values: the field skips cells, and runs both programs (CHANNELS 1 and 3).
+RAMP = np.linspace(0.0, 1.0, 12)[None, None, :] * (
+    0.75 + 0.25 * np.random.default_rng(5).random((6, 7, 12))
+)
+SPARSE = dict(
+    TINY,
+    name="sparse",
+    volume={"source": RAMP.astype(np.float32), "extent": [1.6, 1.2, 1.4], "normalize": "none"},
+    transfer={
+        "points": [
+            {"value": 0.0, "extinction": 0.0, "albedo": [0.8, 0.8, 0.8]},
+            {"value": 0.45, "extinction": 0.0, "albedo": [0.8, 0.8, 0.8]},
+            {"value": 0.7, "extinction": 2.0, "albedo": [0.8, 0.8, 0.8]},
+            {"value": 1.0, "extinction": 1.5, "albedo": [0.4, 0.9, 0.6]},
+        ]
+    },
+)
+GREY = dict(SPARSE, name="grey", transfer={"points": SPARSE["transfer"]["points"][:3]})
+
+
+def test_field_on_the_needed_cells_matches_numpy(weights):
+    """The field on the cells needed_cells keeps — grey ones by the one-channel program, the
+    others by the three-channel one — is numpy's there, and 0 on the cells it skips."""
+    scene = scenes.load(SPARSE)
+    net = field.load_network(weights)
+    R = 12
+    grids, g, pyr = _inputs(scene, R)
+    extent, light = scene.volume.extent, scene.light
+    cells = gpu_field.needed_cells(scene.values, scene.table(TABLE_SIZE), R)
+    grey = gpu_field.grey_cells(pyr.albedo).ravel()[cells]
+    assert 0 < len(cells) < 0.8 * R**3 and 0 < grey.sum() < len(grey)  # both programs, skips
+    want_phi, want_e = field.field_grid(grids.sigma_t, grids.albedo, g, extent, light, net, R)
+    with approx.Renderer(scene) as r:
+        gpu_field.upload_inputs(r, pyr)
+        gpu_field.compute(r, light, extent, g, net, pyr, cells=cells)
+        got_phi, got_e = gpu_field.read_field(r)
+    kept = np.zeros(R**3, bool)
+    kept[cells] = True
+    kept = kept.reshape((R,) * 3)
+    peak = np.abs(want_phi).max()
+    assert np.abs(got_phi - want_phi)[kept].max() <= 1e-4 * peak
+    assert np.abs(got_e - want_e)[kept].max() <= 1e-4 * peak
+    assert not got_phi[~kept].any() and not got_e[~kept].any()
+    assert np.abs(want_phi[~kept]).min() > 0  # what was skipped is not 0 in numpy's field
+
+
+@pytest.mark.parametrize(
+    "extra",
+    [
+        dict(mode="full"),
+        dict(mode="indirect", classification="post"),
+        dict(mode="full", perturb=0.05, perturb_frequency=3.0, perturb_seed=2),
+    ],
+    ids=["full", "indirect-post", "perturbed"],
+)
+def test_skipped_cells_change_nothing_in_the_image(weights, monkeypatch, extra):
+    """The cells needed_cells skips contribute nothing: the image is the same, exactly, as with
+    every cell evaluated (pre- and post-classified, perturbed lookups)."""
+    kw = dict(
+        SMALL, field_resolution=12, indirect_model="learned", learned_weights=weights, **extra
+    )
+    with approx.Renderer(SPARSE) as r:
+        skipping = r.render(**kw)
+    every = lambda values, table, R: np.arange(R**3, dtype=np.uint32)  # noqa: E731
+    monkeypatch.setattr(gpu_field, "needed_cells", every)
+    with approx.Renderer(SPARSE) as r:
+        full = r.render(**kw)
+    assert skipping.meta["field"]["cells"] < 0.8 * full.meta["field"]["cells"] == 0.8 * 12**3
+    assert skipping.pixels.max() > 0.01
+    assert np.array_equal(skipping.pixels, full.pixels)
+
+
+def test_grey_field_image_matches_its_oracle(weights):
+    """A grey medium's field (one evaluation per cell, one texture read per eye sample:
+    FIELD_GREY) gives the numpy oracle's image."""
+    kw = dict(SMALL, mode="full", indirect_model="learned", learned_weights=weights)
+    with approx.Renderer(GREY) as r:
+        image = r.render(**kw)
+    assert image.meta["field"]["grey"]
+    oracle = kniss_numpy.render(scenes.load(GREY), **kw)
+    assert oracle.max() > 0.01
+    assert np.abs(image.pixels - oracle).max() <= 2e-5 * np.abs(oracle).max()
+
+
+def test_weights_over_the_uniform_block_are_one_line(tmp_path):
+    """Weights larger than GL_MAX_UNIFORM_BLOCK_SIZE: GLUnavailable, one line naming the file
+    and learned_weights (checked before any compile)."""
+    net = field.initial_network(width=64, blocks=2)
+    path = str(net.save(tmp_path / "wide.npz"))
+    limits = {"GL_MAX_UNIFORM_BLOCK_SIZE": gpu_field.gl_weights(net).nbytes - 16}
+    with pytest.raises(approx.GLUnavailable, match=r"wide\.npz: learned_weights: .*UNIFORM_BLOCK"):
+        gpu_field.check_weights(field.load_network(path), limits)
+    gpu_field.check_weights(net, {"GL_MAX_UNIFORM_BLOCK_SIZE": gpu_field.gl_weights(net).nbytes})
+    with approx.Renderer(TINY) as r:
+        if gpu_field.gl_weights(net).nbytes > r.ctx.info["GL_MAX_UNIFORM_BLOCK_SIZE"]:
+            with pytest.raises(approx.GLUnavailable) as err:
+                r.render(indirect_model="learned", learned_weights=path, **SMALL)
+            assert "\n" not in str(err.value) and "learned_weights" in str(err.value)

@@ -1,8 +1,8 @@
 // The learned multiple-scattering field (indirect_model = learned): at cell centres x of an R^3
 // grid over the box, the descriptor (scenes/stencil.py: a light-oriented hierarchical sigma_t
 // stencil, the optical depth toward the light, the channel's albedo, gbar) and the residual MLP
-// (scenes/network.py), per colour channel; written as four RGBA32F images: phi~ (r, g, b) and
-// E~ along l, t1, t2 (r, g, b), all over E0 (the unattenuated irradiance). Runs when the light,
+// (scenes/network.py), per colour channel; written as three RGBA32F images, one per channel
+// (r, g, b): (phi~, E~.l, E~.t1, E~.t2), all over E0 (the unattenuated irradiance). Runs when the light,
 // the transfer function, the medium or the volume changes, never for a camera-only frame.
 // One invocation per cell of a list (approx/field.py:needed_cells: the cells some eye sample
 // with sigma_t > 0 reads; the others stay 0), in two programs: CHANNELS = 1 for cells whose
@@ -34,10 +34,9 @@ uniform float u_g;                  // the phase's mean cosine (an input feature
 // MLP's loops run to uniforms (u_blocks, u_quads, u_in_quads), so the compiler keeps them rolled:
 // unrolled, H = 24, K = 2 took ~20 s to compile and ran ~4x slower (register spills).
 layout(std140) uniform Weights { vec4 wv[FIELD_VEC4S]; };
-layout(rgba32f, binding = 0) writeonly uniform image3D u_phi_out;
-layout(rgba32f, binding = 1) writeonly uniform image3D u_el_out;
-layout(rgba32f, binding = 2) writeonly uniform image3D u_et1_out;
-layout(rgba32f, binding = 3) writeonly uniform image3D u_et2_out;
+layout(rgba32f, binding = 0) writeonly uniform image3D u_field_r_out;
+layout(rgba32f, binding = 1) writeonly uniform image3D u_field_g_out;
+layout(rgba32f, binding = 2) writeonly uniform image3D u_field_b_out;
 #ifdef WRITE_DESCRIPTOR
 layout(std430, binding = 1) writeonly buffer Descriptor { float descriptor[]; };
 #endif
@@ -226,9 +225,7 @@ void main() {
         for (int f = 0; f < F; ++f) descriptor[at + f] = f == FIELD_ALBEDO ? albedo[c] : feature[f];
     }
 #endif
-    mat4 m = transpose(result);   // row k: output k for (r, g, b, -)
-    imageStore(u_phi_out, id, vec4(m[0].xyz, 0.0));
-    imageStore(u_el_out, id, vec4(m[1].xyz, 0.0));
-    imageStore(u_et1_out, id, vec4(m[2].xyz, 0.0));
-    imageStore(u_et2_out, id, vec4(m[3].xyz, 0.0));
+    imageStore(u_field_r_out, id, result[0]);
+    imageStore(u_field_g_out, id, result[1]);
+    imageStore(u_field_b_out, id, result[2]);
 }

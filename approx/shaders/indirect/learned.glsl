@@ -13,10 +13,13 @@ vec3 indirect_light_update(vec3 blurred, vec4 current, vec4 props, vec3 tc, floa
 #endif
 
 #ifdef EYE_PASS
-uniform sampler3D u_field_phi;    // phi~ (r, g, b), R^3 cells over the box
-uniform sampler3D u_field_el;     // E~ . l  (r, g, b)
-uniform sampler3D u_field_et1;    // E~ . t1 (r, g, b)
-uniform sampler3D u_field_et2;    // E~ . t2 (r, g, b)
+// R^3 cells over the box, one texture per channel: (phi~, E~ . l, E~ . t1, E~ . t2). FIELD_GREY
+// (approx/field.py: every evaluated cell grey) reads u_field_r alone: the three are equal.
+uniform sampler3D u_field_r;
+#ifndef FIELD_GREY
+uniform sampler3D u_field_g;
+uniform sampler3D u_field_b;
+#endif
 uniform float u_mean_cosine;      // gbar, the phase's mean cosine
 
 vec3 indirect_eye(vec4 light, vec3 albedo, float cos_theta) {
@@ -24,10 +27,18 @@ vec3 indirect_eye(vec4 light, vec3 albedo, float cos_theta) {
     vec3 l = light_direction_at(observed.world);
     vec3 t1, t2;
     light_frame(l, t1, t2);
-    vec3 phi = textureLod(u_field_phi, tc, 0.0).rgb;
-    vec3 e_dot = textureLod(u_field_el, tc, 0.0).rgb * dot(l, observed.to_eye)
-               + textureLod(u_field_et1, tc, 0.0).rgb * dot(t1, observed.to_eye)
-               + textureLod(u_field_et2, tc, 0.0).rgb * dot(t2, observed.to_eye);
+    vec4 red = textureLod(u_field_r, tc, 0.0);
+#ifdef FIELD_GREY
+    vec4 green = red, blue = red;
+#else
+    vec4 green = textureLod(u_field_g, tc, 0.0);
+    vec4 blue = textureLod(u_field_b, tc, 0.0);
+#endif
+    mat4 outputs = transpose(mat4(red, green, blue, vec4(0.0)));   // row k: output k, per channel
+    vec3 phi = outputs[0].xyz;
+    vec3 e_dot = outputs[1].xyz * dot(l, observed.to_eye)
+               + outputs[2].xyz * dot(t1, observed.to_eye)
+               + outputs[3].xyz * dot(t2, observed.to_eye);
     float g = u_use_phase ? u_mean_cosine : 0.0;
     return max(phi + 3.0 * g * e_dot, 0.0) * INV_4PI;
 }
