@@ -138,7 +138,7 @@ class Renderer(Resources):
         check(scene, opts)
         t0 = time.perf_counter()
         state = self._upload(scene, opts)
-        learned = self._learned_field(scene, opts)
+        learned = self._learned_field(scene, opts, state)
         upload_s = time.perf_counter() - t0
         self.ctx.finish()
         start, cpu_start = time.perf_counter(), time.process_time()
@@ -156,7 +156,6 @@ class Renderer(Resources):
             occupied=state["occupied"],
             tight=state["tight"],
         )
-        state["field_grey"] = learned is not None and learned["grey"]
         programs = self._bind(plan, scene, opts, state)
         passes_s = self._run(plan, programs, passes)
         pixels = self._read(scene.camera, opts.mode, opts.supersample)
@@ -220,11 +219,15 @@ class Renderer(Resources):
         self.release()
 
     # -- a frame -----------------------------------------------------------------------------
-    def _learned_field(self, scene, opts) -> dict | None:
+    def _learned_field(self, scene, opts, state: dict) -> dict | None:
         """The learned field, for a model that reads it (``needs_field``), recomputed only when
-        its inputs changed (:func:`approx.field.update_field`): its meta, or None."""
+        its inputs changed (:func:`approx.field.update_field`): its meta, or None. Sets
+        ``state["field_grey"]`` (the observer pass then reads one texture: ``FIELD_GREY``)."""
+        state["field_grey"] = False
         if INDIRECT_MODELS[opts.indirect_model].needs_field and opts.mode in INDIRECT_MODES:
-            return update_field(self, scene, opts)
+            meta = update_field(self, scene, opts)
+            state["field_grey"] = meta["grey"]
+            return meta
         return None
 
     def _bind(self, plan: geo.FramePlan, scene, opts, state) -> dict:
