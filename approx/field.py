@@ -160,7 +160,7 @@ def check_weights(net: learned.Network, limits) -> None:
 def _support(n: int, resolution: int) -> tuple[np.ndarray, np.ndarray]:
     """Per field cell i along an axis of ``n`` voxels: the first and last voxel (clamped) that a
     trilinear sample can mix anywhere the field's cell i is read — its trilinear support, the
-    open interval ((i − ½)/R, (i + 3/2))/R of volume coordinates, unbounded at the two edge cells
+    interval [(i − ½)/R, (i + 3/2)/R) of volume coordinates, unbounded at the two edge cells
     (clamp-to-edge) — widened by 10⁻³ voxel against rounding."""
     i = np.arange(resolution)
     first = np.floor((i - 0.5) / resolution * n - 0.5 - 1e-3).astype(np.int64)
@@ -178,8 +178,9 @@ def needed_cells(values: np.ndarray, table: np.ndarray, resolution: int) -> np.n
     by samples in its trilinear support (:func:`_support`); every σt a sample there can take
     comes from a value in [lo, hi], the range of the voxels it can mix; where ``table`` has no
     non-zero extinction over that range (``approx.proxy.occupied_blocks``, the test empty-space
-    skipping uses) α = 0 for all of them, and the cell provably contributes nothing: it is
-    skipped (left 0).
+    skipping uses; the range widened by 10⁻³ of a table entry against the GPU's float32
+    v·(N − 1)) α = 0 for all of them, and the cell provably contributes nothing: it is skipped
+    (left 0).
 
     Parameters
     ----------
@@ -203,7 +204,9 @@ def needed_cells(values: np.ndarray, table: np.ndarray, resolution: int) -> np.n
         first, last = _support(values.shape[axis], resolution)
         lo = _windows(lo, axis, first, last, np.min)
         hi = _windows(hi, axis, first, last, np.max)
-    return np.flatnonzero(occupied_blocks(lo, hi, table)).astype(np.uint32)
+    # a thousandth of a table entry more on each side: the GPU forms v·(N − 1) in float32
+    margin = 1e-3 / (len(table) - 1)
+    return np.flatnonzero(occupied_blocks(lo - margin, hi + margin, table)).astype(np.uint32)
 
 
 def _windows(grid: np.ndarray, axis: int, first, last, reduce) -> np.ndarray:
