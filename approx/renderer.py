@@ -138,7 +138,7 @@ class Renderer(Resources):
         check(scene, opts)
         t0 = time.perf_counter()
         state = self._upload(scene, opts)
-        learned = self._learned_field(scene, opts)
+        learned = self._learned_field(scene, opts, state)
         upload_s = time.perf_counter() - t0
         self.ctx.finish()
         start, cpu_start = time.perf_counter(), time.process_time()
@@ -219,11 +219,15 @@ class Renderer(Resources):
         self.release()
 
     # -- a frame -----------------------------------------------------------------------------
-    def _learned_field(self, scene, opts) -> dict | None:
+    def _learned_field(self, scene, opts, state: dict) -> dict | None:
         """The learned field, for a model that reads it (``needs_field``), recomputed only when
-        its inputs changed (:func:`approx.field.update_field`): its meta, or None."""
+        its inputs changed (:func:`approx.field.update_field`): its meta, or None. Sets
+        ``state["field_grey"]`` (the observer pass then reads one texture: ``FIELD_GREY``)."""
+        state["field_grey"] = False
         if INDIRECT_MODELS[opts.indirect_model].needs_field and opts.mode in INDIRECT_MODES:
-            return update_field(self, scene, opts)
+            meta = update_field(self, scene, opts)
+            state["field_grey"] = meta["grey"]
+            return meta
         return None
 
     def _bind(self, plan: geo.FramePlan, scene, opts, state) -> dict:
@@ -236,6 +240,8 @@ class Renderer(Resources):
         phase = scene.medium.phase
         model = (indirect_glsl(opts.indirect_model),) if opts.mode in INDIRECT_MODES else ()
         eye_defines = dict(defines, EYE_PASS=1, **({"SURFACE": 1} if state["surface"] else {}))
+        if state["field_grey"]:
+            eye_defines["FIELD_GREY"] = 1  # the learned field's channels are equal
         progs = {
             "eye": self._program(
                 "eye", eye_defines, (f"phase/{phase.type}.glsl", "phase_octave.glsl", *model)
@@ -275,7 +281,7 @@ class Renderer(Resources):
 
     def _bind_textures(self, programs, classification):
         # Texture units: 0 light buffer, 1/2 properties (or 1 scalar), 3 table, 4 surface,
-        # 5 noise, 6 phase table, 7 occupancy, 8-11 the learned field (approx/field.py).
+        # 5 noise, 6 phase table, 7 occupancy, 8-10 the learned field (approx/field.py).
         units = {
             "u_table": ("table", 3),
             "u_surface": ("surface", 4),
