@@ -14,6 +14,7 @@ from scenes.indirect import INDIRECT_MODELS
 from scenes.settings import MODES
 
 from . import geometry as geo
+from .proxy import BLOCK
 
 SHADER_DIR = Path(__file__).with_name("shaders")
 GL_REQUIRED = 430  # compute shaders classify the volume on the GPU
@@ -103,11 +104,21 @@ def set_uniform(prog, name, value) -> None:
             prog[name].value = value
 
 
+def occupancy_scale(shape_zyx) -> tuple[float, float, float]:
+    """Per axis (x, y, z), N / (BLOCK · ceil(N / BLOCK)): the occupancy texture has one texel
+    per BLOCK³ brick, ceil(N / BLOCK) of them spread over [0, 1], while brick k covers volume
+    coordinates [BLOCK k / N, BLOCK (k + 1) / N] — the factor that maps one onto the other where
+    N is not a multiple of BLOCK (``occupied`` in common.glsl)."""
+    n = np.asarray(shape_zyx[:3][::-1], dtype=np.float64)
+    return tuple(float(v) for v in n / (BLOCK * np.ceil(n / BLOCK)))
+
+
 def common_uniforms(plan: geo.FramePlan, scene, opts, table_size: int) -> dict:
     """The uniforms both passes read (common.glsl)."""
     light = scene.light
     return {
         "u_extent": tuple(map(float, scene.volume.extent)),
+        "u_occupancy_scale": occupancy_scale(scene.values.shape),
         # f16: σt is folded into the transfer table in float32 (approx/resources.py)
         "u_density_scale": 1.0 if opts.precision == "f16" else float(scene.medium.density_scale),
         "u_perturb": float(opts.perturb),

@@ -168,6 +168,36 @@ def test_post_classification_differs_from_pre_as_the_oracle_says():
     assert post.meta["classification"] == "post" and pre.meta["classification"] == "pre"
 
 
+@pytest.mark.parametrize("mode", ["direct", "full"])
+def test_empty_space_skipping_is_exact_when_the_sides_are_not_multiples_of_the_brick(
+    mode, monkeypatch
+):
+    """A 21 × 13 × 27 grid ([z, y, x]; bricks of 8 voxels do not tile it) with a blob near one
+    corner: the occupancy texture's ceil(N/8) texels must be read where brick k really lies,
+    voxels 8k … 8k + 7 — skipping changes nothing against a frame that skips nothing. (Read
+    without the per-axis scale, brick k was looked up up to ~5 voxels away on the cumulus.)"""
+    z, y, x = np.meshgrid(*(np.linspace(-1, 1, n) for n in (21, 13, 27)), indexing="ij")
+    values = np.clip(1.0 - ((x - 0.38) ** 2 + y**2 + z**2) / 0.08, 0.0, None)  # x voxels 14–22
+    points = [dict(p) for p in TINY["transfer"]["points"]]
+    points[0]["extinction"] = 0.0  # empty where the value is 0
+    scene = scenes.load(TINY).with_(
+        {
+            "volume": {"source": values.astype(np.float32), "extent": [1.35, 0.65, 1.05]},
+            "transfer": {"points": points},
+        }
+    )
+    kw = dict(mode=mode, slices=40, light_resolution=48)
+    with approx.Renderer(scene) as r:
+        skipping = r.render(scene, **kw).pixels
+    monkeypatch.setattr(
+        approx.resources, "occupied_blocks", lambda lo, hi, table: np.full(lo.shape, 255, np.uint8)
+    )
+    with approx.Renderer(scene) as r:
+        everything = r.render(scene, **kw).pixels
+    assert everything.max() > 0.0
+    assert np.abs(skipping - everything).max() <= 1e-6 * everything.max()
+
+
 @pytest.mark.parametrize("classification", ["pre", "post"])
 def test_empty_space_skipping_keeps_what_interpolation_reaches_across_brick_faces(classification):
     """A step from 0 to 1 on a brick face (x voxel 15 | 16 of 24, 8³ bricks) under a transfer
