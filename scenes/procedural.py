@@ -113,6 +113,32 @@ def _plume(res, opt, rng):
     return np.clip(density - opt["coverage"], 0.0, None).astype(np.float32)
 
 
+def _layered(res, opt, rng):
+    """CT-like layered solid: nested shells (or parallel slabs) with sharp boundaries.
+
+    A radial coordinate (``kind = "shells"``: ellipsoidal radius with random semi-axes in
+    [0.75, 1]·``radius``; ``"slabs"``: the distance along y from the centre plane) is displaced
+    by value noise of relative amplitude ``noise`` and cut into ``layers`` bands of equal
+    thickness; band k holds a constant value drawn in [0.15, 1] (the outermost ≥ 0.5, a
+    "cortex"), and everything beyond the outermost band is 0: a piecewise-constant grid whose
+    jumps are what a classified CT scan's tissue boundaries look like.
+    """
+    x, y, z = _coords(res)
+    if opt["kind"] == "shells":
+        axes = opt["radius"] * rng.uniform(0.75, 1.0, 3)
+        d = np.sqrt((x / axes[0]) ** 2 + (y / axes[1]) ** 2 + (z / axes[2]) ** 2)
+    else:
+        d = np.abs(y) / opt["radius"]
+    noise = _value_noise(res, int(opt["frequency"]), rng) - 0.5
+    d = d * (1.0 + 2.0 * opt["noise"] * noise)
+    n = opt["layers"]
+    values = rng.uniform(0.15, 1.0, n)
+    values[-1] = max(values[-1], 0.5)
+    band = np.clip((d * n).astype(np.int64), 0, n)
+    out = np.where(band < n, values[np.minimum(band, n - 1)], 0.0)
+    return out.astype(np.float32)
+
+
 def _res(default=64):
     return {
         "resolution": Field("resolution", default, "voxels: an integer or [x, y, z]"),
@@ -173,6 +199,17 @@ PROCEDURAL = {
             "radius": _num(0.3, 1e-3, 1e3, "column width at the top, half-extents"),
             "drift": _num(0.25, 0.0, 1.0, "meander of the column's axis"),
             "coverage": _num(0.02, -1.0, 1.0, "density cut below which air is clear"),
+        },
+    ),
+    "layered": Loader(
+        _layered,
+        {
+            **_res(),
+            "kind": Field("choice", "shells", choices=("shells", "slabs")),
+            "layers": Field("int", 3, "bands of constant value", lo=1, hi=8),
+            "radius": _num(0.85, 1e-3, 1e3, "outer boundary, half-extents"),
+            "noise": _num(0.08, 0.0, 0.5, "relative displacement of the boundaries"),
+            "frequency": _num(4.0, 1.0, 16.0, "noise lattice cells across the box"),
         },
     ),
 }

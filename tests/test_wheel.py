@@ -9,7 +9,7 @@ import zipfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = ("scenes", "approx", "reference", "peers", "reports", "volumelight")
+PACKAGES = ("scenes", "approx", "reference", "peers", "learn", "reports", "volumelight")
 
 # Runs inside the fresh environment: records every file opened under the installed packages
 # while rendering and comparing a small scene through the CLI.

@@ -16,27 +16,39 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = ("scenes", "approx", "reference", "peers", "reports", "volumelight", "tests", "tools")
+PACKAGES = (
+    "scenes",
+    "approx",
+    "reference",
+    "peers",
+    "learn",
+    "reports",
+    "volumelight",
+    "tests",
+    "tools",
+)
 #: package (or reports' room) → what it may import of ours.
 ALLOWED = {
     "scenes": set(),
     "approx": {"scenes"},
     "reference": {"scenes"},
     "peers": {"scenes", "reference"},
+    "learn": {"scenes", "approx", "reference"},
     "reports.measures": {"scenes"},
     "reports.publish": {"scenes", "reports.measures"},
-    "reports.studies": {"scenes", "approx", "reference", "peers", "reports.measures"},
+    "reports.studies": {"scenes", "approx", "reference", "peers", "learn", "reports.measures"},
     "reports.suites": {
         "scenes",
         "approx",
         "reference",
         "peers",
+        "learn",
         "reports.measures",
         "reports.studies",
         "reports.publish",
     },
-    "reports": {"scenes", "approx", "reference", "peers"},
-    "volumelight": {"scenes", "approx", "reference", "peers", "reports"},
+    "reports": {"scenes", "approx", "reference", "peers", "learn"},
+    "volumelight": {"scenes", "approx", "reference", "peers", "learn", "reports"},
     "tests": set(PACKAGES),
     "tools": set(PACKAGES),
 }

@@ -30,6 +30,7 @@ from .commands import (
     cmd_scenes,
     cmd_view,
 )
+from .training import cmd_train
 
 EXIT_INTERRUPTED = 130
 EXIT_TERMINATED = 143
@@ -278,9 +279,60 @@ def _add_data(sub):
     q.set_defaults(func=cmd_data_fetch)
 
 
+def _add_train(sub):
+    from learn.families import FAMILIES
+
+    p = sub.add_parser(
+        "train",
+        help="train the learned field's network on probed procedural volumes "
+        "(needs PyTorch: pip install 'volumelight[train]')",
+    )
+    p.add_argument("--volumes", type=int, default=100, help="procedural training volumes")
+    p.add_argument("--points", type=int, default=2000, help="probe points per volume")
+    p.add_argument("--spp", type=int, default=256, help="probe directions per point")
+    p.add_argument("--steps", type=int, default=4000, help="Adam steps")
+    p.add_argument("--width", type=int, default=16, help="hidden width H (1..64)")
+    p.add_argument("--blocks", type=int, default=1, help="residual blocks K")
+    p.add_argument("--batch", type=int, default=2048, help="samples per step")
+    p.add_argument("--lr", type=float, default=3e-3, help="initial Adam step size")
+    p.add_argument("--seed", type=int, default=0, help="initialisation and minibatch seed")
+    p.add_argument("--resolution", type=int, default=32, help="voxels per side of each volume")
+    p.add_argument(
+        "--families",
+        nargs="+",
+        default=list(FAMILIES),
+        metavar="FAMILY",
+        help=f"volume families ({', '.join(FAMILIES)})",
+    )
+    p.add_argument(
+        "--no-cache",
+        action="store_true",
+        help="probe again (default: reuse probed volumes "
+        "under $VOLUMELIGHT_LEARN_CACHE, else $VOLUMELIGHT_CACHE/learn)",
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.add_argument("--force", action="store_true", help="allow -o to name the shipped weights file")
+    p.add_argument(
+        "-o",
+        "--output",
+        help="weights .npz (its manifest goes beside it as .json; default "
+        "~/.config/volumelight/learned_field.npz)",
+    )
+    p.set_defaults(func=cmd_train)
+
+
 OUTPUT_HELP = "output folder: new, empty, or a previous volumelight output (it is replaced whole)"
 #: The subcommands, in the order ``--help`` lists them.
-COMMANDS = (_add_render, _add_compare, _add_view, _add_report, _add_bench, _add_fit, _add_data)
+COMMANDS = (
+    _add_render,
+    _add_compare,
+    _add_view,
+    _add_report,
+    _add_bench,
+    _add_fit,
+    _add_train,
+    _add_data,
+)
 
 
 def parser() -> argparse.ArgumentParser:

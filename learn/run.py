@@ -1,0 +1,190 @@
+"""One training run end to end (``volumelight train``): draw, probe, fit, write weights and
+manifest.
+
+The weights go through ``scenes.network.Network.save`` (the ``.npz`` keys are the contract),
+the manifest (:func:`manifest`) beside them as ``<stem>.json``: the command line, the seed,
+library versions, the data's sizes (volumes, points, spp, samples), every training volume's
+record with its hash (``learn.families.volume_hash``: evaluation checks that no evaluated
+scene is among them), the loss curves and the wall times. Both files are written atomically
+(``scenes.image.atomic_path``): an error or Ctrl-C leaves neither half-written.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from scenes import network as netmod
+from scenes.image import atomic_path
+
+from . import dataset, families
+from . import train as train_mod
+
+#: The manifest's format name.
+MANIFEST_FORMAT = "volumelight-learned-field-manifest/1"
+
+
+def manifest_path(weights) -> Path:
+    """The manifest beside a weights file: same stem, ``.json``."""
+    return Path(weights).with_suffix(".json")
+
+
+def versions() -> dict:
+    """Python and the libraries that made the data and the weights."""
+    out = {"python": platform.python_version(), "numpy": np.__version__}
+    for name in ("torch", "mitsuba", "drjit"):
+        try:
+            out[name] = __import__(name).__version__
+        except (ImportError, AttributeError):
+            out[name] = None
+    return out
+
+
+def _progress_bar(total: int, desc: str, enabled: bool):
+    if not enabled:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=desc, unit="step" if "train" in desc else "vol", leave=False)
+
+
+def collect(
+    volumes: int,
+    points: int,
+    spp: int,
+    family_names=families.FAMILIES,
+    resolution: int = 32,
+    start: int = families.TRAIN_SEEDS[0],
+    cache: Path | None = None,
+    progress: bool = False,
+):
+    """The samples of ``volumes`` training draws (seeds from ``start``), probed or cached."""
+    draws = [(f, s, resolution) for f, s in families.seeds(volumes, start, tuple(family_names))]
+    bar = _progress_bar(len(draws), "probe", progress)
+    try:
+        return dataset.build(
+            draws, points, spp, cache, None if bar is None else lambda i, n, r: bar.update(1)
+        )
+    finally:
+        if bar is not None:
+            bar.close()
+
+
+def fit(samples, options: train_mod.Options, progress: bool = False):
+    """Split by volume, train; (result, training volume indices, validation indices)."""
+    tr, va, tr_idx, va_idx = train_mod.split(samples)
+    bar = _progress_bar(options.steps, "train", progress)
+
+    def tick(step, steps, loss):
+        bar.n = step
+        bar.set_postfix(loss=f"{loss:.4f}")
+        bar.refresh()
+
+    try:
+        result = train_mod.train(tr, va, options, None if bar is None else tick)
+    finally:
+        if bar is not None:
+            bar.close()
+    return result, tr_idx, va_idx
+
+
+def manifest(samples, result, options, tr_idx, va_idx, info: dict) -> dict:
+    """The JSON manifest of a trained network (the module's docstring)."""
+    net = result.network
+    records = samples.records
+    return {
+        "format": MANIFEST_FORMAT,
+        "weights_format": netmod.FORMAT,
+        "command": info.get("command", " ".join(sys.argv)),
+        "seed": options.seed,
+        "versions": versions(),
+        "network": {
+            "width": net.width,
+            "blocks": net.blocks,
+            "weights": int(net.packed().size),
+            "dropped_inputs": list(options.drop),
+        },
+        "training": {
+            "steps": options.steps,
+            "batch": options.batch,
+            "lr": options.lr,
+            "loss": "relative squared error of φ̃ + (3ḡ² + 0.1)·that of Ẽ, "
+            f"over φ̃² + se² + {train_mod.EPSILON:g} (learn/train.py)",
+        },
+        "data": {
+            "volumes": len(records),
+            "train_volumes": len(tr_idx),
+            "val_volumes": len(va_idx),
+            "points_per_volume": records[0]["points"] if records else 0,
+            "spp": records[0]["spp"] if records else 0,
+            "samples": len(samples),
+            "samples_per": "point and colour channel",
+            "train_samples": int(np.isin(samples.volume, tr_idx).sum()),
+            "families": sorted({r["family"] for r in records}),
+            "seed_range": list(families.TRAIN_SEEDS),
+            "held_out_seed_range": list(families.HELD_OUT_SEEDS),
+        },
+        "volumes": [
+            {**r, "split": "val" if i in va_idx else "train"} for i, r in enumerate(records)
+        ],
+        "curves": result.curves,
+        "wall_s": {
+            "probe_sum": round(sum(r["probe_s"] for r in records), 1),
+            "data": round(info.get("data_s", 0.0), 1),
+            "train": round(result.wall_s, 1),
+            "total": round(info.get("total_s", 0.0), 1),
+        },
+    }
+
+
+def write(net: netmod.Network, doc: dict, path) -> tuple[Path, Path]:
+    """The weights (``Network.save``) and the manifest (with the weights' SHA-256), each
+    written to a temporary file and renamed."""
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        net.save(tmp)
+        digest = hashlib.sha256(Path(tmp).read_bytes()).hexdigest()
+        side = manifest_path(path)
+        with atomic_path(side) as tmp_json:
+            tmp_json.write_text(json.dumps({**doc, "weights_sha256": digest}, indent=1) + "\n")
+    return path, side
+
+
+def run(
+    output,
+    volumes: int = 100,
+    points: int = 2000,
+    spp: int = 256,
+    options: train_mod.Options | None = None,
+    family_names=families.FAMILIES,
+    resolution: int = 32,
+    cache: Path | None = None,
+    progress: bool = False,
+    command: str | None = None,
+) -> dict:
+    """Draw, probe, train and write ``output`` (+ its manifest); returns the manifest."""
+    options = options or train_mod.Options()
+    train_mod.require_torch()
+    start = time.perf_counter()
+    samples = collect(
+        volumes, points, spp, family_names, resolution, cache=cache, progress=progress
+    )
+    data_s = time.perf_counter() - start
+    result, tr_idx, va_idx = fit(samples, options, progress)
+    info = {"data_s": data_s, "total_s": time.perf_counter() - start}
+    if command is not None:
+        info["command"] = command
+    doc = manifest(samples, result, options, tr_idx, va_idx, info)
+    write(result.network, doc, output)
+    return doc
+
+
+def load_manifest(weights=None) -> dict:
+    """The manifest beside ``weights`` (None: the shipped weights)."""
+    return json.loads(manifest_path(weights or netmod.WEIGHTS).read_text())

@@ -1,0 +1,168 @@
+"""learn/: the layered procedural source, a tiny end-to-end training run that lowers its loss,
+torch's forward pass against scenes.network's numpy one, determinism, the weights and
+manifest written atomically through the CLI, the CLI's refusals, and the manifest check (no
+evaluated scene's volume among the shipped network's training volumes)."""
+
+import json
+import sys
+
+import numpy as np
+import pytest
+from cli_run import one_line_exit_2, run
+
+import scenes
+from learn import dataset, families
+from learn import run as learn_run
+from learn import train as train_mod
+from scenes import field
+from scenes import network as netmod
+from scenes.sources import read
+
+torch = pytest.importorskip("torch")
+
+TINY = dict(points=200, spp=16)
+DRAWS = [("cloud", 10_000, 16), ("layered", 10_004, 16), ("blob", 10_003, 16)]
+
+
+def test_layered_source_shape_determinism_and_bands():
+    opts = {"resolution": [20, 16, 12], "seed": 5, "layers": 4}
+    a = read("procedural:layered", opts)
+    assert a.shape == (12, 16, 20) and a.dtype == np.float32
+    assert np.array_equal(a, read("procedural:layered", opts))
+    assert not np.array_equal(a, read("procedural:layered", {**opts, "seed": 6}))
+    values = np.unique(a)
+    assert values[0] == 0.0 and 2 <= len(values) <= 5  # piecewise constant: ≤ layers + air
+    assert a[0, 0, 0] == 0.0 and a[6, 8, 10] > 0  # corner clear, centre solid
+    slabs = read("procedural:layered", {**opts, "kind": "slabs", "noise": 0.0})
+    assert np.array_equal(slabs[:, 0], slabs[:, -1])  # symmetric in y (|y| bands)
+    scene = scenes.load("sphere-thin").with_({"volume": {"source": "procedural:layered"}})
+    assert scene.values.shape == (64, 64, 64)
+
+
+def test_draws_are_valid_scenes_in_range():
+    for family in families.FAMILIES:
+        spec = families.draw(family, 10_000 + families.FAMILIES.index(family), 12)
+        scene = scenes.load(spec)
+        tau = float(families.sigma_t(scene).max()) * families.SIDE
+        assert families.OPTICAL_DEPTH[0] * 0.999 <= tau <= families.OPTICAL_DEPTH[1] * 1.001
+        assert -0.3 <= scene.medium.phase.mean_cosine() <= 0.95
+        assert families.draw(family, 10_000, 12) == families.draw(family, 10_000, 12)
+    assert families.TRAIN_SEEDS[1] <= families.HELD_OUT_SEEDS[0]
+
+
+@pytest.fixture(scope="module")
+def samples():
+    return dataset.build(DRAWS, **TINY)
+
+
+def test_targets_are_normalised_in_the_light_frame():
+    light = scenes.Light("point", position=(0.0, 3.0, 0.0), intensity=(2.0, 2.0, 2.0))
+    p = np.array([[0.0, 1.0, 0.0]])
+    E = np.zeros((1, 3, 3))
+    E[0, :, 1] = -0.5  # flowing down, away from the light: along l
+    y, se = dataset.targets(light, p, np.full((1, 3), 0.5), E, np.zeros((1, 3)), np.zeros_like(E))
+    assert np.allclose(y[0, :, 0], 0.5 / 0.5) and np.allclose(y[0, :, 1], 0.5 / 0.5)
+    assert np.allclose(y[0, :, 2:], 0.0)
+
+
+def test_tiny_training_lowers_its_loss(samples):
+    assert len(samples) == len(DRAWS) * TINY["points"] * 3
+    assert np.isfinite(samples.Y).all() and (samples.Y[:, 0] >= 0).all()
+    options = train_mod.Options(width=8, blocks=1, steps=60, batch=256, lr=1e-2, evaluate_every=20)
+    tr, va, _, _ = train_mod.split(samples)
+    result = train_mod.train(tr, va, options)
+    curves = result.curves
+    assert curves["train"][-1] < 0.7 * curves["initial_train"], curves
+    again = train_mod.train(tr, va, options)
+    assert np.array_equal(result.network.packed(), again.network.packed())  # deterministic
+    other = train_mod.train(tr, va, train_mod.Options(**{**options.__dict__, "seed": 1}))
+    assert not np.array_equal(result.network.packed(), other.network.packed())
+
+
+def test_torch_forward_matches_numpy(samples, tmp_path):
+    rng = np.random.default_rng(3)
+    net = netmod.initial_network(seed=4, width=16, blocks=2)
+    mean, std = train_mod.normalisation(samples.X)
+    net = netmod.Network(**{**net.arrays(), "mean": mean, "std": std})
+    X = np.concatenate([samples.X, rng.normal(0, 2, (500, samples.X.shape[1]))]).astype(np.float32)
+    got = train_mod.torch_field(net)(torch.tensor(X)).detach().numpy()
+    path = net.save(tmp_path / "w.npz")
+    loaded = field.load_network(path)
+    want = field.forward(loaded, X)
+    assert np.abs(got - want).max() <= 1e-5 * max(1.0, np.abs(want).max())
+    assert np.array_equal(
+        train_mod.to_network(train_mod.torch_field(loaded)).packed(), net.packed()
+    )
+
+
+def test_cli_trains_writes_weights_and_manifest(capsys, tmp_path):
+    out = tmp_path / "net.npz"
+    code, stdout, err = run(
+        capsys, "train", "--volumes", 2, "--points", 100, "--spp", 8, "--steps", 20,
+        "--width", 4, "--resolution", 12, "--families", "blob", "shell", "--no-cache",
+        "--quiet", "-o", out,
+    )  # fmt: skip
+    assert code == 0, err
+    net = field.load_network(out)
+    assert (net.width, net.blocks) == (4, 1)
+    doc = json.loads(out.with_suffix(".json").read_text())
+    assert doc["data"]["volumes"] == 2 and doc["data"]["spp"] == 8
+    assert {v["family"] for v in doc["volumes"]} == {"blob", "shell"}
+    assert all(len(v["volume_hash"]) == 64 for v in doc["volumes"])
+    assert doc["versions"]["torch"] == torch.__version__
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["net.json", "net.npz"]
+
+
+@pytest.mark.parametrize(
+    "argv, needle",
+    [
+        (["--width", "0"], "--width"),
+        (["--volumes", "1"], "--volumes"),
+        (["--spp", "1"], "--spp"),
+        (["--families", "teapot"], "--families"),
+        (["--lr", "-1"], "--lr"),
+        (["-o", "weights.txt"], ".npz"),
+        (["-o", str(netmod.WEIGHTS)], "--force"),
+    ],
+)
+def test_cli_refuses_bad_input_in_one_line(capsys, tmp_path, argv, needle):
+    argv = argv if "-o" in argv else [*argv, "-o", str(tmp_path / "w.npz")]
+    code, _, err = run(capsys, "train", *argv)
+    one_line_exit_2(code, err, needle)
+    assert not list(tmp_path.iterdir())
+
+
+def test_cli_without_torch_says_so(capsys, tmp_path, monkeypatch):
+    monkeypatch.setitem(sys.modules, "torch", None)  # import torch → ImportError
+    code, _, err = run(capsys, "train", "-o", tmp_path / "w.npz")
+    one_line_exit_2(code, err, "PyTorch", "volumelight[train]")
+    assert not list(tmp_path.iterdir())
+
+
+def _library_hashes():
+    out = {}
+    for name in scenes.library():
+        try:
+            out[name] = families.volume_hash(name)
+        except scenes.SceneError:  # a dataset not fetched here
+            continue
+    return out
+
+
+def test_no_evaluated_volume_is_in_the_shipped_training_manifest():
+    """DESIGN, "Probes and learned fields": the library's scenes and the held-out draws are
+    not among the shipped network's training volumes, and its seeds are the training range."""
+    if not netmod.WEIGHTS.exists():
+        pytest.skip("no shipped weights")
+    doc = learn_run.load_manifest()
+    trained = {v["volume_hash"] for v in doc["volumes"]}
+    assert len(trained) == doc["data"]["volumes"]
+    lo, hi = families.TRAIN_SEEDS
+    assert all(lo <= v["seed"] < hi for v in doc["volumes"])
+    held_out = {
+        f"{f}-{s}": families.volume_hash(families.draw(f, s))
+        for f, s in families.seeds(10, families.HELD_OUT_SEEDS[0])
+    }
+    evaluated = {**_library_hashes(), **held_out}
+    assert len(evaluated) >= 20
+    assert not trained & set(evaluated.values()), [n for n, h in evaluated.items() if h in trained]
