@@ -41,6 +41,8 @@ E_FLOOR = 0.1
 EMPTY_WEIGHT = 0.25
 #: Smallest input standard deviation used for normalisation (constant features).
 MIN_STD = 1e-3
+#: The output layer's initial scale (relative to ``initial_network``'s).
+OUTPUT_SCALE = 0.1
 G_INDEX = DESCRIPTOR.index("g")
 CENTRE_INDEX = DESCRIPTOR.index("sigma0_c")
 
@@ -150,11 +152,17 @@ def normalisation(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return X.mean(0).astype(np.float32), np.maximum(X.std(0), MIN_STD).astype(np.float32)
 
 
-def start_network(X: np.ndarray, options: Options) -> netmod.Network:
-    """``initial_network(seed, width, blocks)`` with the inputs' normalisation."""
+def start_network(X: np.ndarray, Y: np.ndarray, options: Options) -> netmod.Network:
+    """``initial_network(seed, width, blocks)`` with the inputs' normalisation, the output
+    layer scaled by :data:`OUTPUT_SCALE` and its bias the raw output of (median φ̃, Ẽ = 0):
+    training starts near a constant field of the typical value, not at random outputs."""
     net = netmod.initial_network(options.seed, options.width, options.blocks)
     mean, std = normalisation(X)
-    return netmod.Network(**{**net.arrays(), "mean": mean, "std": std})
+    phi = max(float(np.median(Y[:, 0])), 1e-4)
+    b_out = netmod.raw_outputs(np.float64(phi), np.zeros(3))
+    arrays = {**net.arrays(), "mean": mean, "std": std, "b_out": b_out}
+    arrays["w_out"] = (net.w_out * OUTPUT_SCALE).astype(np.float32)
+    return netmod.Network(**arrays)
 
 
 def sample_weights(X: np.ndarray) -> np.ndarray:
@@ -223,7 +231,7 @@ def train(train_set, val_set, options: Options, progress=None) -> Result:
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
-        net = start_network(train_set.X, options)
+        net = start_network(train_set.X, train_set.Y, options)
         model = _module(torch)(net)
         tr = _tensors(torch, train_set.X, train_set.Y, train_set.SE, net.mean, options.drop)
         va = _tensors(torch, val_set.X, val_set.Y, val_set.SE, net.mean, options.drop)

@@ -34,6 +34,7 @@ MODELS = {
     "forward": {"indirect_model": "forward"},
     "octaves": {"indirect_model": "octaves"},
     "recommended": {"preset": "recommended"},
+    "learned": {"indirect_model": "learned"},
 }
 #: Slice counts of each model's error-against-time curve (beside its own).
 CURVE_SLICES = (64, 128)
