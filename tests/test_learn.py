@@ -16,7 +16,7 @@ from learn import run as learn_run
 from learn import train as train_mod
 from scenes import field
 from scenes import network as netmod
-from scenes.sources import read
+from scenes.sources import Procedural, read
 
 torch = pytest.importorskip("torch")
 
@@ -140,12 +140,14 @@ def test_cli_without_torch_says_so(capsys, tmp_path, monkeypatch):
 
 
 def _library_hashes():
+    """The library's procedural scenes' volume hashes (the datasets' grids are real data, of
+    other shapes; ``tools/learned_results.py`` checks them too, with ``learn.evaluate.leaks``,
+    before it measures them: hashing them here would cost a minute)."""
     out = {}
     for name in scenes.library():
-        try:
-            out[name] = families.volume_hash(name)
-        except scenes.SceneError:  # a dataset not fetched here
-            continue
+        scene = scenes.load(name)
+        if isinstance(scene.volume.source, Procedural):
+            out[name] = families.volume_hash(scene)
     return out
 
 
@@ -164,5 +166,18 @@ def test_no_evaluated_volume_is_in_the_shipped_training_manifest():
         for f, s in families.seeds(10, families.HELD_OUT_SEEDS[0])
     }
     evaluated = {**_library_hashes(), **held_out}
-    assert len(evaluated) >= 20
+    assert len(evaluated) >= 18
     assert not trained & set(evaluated.values()), [n for n, h in evaluated.items() if h in trained]
+
+
+def test_the_leak_check_finds_a_trained_volume(tmp_path):
+    from learn import evaluate
+
+    scene_map = {"sphere-thin": scenes.load("sphere-thin"), "blob-20003": None}
+    scene_map["blob-20003"] = scenes.load(families.draw("blob", 20_003, 12))
+    manifest = {"volumes": [{"volume_hash": families.volume_hash(scene_map["sphere-thin"])}]}
+    (tmp_path / "w.json").write_text(json.dumps(manifest))
+    assert evaluate.leaks(scene_map, tmp_path / "w.npz") == ["sphere-thin"]
+    ref = type("Ref", (), {"pixels": np.ones((2, 2, 3)), "stderr": np.zeros((2, 2, 3))})
+    s = evaluate.score(np.full((2, 2, 3), 1.1), ref)
+    assert np.isclose(s["relmse"], 0.01 / 1.01) and np.isclose(s["bias"], 0.1) and s["noise"] == 0
