@@ -9,7 +9,8 @@ scenes: relMSE / relative bias of the ``full`` image of ``paper`` (defaults), th
 seeds, from the cache; rendered where missing), after refusing any scene whose volume hash is
 in the shipped manifest. ``ablation``: short retrainings on the shipped network's cached data
 with input groups replaced by their mean. Each part's numbers go to
-``build/learned/{eval,ablation}.json``; ``page`` writes the Markdown from them.
+``build/learned/{eval,ablation}.json``; ``page`` writes the Markdown from them. ``all`` runs
+the ablation first (training is much slower in a process that has loaded Mitsuba and GL).
 """
 
 from __future__ import annotations
@@ -89,7 +90,8 @@ def _manifest_text(doc: dict) -> str:
         [
             f"- command: `{doc['command']}`",
             f"- network: H = {doc['network']['width']}, K = {doc['network']['blocks']} "
-            f"({doc['network']['weights']} weights); torch {doc['versions']['torch']}, "
+            f"({doc['network']['weights']} numbers: weights, biases and the input "
+            f"normalisation); torch {doc['versions']['torch']}, "
             f"Mitsuba {doc['versions']['mitsuba']}",
             f"- data: {d['volumes']} volumes ({d['train_volumes']} training, "
             f"{d['val_volumes']} validation) of {', '.join(d['families'])}, seeds "
@@ -154,7 +156,9 @@ def main(argv=None) -> None:
     if not netmod.WEIGHTS.exists():
         sys.exit("learned_results: no shipped weights (volumelight train --force -o ...)")
     BUILD.mkdir(parents=True, exist_ok=True)
-    for name, fn in (("eval", part_eval), ("ablation", part_ablation)):
+    # the ablation first: torch trains several times slower once Mitsuba and llvmpipe are
+    # loaded in the process (measured: minutes instead of seconds per 1500 steps)
+    for name, fn in (("ablation", part_ablation), ("eval", part_eval)):
         if args.part in (name, "all"):
             (BUILD / f"{name}.json").write_text(json.dumps(fn(args), indent=1))
     if args.part in ("page", "all"):
