@@ -110,7 +110,8 @@ def occupancy_scale(shape_zyx) -> tuple[float, float, float]:
     coordinates [BLOCK k / N, BLOCK (k + 1) / N] — the factor that maps one onto the other where
     N is not a multiple of BLOCK (``occupied`` in common.glsl)."""
     n = np.asarray(shape_zyx[:3][::-1], dtype=np.float64)
-    return tuple(float(v) for v in n / (BLOCK * np.ceil(n / BLOCK)))
+    x, y, z = (float(v) for v in n / (BLOCK * np.ceil(n / BLOCK)))
+    return x, y, z
 
 
 def common_uniforms(plan: geo.FramePlan, scene, opts, table_size: int) -> dict:

@@ -150,7 +150,8 @@ APPROX = {
         "int",
         "auto",
         "light-buffer texels per side; auto = half a texel per voxel across the light's view "
-        "of the box, one per slice spacing and per blur radius of a slice, 128–1024 (approx.auto.light_resolution_for)",
+        "of the box, one per slice spacing and per blur radius of a slice, 128–1024 "
+        "(approx.auto.light_resolution_for)",
         lo=2,
         hi=16384,
         choices=("auto",),
