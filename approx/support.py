@@ -58,7 +58,9 @@ def settings_for(scene: scenes.Scene, *tables: dict) -> Any:
     """
     opts: Any = scenes.settings.approx(scene.approx, *tables)
     extent, lit = scene.volume.extent, opts.mode not in UNLIT_MODES
-    v = geo.view_direction(scene.camera)
+    cam = scene.camera
+    inside = np.all(np.abs(np.asarray(cam.origin, dtype=np.float64)) <= 0.5 * np.asarray(extent))
+    v = cam.forward if inside else geo.view_direction(cam)  # inside: refused by check()
     try:
         ld = v if scene.light.type == "environment" else geo.light_direction(scene.light)
         h = geo.choose_slicing(v, ld, extent, 1, opts.half_angle, lit).h
