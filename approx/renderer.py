@@ -31,7 +31,7 @@ from scenes.indirect import INDIRECT_MODELS
 from scenes.settings import APPROX, MAX_TAPS, validate
 
 from . import geometry as geo
-from .context import common_uniforms, context, indirect_glsl, info, mode_defines
+from .context import common_uniforms, context, indirect_glsl, info, mode_defines, occupancy_scale
 from .context import set_uniform as _set
 from .field import FIELD_UNITS, update_field
 from .proxy import brick_ranges as brick_ranges  # re-exported: tests import it from here
@@ -235,6 +235,8 @@ class Renderer(Resources):
         defines = {**mode_defines(opts.mode), "MAX_TAPS": MAX_TAPS}
         if state["classification"] == "post":
             defines["CLASSIFY_POST"] = 1
+        if occupancy_scale(scene.values.shape) != (1.0, 1.0, 1.0):
+            defines["OCCUPANCY_SCALED"] = 1  # a side not a multiple of the brick
         if opts.perturb > 0:
             defines["PERTURB"] = 1
         phase = scene.medium.phase

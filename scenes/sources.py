@@ -11,6 +11,7 @@ its schema (:func:`check_options`), and a generated grid must fit in memory
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 from dataclasses import dataclass
@@ -112,9 +113,18 @@ class File(Source):
 
 @dataclass(frozen=True, eq=False)
 class Array(Source):
+    """An in-memory grid. It holds a read-only copy, so its key — a SHA-256 of the bytes, about
+    0.1 s for 256³ float32 — is computed once, and no later change to the caller's array can
+    leave a stale key behind."""
+
     array: np.ndarray
 
-    @property
+    def __post_init__(self):
+        held = np.array(self.array, copy=True)
+        held.flags.writeable = False
+        object.__setattr__(self, "array", held)
+
+    @functools.cached_property
     def key(self) -> str:
         return "array:" + hashlib.sha256(np.ascontiguousarray(self.array).tobytes()).hexdigest()
 

@@ -31,10 +31,16 @@ bool inside_box(vec3 world) {
 
 // Empty-space skipping: 0 where a brick of voxels (dilated by one brick) has zero extinction.
 // Brick k of BLOCK voxels covers tc in [BLOCK k / N, BLOCK (k + 1) / N]; the texture's
-// ceil(N / BLOCK) texels cover [0, 1]: u_occupancy_scale = N / (BLOCK ceil(N / BLOCK)) per axis.
+// ceil(N / BLOCK) texels cover [0, 1]: where a side is not a multiple of BLOCK (then
+// OCCUPANCY_SCALED), u_occupancy_scale = N / (BLOCK ceil(N / BLOCK)) per axis maps one onto the
+// other. (Only then: on llvmpipe the scaled lookup costs ~40 % of an unlit frame.)
 uniform sampler3D u_occupancy;
+#ifdef OCCUPANCY_SCALED
 uniform vec3 u_occupancy_scale;
 bool occupied(vec3 tc) { return textureLod(u_occupancy, tc * u_occupancy_scale, 0.0).r > 0.0; }
+#else
+bool occupied(vec3 tc) { return textureLod(u_occupancy, tc, 0.0).r > 0.0; }
+#endif
 
 // Transfer-function table (scenes.lookup_table): row 0 = (albedo.rgb, extinction),
 // row 1 = (indirect.rgb, surface); knots at v = i/(N-1).
