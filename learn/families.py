@@ -29,8 +29,6 @@ import numpy as np
 import scenes
 from scenes.transfer import classify_values
 
-#: The families, in the order a run cycles through them.
-FAMILIES = ("cloud", "plume", "shell", "blob", "layered")
 #: Training seeds [start, stop) and the held-out seeds evaluation draws from.
 TRAIN_SEEDS = (10_000, 20_000)
 HELD_OUT_SEEDS = (20_000, 30_000)
@@ -72,48 +70,58 @@ def _blob(rng) -> dict:
     }
 
 
+def _cloud(rng) -> dict:
+    return {
+        "source": "procedural:cloud",
+        "octaves": int(rng.integers(2, 5)),
+        "frequency": float(rng.uniform(2.0, 5.0)),
+        "worley": float(rng.uniform(0.2, 0.7)),
+        "coverage": float(rng.uniform(0.05, 0.3)),
+        "radius": float(rng.uniform(0.8, 1.0)),
+    }
+
+
+def _plume(rng) -> dict:
+    return {
+        "source": "procedural:plume",
+        "frequency": float(rng.uniform(3.0, 6.0)),
+        "radius": float(rng.uniform(0.2, 0.45)),
+        "drift": float(rng.uniform(0.0, 0.4)),
+    }
+
+
+def _shell(rng) -> dict:
+    inner = float(rng.uniform(0.2, 0.7))
+    return {
+        "source": "procedural:shell",
+        "inner": inner,
+        "outer": inner + float(rng.uniform(0.1, 0.3)),
+    }
+
+
+def _layered(rng) -> dict:
+    return {
+        "source": "procedural:layered",
+        "kind": "shells" if rng.random() < 0.7 else "slabs",
+        "layers": int(rng.integers(2, 6)),
+        "radius": float(rng.uniform(0.6, 0.95)),
+        "noise": float(rng.uniform(0.0, 0.2)),
+        "frequency": float(rng.uniform(2.0, 6.0)),
+    }
+
+
+#: family → its draw of the procedural source's options.
+SOURCES = {"cloud": _cloud, "plume": _plume, "shell": _shell, "blob": _blob, "layered": _layered}
+#: The families, in the order a run cycles through them (each draw's generator is seeded with
+#: its family's index here: the order is part of every recorded draw).
+FAMILIES = tuple(SOURCES)
+
+
 def _volume(family: str, rng, resolution: int) -> dict:
     seed = int(rng.integers(0, 2**31))
-    base = {"resolution": resolution, "seed": seed, "extent": [SIDE] * 3}
-    if family == "cloud":
-        return {
-            **base,
-            "source": "procedural:cloud",
-            "octaves": int(rng.integers(2, 5)),
-            "frequency": float(rng.uniform(2.0, 5.0)),
-            "worley": float(rng.uniform(0.2, 0.7)),
-            "coverage": float(rng.uniform(0.05, 0.3)),
-            "radius": float(rng.uniform(0.8, 1.0)),
-        }
-    if family == "plume":
-        return {
-            **base,
-            "source": "procedural:plume",
-            "frequency": float(rng.uniform(3.0, 6.0)),
-            "radius": float(rng.uniform(0.2, 0.45)),
-            "drift": float(rng.uniform(0.0, 0.4)),
-        }
-    if family == "shell":
-        inner = float(rng.uniform(0.2, 0.7))
-        return {
-            **base,
-            "source": "procedural:shell",
-            "inner": inner,
-            "outer": inner + float(rng.uniform(0.1, 0.3)),
-        }
-    if family == "blob":
-        return {**base, **_blob(rng)}
-    if family == "layered":
-        return {
-            **base,
-            "source": "procedural:layered",
-            "kind": "shells" if rng.random() < 0.7 else "slabs",
-            "layers": int(rng.integers(2, 6)),
-            "radius": float(rng.uniform(0.6, 0.95)),
-            "noise": float(rng.uniform(0.0, 0.2)),
-            "frequency": float(rng.uniform(2.0, 6.0)),
-        }
-    raise ValueError(f"unknown family {family!r} (known: {', '.join(FAMILIES)})")
+    if family not in SOURCES:
+        raise ValueError(f"unknown family {family!r} (known: {', '.join(FAMILIES)})")
+    return {"resolution": resolution, "seed": seed, "extent": [SIDE] * 3, **SOURCES[family](rng)}
 
 
 def _transfer(rng) -> dict:

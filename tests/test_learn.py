@@ -154,8 +154,7 @@ def _library_hashes():
 def test_no_evaluated_volume_is_in_the_shipped_training_manifest():
     """DESIGN, "Probes and learned fields": the library's scenes and the held-out draws are
     not among the shipped network's training volumes, and its seeds are the training range."""
-    if not netmod.WEIGHTS.exists():
-        pytest.skip("no shipped weights")
+    assert netmod.WEIGHTS.exists(), netmod.WEIGHTS  # shipped as package data
     doc = learn_run.load_manifest()
     trained = {v["volume_hash"] for v in doc["volumes"]}
     assert len(trained) == doc["data"]["volumes"]
