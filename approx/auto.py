@@ -62,6 +62,16 @@ TEXELS_PER_SLICE = 1.0
 TEXELS_PER_BLUR = 1.0
 LIGHT_AUTO_RANGE = (128, 1024)
 
+#: field_resolution = "auto" (indirect_model = learned): field cells per voxel of the volume's
+#: longest side, and the range (cells per side, rounded up to 16). Measured with the shipped
+#: network (``full``, 4×4 samples per pixel, relMSE against all orders; docs/results/learned.md):
+#: on the bonsai (256³) 0.021 at 64 cells, 0.016 at 96, 0.013 at 128, 0.0116 at 192, 0.0114
+#: at 256; on the engine 0.0096 / 0.0050 / 0.0041 at 64 / 96 / 128; on chest-ct 0.066 / 0.054
+#: / 0.041. Past half a cell per voxel the error stops falling while the field pass's cells
+#: grow as R³; the floor is the resolution the network was trained and measured at.
+FIELD_CELLS_PER_VOXEL = 0.5
+FIELD_AUTO_RANGE = (64, 128)
+
 
 def voxels_along(h, shape_zyx, extent) -> float:
     """Voxel layers crossed along the unit axis ``h`` across the box: the span
@@ -144,3 +154,21 @@ def light_resolution_for(
     if blur_world > 0.0:
         side = max(side, TEXELS_PER_BLUR * footprint_world / blur_world)
     return int(np.clip(16 * math.ceil(side / 16 - 1e-9), *LIGHT_AUTO_RANGE))
+
+
+def field_resolution_for(setting, shape_zyx) -> int:
+    """The learned field's cells per side: ``setting`` itself when it is a number; for "auto",
+    :data:`FIELD_CELLS_PER_VOXEL` × the grid's longest side in voxels, rounded up to a multiple
+    of 16 within :data:`FIELD_AUTO_RANGE`.
+
+    Examples
+    --------
+    >>> field_resolution_for("auto", (256, 256, 256)), field_resolution_for("auto", (64, 64, 64))
+    (128, 64)
+    >>> field_resolution_for("auto", (113, 180, 200)), field_resolution_for(12, (256, 256, 256))
+    (112, 12)
+    """
+    if setting != "auto":
+        return int(setting)
+    cells = 16 * math.ceil(FIELD_CELLS_PER_VOXEL * max(shape_zyx[:3]) / 16 - 1e-9)
+    return int(np.clip(cells, *FIELD_AUTO_RANGE))

@@ -41,7 +41,8 @@ def settings_for(scene: scenes.Scene, *tables: dict) -> Any:
     """A frame's settings: the defaults < the scene's ``[approx]`` < ``tables`` (validated
     partial tables, later ones winning), with ``slices = "auto"`` resolved to a count for the
     scene's volume, camera and light (:func:`approx.auto.slices_for`), then
-    ``light_resolution = "auto"`` to texels (:func:`approx.auto.light_resolution_for`).
+    ``light_resolution = "auto"`` to texels (:func:`approx.auto.light_resolution_for`) and
+    ``field_resolution = "auto"`` to cells (:func:`approx.auto.field_resolution_for`).
 
     Parameters
     ----------
@@ -53,8 +54,9 @@ def settings_for(scene: scenes.Scene, *tables: dict) -> Any:
     Returns
     -------
     scenes.settings.ApproxSettings
-        Every setting, ``slices`` a count and ``light_resolution`` in texels per side: what
-        the frame draws and what its ``meta["settings"]`` records.
+        Every setting, ``slices`` a count, ``light_resolution`` in texels per side and
+        ``field_resolution`` in cells per side: what the frame draws and what its
+        ``meta["settings"]`` records.
     """
     opts: Any = scenes.settings.approx(scene.approx, *tables)
     extent, lit = scene.volume.extent, opts.mode not in UNLIT_MODES
@@ -86,7 +88,8 @@ def settings_for(scene: scenes.Scene, *tables: dict) -> Any:
         if opts.light_resolution == "auto"
         else int(opts.light_resolution)
     )
-    return opts.replace(slices=slices, light_resolution=light)
+    field = auto.field_resolution_for(opts.field_resolution, shape)
+    return opts.replace(slices=slices, light_resolution=light, field_resolution=field)
 
 
 def check(scene: Any, settings: Any = None) -> None:

@@ -272,10 +272,13 @@ class Forward(IndirectModel):
 
 FIELD_RESOLUTION = Field(
     "int",
-    64,
-    "indirect_model = learned: the field's cells per side over the box (its grid: R³)",
+    "auto",
+    "indirect_model = learned: the field's cells per side over the box (its grid: R³); auto = "
+    "half a cell per voxel of the volume's longest side, 64–128 (approx.auto.field_resolution_"
+    'for; the resolved count is in meta["settings"])',
     lo=4,
     hi=256,
+    choices=("auto",),
 )
 LEARNED_WEIGHTS = Field(
     "string",
