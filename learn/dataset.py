@@ -5,13 +5,17 @@ of them (:data:`OCCUPIED_FRACTION`) jittered inside voxels where σt > 0, where 
 seen (the observer pass weights it by σs), the rest uniform in the box —, probes them with
 ``reference.probe`` (fluence φ and first moment E of the already-scattered radiance, with
 standard errors; docs/reference.md, "Probes"), and computes the network's inputs there with
-``scenes.field.descriptors`` at the field's default resolution (the stencil's cell is the
-field's, not the volume's voxel). The targets are what the network predicts
+``scenes.field.descriptors`` at the field's resolution for that volume
+(``approx.auto.field_resolution_for``, what ``field_resolution = "auto"`` renders with: the
+stencil's cell is the field's, not the volume's voxel). The targets are what the network predicts
 (``scenes/network.py``): φ̃ = φ/E₀ and Ẽ = E/E₀ in the light's frame (l, t₁, t₂), E₀ the
 light's unattenuated irradiance at the point; one sample per point and colour channel.
 
 Probed volumes are cached as ``.npz`` under a folder (:func:`cache_dir`, keyed by the scene's
-hash, the points, spp and seed), so a retraining or an ablation does not probe again.
+hash, the points, spp and seed), so a retraining or an ablation does not probe again. The cache
+holds the probes' targets and the points; the descriptor is computed when a volume is read, so
+a change of descriptor needs no new probes (files written before the points were stored: the
+points are drawn again from the same seed, :func:`draw_points`).
 
 References
 ----------
@@ -158,7 +162,8 @@ def volume_samples(spec: dict, points: int, spp: int, seed: int, cache: Path | N
     path = cache / f"{key[:32]}.npz" if cache is not None else None
     if path is not None and path.exists():
         with np.load(path, allow_pickle=False) as npz:
-            arrays = {k: npz[k] for k in ("X", "Y", "SE", "wall_s")}
+            arrays = {k: npz[k] for k in ("Y", "SE", "wall_s")}
+            arrays["points"] = npz["points"] if "points" in npz else _points(scene, points, seed)
     else:
         arrays = _probe(scene, points, spp, seed)
         if path is not None:
@@ -178,25 +183,39 @@ def volume_samples(spec: dict, points: int, spp: int, seed: int, cache: Path | N
         "density_scale": float(scene.medium.density_scale),
         "probe_s": round(float(arrays["wall_s"]), 3),
     }
-    return arrays["X"], arrays["Y"], arrays["SE"], record
+    return descriptors(scene, arrays["points"]), arrays["Y"], arrays["SE"], record
+
+
+def descriptors(scene, points: np.ndarray) -> np.ndarray:
+    """The network's inputs at ``points``, (points·3, F) float32 in (point, channel) order, at
+    the field resolution ``field_resolution = "auto"`` gives this volume."""
+    from approx.auto import field_resolution_for
+
+    grids = scenes.transfer.classify_values(
+        scene.values, scene.transfer, scene.medium.density_scale
+    )
+    g = float(scene.medium.phase.mean_cosine())
+    resolution = field_resolution_for("auto", grids.sigma_t.shape)
+    X = learned.descriptors(
+        grids.sigma_t, grids.albedo, g, scene.volume.extent, scene.light, points, resolution
+    )
+    return X.reshape(-1, X.shape[-1]).astype(np.float32)
+
+
+def _points(scene, points: int, seed: int) -> np.ndarray:
+    """The probe points of a volume drawn with ``seed`` (what :func:`_probe` probed)."""
+    return draw_points(scene, points, np.random.default_rng([seed, 1]))
 
 
 def _probe(scene, points: int, spp: int, seed: int) -> dict:
     import reference
 
     start = time.perf_counter()
-    rng = np.random.default_rng([seed, 1])
-    p = draw_points(scene, points, rng)
+    p = _points(scene, points, seed)
     result = reference.probe(scene, p, spp=spp, seed=seed)
     y, se = targets(scene.light, p, result.phi, result.E, result.phi_se, result.E_se)
-    grids = scenes.transfer.classify_values(
-        scene.values, scene.transfer, scene.medium.density_scale
-    )
-    g = float(scene.medium.phase.mean_cosine())
-    X = learned.descriptors(grids.sigma_t, grids.albedo, g, scene.volume.extent, scene.light, p)
-    F = X.shape[-1]
     return {
-        "X": X.reshape(-1, F).astype(np.float32),
+        "points": p,
         "Y": y.reshape(-1, 4).astype(np.float32),
         "SE": se.reshape(-1, 4).astype(np.float32),
         "wall_s": np.float64(time.perf_counter() - start),

@@ -54,18 +54,39 @@ def _progress_bar(total: int, desc: str, enabled: bool):
     return tqdm(total=total, desc=desc, unit="step" if "train" in desc else "vol", leave=False)
 
 
+def plan_draws(
+    volumes, family_names=families.FAMILIES, resolution=32, start=families.TRAIN_SEEDS[0]
+):
+    """The training draws ``(family, seed, resolution)``: ``sum(volumes)`` draws cycling
+    through the families with seeds from ``start`` (:func:`learn.families.seeds`), in blocks,
+    one per resolution (``resolution`` an int or a sequence; ``volumes`` an int — the same
+    count for each — or one count per resolution). A block keeps its volumes when another is
+    added after it.
+
+    >>> plan_draws((2, 1), ("cloud", "plume"), (32, 64))
+    [('cloud', 10000, 32), ('plume', 10001, 32), ('cloud', 10002, 64)]
+    """
+    resolutions = (resolution,) if isinstance(resolution, int) else tuple(resolution)
+    counts = (volumes,) * len(resolutions) if isinstance(volumes, int) else tuple(volumes)
+    if len(counts) == 1:
+        counts *= len(resolutions)
+    per_draw = [r for count, r in zip(counts, resolutions, strict=True) for _ in range(count)]
+    pairs = families.seeds(len(per_draw), start, tuple(family_names))
+    return [(f, s, r) for (f, s), r in zip(pairs, per_draw, strict=True)]
+
+
 def collect(
-    volumes: int,
+    volumes,
     points: int,
     spp: int,
     family_names=families.FAMILIES,
-    resolution: int = 32,
+    resolution=32,
     start: int = families.TRAIN_SEEDS[0],
     cache: Path | None = None,
     progress: bool = False,
 ):
-    """The samples of ``volumes`` training draws (seeds from ``start``), probed or cached."""
-    draws = [(f, s, resolution) for f, s in families.seeds(volumes, start, tuple(family_names))]
+    """The samples of the training draws (:func:`plan_draws`), probed or cached."""
+    draws = plan_draws(volumes, family_names, resolution, start)
     bar = _progress_bar(len(draws), "probe", progress)
     try:
         return dataset.build(
@@ -127,6 +148,7 @@ def manifest(samples, result, options, tr_idx, va_idx, info: dict) -> dict:
             "samples_per": "point and colour channel",
             "train_samples": int(np.isin(samples.volume, tr_idx).sum()),
             "families": sorted({r["family"] for r in records}),
+            "resolutions": sorted({r["resolution"] for r in records}),
             "seed_range": list(families.TRAIN_SEEDS),
             "held_out_seed_range": list(families.HELD_OUT_SEEDS),
         },
@@ -158,12 +180,12 @@ def write(net: netmod.Network, doc: dict, path) -> tuple[Path, Path]:
 
 def run(
     output,
-    volumes: int = 100,
+    volumes=100,
     points: int = 2000,
     spp: int = 256,
     options: train_mod.Options | None = None,
     family_names=families.FAMILIES,
-    resolution: int = 32,
+    resolution=32,
     cache: Path | None = None,
     progress: bool = False,
     command: str | None = None,

@@ -65,6 +65,25 @@ def test_targets_are_normalised_in_the_light_frame():
     assert np.allclose(y[0, :, 2:], 0.0)
 
 
+def test_cached_volumes_keep_points_and_targets_not_descriptors(tmp_path):
+    """A probed volume's cache file holds its points and targets; the descriptor is computed on
+    reading (so a change of descriptor needs no new probes) and equals the fresh one; a file of
+    the earlier format (no points) draws the same points again from the seed."""
+    spec = families.draw(*DRAWS[0])
+    fresh = dataset.volume_samples(spec, TINY["points"], TINY["spp"], DRAWS[0][1], tmp_path)
+    (path,) = tmp_path.iterdir()
+    with np.load(path) as npz:
+        assert "X" not in npz and npz["points"].shape == (TINY["points"], 3)
+        old = {k: npz[k] for k in ("Y", "SE", "wall_s")}
+    again = dataset.volume_samples(spec, TINY["points"], TINY["spp"], DRAWS[0][1], tmp_path)
+    np.savez(path, **old)  # the earlier format: no points
+    earlier = dataset.volume_samples(spec, TINY["points"], TINY["spp"], DRAWS[0][1], tmp_path)
+    for got in (again, earlier):
+        for a, b in zip(got[:3], fresh[:3], strict=True):
+            assert np.array_equal(a, b)
+    assert fresh[0].shape == (3 * TINY["points"], len(field.DESCRIPTOR))
+
+
 def test_tiny_training_lowers_its_loss(samples):
     assert len(samples) == len(DRAWS) * TINY["points"] * 3
     assert np.isfinite(samples.Y).all() and (samples.Y[:, 0] >= 0).all()
@@ -98,8 +117,8 @@ def test_torch_forward_matches_numpy(samples, tmp_path):
 def test_cli_trains_writes_weights_and_manifest(capsys, tmp_path):
     out = tmp_path / "net.npz"
     code, stdout, err = run(
-        capsys, "train", "--volumes", 2, "--points", 100, "--spp", 8, "--steps", 20,
-        "--width", 4, "--resolution", 12, "--families", "blob", "shell", "--no-cache",
+        capsys, "train", "--volumes", 1, 1, "--points", 100, "--spp", 8, "--steps", 20,
+        "--width", 4, "--resolution", 12, 8, "--families", "blob", "shell", "--no-cache",
         "--quiet", "-o", out,
     )  # fmt: skip
     assert code == 0, err
@@ -107,6 +126,9 @@ def test_cli_trains_writes_weights_and_manifest(capsys, tmp_path):
     assert (net.width, net.blocks) == (4, 1)
     doc = json.loads(out.with_suffix(".json").read_text())
     assert doc["data"]["volumes"] == 2 and doc["data"]["spp"] == 8
+    assert [v["resolution"] for v in doc["volumes"]] == [12, 8]
+    assert doc["data"]["resolutions"] == [8, 12]
+    assert "--volumes 1 1 " in doc["command"] and "--resolution 12 8 " in doc["command"]
     assert {v["family"] for v in doc["volumes"]} == {"blob", "shell"}
     assert all(len(v["volume_hash"]) == 64 for v in doc["volumes"])
     assert doc["versions"]["torch"] == torch.__version__
@@ -118,6 +140,7 @@ def test_cli_trains_writes_weights_and_manifest(capsys, tmp_path):
     [
         (["--width", "0"], "--width"),
         (["--volumes", "1"], "--volumes"),
+        (["--volumes", "2", "2", "2", "--resolution", "16", "32"], "--volumes"),
         (["--spp", "1"], "--spp"),
         (["--families", "teapot"], "--families"),
         (["--lr", "-1"], "--lr"),

@@ -60,14 +60,8 @@ def part_eval(args) -> dict:
 def part_ablation(args) -> dict:
     doc = learn_run.load_manifest()
     data = doc["data"]
-    samples = learn_run.collect(
-        data["volumes"],
-        data["points_per_volume"],
-        data["spp"],
-        tuple(data["families"]),
-        doc["volumes"][0]["resolution"],
-        cache=dataset.cache_dir(),
-    )
+    draws = [(v["family"], v["seed"], v["resolution"]) for v in doc["volumes"]]
+    samples = dataset.build(draws, data["points_per_volume"], data["spp"], dataset.cache_dir())
     options = train_mod.Options(
         width=doc["network"]["width"],
         blocks=doc["network"]["blocks"],
@@ -95,7 +89,9 @@ def _manifest_text(doc: dict) -> str:
             f"Mitsuba {doc['versions']['mitsuba']}",
             f"- data: {d['volumes']} volumes ({d['train_volumes']} training, "
             f"{d['val_volumes']} validation) of {', '.join(d['families'])}, seeds "
-            f"{d['seed_range'][0]}–{d['seed_range'][1] - 1}; {d['points_per_volume']} points "
+            f"{d['seed_range'][0]}–{d['seed_range'][1] - 1}, at "
+            f"{' and '.join(f'{r}³' for r in d.get('resolutions', [32]))} voxels; "
+            f"{d['points_per_volume']} points "
             f"× {d['spp']} spp each; {d['samples']} samples (point × channel)",
             f"- loss: training {c['initial_train']:.4f} → {c['train'][-1]:.4f}, validation "
             f"{c['initial_val']:.4f} → {c['val'][-1]:.4f} ({doc['training']['steps']} steps)",

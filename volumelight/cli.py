@@ -287,7 +287,13 @@ def _add_train(sub):
         help="train the learned field's network on probed procedural volumes "
         "(needs PyTorch: pip install 'volumelight[train]')",
     )
-    p.add_argument("--volumes", type=int, default=100, help="procedural training volumes")
+    p.add_argument(
+        "--volumes",
+        type=int,
+        nargs="+",
+        default=[100],
+        help="procedural training volumes: one count, or one per --resolution",
+    )
     p.add_argument("--points", type=int, default=2000, help="probe points per volume")
     p.add_argument("--spp", type=int, default=256, help="probe directions per point")
     p.add_argument("--steps", type=int, default=4000, help="Adam steps")
@@ -296,7 +302,14 @@ def _add_train(sub):
     p.add_argument("--batch", type=int, default=2048, help="samples per step")
     p.add_argument("--lr", type=float, default=3e-3, help="initial Adam step size")
     p.add_argument("--seed", type=int, default=0, help="initialisation and minibatch seed")
-    p.add_argument("--resolution", type=int, default=32, help="voxels per side of each volume")
+    p.add_argument(
+        "--resolution",
+        type=int,
+        nargs="+",
+        default=[32],
+        help="voxels per side of the volumes (several: a block of volumes at each, seeds "
+        "following on)",
+    )
     p.add_argument(
         "--families",
         nargs="+",

@@ -31,15 +31,21 @@ def _train_options(args):
     from learn import families
     from learn.train import Options
 
+    if len(args.volumes) not in (1, len(args.resolution)):
+        raise CLIError(
+            f"--volumes: give one count or one per --resolution ({len(args.resolution)}), "
+            f"got {len(args.volumes)}"
+        )
     checks = (
-        ("--volumes", args.volumes, 2, 100_000),
+        ("--volumes", sum(args.volumes), 2, 100_000),
+        *(("--volumes", v, 1, 100_000) for v in args.volumes),
+        *(("--resolution", r, 4, 256) for r in args.resolution),
         ("--points", args.points, 1, 10_000_000),
         ("--spp", args.spp, 2, 1 << 20),
         ("--steps", args.steps, 1, 10_000_000),
         ("--width", args.width, 1, 64),
         ("--blocks", args.blocks, 0, 8),
         ("--batch", args.batch, 1, 1 << 22),
-        ("--resolution", args.resolution, 4, 256),
         ("--seed", args.seed, 0, 2**31 - 1),
     )
     for flag, value, lo, hi in checks:
@@ -65,9 +71,11 @@ def _train_options(args):
 
 def _train_command(args, output) -> str:
     """The run's options as one canonical command line (the manifest records it)."""
-    flags = ("volumes", "points", "spp", "steps", "width", "blocks", "batch", "lr", "seed")
-    parts = [f"--{name} {getattr(args, name)}" for name in flags]
-    parts += [f"--resolution {args.resolution}", "--families " + " ".join(args.families)]
+    flags = ("points", "spp", "steps", "width", "blocks", "batch", "lr", "seed")
+    parts = ["--volumes " + " ".join(map(str, args.volumes))]
+    parts += [f"--{name} {getattr(args, name)}" for name in flags]
+    parts += ["--resolution " + " ".join(map(str, args.resolution))]
+    parts += ["--families " + " ".join(args.families)]
     return "volumelight train " + " ".join(parts) + f" -o {output}"
 
 
@@ -85,12 +93,12 @@ def cmd_train(args):
     with _writing(output):
         doc = learn_run.run(
             output,
-            volumes=args.volumes,
+            volumes=tuple(args.volumes),
             points=args.points,
             spp=args.spp,
             options=options,
             family_names=tuple(dict.fromkeys(args.families)),
-            resolution=args.resolution,
+            resolution=tuple(args.resolution),
             cache=None if args.no_cache else dataset.cache_dir(),
             progress=not args.quiet,
             command=_train_command(args, output),
