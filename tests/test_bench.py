@@ -33,6 +33,13 @@ def test_bench_quick_runs_and_its_table_shows_its_json(tmp_path, capsys):
     assert float(cells["full s"]) == round(config["frame_s"]["full"], 3)
     assert float(cells["unlit s"]) == round(config["frame_s"]["unlit"], 3)
     assert float(cells["full / unlit"]) == round(config["lit_unlit_ratio"], 2)
+    # the learned field's cost: camera-only frames reuse the field, light changes recompute it
+    (cost,) = written["learned_cost"]
+    assert cost["camera_only_field_s"] == 0.0 and cost["field_s"] > 0.0
+    assert cost["field_resolution"] == 64 and cost["light_change_s"] > cost["field_s"]
+    assert np.isclose(cost["light_change_ratio"], cost["light_change_s"] / cost["paper_s"])
+    row = next(l for l in lines if l.startswith(f"| {cost['scene']} | {cost['image'][0]}² |"))
+    assert f"{cost['light_change_s']:.3f} ({cost['light_change_ratio']:.2f}×)" in row
     rates = written["integrators"][0]["multiple"]
     assert rates["vl_volpath_samples_per_s"] > 0
     assert written["reference"][0]["multiple"]["integrator"] == "vl_volpath"  # the default

@@ -69,7 +69,8 @@ def table(result: dict) -> str:
                 f"{e['reference_time_for_equal_error_s']:.3f} | "
                 f"{e['speedup']:.1f}× | {_denoised_cells(e.get('denoised'))} |"
             )
-    return "\n".join(lines) + "\n" + _integrator_table(result) + _auto_table(result)
+    tables = _integrator_table(result) + _auto_table(result) + _learned_table(result)
+    return "\n".join(lines) + "\n" + tables
 
 
 def _auto_table(result: dict) -> str:
@@ -96,6 +97,26 @@ def _auto_table(result: dict) -> str:
                 f"{f['frame_s']:.3f} | {a['slices']}, {a['light_resolution']}², "
                 f"{a['frame_s']:.3f} | {m['speedup']:.1f}× | {error} |"
             )
+    return "\n".join(lines) + "\n"
+
+
+def _learned_table(result: dict) -> str:
+    """The learned field's frame against the paper's: camera-only and light-change frames."""
+    rows = result.get("learned_cost")
+    if not rows:
+        return ""
+    lines = [
+        "",
+        "| scene | image | slices | field | paper s | learned, camera-only s (ratio) "
+        "| learned, light change s (ratio) | field pass s |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['scene']} | {r['image'][0]}² | {r['slices']} | {r['field_resolution']}³ | "
+            f"{r['paper_s']:.3f} | {r['camera_only_s']:.3f} ({r['camera_only_ratio']:.2f}×) | "
+            f"{r['light_change_s']:.3f} ({r['light_change_ratio']:.2f}×) | {r['field_s']:.3f} |"
+        )
     return "\n".join(lines) + "\n"
 
 

@@ -7,6 +7,9 @@ for the same error.
   alone) and ``lit_unlit_ratio``. Median of several frames after a warm-up; the GL context is
   finished before every clock read (inside the renderer).
 - Reference samples per second on the same scene.
+- What the learned field costs (``bench_models.learned_cost``): camera-only and light-change
+  frames against the paper's, at a 64³ field, on the grid's largest configuration (and the
+  quick-suite scenes in a full run).
 - On the quick-suite scenes: the equal-error speed-up — the samples per pixel the path tracer
   needs for the approximation's error against a high-sample reference, their time, divided
   by the approximation's frame time.
@@ -32,6 +35,8 @@ import scenes
 from reference.integrators import DEFAULT_MAJORANT_BRICK
 from scenes import SettingsError
 from scenes.model import MAX_RESOLUTION
+
+from .bench_models import auto_defaults, learned_cost, median_frame
 
 BENCH_SCENE = "bonsai"  # a real 256³ dataset; surface shading off (light transport only)
 QUICK_GRID = {"volume": (64,), "image": (128,), "slices": (64,), "precision": ("f16",)}
@@ -72,14 +77,6 @@ def bench_scene(volume: int, image: int):
     return scenes.load(spec)
 
 
-def _median_frame(renderer, scene, settings, passes, frames):
-    """Median ``frame_s`` of ``frames`` frames after a warm-up (uploads are not timed)."""
-    renderer.frame(scene, passes=passes, **settings)
-    return statistics.median(
-        renderer.frame(scene, passes=passes, **settings)["frame_s"] for _ in range(frames)
-    )
-
-
 def approx_grid(grid: dict, frames: int, progress=None):
     """Each configuration's frame times, yielded as soon as it is measured."""
     from tqdm import tqdm
@@ -98,14 +95,14 @@ def approx_grid(grid: dict, frames: int, progress=None):
         base = {"slices": slices, "precision": precision, "surface": False}
         with approx.Renderer(scene) as r:
             t = {
-                mode: _median_frame(r, scene, {**base, "mode": mode}, ("eye", "light"), frames)
+                mode: median_frame(r, scene, {**base, "mode": mode}, ("eye", "light"), frames)
                 for mode in ("unlit", "direct", "full")
             }
-            interleaved = _median_frame(
+            interleaved = median_frame(
                 r, scene, {**base, "mode": "full", "chunk": 1}, ("eye", "light"), frames
             )
-            eye = _median_frame(r, scene, {**base, "mode": "full"}, ("eye",), frames)
-            light = _median_frame(r, scene, {**base, "mode": "full"}, ("light",), frames)
+            eye = median_frame(r, scene, {**base, "mode": "full"}, ("eye",), frames)
+            light = median_frame(r, scene, {**base, "mode": "full"}, ("light",), frames)
         yield {
             "volume": volume,
             "image": image,
@@ -144,7 +141,7 @@ def equal_error(scene_name: str, spp_high: int, seeds: int, frames: int) -> dict
     high = reference.render(scene, "multiple", spp=spp_high, seeds=seeds, progress=False)
     with approx.Renderer(scene) as r:
         image = r.render(scene, mode="full")
-        frame = _median_frame(r, scene, {"mode": "full"}, ("eye", "light"), frames)
+        frame = median_frame(r, scene, {"mode": "full"}, ("eye", "light"), frames)
     mean_var_high = float(np.mean(high.stderr.astype(float) ** 2))
     err2 = float(np.mean((image.pixels.astype(float) - high.pixels) ** 2))
     true_err2 = max(err2 - mean_var_high, 1e-30)  # remove the ruler's own noise
@@ -172,41 +169,6 @@ def equal_error(scene_name: str, spp_high: int, seeds: int, frames: int) -> dict
 
 
 #: The approximation's fixed defaults before ``slices`` and ``light_resolution`` were "auto".
-FIXED_DEFAULTS = {"slices": 256, "light_resolution": 256}
-
-
-def auto_defaults(scene_name: str, spp: int, seeds: int, frames: int) -> dict:
-    """The auto defaults against the old fixed ones on one scene at its own resolution, one
-    sample per pixel, ``full``: the median frame times (their ratio is the speed-up) and, where
-    the suite's reference (``spp`` over ``seeds``) is in the cache, both relMSEs against it and
-    its noise floor; for the paper's defaults and the ``recommended`` preset."""
-    from reports.measures.metrics import EPS
-
-    scene = scenes.load(scene_name)
-    ref = reference.render(scene, "multiple", spp=spp, seeds=seeds, cache_only=True)
-    out: dict = {"scene": scene_name, "models": {}}
-    if ref is not None:
-        r, se = ref.pixels.astype(np.float64), ref.stderr.astype(np.float64)
-        out["noise_floor"] = float((se * se / (r * r + EPS)).mean())
-    with approx.Renderer(scene) as renderer:
-        for model, preset in (("paper", {}), ("recommended", {"preset": "recommended"})):
-            row = {}
-            for name, settings in (("fixed", FIXED_DEFAULTS), ("auto", {})):
-                settings = {**preset, **settings, "mode": "full"}
-                image = renderer.render(scene, **settings)
-                row[name] = {
-                    "frame_s": _median_frame(renderer, scene, settings, ("eye", "light"), frames),
-                    "slices": image.meta["settings"]["slices"],
-                    "light_resolution": image.meta["settings"]["light_resolution"],
-                }
-                if ref is not None:
-                    d = image.pixels.astype(np.float64) - r
-                    row[name]["relmse"] = float((d * d / (r * r + EPS)).mean())
-            row["speedup"] = row["fixed"]["frame_s"] / row["auto"]["frame_s"]
-            out["models"][model] = row
-    return out
-
-
 def denoised_at_equal_error(scene, high, approx_rmse: float, approx_frame_s: float) -> dict:
     """The path tracer + OIDN peer (:mod:`peers.pathtrace`) beside the approximation: the
     fewest spp of its curve whose RMSE (against ``high``, its noise removed, mean of two
@@ -371,6 +333,13 @@ def run(
         result["integrators"] = _integrators(grid, quick)
         bar.update()
     saved()
+    result["learned_cost"] = []
+    suite_scenes = [] if quick or config or equal_error_suite is None else equal_error_suite.scenes
+    costed = [scenes.load(name) for name in suite_scenes]
+    costed.append(bench_scene(grid["volume"][-1], grid["image"][-1]))
+    for scene in tqdm(costed, desc="bench learned cost", disable=progress is False):
+        result["learned_cost"].append(learned_cost(scene, frames))
+        saved()
     if not quick and not config and equal_error_suite is not None:
         suite = equal_error_suite
         result["auto_defaults"] = []
