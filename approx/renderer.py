@@ -131,30 +131,8 @@ class Renderer(Resources):
         light updates) selects which passes run — the benchmark times them alone; an image
         needs both. Returns a dict: ``pixels`` (H, W, 3) float32 and what :meth:`render` puts
         in ``meta`` (``frame_s``, ``passes_s``, ``upload_s`` in seconds, …)."""
-        if scene is not None:
-            self.scene = scenes.load(scene)
-        scene = self.scene
-        opts = self.settings_for(scene, settings)
-        check(scene, opts)
-        t0 = time.perf_counter()
-        state = self._upload(scene, opts)
-        learned = self._learned_field(scene, opts, state)
-        upload_s = time.perf_counter() - t0
-        self.ctx.finish()
-        start, cpu_start = time.perf_counter(), time.process_time()
-        plan = geo.plan_frame(
-            scene.camera,
-            scene.light,
-            scene.volume.extent,
-            slices=opts.slices,
-            lit=state["lit"],
-            half_angle=opts.half_angle,
-            blur_radius=opts.blur_radius,
-            blur_taps=opts.blur_taps,
-            light_resolution=opts.light_resolution,
-            ring=state["ring"],
-            occupied=state["occupied"],
-            tight=state["tight"],
+        scene, opts, state, learned, plan, upload_s, start, cpu_start = self._prepare(
+            scene, settings
         )
         programs = self._bind(plan, scene, opts, state)
         passes_s = self._run(plan, programs, passes)
@@ -191,6 +169,14 @@ class Renderer(Resources):
             "scene_hash": scene.hash(),
         }
 
+    def capture(self, scene=None, **kwargs):
+        """The observer pass's indirect term E · L_indirect (per unit σs) and its world points
+        at some slices: :func:`approx.capture.capture` (``fractions=``, ``indices=``, and the
+        frame's settings), an :class:`approx.capture.Capture`."""
+        from .capture import capture
+
+        return capture(self, scene, **kwargs)
+
     @property
     def gl(self) -> Mapping[str, Any]:
         """The GL objects this renderer holds, by name (read-only): textures (``"values"``:
@@ -219,6 +205,38 @@ class Renderer(Resources):
         self.release()
 
     # -- a frame -----------------------------------------------------------------------------
+    def _prepare(self, scene, settings: dict) -> tuple:
+        """A frame's work before its passes: the scene and settings, :func:`approx.check`'s
+        refusals, the uploads, the learned field and the plan; returns (scene, opts, state,
+        learned-field meta, plan, upload_s, then the perf_counter and process_time at which
+        the frame's timing starts)."""
+        if scene is not None:
+            self.scene = scenes.load(scene)
+        scene = self.scene
+        opts = self.settings_for(scene, settings)
+        check(scene, opts)
+        t0 = time.perf_counter()
+        state = self._upload(scene, opts)
+        learned = self._learned_field(scene, opts, state)
+        upload_s = time.perf_counter() - t0
+        self.ctx.finish()
+        start, cpu_start = time.perf_counter(), time.process_time()
+        plan = geo.plan_frame(
+            scene.camera,
+            scene.light,
+            scene.volume.extent,
+            slices=opts.slices,
+            lit=state["lit"],
+            half_angle=opts.half_angle,
+            blur_radius=opts.blur_radius,
+            blur_taps=opts.blur_taps,
+            light_resolution=opts.light_resolution,
+            ring=state["ring"],
+            occupied=state["occupied"],
+            tight=state["tight"],
+        )
+        return scene, opts, state, learned, plan, upload_s, start, cpu_start
+
     def _learned_field(self, scene, opts, state: dict) -> dict | None:
         """The learned field, for a model that reads it (``needs_field``), recomputed only when
         its inputs changed (:func:`approx.field.update_field`): its meta, or None. Sets
@@ -230,8 +248,9 @@ class Renderer(Resources):
             return meta
         return None
 
-    def _bind(self, plan: geo.FramePlan, scene, opts, state) -> dict:
-        """Programs, vertex arrays, textures and uniforms for ``plan``."""
+    def _bind(self, plan: geo.FramePlan, scene, opts, state, eye_extra=None) -> dict:
+        """Programs, vertex arrays, textures and uniforms for ``plan``; ``eye_extra``: more
+        ``#define``s for the observer pass (``CAPTURE``: :mod:`approx.capture`)."""
         defines = {**mode_defines(opts.mode), "MAX_TAPS": MAX_TAPS}
         if state["classification"] == "post":
             defines["CLASSIFY_POST"] = 1
@@ -242,6 +261,7 @@ class Renderer(Resources):
         phase = scene.medium.phase
         model = (indirect_glsl(opts.indirect_model),) if opts.mode in INDIRECT_MODES else ()
         eye_defines = dict(defines, EYE_PASS=1, **({"SURFACE": 1} if state["surface"] else {}))
+        eye_defines.update(eye_extra or {})
         if state["field_grey"]:
             eye_defines["FIELD_GREY"] = 1  # the learned field's channels are equal
         progs = {
@@ -309,23 +329,19 @@ class Renderer(Resources):
         import moderngl
 
         ctx = self.ctx
-        ring = [(self._gl[f"ring{i}"], self._gl[f"ring{i}_fbo"]) for i in range(plan.ring)]
+        ring = [self._gl[f"ring{i}_fbo"] for i in range(plan.ring)]
         eye_fbo = self._gl["eye_fbo"]
         ctx.disable(moderngl.DEPTH_TEST | moderngl.CULL_FACE)
         eye_fbo.use()
         eye_fbo.clear(0.0, 0.0, 0.0, 0.0)
-        for _, fbo in ring:
+        for fbo in ring:
             fbo.clear(1.0, 1.0, 1.0, 1.0)
         eye_blend = (
             (moderngl.ONE, moderngl.ONE_MINUS_SRC_ALPHA)
             if bound["back_lit"]
             else (moderngl.ONE_MINUS_DST_ALPHA, moderngl.ONE)
         )
-        light_prog, eye_prog = bound["programs"].get("light"), bound["programs"]["eye"]
-        vaos = bound["vaos"]
-        # GL reads matrices by columns
-        plane_map = np.ascontiguousarray(plan.plane_maps[0].transpose(0, 2, 1), dtype="f4")
-        plane_w = np.ascontiguousarray(plan.plane_maps[1], dtype="f4")
+        light_prog = bound["programs"].get("light")
         ctx.finish()
         # The light buffer arriving at slice k lives in ring slot k mod R. Light passes for a
         # chunk of slices run first (each reads slot k, writes slot k + 1), then the chunk's
@@ -334,26 +350,42 @@ class Renderer(Resources):
         start = time.perf_counter()
         for chunk in plan.chunks():
             if light_prog is not None and "light" in passes:
-                ctx.disable(moderngl.BLEND)
-                for k in chunk:
-                    ring[(k + 1) % plan.ring][1].use()
-                    ring[k % plan.ring][0].use(0)
-                    _set(light_prog, "u_taps", plan.taps[k])
-                    first, count = plan.light_ranges[k]
-                    vaos["light"].render(moderngl.TRIANGLES, vertices=count, first=first)
+                self._light_chunk(plan, bound, chunk)
             if "eye" in passes:
                 eye_fbo.use()
                 ctx.enable(moderngl.BLEND)
                 ctx.blend_func = eye_blend
                 for k in chunk:
-                    first, count = plan.eye_ranges[k]
-                    if count:
-                        ring[k % plan.ring][0].use(0)
-                        _set(eye_prog, "u_plane_map", plane_map[k])
-                        _set(eye_prog, "u_plane_w", plane_w[k])
-                        vaos["eye"].render(moderngl.TRIANGLES, vertices=count, first=first)
+                    self._eye_slice(plan, bound, k)
         ctx.finish()
         return time.perf_counter() - start
+
+    def _eye_slice(self, plan: geo.FramePlan, bound: dict, k: int) -> None:
+        """Slice k's observer pass into the bound framebuffer, reading ring slot k mod R."""
+        import moderngl
+
+        first, count = plan.eye_ranges[k]
+        if count:
+            eye_prog = bound["programs"]["eye"]
+            self._gl[f"ring{k % plan.ring}"].use(0)
+            # GL reads matrices by columns
+            _set(eye_prog, "u_plane_map", np.ascontiguousarray(plan.plane_maps[0][k].T, "f4"))
+            _set(eye_prog, "u_plane_w", np.ascontiguousarray(plan.plane_maps[1][k], "f4"))
+            bound["vaos"]["eye"].render(moderngl.TRIANGLES, vertices=count, first=first)
+
+    def _light_chunk(self, plan: geo.FramePlan, bound: dict, chunk) -> None:
+        """The light passes of ``chunk``'s slices: slice k reads ring slot k mod R and writes
+        slot k + 1 (no blending)."""
+        import moderngl
+
+        self.ctx.disable(moderngl.BLEND)
+        light_prog, vao = bound["programs"]["light"], bound["vaos"]["light"]
+        for k in chunk:
+            self._gl[f"ring{(k + 1) % plan.ring}_fbo"].use()
+            self._gl[f"ring{k % plan.ring}"].use(0)
+            _set(light_prog, "u_taps", plan.taps[k])
+            first, count = plan.light_ranges[k]
+            vao.render(moderngl.TRIANGLES, vertices=count, first=first)
 
     def _read(self, camera, mode, k: int = 1) -> np.ndarray:
         """The eye buffer as (H, W, 3) linear radiance, row 0 at the top (or 1 − α as T);

@@ -9,7 +9,14 @@
 // sample's world position, volume coordinate and direction toward the eye).
 // Without a light buffer: unlit = alpha_eye * albedo * E * p(theta), the direct term without
 // shadows (emission-absorption); gradient = unlit * f_s, surface shading with S = 1 everywhere.
-out vec4 f_color;
+// CAPTURE (approx/capture.py; full and indirect modes): instead of the contribution, write
+// unblended E * L_indirect -- per unit sigma_s, the model's in-scattered radiance of orders
+// >= 2 toward the eye, before surface shading -- and the sample's world position, where
+// sigma_t > 0 (alpha 1; nothing is written elsewhere).
+layout(location = 0) out vec4 f_color;
+#ifdef CAPTURE
+layout(location = 1) out vec4 f_world;
+#endif
 
 uniform bool u_orthographic;
 uniform vec3 u_eye;               // perspective: eye position
@@ -70,6 +77,12 @@ void main() {
 #if MODE == MODE_FULL || MODE == MODE_INDIRECT
     observed = Observed(v_world, tc, -ray);
     indirect = indirect_eye(light, props.rgb, dot(-to_light, -ray));
+#ifdef CAPTURE
+    if (!(props.a > 0.0)) discard;
+    f_color = vec4(radiance * indirect, 1.0);    // radiance: light_irradiance_at(v_world) here
+    f_world = vec4(v_world, 1.0);
+    return;
+#endif
 #endif
     radiance *= transport + indirect;
 #endif
