@@ -26,8 +26,8 @@ from scenes import SettingsError
 
 #: The modes whose observer pass has an indirect term to capture.
 CAPTURE_MODES = ("full", "indirect")
-#: Default captured slices: these fractions of the way through the slices that hold occupied
-#: samples (their observer pass draws something).
+#: Default captured slices: where the running count of the frame's σt > 0 samples reaches
+#: these fractions of their total.
 FRACTIONS = (0.25, 0.5, 0.75)
 
 
@@ -71,21 +71,31 @@ def occupied_slices(plan) -> list[int]:
     return [k for k, (_, count) in enumerate(plan.eye_ranges) if count]
 
 
-def chosen(plan, fractions=FRACTIONS, indices=None) -> tuple[int, ...]:
-    """The captured slices: ``indices`` as given (checked against the slice count), else the
-    occupied slice ``fractions`` of the way through the occupied ones (sorted, unique)."""
-    count = plan.slicing.count
-    if indices is not None:
-        picked = sorted({int(k) for k in indices})
-        if not picked or picked[0] < 0 or picked[-1] >= count:
-            raise SettingsError(
-                f"must be slice indices in [0, {count}), got {indices!r}", "indices"
-            )
-        return tuple(picked)
-    occupied = occupied_slices(plan)
-    if not occupied:
+def by_samples(counts: dict, fractions) -> tuple[int, ...]:
+    """The slices where the running count of σt > 0 samples (slice → count, in slice order)
+    first reaches each fraction of their total (sorted, unique; () when there are none).
+
+    >>> by_samples({3: 0, 4: 10, 5: 10, 6: 20}, (0.25, 0.5, 0.75))
+    (4, 5, 6)
+    """
+    ks = sorted(k for k, n in counts.items() if n > 0)
+    if not ks:
         return ()
-    return tuple(sorted({occupied[round(f * (len(occupied) - 1))] for f in fractions}))
+    running = np.cumsum([counts[k] for k in ks])
+    at = np.searchsorted(running, np.asarray(fractions, dtype=np.float64) * running[-1])
+    return tuple(sorted({ks[min(int(i), len(ks) - 1)] for i in at}))
+
+
+def check_indices(plan, indices) -> tuple[int, ...]:
+    """``indices`` sorted and unique, all in [0, slice count); SettingsError otherwise."""
+    count = plan.slicing.count
+    try:
+        picked = sorted({int(k) for k in indices})
+    except (TypeError, ValueError):
+        picked = []
+    if not picked or picked[0] < 0 or picked[-1] >= count:
+        raise SettingsError(f"must be slice indices in [0, {count}), got {indices!r}", "indices")
+    return tuple(picked)
 
 
 def to_eye(camera, world: np.ndarray) -> np.ndarray:
@@ -107,7 +117,9 @@ def capture(renderer, scene=None, *, fractions=FRACTIONS, indices=None, **settin
     scene : scenes.Scene, str, dict or path, optional
         As :meth:`Renderer.frame` (default: the renderer's last).
     fractions : sequence of float
-        Captured slices, as fractions through the slices that hold occupied samples.
+        Captured slices: where the running count of σt > 0 samples, slice by slice from the
+        light, reaches these fractions of all of them (:func:`by_samples`; a first run of the
+        light passes counts them).
     indices : sequence of int, optional
         Captured slice indices instead.
     **settings
@@ -127,10 +139,14 @@ def capture(renderer, scene=None, *, fractions=FRACTIONS, indices=None, **settin
             f"got {opts.mode!r}",
             "mode",
         )
-    wanted = chosen(plan, fractions, indices)
     bound = renderer._bind(plan, scene, opts, state, {"CAPTURE": 1})
     size = tuple(n * opts.supersample for n in scene.camera.resolution)
-    shots = _draw(renderer, plan, bound, wanted, size)
+    if indices is None:  # a first run counts each slice's samples
+        counts = _draw(renderer, plan, bound, occupied_slices(plan), size, _count)
+        wanted = by_samples(counts, fractions)
+    else:
+        wanted = check_indices(plan, indices)
+    shots = _draw(renderer, plan, bound, wanted, size, lambda fbo: (_read(fbo, 0), _read(fbo, 1)))
     width, height = size
     values = np.zeros((len(wanted), height, width, 3), np.float32)
     world = np.zeros_like(values)
@@ -143,9 +159,9 @@ def capture(renderer, scene=None, *, fractions=FRACTIONS, indices=None, **settin
     )
 
 
-def _draw(renderer, plan, bound: dict, wanted, size) -> dict[int, Any]:
+def _draw(renderer, plan, bound: dict, wanted, size, keep) -> dict[int, Any]:
     """The light passes up to the last wanted slice, and each wanted slice's capture: slice →
-    (rgba, world) float32 (H, W, 4) arrays, row 0 at the top."""
+    ``keep(framebuffer)``."""
     import moderngl
 
     ctx = renderer.ctx
@@ -154,6 +170,7 @@ def _draw(renderer, plan, bound: dict, wanted, size) -> dict[int, Any]:
     for i in range(plan.ring):
         renderer.gl[f"ring{i}_fbo"].clear(1.0, 1.0, 1.0, 1.0)
     out: dict[int, Any] = {}
+    wanted = set(wanted)
     for chunk in plan.chunks():
         if len(out) == len(wanted):
             break
@@ -163,9 +180,13 @@ def _draw(renderer, plan, bound: dict, wanted, size) -> dict[int, Any]:
             fbo.clear(0.0, 0.0, 0.0, 0.0)
             ctx.disable(moderngl.BLEND)
             renderer._eye_slice(plan, bound, k)
-            out[k] = tuple(_read(fbo, i, size) for i in (0, 1))
+            out[k] = keep(fbo)
     ctx.finish()
     return out
+
+
+def _count(fbo) -> int:
+    return int(np.count_nonzero(_read(fbo, 0)[..., 3] > 0.5))
 
 
 def _framebuffer(renderer, size):
@@ -180,7 +201,8 @@ def _framebuffer(renderer, size):
     return renderer.gl["capture_fbo"]
 
 
-def _read(fbo, attachment: int, size) -> np.ndarray:
-    width, height = size
+def _read(fbo, attachment: int) -> np.ndarray:
+    """Attachment ``attachment`` as float32 (H, W, 4), row 0 at the top."""
+    width, height = fbo.size
     raw = fbo.read(components=4, dtype="f4", attachment=attachment)
     return np.frombuffer(raw, dtype="f4").reshape(height, width, 4)[::-1].copy()
