@@ -219,3 +219,45 @@ def pareto(models: dict, path: Path, peers=()) -> None:
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=90, format="png")
     plt.close(fig)
+
+
+def volumetric_slice(grid: dict, path: Path, title: str = "") -> None:
+    """The volumetric check's error slice: the probe's in-scattered radiance p on one captured
+    slice's grid of points (its own colour bar), then each model's signed relative error
+    r = (m − p)/√(p² + ε p̄²) there on one shared symmetric colour bar (±the largest 98th
+    percentile of |r|, at most 4). Blank: no point (σt = 0 or outside the box).
+    ``grid``: :attr:`reports.studies.volumetric.Check.grid`."""
+    plt = _pyplot()
+    errors = grid["errors"]
+    n = 1 + len(errors)
+    cols = min(n, 4)
+    rows = -(-n // cols)
+    fig, axes = plt.subplots(
+        rows,
+        cols,
+        figsize=(2.6 * cols + 0.8, 2.6 * rows + 0.4),
+        squeeze=False,
+        constrained_layout=True,
+    )
+    flat = list(axes.flat)
+    im = flat[0].imshow(grid["probe"], cmap="viridis", interpolation="nearest")
+    flat[0].set_title("probe: p", fontsize=8)
+    fig.colorbar(im, ax=flat[0], shrink=0.8)
+    finite = [np.abs(e[np.isfinite(e)]) for e in errors.values()]
+    limit = max((float(np.percentile(f, 98)) for f in finite if f.size), default=1.0)
+    limit = min(max(limit, 1e-3), 4.0)
+    shown = None
+    for ax, (label, e) in zip(flat[1:], errors.items()):
+        shown = ax.imshow(e, cmap="RdBu_r", vmin=-limit, vmax=limit, interpolation="nearest")
+        ax.set_title(label, fontsize=8)
+    for ax in flat:
+        ax.set_xticks([])
+        ax.set_yticks([])
+    for ax in flat[n:]:
+        ax.set_visible(False)
+    if shown is not None:
+        fig.colorbar(shown, ax=flat[1:n], shrink=0.8, label="relative error r")
+    fig.suptitle(title, fontsize=9)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=90, format="png")
+    plt.close(fig)

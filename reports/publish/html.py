@@ -16,6 +16,7 @@ import numpy as np
 from reports.measures.budget import PARTS, TITLES
 from reports.publish.models_page import models_section
 from reports.publish.text import fmt
+from reports.publish.volumetric_page import volumetric_section
 from scenes.image import atomic_path
 
 TEMPLATES = Path(__file__).with_name("templates")
@@ -389,6 +390,7 @@ Amber: the reference's own noise is not well below the error.</p>
 <h2>At a glance: approx | reference | signed error</h2><div class="strips">{strips}</div>
 {budget}
 {models_section(report)}
+{volumetric_section(report)}
 <h2>Sweeps</h2><div class="thumbs">{sweep_plots}</div>\
 <table><tr><th>sweep</th><th>scene</th><th>values</th><th>row</th>\
 <th>relMSE at each value</th></tr>{sweeps}</table>

@@ -47,7 +47,7 @@ from scenes.image import atomic_path
 #: At most PER_SLICE × PER_SLICE probed points per captured slice (a regular pixel grid).
 PER_SLICE = 32
 #: Probe directions per point, and the probes' seed.
-SPP = 256
+SPP = 1024
 SEED = 0
 #: The relMSE's ε, relative to the squared mean probe value.
 EPSILON = 1e-2
@@ -198,6 +198,8 @@ def of_scene(
     base = next(iter(caps.values()))
     points = base.world[at].astype(np.float64)
     g = float(scene.medium.phase.mean_cosine())
+    if not len(points):  # nothing with σt > 0 on the captured slices' grids
+        return Check(scene.name, g, {}, {"points": 0, "spp": spp, "seed": seed, "slices": []})
     probed = probe_cached(scene, points, spp, seed, cache)
     p, s = in_scattered(probed, base.to_eye[at], g)
     out, errors = {}, {}

@@ -17,7 +17,7 @@ from pathlib import Path
 
 from reports.publish import figures, html, pages
 from reports.publish.output import dumps, replace_dir
-from reports.studies import compare, fit, models, orbit, sweeps
+from reports.studies import compare, fit, models, orbit, sweeps, volumetric
 from reports.suites.plan import Plan, Suite
 from reports.suites.plan import plan as make_plan
 from scenes.image import atomic_path, auto_exposure
@@ -93,6 +93,8 @@ def _scene(entry, the_plan: Plan, folder: Path, report: dict, cache, progress) -
             entry, suite, comp, table, cache, progress
         )
     report.setdefault("models", {})[entry.name] = table
+    if suite.volumetric_spp:
+        report.setdefault("volumetric", {})[entry.name] = _volumetric(entry, suite, folder, cache)
     report["versions"] = summary["versions"]
     return {
         "name": entry.name,
@@ -100,6 +102,27 @@ def _scene(entry, the_plan: Plan, folder: Path, report: dict, cache, progress) -
         "strip": f"scenes/{entry.name}/full_side_by_side.png",
         "budget": summary["budget"],
         "headline": _headline(summary),
+    }
+
+
+def _volumetric(entry, suite, folder: Path, cache) -> dict:
+    """The volumetric check of ``entry`` (:mod:`reports.studies.volumetric`) and its error
+    slice's figure in the scene's folder."""
+    check = volumetric.of_scene(
+        entry.scene, suite.approx, spp=suite.volumetric_spp, cache=bool(cache)
+    )
+    if check.grid.get("slice") is None:
+        return check.summary()
+    figures.volumetric_slice(
+        check.grid,
+        folder / "volumetric.png",
+        f"{entry.name}: relative error of each model's indirect term at slice "
+        f"{check.grid['slice']}",
+    )
+    return {
+        **check.summary(),
+        "figure": f"scenes/{entry.name}/volumetric.png",
+        "figure_slice": check.grid["slice"],
     }
 
 

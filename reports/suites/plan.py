@@ -41,6 +41,7 @@ class Suite:
     approx: dict = field(default_factory=dict)
     reference: dict = field(default_factory=dict)
     orbits: tuple = ()  # scenes with an orbit-flicker study ("*": every scene)
+    volumetric_spp: int | None = None  # the volumetric check's probe directions (None: none)
 
 
 SUITES = {
@@ -56,6 +57,7 @@ SUITES = {
         sweep_spp=256,
         sweep_resolution=(64, 64),
         orbits=("sphere-thin",),
+        volumetric_spp=1024,
     ),
     "full": Suite(
         "full",
@@ -66,6 +68,7 @@ SUITES = {
         sweep_spp=512,
         sweep_resolution=(96, 96),
         orbits=("*",),
+        volumetric_spp=1024,
     ),
 }
 
