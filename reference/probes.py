@@ -16,10 +16,15 @@ This is what a learned field of the approximation's indirect term consumes (DESI
 "Probes and learned fields"): the radiance a point x scatters toward ω_o from light that has
 already scattered — orders ≥ 2 of the image — is
 
-    σs(x) ∫ p(ω·ω_o) L(x, ω) dω ≈ σs(x)/(4π) (φ(x) + 3 g E(x)·ω_o),
+    σs(x) S(x, ω_o),    S(x, ω_o) = ∫ p(ω·ω_o) L(x, ω) dω ≈ (φ(x) + 3 g E(x)·ω_o) / (4π),
 
-exact for the isotropic phase (g = 0) and the P1 (first-order spherical harmonics) truncation
-for Henyey–Greenstein's mean cosine g otherwise (:meth:`ProbeResult.in_scattered`).
+the approximation exact for the isotropic phase (g = 0) and the P1 (first-order spherical
+harmonics) truncation for Henyey–Greenstein's mean cosine g otherwise
+(:meth:`ProbeResult.in_scattered`). Given the directions ω_o (``toward``), a probe also
+estimates S itself, exactly for any phase function: ``spp`` further paths per point start in
+directions −ω with ω drawn from p(ω·ω_o) about ω_o (``sample_cosine`` of
+:mod:`scenes.phase`: HG's closed-form inversion, else a numeric inverse CDF with its weight
+p/pdf), and S = mean(w L) (:attr:`ProbeResult.inscattered`).
 
 References
 ----------
@@ -48,6 +53,11 @@ FOUR_PI = 4.0 * math.pi
 MAX_BATCH = 2**20
 #: The ``vl_volpath`` switches a probe accepts (the ``eye_*`` ones speak of a camera).
 PROBE_OPTIONS = ("majorant_brick", "majorant_transmittance")
+#: How ``toward``'s directions are drawn: from the phase function about ω_o (the estimator),
+#: or uniformly on the sphere weighted 4π p (a second estimator of the same S, for checks).
+TOWARD_SAMPLING = ("phase", "uniform")
+#: ``toward``'s directions must have |ω_o| within this of 1 (they are then renormalised).
+UNIT_TOLERANCE = 1e-4
 #: A point closer than this to the box's boundary (relative to its largest side) is refused:
 #: whether its rays start in the medium or in vacuum would be a matter of rounding.
 BOUNDARY_TOLERANCE = 1e-5
@@ -70,7 +80,7 @@ class ProbeResult:
         (n, 3, 3) first moment, laid out ``[point, channel, xyz]``, in W m⁻², and its
         standard error; ω is the light's direction of propagation.
     spp : int
-        Directions per point.
+        Directions per point (of each estimator: with ``toward``, 2 × spp paths per point).
     seed, max_depth, rr_depth : int
         As requested (``max_depth`` −1: all orders).
     integrator_options : dict
@@ -80,7 +90,11 @@ class ProbeResult:
     wall_s : float
         Tracing time in seconds (the scene load and the first batch's JIT compile included).
     rays_per_s : float
-        n × spp / ``wall_s``.
+        Paths traced (n × spp, twice that with ``toward``) / ``wall_s``.
+    inscattered, inscattered_se : numpy.ndarray or None
+        (n, 3) S(x, ω_o) = ∫ p(ω·ω_o) L(x, ω) dω per RGB channel toward each point's
+        ``toward`` direction ω_o, in W m⁻² sr⁻¹ (the in-scattered radiance per unit σs), and
+        its standard error std(ddof=1)/√spp; None when no ``toward`` was given.
     """
 
     points: np.ndarray
@@ -97,10 +111,13 @@ class ProbeResult:
     variant: str
     wall_s: float
     rays_per_s: float
+    inscattered: np.ndarray | None = None
+    inscattered_se: np.ndarray | None = None
 
     def in_scattered(self, omega_o, g: float, sigma_s=1.0) -> np.ndarray:
         """σs/(4π) (φ + 3 g E·ω_o): the P1 estimate of the already-scattered radiance each
-        point scatters toward ω_o (per unit length, W m⁻² sr⁻¹ per world unit).
+        point scatters toward ω_o (per unit length, W m⁻² sr⁻¹ per world unit); the exact
+        σs S is ``sigma_s * inscattered`` (a probe given ``toward``).
 
         Parameters
         ----------
@@ -140,6 +157,75 @@ def _check_points(points) -> np.ndarray:
     return p
 
 
+def _check_toward(toward, n: int) -> np.ndarray | None:
+    """``toward`` as float64 (n, 3) unit rows (renormalised), or None; SettingsError naming
+    ``toward`` otherwise."""
+    if toward is None:
+        return None
+    try:
+        w = np.asarray(toward, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise SettingsError(
+            f"must be an (n, 3) array of unit directions, got {type(toward).__name__}", "toward"
+        ) from None
+    if w.shape != (n, 3):
+        raise SettingsError(
+            f"must be an ({n}, 3) array of unit directions, one per point, got shape {w.shape}",
+            "toward",
+        )
+    norm = np.linalg.norm(w, axis=1)
+    bad = np.flatnonzero(~np.isfinite(norm) | (np.abs(norm - 1.0) > UNIT_TOLERANCE))
+    if bad.size:
+        raise SettingsError(
+            f"toward[{bad[0]}] = {w[bad[0]].tolist()} is not a unit direction", "toward"
+        )
+    return w / norm[:, None]
+
+
+def _frame(axis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Two unit vectors completing each row of ``axis`` (m, 3) to an orthonormal basis
+    (Duff et al. 2017, "Building an orthonormal basis, revisited", JCGT 6(1))."""
+    x, y, z = axis.T
+    sign = np.where(z >= 0.0, 1.0, -1.0)
+    a = -1.0 / (sign + z)
+    b = x * y * a
+    t = np.stack([1.0 + sign * x * x * a, sign * b, -sign * x], axis=1)
+    return t, np.stack([b, sign + y * y * a, -y], axis=1)
+
+
+def toward_directions(phase, omega_o, u, sampling: str = "phase"):
+    """The directions ω of a ``toward`` probe and their weights: S(x, ω_o) = E[w L(x, ω)].
+
+    Parameters
+    ----------
+    phase : scenes.phase.PhaseFunction
+        The scene's phase function p(cos θ) in 1/sr, cos θ = ω·ω_o (1: forward).
+    omega_o : numpy.ndarray
+        (m, 3) unit directions toward the eye (propagation of the scattered light).
+    u : numpy.ndarray
+        (m, 2) uniform numbers in [0, 1).
+    sampling : {"phase", "uniform"}
+        ``"phase"``: cos θ from ``phase.sample_cosine`` (weight p/pdf, 1 for HG), the azimuth
+        about ω_o uniform; ``"uniform"``: ω uniform on the sphere, weight 4π p(ω·ω_o).
+
+    Returns
+    -------
+    (numpy.ndarray, numpy.ndarray)
+        ω (m, 3), the propagation direction of the arriving light (the probe's path leaves
+        toward −ω), and the dimensionless weight w (m,).
+    """
+    if sampling == "uniform":
+        mu = 2.0 * u[:, 0] - 1.0
+        weight = FOUR_PI * np.asarray(phase(mu), dtype=np.float64)
+    else:
+        mu, weight = phase.sample_cosine(u[:, 0])
+    sin_theta = np.sqrt(np.maximum(1.0 - mu * mu, 0.0))
+    azimuth = 2.0 * math.pi * u[:, 1]
+    t, b = _frame(omega_o)
+    across = np.cos(azimuth)[:, None] * t + np.sin(azimuth)[:, None] * b
+    return mu[:, None] * omega_o + sin_theta[:, None] * across, weight
+
+
 def _inside(points: np.ndarray, extent) -> np.ndarray:
     """Which points lie inside the box [−extent/2, extent/2]; refuses points on its boundary."""
     half = 0.5 * np.asarray(extent, dtype=np.float64)
@@ -157,6 +243,7 @@ def _inside(points: np.ndarray, extent) -> np.ndarray:
 
 
 def _check_ints(spp, seed, max_depth, batch_rays) -> None:
+    """SettingsError naming the first of the integer arguments out of its range."""
     for name, value, ok, want in (
         ("spp", spp, lambda v: v >= 2, ">= 2"),
         ("seed", seed, lambda v: 0 <= v < 2**63, ">= 0"),
@@ -188,40 +275,87 @@ def _load(scene, max_depth, rr_depth, integrator_options, variant):
     return loaded, variant_name, options, opts["rr_depth"]
 
 
-def _batch_seed(seed: int, batch: int) -> int:
-    """The sampler's 32-bit seed of one batch: independent streams per (seed, batch)."""
-    digest = hashlib.blake2b(f"vl-probe:{seed}:{batch}".encode(), digest_size=4).digest()
+def _batch_seed(seed: int, batch: int, stream: str = "vl-probe") -> int:
+    """The 32-bit seed of one batch: independent streams per (stream, seed, batch)."""
+    digest = hashlib.blake2b(f"{stream}:{seed}:{batch}".encode(), digest_size=4).digest()
     return int.from_bytes(digest, "little")
 
 
-def _trace(loaded: Pass, points, inside, spp: int, seed: int, lo: int, hi: int):
-    """Rays lo … hi − 1 (ray i: point i // spp), the sampler seeded by ``seed`` (32 bits):
-    per point of the batch, the sums of the 12 samples 4π (L, ω_x L, ω_y L, ω_z L) per
-    channel, and of their squares."""
+def _rays(loaded: Pass, points, inside, point: np.ndarray, seed: int):
+    """The Mitsuba scene, a sampler seeded by ``seed`` (32 bits) for len(point) lanes, and the
+    lanes' origins and starting media (the volume's medium where the point is inside)."""
     import drjit as dr
     import mitsuba as mi
 
     scene = loaded.mi_scene
     media = [s.interior_medium() for s in scene.shapes() if s.interior_medium() is not None]
-    point = np.arange(lo, hi, dtype=np.int64) // spp
-    first = int(point[0])
     sampler = scene.sensors()[0].sampler().clone()
-    sampler.seed(dr.opaque(mi.UInt32, seed), hi - lo)
-    omega = mi.warp.square_to_uniform_sphere(sampler.next_2d())
+    sampler.seed(dr.opaque(mi.UInt32, seed), len(point))
     o = points[point].astype(np.float32)
     origins = mi.Point3f(*(mi.Float(o[:, k]) for k in range(3)))
     medium = dr.select(
-        mi.Bool(inside[point]), mi.MediumPtr(media[0]), dr.zeros(mi.MediumPtr, hi - lo)
+        mi.Bool(inside[point]), mi.MediumPtr(media[0]), dr.zeros(mi.MediumPtr, len(point))
     )
+    return scene, sampler, origins, medium
+
+
+def _sums(point: np.ndarray, samples: np.ndarray):
+    """Per point of a batch (``point``: each ray's, ascending): the first point, the sums of
+    the samples' columns and of their squares."""
+    first, width = int(point[0]), samples.shape[1]
+    local, count = point - first, int(point[-1]) - first + 1
+    sums = np.stack([np.bincount(local, samples[:, j], count) for j in range(width)], 1)
+    squares = np.stack([np.bincount(local, samples[:, j] ** 2, count) for j in range(width)], 1)
+    return first, sums, squares
+
+
+def _trace(loaded: Pass, points, inside, spp: int, seed: int, lo: int, hi: int):
+    """Rays lo … hi − 1 (ray i: point i // spp), ω uniform from the sampler seeded by
+    ``seed``: per point of the batch, the sums of the 12 samples 4π (L, ω_x L, ω_y L, ω_z L)
+    per channel, and of their squares."""
+    import drjit as dr
+    import mitsuba as mi
+
+    point = np.arange(lo, hi, dtype=np.int64) // spp
+    scene, sampler, origins, medium = _rays(loaded, points, inside, point, seed)
+    omega = mi.warp.square_to_uniform_sphere(sampler.next_2d())
     L = scene.integrator().probe(scene, sampler, origins, omega, medium)
     dr.eval(L, omega)
     rgb = np.array(L, dtype=np.float64).T * FOUR_PI  # (m, 3)
     w = np.array(omega, dtype=np.float64).T  # (m, 3)
-    samples = np.concatenate([rgb, (rgb[:, :, None] * w[:, None, :]).reshape(-1, 9)], axis=1)
-    local, count = point - first, int(point[-1]) - first + 1
-    sums = np.stack([np.bincount(local, samples[:, j], count) for j in range(12)], axis=1)
-    squares = np.stack([np.bincount(local, samples[:, j] ** 2, count) for j in range(12)], 1)
-    return first, sums, squares
+    return _sums(point, np.concatenate([rgb, (rgb[:, :, None] * w[:, None, :]).reshape(-1, 9)], 1))
+
+
+def _trace_toward(loaded: Pass, points, inside, spp: int, seed: int, lo: int, hi: int, how):
+    """Rays lo … hi − 1 of the ``toward`` estimator (``how``: (phase, ω_o (n, 3), sampling)),
+    ω from :func:`toward_directions` fed by numpy's PCG64 seeded by ``seed``: per point of
+    the batch, the sums of the 3 samples w L per channel, and of their squares."""
+    import drjit as dr
+    import mitsuba as mi
+
+    phase, toward, sampling = how
+    point = np.arange(lo, hi, dtype=np.int64) // spp
+    u = np.random.default_rng(seed).random((hi - lo, 2))
+    omega, weight = toward_directions(phase, toward[point], u, sampling)
+    scene, sampler, origins, medium = _rays(loaded, points, inside, point, seed)
+    w32 = omega.astype(np.float32)
+    directions = mi.Vector3f(*(mi.Float(w32[:, k]) for k in range(3)))
+    L = scene.integrator().probe(scene, sampler, origins, directions, medium)
+    dr.eval(L)
+    return _sums(point, np.array(L, dtype=np.float64).T * weight[:, None])
+
+
+def _estimate(trace, width: int, n: int, spp: int, seed: int, batch_rays: int, stream: str):
+    """Mean and standard error std(ddof=1)/√spp per point, (n, width), of ``trace``'s samples
+    over every batch (seeded per (stream, seed, batch))."""
+    sums, squares = np.zeros((n, width)), np.zeros((n, width))
+    for b, lo in enumerate(range(0, n * spp, batch_rays)):
+        hi = min(lo + batch_rays, n * spp)
+        first, s, q = trace(spp, _batch_seed(seed, b, stream), lo, hi)
+        sums[first : first + len(s)] += s
+        squares[first : first + len(q)] += q
+    mean = sums / spp
+    return mean, np.sqrt(np.maximum(squares - spp * mean**2, 0.0) / (spp - 1) / spp)
 
 
 def probe(
@@ -235,8 +369,11 @@ def probe(
     integrator_options: dict | None = None,
     variant: str | None = None,
     batch_rays: int = MAX_BATCH,
+    toward=None,
+    toward_sampling: str = "phase",
 ) -> ProbeResult:
-    """Fluence φ and first moment E of the already-scattered radiance at world points.
+    """Fluence φ and first moment E of the already-scattered radiance at world points, and
+    optionally the exact in-scattering S toward given directions.
 
     At each point x, ``spp`` directions −ω uniform on the sphere (pdf 1/4π) start paths
     traced by ``vl_volpath``'s estimator (free flights, next-event estimation at every real
@@ -246,8 +383,14 @@ def probe(
     sky is excluded too. φ(x) = ∫ L dω = mean(4π L), E(x) = ∫ ω L dω = mean(4π ω L), per RGB
     channel, ω the direction of propagation (for light from a directional source after one
     forward scatter, E·l > 0). The radiance that x then scatters toward ω_o (orders ≥ 2 of an
-    image) is σs ∫ p(ω·ω_o) L dω ≈ σs/(4π) (φ + 3 g E·ω_o) to first order (P1; exact for
-    g = 0): :meth:`ProbeResult.in_scattered`.
+    image) is σs S with S(x, ω_o) = ∫ p(ω·ω_o) L dω ≈ (φ + 3 g E·ω_o)/(4π) to first order
+    (P1; exact for g = 0): :meth:`ProbeResult.in_scattered`.
+
+    With ``toward`` (ω_o per point), S itself is estimated too, by ``spp`` further paths per
+    point started the same way in directions −ω, ω drawn about ω_o from the scene's phase
+    function (cos θ = ω·ω_o, 1 forward: :func:`toward_directions`) with weight w = p/pdf,
+    S = mean(w L), in W m⁻² sr⁻¹; those paths use their own random streams, so φ and E are
+    bit-identical with and without ``toward``.
 
     Parameters
     ----------
@@ -275,38 +418,55 @@ def probe(
         A JIT Mitsuba variant (default: :func:`reference.variant.choose`'s choice).
     batch_rays : int
         Rays per launch (default 2²⁰; a point's directions may span launches).
+    toward : array_like, optional
+        (n, 3) unit directions ω_o, one per point: the direction the scattered light leaves
+        toward the eye (its propagation), for :attr:`ProbeResult.inscattered`.
+    toward_sampling : {"phase", "uniform"}
+        How S's directions are drawn (:data:`TOWARD_SAMPLING`): from the phase function
+        (default), or uniformly on the sphere with weight 4π p(ω·ω_o) — a second, noisier
+        estimator of the same S, for checks.
 
     Returns
     -------
     ProbeResult
         φ (n, 3) and E (n, 3, 3) ``[point, channel, xyz]`` in W m⁻², with standard errors
         std(ddof=1)/√spp over the point's independent directions (the reference's per-seed
-        standard error with one direction per seed), and what ran.
+        standard error with one direction per seed), S (n, 3) and its standard error with
+        ``toward`` (else None), and what ran.
 
     Raises
     ------
     scenes.SettingsError
         (a ValueError) naming the argument: ``points`` not (n, 3) finite or on the box's
-        boundary, ``spp`` < 2, a bad ``max_depth``, a switch a probe does not take, or a
-        scalar variant.
+        boundary, ``spp`` < 2, a bad ``max_depth``, a switch a probe does not take, a
+        scalar variant, ``toward`` not (n, 3) unit directions, or an unknown
+        ``toward_sampling``.
     """
     p = _check_points(points)
     _check_ints(spp, seed, max_depth, batch_rays)
+    toward = _check_toward(toward, p.shape[0])
+    if toward_sampling not in TOWARD_SAMPLING:
+        raise SettingsError(
+            f"must be one of {', '.join(TOWARD_SAMPLING)}, got {toward_sampling!r}",
+            "toward_sampling",
+        )
     start = time.perf_counter()
     scene = scenes.load(scene)
     inside = _inside(p, scene.volume.extent)
     loaded, variant_name, options, rr = _load(
         scene, max_depth, rr_depth, integrator_options, variant
     )
-    n, total = p.shape[0], p.shape[0] * spp
-    sums, squares = np.zeros((n, 12)), np.zeros((n, 12))
-    for b, lo in enumerate(range(0, total, batch_rays)):
-        hi = min(lo + batch_rays, total)
-        first, s, q = _trace(loaded, p, inside, spp, _batch_seed(seed, b), lo, hi)
-        sums[first : first + len(s)] += s
-        squares[first : first + len(q)] += q
-    mean = sums / spp
-    se = np.sqrt(np.maximum(squares - spp * mean**2, 0.0) / (spp - 1) / spp)
+    n = p.shape[0]
+    mean, se = _estimate(
+        lambda *a: _trace(loaded, p, inside, *a), 12, n, spp, seed, batch_rays, "vl-probe"
+    )
+    s_mean = s_se = None
+    if toward is not None:
+        how = (scene.medium.phase, toward, toward_sampling)
+        s_mean, s_se = _estimate(
+            lambda *a: _trace_toward(loaded, p, inside, *a, how),
+            *(3, n, spp, seed, batch_rays, "vl-probe-toward"),
+        )
     wall = time.perf_counter() - start
     return ProbeResult(
         p,
@@ -322,5 +482,7 @@ def probe(
         options,
         variant_name,
         wall,
-        total / wall,
+        n * spp * (1 if toward is None else 2) / wall,
+        s_mean,
+        s_se,
     )

@@ -8,12 +8,16 @@ Every phase function is one class in the registry :data:`PHASE_FUNCTIONS` (behin
 :func:`from_spec`, in the manner of colour-science's method registries): its parameters'
 schema, its values, its mean cosine, the Mitsuba plugin that renders it (``mitsuba()``), and
 its GLSL (``approx/shaders/phase/<type>.glsl``, fed by ``gl_params()`` and ``gl_table()``).
-A new phase function is one class here plus its GLSL file.
+A new phase function is one class here plus its GLSL file. Each also draws cos θ from itself
+(``sample_cosine``: a numeric inverse CDF from its own values by default, weighted so that it
+stays unbiased; closed forms where they exist), for the probes' in-scattering estimator.
 
 >>> round(float(HenyeyGreenstein(0.0)(0.3)), 6) == round(1 / (4 * 3.141592653589793), 6)
 True
 >>> round(Tabulated((1.0, 3.0)).mean_cosine(), 6)   # p ∝ 2 + μ: mean cosine 1/6
 0.166667
+>>> HenyeyGreenstein(0.5).sample_cosine([0.0, 0.5, 1.0])[0].tolist()   # u = 1: forward
+[-1.0, 0.6875, 1.0]
 """
 
 from __future__ import annotations
@@ -32,6 +36,8 @@ FLOAT32_TINY = float(np.finfo(np.float32).tiny)
 #: The largest |g| of an HG phase: up to it float32 evaluates p(θ) at its peak,
 #: (1 − g²) / (4π (1 + g² − 2|g|)^{3/2}), within 1 % (scanned over float32 g).
 HG_G_MAX = 0.996
+#: Segments of the generic sampler's piecewise-linear fit of p over cos θ ∈ [−1, 1].
+SAMPLING_SEGMENTS = 2048
 
 
 def register(cls):
@@ -51,6 +57,45 @@ class PhaseFunction:
 
     def mean_cosine(self) -> float:
         return 0.0
+
+    def sampling_knots(self) -> np.ndarray:
+        """The cos θ knots of :meth:`sample_cosine`'s piecewise-linear fit (evenly spaced)."""
+        return np.linspace(-1.0, 1.0, SAMPLING_SEGMENTS + 1)
+
+    def sample_cosine(self, u) -> tuple[np.ndarray, np.ndarray]:
+        """cos θ drawn from (about) this phase function by inverting a CDF, with its weight.
+
+        The generic sampler: q, the piecewise-linear interpolant of p between
+        :meth:`sampling_knots`, normalised, is inverted exactly (a quadratic per segment), and
+        each draw is weighted w = p(μ) / q(μ), so that E[w f(μ)] = 2π ∫ f(μ) p(μ) dμ for any f
+        (unbiased wherever p > 0 implies q > 0: p never positive strictly between two knots
+        where it is zero). Where p is itself piecewise linear on the knots, w = 1 to rounding.
+
+        Parameters
+        ----------
+        u : array_like
+            Uniform numbers in [0, 1), any shape.
+
+        Returns
+        -------
+        (numpy.ndarray, numpy.ndarray)
+            cos θ ∈ [−1, 1] (forward scattering at 1) and the dimensionless weight
+            p / pdf (pdf in 1/sr about the axis), both float64 of ``u``'s shape.
+        """
+        u = np.asarray(u, dtype=np.float64)
+        x = self.sampling_knots()
+        q = np.maximum(np.asarray(self(x), dtype=np.float64), 0.0)
+        cdf = np.concatenate([[0.0], np.cumsum(0.5 * (q[:-1] + q[1:]) * np.diff(x))])
+        t = u * cdf[-1]
+        k = np.clip(np.searchsorted(cdf, t, side="right") - 1, 0, len(x) - 2)
+        a, slope = q[k], (q[k + 1] - q[k]) / (x[k + 1] - x[k])
+        r = t - cdf[k]  # a s + slope s² / 2 = r, solved stably for s ≥ 0
+        root = a + np.sqrt(np.maximum(a * a + 2.0 * slope * r, 0.0))
+        s = np.divide(2.0 * r, root, out=np.zeros_like(r), where=root > 0)
+        mu = np.clip(x[k] + s, x[k], x[k + 1])
+        pdf = (a + slope * (mu - x[k])) / (2.0 * math.pi * cdf[-1])  # per sr
+        p = np.asarray(self(mu), dtype=np.float64)
+        return mu, np.divide(p, pdf, out=np.zeros_like(p), where=pdf > 0)
 
     def spec(self) -> dict:
         # fields(): every registered subclass is a dataclass (the base is not one).
@@ -85,6 +130,11 @@ class Isotropic(PhaseFunction):
     def __call__(self, cos_theta):
         return np.full_like(np.asarray(cos_theta, dtype=np.float64), INV_4PI)
 
+    def sample_cosine(self, u):
+        """cos θ = 2u − 1 (uniform on the sphere), weight 1."""
+        u = np.asarray(u, dtype=np.float64)
+        return 2.0 * u - 1.0, np.ones_like(u)
+
     def gl_params(self):
         return (INV_4PI, 0.0, 0.0, 0.0)
 
@@ -105,6 +155,15 @@ class HenyeyGreenstein(PhaseFunction):
 
     def mean_cosine(self) -> float:
         return self.g
+
+    def sample_cosine(self, u):
+        """The closed-form inversion of HG's CDF over cos θ (weight 1): cos θ =
+        (1 + g² − ((1 − g²) / (1 − g + 2gu))²) / (2g), u = 1 forward; uniform at g = 0."""
+        u, g = np.asarray(u, dtype=np.float64), float(self.g)
+        if g == 0.0:
+            return 2.0 * u - 1.0, np.ones_like(u)
+        ratio = (1.0 - g * g) / (1.0 - g + 2.0 * g * u)
+        return np.clip((1.0 + g * g - ratio * ratio) / (2.0 * g), -1.0, 1.0), np.ones_like(u)
 
     def mitsuba(self) -> dict:
         return {"type": "hg", "g": float(self.g)}
@@ -173,6 +232,10 @@ class Tabulated(PhaseFunction):
         mid = 0.5 * (a + b) * 0.5 * (pa + pb)
         seg = (b - a) / 6.0 * (a * pa + 4.0 * mid + b * pb)
         return float(2.0 * math.pi * seg.sum())
+
+    def sampling_knots(self) -> np.ndarray:
+        """The evenly spaced knots and the table's own (where p is piecewise linear: w = 1)."""
+        return np.union1d(super().sampling_knots(), self.knots)
 
     def spec(self) -> dict:
         return {"type": self.type, "values": list(self.values)}

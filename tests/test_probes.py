@@ -6,6 +6,10 @@ that reaches x after scattering at least once. Oracles here integrate the same L
 Monte Carlo: single scattering in a homogeneous box by nested Gauss–Legendre quadrature
 (over the sphere of ω, then along the ray back from x), the white furnace in closed form,
 and the ``higher`` image as the eye-ray integral of σs φ / 4π (exact for an isotropic phase).
+The exact in-scattering S(x, ω_o) = ∫ p(ω·ω_o) L dω (``toward``) is checked against the same
+single-scattering quadrature, against φ/4π (isotropic), and against a second estimator of the
+same integral (uniform directions weighted 4π p); its phase sampling against the phase
+functions' own moments.
 """
 
 import math
@@ -16,20 +20,26 @@ from closed_forms import centre_camera_rays, chord_to_boundary, homogeneous
 
 import reference
 import scenes
+from reference.probes import toward_directions
+from scenes.phase import HenyeyGreenstein, Isotropic, Rayleigh, Tabulated
 
 HALF = np.array([1.0, 1.0, 1.0])  # the 2-unit box of closed_forms.homogeneous
 INSIDE = [[0.0, 0.0, 0.0], [0.5, 0.6, -0.3], [-0.7, -0.8, 0.4], [0.9, 0.2, 0.85]]
 OUTSIDE = [[0.0, 0.0, 1.5], [1.6, 1.2, 0.0]]
 
 
-def sphere_grid(n_mu=96, n_az=192):
+def sphere_grid(n_mu=96, n_az=192, pole=(0.0, 1.0, 0.0)):
     """Unit directions (N, 3) and quadrature weights (N,) over the sphere: Gauss–Legendre in
-    cos θ about +y, the periodic trapezoid rule in azimuth."""
+    cos θ about ``pole`` (a unit vector; default +y), the periodic trapezoid rule in azimuth."""
     mu, w_mu = np.polynomial.legendre.leggauss(n_mu)
     az = (np.arange(n_az) + 0.5) * 2 * math.pi / n_az
     M, A = np.meshgrid(mu, az, indexing="ij")
     s = np.sqrt(1 - M**2)
-    omega = np.stack([s * np.cos(A), M, s * np.sin(A)], -1).reshape(-1, 3)
+    local = np.stack([s * np.cos(A), M, s * np.sin(A)], -1).reshape(-1, 3)
+    y = np.asarray(pole, float)
+    x = np.cross(y, [0.0, 0.0, 1.0] if abs(y[2]) < 0.9 else [1.0, 0.0, 0.0])
+    x /= np.linalg.norm(x)
+    omega = local @ np.stack([x, y, np.cross(x, y)])
     return omega, (w_mu[:, None] * np.full(n_az, 2 * math.pi / n_az)).reshape(-1)
 
 
@@ -42,12 +52,12 @@ def box_span(x, d, half):
     return np.maximum(lo.max(-1), 0.0), hi.min(-1)
 
 
-def single_scattered_moments(x, sigma_t, albedo, phase, light, n_s=64):
-    """φ1 and E1 (per RGB channel) at x of the light scattered exactly once in the homogeneous
-    box [−1, 1]³: L1(x, ω) = ∫ σs p(l(y)·ω) E(y) T(y ← light) T(x ← y) ds over the ray back
-    from x, y = x − s ω, by Gauss–Legendre in s on the part of the ray inside the box.
-    ``light``: ("directional", propagation l, irradiance) or ("point", position, intensity)."""
-    omega, w = sphere_grid()
+def single_scattered_radiance(x, omega, sigma_t, phase, light, n_s=64):
+    """L1(x, ω) per unit albedo, (N,) for the directions ``omega`` (N, 3) (propagation), of
+    the light scattered exactly once in the homogeneous box [−1, 1]³:
+    L1(x, ω) = ∫ σs p(l(y)·ω) E(y) T(y ← light) T(x ← y) ds over the ray back from x,
+    y = x − s ω, by Gauss–Legendre in s on the part of the ray inside the box. ``light``:
+    ("directional", propagation l, irradiance) or ("point", position, intensity)."""
     d = -omega  # the probe's ray direction
     t0, t1 = box_span(np.broadcast_to(x, d.shape), d, HALF)
     u, wu = np.polynomial.legendre.leggauss(n_s)
@@ -67,7 +77,13 @@ def single_scattered_moments(x, sigma_t, albedo, phase, light, n_s=64):
         to_light = np.minimum(chord_to_boundary(np.clip(y, -1, 1), -l_dir, HALF), dist)
     cos = np.einsum("nsk,nk->ns", l_dir, omega)
     f = phase(cos) * e_light * np.exp(-sigma_t * (to_light + s - t0[:, None]))
-    L = sigma_t * (f * wu).sum(-1) * 0.5 * length  # per unit albedo, (N,)
+    return sigma_t * (f * wu).sum(-1) * 0.5 * length
+
+
+def single_scattered_moments(x, sigma_t, albedo, phase, light):
+    """φ1 and E1 (per RGB channel) at x: :func:`single_scattered_radiance` over the sphere."""
+    omega, w = sphere_grid()
+    L = single_scattered_radiance(x, omega, sigma_t, phase, light)
     phi = (w * L).sum()
     E = (w[:, None] * omega * L[:, None]).sum(0)
     a = np.asarray(albedo, float)
@@ -234,6 +250,11 @@ def test_probes_are_deterministic_per_seed_and_span_batches():
         ({"spp": 1}, "spp"),
         ({"max_depth": 0}, "max_depth"),
         ({"integrator_options": {"eye_indirect_phase": "isotropic"}}, "integrator_options"),
+        ({"toward": [0.0, 0.0, 1.0]}, "toward"),  # one direction, not one per point
+        ({"toward": np.zeros((2, 3))}, "toward"),
+        ({"toward": [[0.0, 0.0, 2.0]]}, "toward"),  # not unit
+        ({"toward": [[0.0, float("nan"), 1.0]]}, "toward"),
+        ({"toward": [[0.0, 0.0, 1.0]], "toward_sampling": "cosine"}, "toward_sampling"),
     ],
 )
 def test_bad_probe_arguments_are_refused_naming_them(kwargs, name):
@@ -242,3 +263,137 @@ def test_bad_probe_arguments_are_refused_naming_them(kwargs, name):
     with pytest.raises(ValueError, match=f"^{name}: "):
         reference.probe(scene, args.pop("points"), **args)
     assert issubclass(scenes.SettingsError, ValueError)
+
+
+def rotated(v, axis, degrees):
+    """``v`` turned by ``degrees`` about ``axis`` (Rodrigues)."""
+    k = np.asarray(axis, float) / np.linalg.norm(axis)
+    t = math.radians(degrees)
+    return v * math.cos(t) + np.cross(k, v) * math.sin(t) + k * (k @ v) * (1 - math.cos(t))
+
+
+LIGHT = np.array([0.3, -1.0, 0.2]) / np.linalg.norm([0.3, -1.0, 0.2])
+#: ω_o per INSIDE point: along the light (forward), 20° and 45° off it, and across it.
+TOWARD = np.array(
+    [
+        LIGHT,
+        rotated(LIGHT, [1, 0, 0], 20),
+        rotated(LIGHT, [0, 0, 1], 45),
+        rotated(LIGHT, [1, 0, 1], 90),
+    ]
+)
+
+
+def forward_box(g, albedo=0.8):
+    return homogeneous(
+        density=1.0,
+        albedo=albedo,
+        phase={"type": "hg", "g": g},
+        light={"type": "directional", "direction": LIGHT.tolist(), "irradiance": 3.0},
+    )
+
+
+@pytest.mark.parametrize("phase", [Isotropic(), HenyeyGreenstein(0.9), HenyeyGreenstein(-0.6),
+                                   Rayleigh(), Tabulated((0.5, 0.4, 0.6, 1.2, 3.0))],
+                         ids=lambda p: p.type)  # fmt: skip
+def test_phase_sampling_reproduces_the_phase_functions_moments(phase):
+    # E[w f(μ)] = 2π ∫ f p dμ for f = 1, μ, μ², to 5 standard errors of
+    # 400 000 draws; HG's closed-form draws carry weight 1 and follow its CDF
+    # (1 − g²)/(2g) (1/(1 + g² − 2gμ)^½ − 1/(1 + g)) (Kolmogorov distance < 1.95/√n, p ≈ 0.001).
+    n = 400_000
+    u = np.random.default_rng(11).random(n)
+    mu, w = phase.sample_cosine(u)
+    assert np.all((-1 <= mu) & (mu <= 1)) and np.all(w >= 0)
+    # composite Gauss–Legendre on the sampler's knots: exact for a piecewise-linear table
+    knots, (t, wt) = phase.sampling_knots(), np.polynomial.legendre.leggauss(4)
+    half = 0.5 * np.diff(knots)[:, None]
+    x = ((knots[:-1, None] + knots[1:, None]) / 2 + half * t).ravel()
+    wx = (half * wt).ravel()
+    for k in range(3):
+        exact = 2 * math.pi * np.sum(wx * x**k * phase(x))
+        draws = w * mu**k
+        assert abs(draws.mean() - exact) < 5 * draws.std() / math.sqrt(n) + 1e-9, k
+    if isinstance(phase, HenyeyGreenstein):
+        g = phase.g
+        assert np.all(w == 1.0)
+        cdf = (1 - g * g) / (2 * g) * (1 / np.sqrt(1 + g * g - 2 * g * np.sort(mu)) - 1 / (1 + g))
+        assert np.abs(cdf - (np.arange(n) + 0.5) / n).max() < 1.95 / math.sqrt(n)
+    # the directions about ω_o: unit, mean cosine g about the axis, no sideways drift
+    axis = np.broadcast_to(TOWARD[2], (n, 3))
+    omega, w2 = toward_directions(phase, axis, np.random.default_rng(12).random((n, 2)))
+    np.testing.assert_allclose(np.linalg.norm(omega, axis=1), 1.0, atol=1e-12)
+    side = omega - (omega @ TOWARD[2])[:, None] * TOWARD[2]
+    assert abs((w2 * (omega @ TOWARD[2])).mean() - phase.mean_cosine()) < 5 / math.sqrt(n)
+    assert np.abs((w2[:, None] * side).mean(0)).max() < 5 / math.sqrt(n)
+
+
+def test_inscattering_toward_matches_single_scatter_quadrature_forward_hg():
+    """max_depth 2 with HG g = 0.8: S(x, ω_o) = ϖ Σ w p(ω·ω_o) L1(ω) on a Gauss–Legendre grid
+    about ω_o (192 × 256, so the lobe about ω_o is resolved), at the inside points with
+    ω_o from along the light to across it. Each within 4.5 standard errors, the mean z² in
+    [0.2, 2.5]; and far from P1 along the light (the lobes of p and L1 overlap there:
+    S ≈ 8 × the P1 value), so a fallback to (φ + 3gE·ω_o)/4π fails. 32 768 directions: across
+    the light the estimate is heavy-tailed (L1's lobe sits where p is small, rarely drawn),
+    and at 8 192 its sample standard error still undercounts that tail (z ≈ −4)."""
+    g, albedo = 0.8, 0.8
+    scene = forward_box(g, albedo)
+    light = ("directional", LIGHT, 3.0)
+    exact = []
+    for x, w_o in zip(np.array(INSIDE), TOWARD, strict=True):
+        omega, w = sphere_grid(192, 256, pole=w_o)
+        L = single_scattered_radiance(x, omega, 1.0, scene.medium.phase, light)
+        exact.append(albedo * np.sum(w * scene.medium.phase(omega @ w_o) * L))
+    r = reference.probe(scene, INSIDE, spp=32768, seed=4, max_depth=2, toward=TOWARD)
+    z = (r.inscattered[:, 0] - exact) / r.inscattered_se[:, 0]
+    assert np.abs(z).max() < 4.5 and 0.2 < np.mean(z**2) < 2.5, f"z = {np.round(z, 2)}"
+    p1 = r.in_scattered(TOWARD, g)[:, 0]
+    assert r.inscattered[0, 0] > 4 * p1[0] and exact[0] > 4 * p1[0]
+
+
+def test_isotropic_inscattering_toward_is_the_fluence_over_four_pi():
+    # all orders, isotropic: S = φ/4π in every direction; the two estimates use independent
+    # paths, so their difference is within 4.5 combined standard errors.
+    scene = homogeneous(density=1.5, albedo=(0.9, 0.7, 0.5), light={
+        "type": "directional", "direction": LIGHT.tolist(), "irradiance": 3.0})  # fmt: skip
+    points = np.array(INSIDE + OUTSIDE)
+    toward = np.random.default_rng(5).normal(size=points.shape)
+    toward /= np.linalg.norm(toward, axis=1, keepdims=True)
+    r = reference.probe(scene, points, spp=2048, seed=6, toward=toward)
+    z = (r.inscattered - r.phi / (4 * math.pi)) / np.hypot(
+        r.inscattered_se, r.phi_se / (4 * math.pi)
+    )
+    assert np.abs(z).max() < 4.5, f"z =\n{np.round(z, 2)}"
+    assert np.all(r.inscattered_se < 0.1 * r.inscattered)
+
+
+def test_forward_hg_inscattering_agrees_with_uniform_directions_and_not_with_p1():
+    """All orders, HG g = 0.9, ω_o along the light and 20° and 45° off it: the phase-sampled
+    S against the brute-force estimator of the same integral — uniform directions weighted
+    4π p(ω·ω_o), ``toward_sampling="uniform"``, independent paths — within 4.5 combined
+    standard errors; P1 is many standard errors away (along the light, S ≈ 12 × P1)."""
+    scene = forward_box(0.9)
+    points, toward = np.array(INSIDE[:3]), TOWARD[:3]
+    phase = reference.probe(scene, points, spp=8192, seed=1, toward=toward)
+    uniform = reference.probe(
+        scene, points, spp=32768, seed=2, toward=toward, toward_sampling="uniform"
+    )
+    se = np.hypot(phase.inscattered_se, uniform.inscattered_se)
+    z = (phase.inscattered - uniform.inscattered) / se
+    assert np.abs(z).max() < 4.5, f"z =\n{np.round(z, 2)}"
+    p1 = phase.in_scattered(toward, 0.9)
+    off = (phase.inscattered - p1)[:2] / phase.inscattered_se[:2]
+    assert np.all(off > 10), f"S − P1 in standard errors:\n{np.round(off, 1)}"
+
+
+def test_toward_probes_are_deterministic_and_leave_phi_and_E_alone():
+    scene = forward_box(0.6)
+    points = np.array(INSIDE)
+    a = reference.probe(scene, points, spp=300, seed=7, batch_rays=1000, toward=TOWARD)
+    b = reference.probe(scene, points, spp=300, seed=7, batch_rays=1000, toward=TOWARD)
+    plain = reference.probe(scene, points, spp=300, seed=7, batch_rays=1000)
+    assert a.inscattered.tobytes() == b.inscattered.tobytes()
+    assert a.inscattered_se.tobytes() == b.inscattered_se.tobytes()
+    for k in ("phi", "E", "phi_se", "E_se"):
+        assert getattr(a, k).tobytes() == getattr(plain, k).tobytes(), k
+    assert plain.inscattered is None and plain.inscattered_se is None
+    assert a.inscattered.shape == (4, 3) and np.all(a.inscattered_se > 0)
