@@ -3,9 +3,11 @@ term captured from its own observer pass at 3D points, against probes at the sam
 
 The capture is checked against what the observer pass composites (every slice captured and
 composited in numpy gives the renderer's ``indirect`` image) and against the paper model's
-closed form in a homogeneous cube; the study's numbers against a hand computation; and the
-check on an optically thin isotropic sphere (where the P1 probe is exact) against what the
-physics fixes: the paper's term carries the unscattered light, so it is far too bright.
+closed form in a homogeneous cube; the study's numbers against a hand computation; the
+check on an optically thin isotropic sphere against what the physics fixes: the paper's term
+carries the unscattered light, so it is far too bright, and the probes' P1 closure is exact
+there (its truncation error is noise); and on a forward HG sphere (g = 0.9), where P1 is not:
+the exact in-scattering the check now compares with is far above it.
 """
 
 import math
@@ -129,7 +131,7 @@ def test_the_study_in_scattering_is_the_probe_results():
 @pytest.fixture(scope="module")
 def thin_check(tmp_path_factory):
     """The report's volumetric check (every model) on a small sphere-thin: isotropic, so the
-    probe's P1 in-scattering is exact."""
+    probe's P1 in-scattering is exact (its row against the exact S is noise)."""
     scene = scenes.load("sphere-thin").with_({"camera.resolution": [40, 40]})
     entry = SimpleNamespace(name="sphere-thin", scene=scene)
     suite = SimpleNamespace(approx={}, volumetric_spp=128)
@@ -148,6 +150,22 @@ def test_the_paper_term_is_far_too_bright_in_a_thin_isotropic_medium(thin_check)
     assert paper["bias"] > 0.5 + 5 * paper["bias_noise"]
     assert paper["relmse"] > 10 * paper["noise_floor"]
     assert scattered["relmse"] < paper["relmse"] / 3
+    p1 = check["probe"]["p1"]  # P1 exact at g = 0: its truncation error is the probes' noise
+    assert abs(p1["bias"]) < 4.5 * p1["bias_noise"]
+    assert p1["relmse"] < 2 * p1["noise_floor"]
+
+
+def test_the_check_compares_with_the_exact_in_scattering_where_p1_falls_short():
+    # sphere-forward-hg (g = 0.9, back-lit 25° off the view axis): the exact S against the
+    # probes' own P1 closure (φ + 3gE·ω_o)/4π at the same points. P1 misses much of the
+    # forward peak: its bias against S is far below zero, many of its noise units (≈ −0.38
+    # at 128 directions, ± 0.016).
+    scene = scenes.load("sphere-forward-hg").with_({"camera.resolution": [40, 40]})
+    check = volumetric.of_scene(scene, {}, spp=128, labels=["scattered"], cache=False)
+    p1 = check.probe["p1"]
+    assert check.g == 0.9 and check.probe["points"] > 100
+    assert p1["bias"] < -0.2 and p1["bias"] < -10 * p1["bias_noise"], p1
+    assert set(check.models) == {"scattered"}
 
 
 def test_the_report_section_has_every_model_with_finite_numbers(thin_check):
@@ -157,7 +175,8 @@ def test_the_report_section_has_every_model_with_finite_numbers(thin_check):
     for m in check["models"].values():
         assert all(math.isfinite(m[k]) for k in ("relmse", "bias", "noise_floor", "bias_noise"))
     html = volumetric_section({"volumetric": {"sphere-thin": check}})
-    assert "Volumetric check" in html and html.count("<tr>") == 1 + len(check["models"])
+    assert "Volumetric check" in html and html.count("<tr>") == 2 + len(check["models"])
+    assert "P1 truncation" in html
     assert SUITES["quick"].volumetric_spp
 
 

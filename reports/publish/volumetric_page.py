@@ -11,13 +11,20 @@ from reports.publish.text import fmt
 NOTE = (
     "Each model's in-scattered radiance of orders ≥ 2 toward the eye, per unit σs, captured "
     "from its own observer pass (E·L<sub>indirect</sub>, reading slice k's light buffer) at "
-    "samples where σt &gt; 0 on a few slices, against probes at the same points: "
-    "p = (φ + 3gE·ω<sub>o</sub>)/4π, the P1 truncation of the phase integral (exact at g = 0; "
-    "for g ≠ 0 the reference side is itself approximate). relMSE = mean (m−p)²/(p²+εp̄²), "
+    "samples where σt &gt; 0 on a few slices, against probes at the same points: the exact "
+    "p = ∫ p(ω·ω<sub>o</sub>) L dω, estimated by drawing ω from the phase function about "
+    "ω<sub>o</sub> (any phase, forward HG included). The row “P1 truncation” scores the "
+    "probes' own P1 closure (φ + 3gE·ω<sub>o</sub>)/4π against the exact value: zero in "
+    "expectation at g = 0, the best a model with exact φ and E but a P1 eye term could do "
+    "otherwise. relMSE = mean (m−p)²/(p²+εp̄²), "
     "ε = 0.01 relative to the mean probe value p̄; bias = (mean m − p̄)/p̄; the noise floor is "
     "the relMSE a perfect model would show against these probes. Amber: the noise floor is "
     "not well below the relMSE."
 )
+
+
+#: The row of the probes' own P1 closure against the exact in-scattering.
+P1_LABEL = "P1 truncation"
 
 
 def _row(scene: str, label: str, m: dict) -> str:
@@ -30,14 +37,19 @@ def _row(scene: str, label: str, m: dict) -> str:
     )
 
 
+def _scene_rows(scene: str, check: dict) -> str:
+    """A scene's rows: every model, then the probes' own P1 closure (where measured)."""
+    rows = "".join(_row(scene, label, m) for label, m in check["models"].items())
+    p1 = check["probe"].get("p1")
+    return rows + (_row(scene, P1_LABEL, {**p1, "kind": "probe"}) if p1 else "")
+
+
 def volumetric_section(report: dict) -> str:
     """The section (empty when the suite runs no volumetric check)."""
     checks = report.get("volumetric")
     if not checks:
         return ""
-    rows = "".join(
-        _row(scene, label, m) for scene, c in checks.items() for label, m in c["models"].items()
-    )
+    rows = "".join(_scene_rows(scene, c) for scene, c in checks.items())
     figures = "".join(
         f'<figure><img src="{escape(c["figure"])}" alt="volumetric error slice, '
         f'{escape(scene)}"><figcaption>{escape(scene)}: slice {c["figure_slice"]} of '

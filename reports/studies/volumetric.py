@@ -6,17 +6,20 @@ buffer, the learned one a field too; drawn in the ``full`` mode at one slice cou
 captured at a few slices (:meth:`approx.Renderer.capture`: the observer pass's own
 E · L_indirect per unit σs at the samples where σt > 0, reading slice k's light buffer). A
 regular grid of at most :data:`PER_SLICE`² of those samples per slice is probed
-(:func:`reference.probe`: fluence φ and first moment E of the already-scattered radiance,
-``spp`` directions, a fixed seed; cached on disk beside the reference renders), and the
-model's value m is compared with the probe's in-scattered radiance toward the eye,
+(:func:`reference.probe` with ``toward`` = each point's direction ω_o toward the eye:
+``spp`` directions for φ and E, ``spp`` more drawn from the phase function about ω_o, a
+fixed seed; cached on disk beside the reference renders), and the model's value m is
+compared with the probe's exact in-scattered radiance toward the eye per unit σs,
 
-    p = (φ + 3 g E·ω_o) / 4π            (:meth:`reference.ProbeResult.in_scattered`, σs = 1),
+    p = S(x, ω_o) = ∫ p(ω·ω_o) L(x, ω) dω          (:attr:`reference.ProbeResult.inscattered`),
 
-per point and colour channel, ω_o toward the eye. That is the P1 (first-order spherical
-harmonics) truncation of ∫ p(ω·ω_o) L dω for a Henyey–Greenstein phase of mean cosine g:
-exact at g = 0, an approximation of the *reference* side for g ≠ 0 (strongly forward phases
-read it as such). Both sides count light scattered at least once before x (orders ≥ 2 of the
-image); the paper's model also carries the unscattered light there (its known double count).
+per point and colour channel — for any phase function, forward HG included. Both sides
+count light scattered at least once before x (orders ≥ 2 of the image); the paper's model
+also carries the unscattered light there (its known double count). The P1 (first-order
+spherical harmonics) truncation (φ + 3 g E·ω_o)/4π of the same integral, from the same
+probes' φ and E (:func:`in_scattered`), is measured against S the same way: the scene's
+"P1 truncation error" (zero in expectation at g = 0, where P1 is exact; what a model that
+reproduced φ and E perfectly but closed the eye term with P1 would score at best).
 
 Numbers, scale-free (so that scenes of any brightness compare), with p̄ the mean of p over the
 points and channels and ε = :data:`EPSILON`:
@@ -24,9 +27,10 @@ points and channels and ε = :data:`EPSILON`:
 - per-point relative error r = (m − p) / √(p² + ε p̄²) — signed, what the figure shows;
 - relMSE = mean r² (the image relMSE's form, its ε relative to p̄² rather than absolute);
 - bias = (mean m − p̄) / p̄, the signed energy error over the points;
-- noise floor = mean s² / (p² + ε p̄²), s the probe's standard error of p (φ's and E's errors
-  taken as independent): the relMSE a perfect model would show against these probes; and
-  the bias's noise, √(Σ s²) / n / p̄.
+- noise floor = mean s² / (p² + ε p̄²), s the probe's standard error of S: the relMSE a
+  perfect model would show against these probes; and the bias's noise, √(Σ s²) / n / p̄.
+  For the P1 line, s combines S's and P1's errors (independent paths; φ's and E's errors
+  taken as independent).
 """
 
 from __future__ import annotations
@@ -52,7 +56,7 @@ SEED = 0
 #: The relMSE's ε, relative to the squared mean probe value.
 EPSILON = 1e-2
 #: Bumped when the cached probe arrays' meaning changes.
-VERSION = "volumetric-probe/1"
+VERSION = "volumetric-probe/2"
 #: Points closer than this (a fraction of the half-extent) to the box's faces are not probed
 #: (probes refuse points on the boundary).
 MARGIN = 1e-4
@@ -63,10 +67,11 @@ FOUR_PI = 4.0 * math.pi
 class Check:
     """One scene's volumetric check.
 
-    ``models``: label → {relmse, bias, noise_floor, bias_noise, kind}; ``probe``: what was
-    probed (points, spp, seed, slices, seconds); ``grid``: the figure's slice —
-    ``probe`` (rows, cols) the probe's p (channel mean, NaN where no point) and ``errors``
-    label → (rows, cols) the per-point relative error r (channel mean)."""
+    ``models``: label → {relmse, bias, noise_floor, bias_noise, kind} against the exact S;
+    ``probe``: what was probed (points, spp, seed, slices, seconds) and ``p1``, the P1
+    truncation's {relmse, bias, noise_floor, bias_noise} against S; ``grid``: the figure's
+    slice — ``probe`` (rows, cols) the probe's S (channel mean, NaN where no point) and
+    ``errors`` label → (rows, cols) the per-point relative error r (channel mean)."""
 
     scene: str
     g: float
@@ -120,8 +125,9 @@ def relative(m: np.ndarray, p: np.ndarray, s: np.ndarray | None = None, eps=EPSI
 
 
 def in_scattered(probed: dict, to_eye: np.ndarray, g: float) -> tuple[np.ndarray, np.ndarray]:
-    """The probe's p = (φ + 3 g E·ω_o)/4π per point and channel (n, 3), and its standard error
-    (φ's and E's taken as independent)."""
+    """The P1 closure of the probe's φ and E, (φ + 3 g E·ω_o)/4π per point and channel (n, 3),
+    and its standard error (φ's and E's taken as independent): the check's "P1 truncation"
+    line, measured against the exact S."""
     e_dot = np.einsum("ncx,nx->nc", probed["E"], to_eye)
     e_se = np.sqrt(np.einsum("ncx,nx->nc", probed["E_se"] ** 2, to_eye**2))
     p = (probed["phi"] + 3.0 * g * e_dot) / FOUR_PI
@@ -129,19 +135,26 @@ def in_scattered(probed: dict, to_eye: np.ndarray, g: float) -> tuple[np.ndarray
     return p, s
 
 
-def probe_cached(scene: scenes.Scene, points: np.ndarray, spp: int, seed: int, cache=True) -> dict:
-    """:func:`reference.probe` at ``points`` as arrays (phi, E, phi_se, E_se, wall_s), kept as
-    ``.npz`` under the reference cache (``$VOLUMELIGHT_CACHE/reference/probes``) keyed by the
-    scene's hash, the points' bytes, spp and seed."""
+def probe_cached(
+    scene: scenes.Scene, points: np.ndarray, spp: int, seed: int, cache=True, toward=None
+) -> dict:
+    """:func:`reference.probe` at ``points`` (and ``toward``, (n, 3) directions toward the
+    eye) as arrays (phi, E, phi_se, E_se, inscattered, inscattered_se, wall_s; the two
+    ``inscattered`` ones only with ``toward``), kept as ``.npz`` under the reference cache
+    (``$VOLUMELIGHT_CACHE/reference/probes``) keyed by the scene's hash, the points' and
+    directions' bytes, spp and seed."""
     h = hashlib.sha256(f"{VERSION}:{scene.hash()}:{spp}:{seed}:".encode())
     h.update(np.ascontiguousarray(points, dtype=np.float64).tobytes())
+    if toward is not None:
+        h.update(b"toward:" + np.ascontiguousarray(toward, dtype=np.float64).tobytes())
     path = ref_cache.cache_dir() / "probes" / f"{h.hexdigest()[:40]}.npz"
-    names = ("phi", "E", "phi_se", "E_se", "wall_s")
+    names = ("phi", "E", "phi_se", "E_se")
+    names += () if toward is None else ("inscattered", "inscattered_se")
     if cache and path.is_file():
         with np.load(path, allow_pickle=False) as npz:
-            return {k: npz[k] for k in names} | {"cache": "hit"}
-    result = reference.probe(scene, points, spp=spp, seed=seed)
-    arrays = {k: getattr(result, k) for k in names[:4]} | {"wall_s": np.float64(result.wall_s)}
+            return {k: npz[k] for k in (*names, "wall_s")} | {"cache": "hit"}
+    result = reference.probe(scene, points, spp=spp, seed=seed, toward=toward)
+    arrays = {k: getattr(result, k) for k in names} | {"wall_s": np.float64(result.wall_s)}
     if cache:
         path.parent.mkdir(parents=True, exist_ok=True)
         with atomic_path(path) as tmp:
@@ -200,8 +213,13 @@ def of_scene(
     g = float(scene.medium.phase.mean_cosine())
     if not len(points):  # nothing with σt > 0 on the captured slices' grids
         return Check(scene.name, g, {}, {"points": 0, "spp": spp, "seed": seed, "slices": []})
-    probed = probe_cached(scene, points, spp, seed, cache)
-    p, s = in_scattered(probed, base.to_eye[at], g)
+    to_eye = base.to_eye[at].astype(np.float64)
+    to_eye /= np.linalg.norm(to_eye, axis=1, keepdims=True)
+    probed = probe_cached(scene, points, spp, seed, cache, to_eye)
+    p, s = probed["inscattered"], probed["inscattered_se"]
+    p1, p1_se = in_scattered(probed, to_eye, g)
+    truncation = relative(p1, p, np.hypot(s, p1_se))
+    truncation.pop("r")
     out, errors = {}, {}
     for label, cap in caps.items():
         numbers = relative(cap.values[at], p, s)
@@ -219,6 +237,7 @@ def of_scene(
             "slices": list(base.slices),
             "slice_count": base.slice_count,
             "p_mean": float(p.mean()),
+            "p1": truncation,
             "wall_s": float(probed["wall_s"]),
             "cache": probed["cache"],
         },
