@@ -40,9 +40,11 @@ FIELD_TEXTURES = ("field_r", "field_g", "field_b")
 FIELD_UNITS = {
     f"u_{name}": (name, unit) for name, unit in zip(FIELD_TEXTURES, range(8, 11), strict=True)
 }
-#: The compute pass's inputs, uniform → texture (units 8…): the padded σt levels, the albedo.
+#: The compute pass's inputs, uniform → texture (units 8…): the padded σt levels, the padded
+#: absorption levels (RGB), the albedo.
 INPUT_TEXTURES = {
     **{f"u_mip{level}": f"field_mip{level}" for level in range(stencil.LEVELS)},
+    **{f"u_absorb{level}": f"field_absorb{level}" for level in range(stencil.LEVELS)},
     "u_field_albedo": "field_albedo",
 }
 #: ``field.comp``'s work group: invocations, one per cell of the list.
@@ -60,7 +62,8 @@ def defines(net: learned.Network, descriptor: bool = False, channels: int = 3) -
         "FIELD_LEVELS": stencil.LEVELS,
         "FIELD_STENCIL": len(stencil.STENCIL),
         "FIELD_TAU": learned.DESCRIPTOR.index("tau_light"),
-        "FIELD_ALBEDO": learned.DESCRIPTOR.index("albedo"),
+        "FIELD_CHANNEL": learned.DESCRIPTOR.index(stencil.CHANNEL_FEATURES[0]),
+        "FIELD_CHANNEL_COUNT": len(stencil.CHANNEL_FEATURES),
         "FIELD_G": learned.DESCRIPTOR.index("g"),
         "MARCH_STEPS": stencil.MARCH_STEPS,
         "MARCH_LEVEL": stencil.MARCH_LEVEL,
@@ -90,17 +93,18 @@ def _quads(v: np.ndarray, count: int) -> np.ndarray:
 
 def gl_weights(net: learned.Network) -> np.ndarray:
     """The network as ``field.comp`` reads it: float32 vec4s (n, 4) — the input layer with the
-    normalisation folded in (W/std, b − W·mean/std) and its albedo column apart, then per block
-    W1, b1, W2, b2, then the output layer; matrices as 4×4 blocks (:func:`_blocks`), the hidden
-    width zero-padded to a multiple of 4 (padded units stay 0: exact)."""
+    normalisation folded in (W/std, b − W·mean/std) and its per-channel columns
+    (``scenes.stencil.CHANNEL_FEATURES``) apart, then per block W1, b1, W2, b2, then the output
+    layer; matrices as 4×4 blocks (:func:`_blocks`), the hidden width zero-padded to a multiple
+    of 4 (padded units stay 0: exact)."""
     features, hidden = len(learned.DESCRIPTOR), net.width
     Q, P = -(-hidden // 4), -(-features // 4)
-    albedo = learned.DESCRIPTOR.index("albedo")
+    per_channel = [learned.DESCRIPTOR.index(name) for name in stencil.CHANNEL_FEATURES]
     w_in = net.w_in.astype(np.float64) / net.std
     b_in = net.b_in - w_in @ net.mean.astype(np.float64)
-    w_albedo = w_in[:, albedo].copy()
-    w_in[:, albedo] = 0.0
-    parts = [_blocks(w_in, Q, P), _quads(b_in, Q), _quads(w_albedo, Q)]
+    columns = [_quads(w_in[:, j].copy(), Q) for j in per_channel]
+    w_in[:, per_channel] = 0.0
+    parts = [_blocks(w_in, Q, P), _quads(b_in, Q), *columns]
     for k in range(net.blocks):
         parts += [_blocks(net.w1[k], Q, Q), _quads(net.b1[k], Q)]
         parts += [_blocks(net.w2[k], Q, Q), _quads(net.b2[k], Q)]
@@ -136,11 +140,20 @@ def field_key(scene, resolution: int, net: learned.Network) -> str:
     )
 
 
+def _rgba(grid: np.ndarray) -> np.ndarray:
+    """An RGB grid ``[z, y, x, 3]`` as RGBA (its red channel repeated in alpha), contiguous."""
+    return np.ascontiguousarray(np.concatenate([grid, grid[..., :1]], -1))
+
+
 def upload_inputs(res, pyr: stencil.Pyramid, holds=None) -> None:
-    """The padded σt levels and the albedo grid as float32 3D textures (linear, clamp)."""
+    """The padded σt and absorption levels and the albedo grid as float32 3D textures (linear,
+    clamp)."""
     for level, grid in enumerate(pyr.sigma):
         res._texture(f"field_mip{level}", grid.shape[::-1], 1, grid.tobytes(), "f4", holds=holds)
-    albedo = np.ascontiguousarray(np.concatenate([pyr.albedo, pyr.albedo[..., :1]], -1))
+    for level, grid in enumerate(pyr.absorb):
+        rgba = _rgba(grid)
+        res._texture(f"field_absorb{level}", rgba.shape[2::-1], 4, rgba.tobytes(), holds=holds)
+    albedo = _rgba(pyr.albedo)
     res._texture("field_albedo", albedo.shape[2::-1], 4, albedo.tobytes(), "f4", holds=holds)
 
 
@@ -217,12 +230,20 @@ def _windows(grid: np.ndarray, axis: int, first, last, reduce) -> np.ndarray:
     return np.moveaxis(out, 0, axis)
 
 
-def grey_cells(albedo: np.ndarray) -> np.ndarray:
-    """``[z, y, x]`` bool: the cells of the albedo grid (R³ × 3) where ``field.comp``'s trilinear
-    albedo lookup at the cell centre is grey — the cell and its 26 neighbours (clamped) have
-    r = g = b, so the three channels interpolate identically — and one evaluation of the network
-    is the three channels' exactly."""
-    grey = (albedo[..., 0] == albedo[..., 1]) & (albedo[..., 1] == albedo[..., 2])
+def _grey(grid: np.ndarray) -> np.ndarray:
+    return (grid[..., 0] == grid[..., 1]) & (grid[..., 1] == grid[..., 2])
+
+
+def grey_cells(pyr: stencil.Pyramid) -> np.ndarray:
+    """``[z, y, x]`` bool (R³): the cells where every per-channel feature ``field.comp`` reads
+    is grey, so that one evaluation of the network is the three channels' exactly: the
+    trilinear albedo lookup at the cell centre (the cell and its 26 neighbours, clamped, have
+    r = g = b), and the absorption levels, which the march toward the light reads far from
+    the cell — so the cells count only where every absorption level is grey throughout (the
+    volume's absorbing voxels all grey)."""
+    if not all(_grey(level).all() for level in pyr.absorb):
+        return np.zeros(pyr.albedo.shape[:3], dtype=bool)
+    grey = _grey(pyr.albedo)
     for axis in range(3):
         i = np.arange(grey.shape[axis])
         grey = _windows(grey, axis, np.maximum(i - 1, 0), np.minimum(i + 1, len(i) - 1), np.all)
@@ -263,7 +284,7 @@ def compute(res, light, extent, g: float, net, pyr, descriptor: bool = False, ce
     if cells is None:
         cells = np.arange(resolution**3, dtype=np.uint32)
     cells = np.asarray(cells, dtype=np.uint32)
-    grey = grey_cells(pyr.albedo).ravel()[cells]
+    grey = grey_cells(pyr).ravel()[cells]
     zeros = None if len(cells) == resolution**3 else bytes(16 * resolution**3)
     for unit, name in enumerate(FIELD_TEXTURES):
         tex = res._texture(name, (resolution,) * 3, 4, zeros, dtype="f4")
@@ -348,7 +369,7 @@ def update_field(res, scene, opts) -> dict:
         pyr = stencil.pyramid(grids.sigma_t, grids.albedo, scene.volume.extent, resolution)
         upload_inputs(res, pyr, holds=ikey)
         cells = needed_cells(scene.values, scene.table(TABLE_SIZE), resolution)
-        grey = bool(grey_cells(pyr.albedo).ravel()[cells].all())
+        grey = bool(grey_cells(pyr).ravel()[cells].all())
         inputs = (pyr, cells, grey)
         res._field_inputs = {ikey: inputs}  # one entry: the inputs' textures hold only these
     pyr, cells, grey = inputs

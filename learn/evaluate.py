@@ -26,7 +26,7 @@ import time
 import numpy as np
 
 import scenes
-from scenes.stencil import DESCRIPTOR, LEVELS
+from scenes.stencil import CHANNEL_FEATURES, DESCRIPTOR, LEVELS
 
 from . import families
 from . import run as learn_run
@@ -71,6 +71,9 @@ GROUPS = {
     ),
     "coarse levels (2, 3)": tuple(n for n in DESCRIPTOR if n[:6] in ("sigma2", "sigma3")),
     "tau_light": ("tau_light",),
+    "absorption (absorb0–3, tau_absorb)": tuple(
+        name for name in CHANNEL_FEATURES if name != "albedo"
+    ),
     "albedo and g": ("albedo", "g"),
 }
 

@@ -7,18 +7,20 @@ radiance arriving at x that has already scattered at least once — what a probe
 (docs/DESIGN.md, "Probes and learned fields") — divided by E₀(x), the light's *unattenuated*
 irradiance at x (directional: its irradiance; point: I/r²). E is expressed in the light's frame
 at x, (E·l, E·t₁, E·t₂) (:data:`OUTPUTS`; ``scenes.stencil.light_frame``). The observer pass
-adds, per channel, the in-scattered indirect radiance to first order in ω (P1, exact for
-isotropic scattering and for HG's first moment):
+adds, per channel, the in-scattered indirect radiance of the HG-lobe closure
+(:func:`in_scattered`: the arriving light taken as the HG lobe with that fluence and first
+moment, seen through the phase's HG of mean cosine ḡ):
 
-    L_s(x, ω_o) = σs(x)/(4π) · E₀(x) · max(0, φ̃ + 3 ḡ Ẽ·ω_o),
+    L_s(x, ω_o) = σs(x) · E₀(x) · φ̃ · HG(ê·ω_o; ḡA),   A = |Ẽ|/φ̃,  ê = Ẽ/|Ẽ|,
 
-ω_o the direction toward the eye, ḡ the phase function's mean cosine (0 with ``phase = false``),
-φ̃ = φ/E₀ and Ẽ = E/E₀ (dimensionless). Kallweit et al. 2017 ("Deep Scattering", ACM TOG 36(6))
+ω_o the direction toward the eye, ḡ the phase function's mean cosine (0 with ``phase = false``:
+φ̃/4π), φ̃ = φ/E₀ and Ẽ = E/E₀ (dimensionless). Its first two Legendre terms are the P1
+truncation σs/(4π)·E₀·(φ̃ + 3ḡẼ·ω_o), which the first network was seen through. Kallweit et al. 2017 ("Deep Scattering", ACM TOG 36(6))
 predict radiance from a hierarchical density stencil the same way; here the network runs once
 per grid point (``approx/shaders/field.comp``) instead of once per shading point.
 
 The input (:data:`DESCRIPTOR`, :func:`descriptors`) is ``scenes/stencil.py``'s stencil, then
-the channel's albedo and ḡ. The network (:class:`Network`, saved as ``.npz``) is a residual
+the channel's albedo and absorption features, and ḡ. The network (:class:`Network`, saved as ``.npz``) is a residual
 MLP; :func:`forward` is its numpy definition — what training builds inputs and outputs with,
 and the oracle of the GLSL.
 """
@@ -55,12 +57,16 @@ __all__ = [
     "descriptors",
     "field_grid",
     "forward",
+    "in_scattered",
     "initial_network",
     "load_network",
     "outputs",
     "raw_outputs",
 ]
 
+#: The HG-lobe closure's largest mean cosine A = |Ẽ|/φ̃ (:func:`in_scattered`): HG(·; k) peaks
+#: as (1 + k)/(1 − k)², kept finite in float32 (``indirect/learned.glsl`` uses the same).
+LOBE_MAX_A = 0.999
 #: The field's default cells per side (``field_resolution``).
 FIELD_RESOLUTION = 64
 #: Points per chunk of :func:`field_grid` (bounds its memory: ~200 MB at the default net).
@@ -93,7 +99,7 @@ def descriptors(
     -------
     numpy.ndarray
         float32 (n, 3, len(:data:`DESCRIPTOR`)): channel c's features at each point
-        (dimensionless; only ``albedo`` differs between channels).
+        (dimensionless; only ``scenes.stencil.CHANNEL_FEATURES`` differ between channels).
 
     References
     ----------
@@ -105,10 +111,12 @@ def descriptors(
 
 def _descriptors(pyr: stencil.Pyramid, g: float, light, points: np.ndarray) -> np.ndarray:
     achromatic = stencil.stencil_features(pyr, light, points)
-    albedo = stencil.sample_trilinear(pyr.albedo, points / pyr.extent + 0.5)
+    first = DESCRIPTOR.index(stencil.CHANNEL_FEATURES[0])
     out = np.empty((len(points), 3, len(DESCRIPTOR)), dtype=np.float32)
     out[..., : achromatic.shape[1]] = achromatic[:, None, :]
-    out[..., DESCRIPTOR.index("albedo")] = albedo
+    out[..., first : first + len(stencil.CHANNEL_FEATURES)] = stencil.channel_features(
+        pyr, light, points
+    )
     out[..., DESCRIPTOR.index("g")] = g
     return out
 
@@ -143,3 +151,37 @@ def field_grid(
         out[start : start + CHUNK] = forward(net, _descriptors(pyr, g, light, chunk))
     grid = out.reshape((resolution,) * 3 + (3, len(OUTPUTS)))
     return np.ascontiguousarray(grid[..., 0]), np.ascontiguousarray(grid[..., 1:])
+
+
+def in_scattered(phi, e_dot, e_len, g: float) -> np.ndarray:
+    """The eye term of the learned field per unit σs and E₀: the HG-lobe closure
+    φ̃·HG(ê·ω_o; ḡA), A = |Ẽ|/φ̃ (``indirect/learned.glsl`` computes the same in float32).
+
+    The arriving already-scattered light is taken as an HG lobe of mean cosine A about
+    ê = Ẽ/|Ẽ| — the one radiance of that shape with the predicted fluence and first moment; its
+    convolution with the phase's HG of mean cosine ḡ is HG of ḡA (Funk–Hecke: both are
+    Legendre series, with coefficients A^l and ḡ^l). Against the probes' exact phase-weighted
+    in-scattering (``reference.probe(..., toward=...)``) it beat the P1 truncation
+    (φ̃ + 3ḡẼ·ω_o)/4π on both the forward sphere (g = 0.9: relMSE 0.054 against 0.20) and the
+    procedural cloud (g = 0.6: 0.018 against 0.053), from the probes' own φ and E
+    (docs/indirect-models.md).
+
+    Parameters
+    ----------
+    phi : array_like
+        φ̃ (≥ 0).
+    e_dot, e_len : array_like
+        Ẽ·ω_o and |Ẽ| (|Ẽ| < φ̃), ω_o the unit direction toward the eye.
+    g : float
+        The phase's mean cosine ḡ (0: isotropic, φ̃/4π).
+
+    Returns
+    -------
+    numpy.ndarray
+        φ̃·HG(cos; k)/…: radiance per unit σs and E₀, sr⁻¹.
+    """
+    phi, e_dot, e_len = (np.asarray(a, dtype=np.float64) for a in (phi, e_dot, e_len))
+    k = g * np.minimum(e_len / np.maximum(phi, 1e-30), LOBE_MAX_A)
+    cos_e = np.clip(e_dot / np.maximum(e_len, 1e-30), -1.0, 1.0)
+    d = 1.0 + k * k - 2.0 * k * cos_e
+    return phi * (1.0 - k * k) / (d * np.sqrt(d)) / (4.0 * np.pi)

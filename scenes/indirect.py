@@ -293,14 +293,15 @@ class Learned(IndirectModel):
     """A learned multiple-scattering field (``scenes/field.py``): a residual MLP predicts, on a
     grid over the box, the fluence φ̃ and first moment Ẽ of the light that has scattered at
     least once (over the unattenuated irradiance E₀), from a light-oriented hierarchical σt
-    stencil (Kallweit et al. 2017); the eye sees, per channel, σs/(4π)·E₀·(φ̃ + 3ḡ Ẽ·ω_o) (P1).
+    stencil (Kallweit et al. 2017); the eye sees, per channel, σs·E₀·φ̃·HG(ê·ω_o; ḡ|Ẽ|/φ̃) (the
+    HG-lobe closure, ``scenes.field.in_scattered``).
     The light buffer carries the direct light only. Its indirect light has a phase of its own
     and no unscattered light: the default budget lines."""
 
     name = "learned"
     summary = (
         "a learned multiple-scattering field (φ, E per channel on a grid, from a light-oriented "
-        "density stencil), seen through its P1 phase"
+        "density stencil), seen through an HG-lobe closure of its phase"
     )
     params = {"field_resolution": FIELD_RESOLUTION, "learned_weights": LEARNED_WEIGHTS}
     fit = ()

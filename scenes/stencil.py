@@ -19,6 +19,12 @@ on a stencil turned toward the light. Here (``scenes/field.py`` names the featur
 - **The optical depth toward the light**: τ from x to where the ray toward the light leaves
   the box (or reaches a point light), the midpoint rule with :data:`MARCH_STEPS` steps on level
   :data:`MARCH_LEVEL`; it enters as log1p(τ).
+- **Absorption, per colour channel** (:data:`CHANNEL_FEATURES`, with the albedo at x): the same
+  mip levels of the absorption coefficient σa = σt(1 − ϖ) of each channel, read at x
+  (log1p(σa_l(x)·s_l), l = 0..L−1), and its optical depth toward the light on the same march
+  (log1p(τa)). σt alone cannot say that the light reaching x crossed a layer that absorbs red:
+  without these the network saw only the albedo at x (validation loss 0.222 → 0.202 with them,
+  the same 300 volumes and 8000 steps; docs/indirect-models.md).
 
 GLSL (``approx/shaders/field.comp``) evaluates the same stencil on the same padded levels,
 uploaded from :func:`pyramid`; the two agree to float32 rounding (``tests/test_learned_field.py``).
@@ -39,13 +45,21 @@ STENCIL = ("c", "+l", "-l", "+t1", "-t1", "+t2", "-t2")
 #: Midpoint steps of the optical depth toward the light, and the level they read.
 MARCH_STEPS = 16
 MARCH_LEVEL = 2
+#: The features that differ between colour channels, contiguous in :data:`DESCRIPTOR`:
+#: ``albedo`` = the channel's box-filtered albedo at x, ``absorb{l}`` = log1p(σa_l(x)·s_l) of
+#: the channel's absorption at level l, ``tau_absorb`` = log1p(τa toward the light).
+CHANNEL_FEATURES: tuple[str, ...] = (
+    "albedo",
+    *(f"absorb{level}" for level in range(LEVELS)),
+    "tau_absorb",
+)
 #: The input features, in order: ``sigma{l}_{d}`` = log1p(σt_l(x + s_l·d)·s_l) for level l and
-#: stencil direction d (``scenes.STENCIL``), ``tau_light`` = log1p(τ to the light),
-#: ``albedo`` = the channel's box-filtered albedo at x, ``g`` = the phase's mean cosine ḡ.
+#: stencil direction d (``scenes.STENCIL``), ``tau_light`` = log1p(τ to the light), the
+#: :data:`CHANNEL_FEATURES`, ``g`` = the phase's mean cosine ḡ.
 DESCRIPTOR: tuple[str, ...] = (
     *(f"sigma{level}_{d}" for level in range(LEVELS) for d in STENCIL),
     "tau_light",
-    "albedo",
+    *CHANNEL_FEATURES,
     "g",
 )
 
@@ -61,6 +75,9 @@ class Pyramid:
         units⁻¹, one cell of zeros around the box's ``max(1, R >> l)`` box-filtered cells.
     albedo : numpy.ndarray
         float32 ``[z, y, x, 3]``, R per side: the box-filtered single-scattering albedo.
+    absorb : tuple of numpy.ndarray
+        Level l: float32 ``[z, y, x, 3]``, padded as ``sigma``: the box-filtered absorption
+        coefficient σa = σt(1 − ϖ) per colour channel, world units⁻¹.
     extent : numpy.ndarray
         The box's size (x, y, z), world units.
     cell : float
@@ -69,6 +86,7 @@ class Pyramid:
 
     sigma: tuple[np.ndarray, ...]
     albedo: np.ndarray
+    absorb: tuple[np.ndarray, ...]
     extent: np.ndarray
     cell: float
 
@@ -142,23 +160,27 @@ def pyramid(sigma_t: np.ndarray, albedo, extent, resolution: int) -> Pyramid:
         R, the field's cells per side.
     """
     sigma = np.asarray(sigma_t, dtype=np.float64)
-    levels = []
+    albedo = np.asarray(albedo, dtype=np.float64)
+    absorption = sigma[..., None] * (1.0 - (albedo if albedo.ndim == 1 else albedo))
+    levels, absorb = [], []
+    pad = ((1, 1),) * 3 + ((0, 0),)
     for level in range(LEVELS):
         cells = max(1, resolution >> level)
         levels.append(np.pad(box_filter(sigma, cells), 1).astype(np.float32))
-    albedo = np.asarray(albedo, dtype=np.float64)
+        absorb.append(np.pad(box_filter(absorption, cells), pad).astype(np.float32))
     if albedo.ndim == 1:
         grid = np.broadcast_to(albedo.astype(np.float32), (resolution,) * 3 + (3,)).copy()
     else:
         grid = box_filter(albedo, resolution).astype(np.float32)
     ext = np.asarray(extent, dtype=np.float64)
-    return Pyramid(tuple(levels), grid, ext, float(ext.max()) / resolution)
+    return Pyramid(tuple(levels), grid, tuple(absorb), ext, float(ext.max()) / resolution)
 
 
 def sample_level(level: np.ndarray, world: np.ndarray, extent: np.ndarray) -> np.ndarray:
-    """A padded level (n + 2 cells per side) at world points (…, 3): volume coordinate
-    tc = world/extent + 1/2 maps to (tc·n + 1)/(n + 2) in the padded grid (trilinear, clamp)."""
-    n = np.array(level.shape[::-1], dtype=np.float64) - 2.0
+    """A padded level (n + 2 cells per side; ``[z, y, x]`` or ``[z, y, x, channel]``) at world
+    points (…, 3): volume coordinate tc = world/extent + 1/2 maps to (tc·n + 1)/(n + 2) in the
+    padded grid (trilinear, clamp)."""
+    n = np.array(level.shape[:3][::-1], dtype=np.float64) - 2.0
     tc = world / extent + 0.5
     return sample_trilinear(level, (tc * n + 1.0) / (n + 2.0))
 
@@ -220,12 +242,36 @@ def stencil_features(pyr: Pyramid, light, points: np.ndarray) -> np.ndarray:
         s = pyr.cell * 2.0**level
         for d in directions:
             columns.append(np.log1p(sample_level(pyr.sigma[level], x + s * d, pyr.extent) * s))
+    tau, _ = _march(pyr, light, x, l)
+    columns.append(np.log1p(tau))
+    return np.stack(columns, -1)
+
+
+def _march(pyr: Pyramid, light, x: np.ndarray, l: np.ndarray):
+    """The optical depths from x toward the light to the box's boundary (or a point light):
+    τ (n,) of σt and τa (n, 3) of the channels' absorption, the midpoint rule with
+    :data:`MARCH_STEPS` steps on level :data:`MARCH_LEVEL`."""
     t_exit = exit_distance(light, x, l, pyr.extent)
-    tau = np.zeros(len(x))
+    tau, tau_a = np.zeros(len(x)), np.zeros((len(x), 3))
     for k in range(MARCH_STEPS):
         q = x - ((k + 0.5) / MARCH_STEPS * t_exit)[:, None] * l
         tau += sample_level(pyr.sigma[MARCH_LEVEL], q, pyr.extent)
-    columns.append(np.log1p(tau * t_exit / MARCH_STEPS))
+        tau_a += sample_level(pyr.absorb[MARCH_LEVEL], q, pyr.extent)
+    step = t_exit / MARCH_STEPS
+    return tau * step, tau_a * step[:, None]
+
+
+def channel_features(pyr: Pyramid, light, points: np.ndarray) -> np.ndarray:
+    """The per-channel features at world points (n, 3) (:data:`CHANNEL_FEATURES`): the albedo
+    at x, log1p(σa_l(x)·s_l) per level, log1p(τa toward the light). Returns float64
+    (n, 3 channels, len(CHANNEL_FEATURES))."""
+    x = np.asarray(points, dtype=np.float64)
+    columns = [sample_trilinear(pyr.albedo, x / pyr.extent + 0.5)]
+    for level in range(LEVELS):
+        s = pyr.cell * 2.0**level
+        columns.append(np.log1p(sample_level(pyr.absorb[level], x, pyr.extent) * s))
+    _, tau_a = _march(pyr, light, x, propagation(light, x))
+    columns.append(np.log1p(tau_a))
     return np.stack(columns, -1)
 
 

@@ -18,8 +18,9 @@ transmittances T_1..T_3 (starting at 1) attenuated by bⁱσt, seen at the eye w
 and a phase whose mean cosine is scaled by cⁱ (HG: g cⁱ; others: cⁱ p + (1 − cⁱ)/4π);
 ``forward`` is ``scattered`` whose S is attenuated by τᵢσt(1 − ϖḡ) (ḡ the phase's mean
 cosine: the similarity-reduced extinction) and seen with the phase of mean cosine c¹ḡ;
-``learned`` leaves the buffer's indirect channels alone and sees max(0, φ̃ + 3ḡ Ẽ·ω_o)/4π from
-``scenes.field.field_grid`` sampled trilinearly at the sample (ḡ = 0 without the phase).
+``learned`` leaves the buffer's indirect channels alone and sees ``scenes.field.in_scattered``
+(φ̃·HG(ê·ω_o; ḡA)) of ``scenes.field.field_grid`` sampled trilinearly at the sample (ḡ = 0
+without the phase).
 Without a light buffer, ``unlit`` emits ϖ E p(θ) per sample (the direct term without shadows)
 and ``gradient`` multiplies that by Blinn-Phong on the gradient with S = 1.
 """
@@ -121,8 +122,8 @@ ORACLES["octaves"] = Oracle(
 
 
 def _learned_eye(channels, albedo, cos_theta, m):
-    """P1 in-scattering from the learned field (scenes/field.py's numpy field, sampled
-    trilinearly where the sample is): max(0, φ̃ + 3ḡ Ẽ·ω_o)/4π per channel."""
+    """In-scattering from the learned field (scenes/field.py's numpy field, sampled
+    trilinearly where the sample is): the HG-lobe closure ``scenes.field.in_scattered``."""
     if getattr(m, "field", None) is None:
         scene = m.scene
         grids = classify_values(scene.values, scene.transfer, scene.medium.density_scale)
@@ -144,7 +145,8 @@ def _learned_eye(channels, albedo, cos_theta, m):
     t1, t2 = light_frame(l)
     dots = np.stack([np.sum(d * m.to_eye, -1) for d in (l, t1, t2)], -1)
     g = m.phase_fn.mean_cosine() if m.use_phase else 0.0
-    return np.maximum(phi + 3 * g * np.sum(e * dots[..., None, :], -1), 0.0) * INV_4PI
+    e_dot = np.sum(e * dots[..., None, :], -1)
+    return learned_field.in_scattered(phi, e_dot, np.linalg.norm(e, axis=-1), g)
 
 
 #: learned: the light buffer carries the direct light only; the field does the rest.

@@ -61,7 +61,7 @@ def test_glsl_descriptor_and_field_match_numpy(weights, variant):
 @pytest.mark.parametrize("variant", ["perspective", "point-light", "back-lit"])
 @pytest.mark.parametrize("mode", ["full", "indirect"])
 def test_learned_image_matches_its_oracle(weights, variant, mode):
-    """The observer pass's P1 term over the field, composited like every model's indirect
+    """The observer pass's eye term over the field, composited like every model's indirect
     term: the numpy slicing oracle's image, to the oracle tests' float32 tolerance."""
     scene = scenes.load(TINY).with_(VARIANTS[variant])
     kw = dict(SMALL, mode=mode, indirect_model="learned", learned_weights=weights)
@@ -71,10 +71,11 @@ def test_learned_image_matches_its_oracle(weights, variant, mode):
     assert np.abs(glsl - oracle).max() <= 2e-5 * np.abs(oracle).max()
 
 
-def test_p1_eye_term_of_a_constant_field_is_closed_form(tmp_path):
+def test_eye_term_of_a_constant_field_is_closed_form(tmp_path):
     """φ̃ = 1, Ẽ = 0.2 t₂ everywhere on a homogeneous box (light along −y, so t₂ = +z, the
-    direction toward the orthographic eye): indirect = ϖ E₀/(4π) (1 + 3ḡ·0.2) (1 − T_eye),
-    T_eye the renderer's own transmittance (exact for the slices), ≈ e^{−2σt} (closed form)."""
+    direction toward the orthographic eye): the HG-lobe closure with A = 0.2 seen along its
+    axis, indirect = ϖ E₀/(4π) (1 − k²)/(1 − k)³ (1 − T_eye), k = ḡA, T_eye the renderer's own
+    transmittance (exact for the slices), ≈ e^{−2σt} (closed form); P1 would give 1 + 3ḡA."""
     path = str(field.constant_network(1.0, (0.0, 0.0, 0.2)).save(tmp_path / "c.npz"))
     sigma, albedo, g, irradiance = 0.7, 0.8, 0.5, 3.0
     scene = homogeneous(density=sigma, albedo=albedo, phase={"type": "hg", "g": g})
@@ -84,11 +85,13 @@ def test_p1_eye_term_of_a_constant_field_is_closed_form(tmp_path):
         indirect = r.render(mode="indirect", indirect_model="learned", learned_weights=path, **kw)
         T = r.render(mode="transmittance", **kw).pixels
     inside = T[..., 0] < 0.999
-    expected = albedo * irradiance / (4 * math.pi) * (1 + 3 * g * 0.2) * (1 - T)
+    k = g * 0.2
+    lobe = (1 - k * k) / (1 - k) ** 3  # 1.358; P1: 1.3
+    expected = albedo * irradiance / (4 * math.pi) * lobe * (1 - T)
     got = indirect.pixels
     assert inside.sum() > 30
     assert np.abs(got - expected).max() <= 1e-5 * expected.max()
-    closed = albedo * irradiance / (4 * math.pi) * 1.3 * (1 - math.exp(-2 * sigma))
+    closed = albedo * irradiance / (4 * math.pi) * lobe * (1 - math.exp(-2 * sigma))
     assert np.abs(got[inside] / closed - 1).max() < 0.02
 
 
@@ -139,14 +142,25 @@ SPARSE = dict(
     volume={"source": RAMP.astype(np.float32), "extent": [1.6, 1.2, 1.4], "normalize": "none"},
     transfer={
         "points": [
-            {"value": 0.0, "extinction": 0.0, "albedo": [0.8, 0.8, 0.8]},
+            {"value": 0.0, "extinction": 0.0, "albedo": [0.4, 0.9, 0.6]},
             {"value": 0.45, "extinction": 0.0, "albedo": [0.8, 0.8, 0.8]},
             {"value": 0.7, "extinction": 2.0, "albedo": [0.8, 0.8, 0.8]},
+            {"value": 1.0, "extinction": 1.5, "albedo": [0.8, 0.8, 0.8]},
+        ]
+    },
+)  # coloured only where nothing absorbs: the absorption is grey, the albedo grid is not
+GREY = dict(SPARSE, name="grey", transfer={"points": SPARSE["transfer"]["points"][1:3]})
+#: Coloured where it absorbs: no cell is grey (the march toward the light reads far from it).
+COLOURED = dict(
+    SPARSE,
+    name="coloured",
+    transfer={
+        "points": [
+            *SPARSE["transfer"]["points"][1:3],
             {"value": 1.0, "extinction": 1.5, "albedo": [0.4, 0.9, 0.6]},
         ]
     },
 )
-GREY = dict(SPARSE, name="grey", transfer={"points": SPARSE["transfer"]["points"][:3]})
 
 
 def test_field_on_the_needed_cells_matches_numpy(weights):
@@ -158,8 +172,9 @@ def test_field_on_the_needed_cells_matches_numpy(weights):
     grids, g, pyr = _inputs(scene, R)
     extent, light = scene.volume.extent, scene.light
     cells = gpu_field.needed_cells(scene.values, scene.table(TABLE_SIZE), R)
-    grey = gpu_field.grey_cells(pyr.albedo).ravel()[cells]
+    grey = gpu_field.grey_cells(pyr).ravel()[cells]
     assert 0 < len(cells) < 0.8 * R**3 and 0 < grey.sum() < len(grey)  # both programs, skips
+    assert not gpu_field.grey_cells(_inputs(scenes.load(COLOURED), R)[2]).any()
     want_phi, want_e = field.field_grid(grids.sigma_t, grids.albedo, g, extent, light, net, R)
     with approx.Renderer(scene) as r:
         gpu_field.upload_inputs(r, pyr)

@@ -9,12 +9,13 @@
 // albedo is grey (one evaluation gives the three channels exactly), CHANNELS = 3 for the rest
 // (the three channels at once, sharing every weight's load).
 // Defines: FIELD_FEATURES (F), FIELD_WIDTH (H), FIELD_BLOCKS (K), FIELD_LEVELS, FIELD_STENCIL,
-// FIELD_ALBEDO / FIELD_G / FIELD_TAU (feature indices), MARCH_STEPS, MARCH_LEVEL, LOCAL_SIZE,
+// FIELD_CHANNEL (the first of the FIELD_CHANNEL_COUNT per-channel features: albedo, absorb0..3,
+// tau_absorb) / FIELD_G / FIELD_TAU (feature indices), MARCH_STEPS, MARCH_LEVEL, LOCAL_SIZE,
 // CHANNELS; WRITE_DESCRIPTOR also stores every descriptor (the tests compare it with numpy's).
 layout(local_size_x = LOCAL_SIZE) in;
 
-#if FIELD_LEVELS != 4 || FIELD_STENCIL != 7
-#error "field.comp reads four mip levels with a 7-point stencil"
+#if FIELD_LEVELS != 4 || FIELD_STENCIL != 7 || FIELD_CHANNEL_COUNT != 6
+#error "field.comp reads four mip levels with a 7-point stencil and 6 per-channel features"
 #endif
 
 // Level l: box-filtered sigma_t (world units^-1), max(1, R >> l) cells per side plus one cell of
@@ -23,6 +24,11 @@ uniform sampler3D u_mip0;
 uniform sampler3D u_mip1;
 uniform sampler3D u_mip2;
 uniform sampler3D u_mip3;
+// Level l of the absorption sigma_a = sigma_t (1 - albedo) per channel (rgb), padded the same way.
+uniform sampler3D u_absorb0;
+uniform sampler3D u_absorb1;
+uniform sampler3D u_absorb2;
+uniform sampler3D u_absorb3;
 uniform sampler3D u_field_albedo;   // box-filtered albedo, R per side
 uniform int u_resolution;           // R
 uniform float u_cell;               // c = max(extent) / R, world units
@@ -50,10 +56,12 @@ uniform int u_in_quads;             // P  } the constants FIELD_BLOCKS, Q and P)
 const int F = FIELD_FEATURES;
 const int Q = (FIELD_WIDTH + 3) / 4;
 const int P = (FIELD_FEATURES + 3) / 4;
-const int OFF_IN = 0;                        // Q x P blocks: the input layer, albedo column 0
+const int NC = FIELD_CHANNEL_COUNT;
+const int OFF_IN = 0;                        // Q x P blocks: the input layer, per-channel
+                                             // columns 0
 const int OFF_B_IN = OFF_IN + 4 * Q * P;     // Q: its bias (the normalisation folded in)
-const int OFF_ALBEDO = OFF_B_IN + Q;         // Q: its albedo column
-const int OFF_BLOCKS = OFF_ALBEDO + Q;       // per block: W1 (Q x Q), b1 (Q), W2, b2
+const int OFF_CHANNEL = OFF_B_IN + Q;        // NC x Q: its per-channel columns
+const int OFF_BLOCKS = OFF_CHANNEL + NC * Q; // per block: W1 (Q x Q), b1 (Q), W2, b2
 const int BLOCK = 8 * Q * Q + 2 * Q;
 const int OFF_OUT = OFF_BLOCKS + FIELD_BLOCKS * BLOCK;   // Q blocks (4 outputs x 4 hidden)
 const int OFF_B_OUT = OFF_OUT + 4 * Q;
@@ -63,6 +71,13 @@ mat4 block_at(int i) { return mat4(wv[i], wv[i + 1], wv[i + 2], wv[i + 3]); }
 vec3 padded(vec3 world, ivec3 size) {       // volume coordinate in a padded level
     vec3 n = vec3(size) - 2.0;
     return ((world / u_extent + 0.5) * n + 1.0) / (n + 2.0);
+}
+
+vec3 absorb_at(int level, vec3 world) {
+    if (level == 0) return textureLod(u_absorb0, padded(world, textureSize(u_absorb0, 0)), 0.0).rgb;
+    if (level == 1) return textureLod(u_absorb1, padded(world, textureSize(u_absorb1, 0)), 0.0).rgb;
+    if (level == 2) return textureLod(u_absorb2, padded(world, textureSize(u_absorb2, 0)), 0.0).rgb;
+    return textureLod(u_absorb3, padded(world, textureSize(u_absorb3, 0)), 0.0).rgb;
 }
 
 float sigma_at(int level, vec3 world) {
@@ -84,8 +99,9 @@ float exit_distance(vec3 x, vec3 l) {
     return u_point_light ? min(t, length(x - u_light_position)) : t;
 }
 
-// The achromatic features (all but albedo and g), scenes/stencil.py:stencil_features.
-void stencil_features(vec3 x, inout float feature[FIELD_FEATURES]) {
+// The achromatic features (scenes/stencil.py:stencil_features) into feature[], and the
+// per-channel ones (stencil.py:channel_features) into chan[]: albedo, absorb0..3, tau_absorb.
+void stencil_features(vec3 x, inout float feature[FIELD_FEATURES], out vec3 chan[NC]) {
     vec3 l = light_direction_at(x);
     vec3 t1, t2;
     light_frame(l, t1, t2);
@@ -95,13 +111,19 @@ void stencil_features(vec3 x, inout float feature[FIELD_FEATURES]) {
         for (int d = 0; d < 7; ++d) {
             feature[level * 7 + d] = log(1.0 + sigma_at(level, x + s * directions[d]) * s);
         }
+        chan[1 + level] = log(1.0 + absorb_at(level, x) * s);
     }
     float t_exit = exit_distance(x, l);
     float tau = 0.0;
+    vec3 tau_a = vec3(0.0);
     for (int k = 0; k < MARCH_STEPS; ++k) {
-        tau += sigma_at(MARCH_LEVEL, x - ((float(k) + 0.5) / float(MARCH_STEPS) * t_exit) * l);
+        vec3 q = x - ((float(k) + 0.5) / float(MARCH_STEPS) * t_exit) * l;
+        tau += sigma_at(MARCH_LEVEL, q);
+        tau_a += absorb_at(MARCH_LEVEL, q);
     }
-    feature[FIELD_TAU] = log(1.0 + tau * t_exit / float(MARCH_STEPS));
+    float step = t_exit / float(MARCH_STEPS);
+    feature[FIELD_TAU] = log(1.0 + tau * step);
+    chan[NC - 1] = log(1.0 + tau_a * step);
 }
 
 // The output layer's activations o -> (phi~, E~_l, E~_t1, E~_t2) (scenes/network.py:outputs).
@@ -187,11 +209,12 @@ void main() {
     ivec3 id = ivec3(index % R, (index / R) % R, index / (R * R));
     vec3 x = ((vec3(id) + 0.5) / float(R) - 0.5) * u_extent;
     float feature[FIELD_FEATURES];
-    stencil_features(x, feature);
+    vec3 chan[NC];
+    stencil_features(x, feature, chan);
+    chan[0] = textureLod(u_field_albedo, x / u_extent + 0.5, 0.0).rgb;
     feature[FIELD_G] = u_g;
-    feature[FIELD_ALBEDO] = 0.0;
-    vec3 albedo = textureLod(u_field_albedo, x / u_extent + 0.5, 0.0).rgb;
-    // the input layer without the albedo feature, shared by the three channels
+    for (int j = 0; j < NC; ++j) feature[FIELD_CHANNEL + j] = 0.0;
+    // the input layer without the per-channel features, shared by the three channels
     vec4 x4[P];
     for (int p = 0; p < P; ++p) {
         for (int i = 0; i < 4; ++i) x4[p][i] = 4 * p + i < F ? feature[min(4 * p + i, F - 1)] : 0.0;
@@ -203,26 +226,40 @@ void main() {
         common_part[q] = s;
     }
     mat4 result;   // column c: channel c's (phi, E_l, E_t1, E_t2)
-    // Only the albedo differs between channels: CHANNELS = 1 runs on cells whose albedo reads
-    // grey (approx/field.py:grey_cells), where one evaluation is the three channels' exactly.
+    // Only the per-channel features differ between channels: CHANNELS = 1 runs on cells where
+    // they read grey (approx/field.py:grey_cells), where one evaluation is the three channels'
+    // exactly.
 #if CHANNELS == 1
     vec4 h[Q];
-    for (int q = 0; q < Q; ++q) h[q] = common_part[q] + wv[OFF_ALBEDO + q] * albedo.r;
+    for (int q = 0; q < Q; ++q) {
+        h[q] = common_part[q];
+        for (int j = 0; j < NC; ++j) h[q] += wv[OFF_CHANNEL + j * Q + q] * chan[j].r;
+    }
     vec4 o = network(h);
     result = mat4(o, o, o, vec4(0.0));
 #else
     vec4 h0[Q], h1[Q], h2[Q];
     for (int q = 0; q < Q; ++q) {
-        h0[q] = common_part[q] + wv[OFF_ALBEDO + q] * albedo.r;
-        h1[q] = common_part[q] + wv[OFF_ALBEDO + q] * albedo.g;
-        h2[q] = common_part[q] + wv[OFF_ALBEDO + q] * albedo.b;
+        h0[q] = common_part[q];
+        h1[q] = common_part[q];
+        h2[q] = common_part[q];
+        for (int j = 0; j < NC; ++j) {
+            vec4 w = wv[OFF_CHANNEL + j * Q + q];
+            h0[q] += w * chan[j].r;
+            h1[q] += w * chan[j].g;
+            h2[q] += w * chan[j].b;
+        }
     }
     result = network3(h0, h1, h2);
 #endif
 #ifdef WRITE_DESCRIPTOR
     for (int c = 0; c < 3; ++c) {
         int at = (index * 3 + c) * F;
-        for (int f = 0; f < F; ++f) descriptor[at + f] = f == FIELD_ALBEDO ? albedo[c] : feature[f];
+        for (int f = 0; f < F; ++f) {
+            bool per_channel = f >= FIELD_CHANNEL && f < FIELD_CHANNEL + NC;
+            descriptor[at + f] = per_channel ? chan[min(max(f - FIELD_CHANNEL, 0), NC - 1)][c]
+                                             : feature[f];
+        }
     }
 #endif
     imageStore(u_field_r_out, id, result[0]);

@@ -2,9 +2,12 @@
 // field.comp on a grid over the box: phi~ and E~ (in the light frame l, t1, t2) per channel, the
 // fluence and first moment of the light that has scattered at least once, over the
 // unattenuated irradiance E0. The light buffer carries only the direct light (its rgb are left
-// as they are); the eye sees, per channel, the P1 in-scattered radiance
-//   sigma_s / (4 pi) * E0 * max(0, phi~ + 3 gbar E~ . w_o),
-// w_o toward the eye; eye.frag multiplies what indirect_eye returns by alpha * albedo * E0.
+// as they are); the eye sees, per channel, the in-scattered radiance of the HG-lobe closure
+//   sigma_s * E0 * phi~ * HG(e . w_o; gbar A),   A = |E~| / phi~,  e = E~ / |E~|
+// (the arriving light taken as an HG lobe of mean cosine A about e, which has the predicted
+// fluence and first moment; convolved with the phase's HG of gbar it is HG of gbar A:
+// Funk-Hecke, both being Legendre series with coefficients A^l and gbar^l), w_o toward the
+// eye; eye.frag multiplies what indirect_eye returns by alpha * albedo * E0.
 #ifdef LIGHT_PASS
 vec3 indirect_light_update(vec3 blurred, vec4 current, vec4 props, vec3 tc, float sigma_t,
                            float dl) {
@@ -21,6 +24,9 @@ uniform sampler3D u_field_g;
 uniform sampler3D u_field_b;
 #endif
 uniform float u_mean_cosine;      // gbar, the phase's mean cosine
+// The lobe's largest mean cosine (scenes.field.LOBE_MAX_A): HG(cos; k) peaks as (1 + k) /
+// (1 - k)^2, kept finite in float32.
+const float LOBE_MAX_A = 0.999;
 
 vec3 indirect_eye(vec4 light, vec3 albedo, float cos_theta) {
     vec3 tc = observed.tc;
@@ -39,7 +45,13 @@ vec3 indirect_eye(vec4 light, vec3 albedo, float cos_theta) {
     vec3 e_dot = outputs[1].xyz * dot(l, observed.to_eye)
                + outputs[2].xyz * dot(t1, observed.to_eye)
                + outputs[3].xyz * dot(t2, observed.to_eye);
+    vec3 e_len = sqrt(outputs[1].xyz * outputs[1].xyz + outputs[2].xyz * outputs[2].xyz
+                      + outputs[3].xyz * outputs[3].xyz);
     float g = u_use_phase ? u_mean_cosine : 0.0;
-    return max(phi + 3.0 * g * e_dot, 0.0) * INV_4PI;
+    // |E~| < phi~ (scenes/network.py:outputs); 0 / 0 where phi~ = 0 reads as A = 0
+    vec3 k = g * min(e_len / max(phi, vec3(1e-30)), vec3(LOBE_MAX_A));
+    vec3 cos_e = clamp(e_dot / max(e_len, vec3(1e-30)), -1.0, 1.0);
+    vec3 d = 1.0 + k * k - 2.0 * k * cos_e;
+    return phi * (1.0 - k * k) / (d * sqrt(d)) * INV_4PI;
 }
 #endif
