@@ -63,14 +63,17 @@ TEXELS_PER_BLUR = 1.0
 LIGHT_AUTO_RANGE = (128, 1024)
 
 #: field_resolution = "auto" (indirect_model = learned): field cells per voxel of the volume's
-#: longest side, and the range (cells per side, rounded up to 16). Measured with the shipped
-#: network (``full``, 4×4 samples per pixel, relMSE against all orders; docs/results/learned.md):
-#: on the bonsai (256³) 0.021 at 64 cells, 0.016 at 96, 0.013 at 128, 0.0116 at 192, 0.0114
-#: at 256; on the engine 0.0096 / 0.0050 / 0.0041 at 64 / 96 / 128; on chest-ct 0.066 / 0.054
-#: / 0.041. Past half a cell per voxel the error stops falling while the field pass's cells
-#: grow as R³; the floor is the resolution the network was trained and measured at.
+#: longest side, and the range (cells per side, rounded up to 16). The training descriptors are
+#: computed at this same resolution (``learn.dataset.descriptors``): the stencil's cell is the
+#: field's. Measured (``full``, 4×4 samples per pixel, relMSE against all orders;
+#: docs/results/learned.md, docs/indirect-models.md): with the first network, the bonsai (256³)
+#: 0.021 at 64 cells, 0.016 at 96, 0.013 at 128, 0.0116 at 192, 0.0114 at 256, the engine
+#: 0.0096 / 0.0050 / 0.0041 at 64 / 96 / 128 — past half a cell per voxel the error stops
+#: falling while the field pass's cells grow as R³; with the floor at 32 instead of 64 (and the
+#: network trained so) the 25 evaluation scenes' mean fell 0.0125 → 0.0094, the coarser
+#: stencil reaching further across thick media, and a 64³ volume's field pass is 8× cheaper.
 FIELD_CELLS_PER_VOXEL = 0.5
-FIELD_AUTO_RANGE = (64, 128)
+FIELD_AUTO_RANGE = (32, 128)
 
 
 def voxels_along(h, shape_zyx, extent) -> float:
@@ -164,7 +167,7 @@ def field_resolution_for(setting, shape_zyx) -> int:
     Examples
     --------
     >>> field_resolution_for("auto", (256, 256, 256)), field_resolution_for("auto", (64, 64, 64))
-    (128, 64)
+    (128, 32)
     >>> field_resolution_for("auto", (113, 180, 200)), field_resolution_for(12, (256, 256, 256))
     (112, 12)
     """

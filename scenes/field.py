@@ -67,7 +67,8 @@ __all__ = [
 #: The HG-lobe closure's largest mean cosine A = |Ẽ|/φ̃ (:func:`in_scattered`): HG(·; k) peaks
 #: as (1 + k)/(1 − k)², kept finite in float32 (``indirect/learned.glsl`` uses the same).
 LOBE_MAX_A = 0.999
-#: The field's default cells per side (``field_resolution``).
+#: The numpy functions' default cells per side R (the renderer's ``field_resolution`` is
+#: "auto": ``approx.auto.field_resolution_for``).
 FIELD_RESOLUTION = 64
 #: Points per chunk of :func:`field_grid` (bounds its memory: ~200 MB at the default net).
 CHUNK = 1 << 16

@@ -274,7 +274,7 @@ FIELD_RESOLUTION = Field(
     "int",
     "auto",
     "indirect_model = learned: the field's cells per side over the box (its grid: R³); auto = "
-    "half a cell per voxel of the volume's longest side, 64–128 (approx.auto.field_resolution_"
+    "half a cell per voxel of the volume's longest side, 32–128 (approx.auto.field_resolution_"
     'for; the resolved count is in meta["settings"])',
     lo=4,
     hi=256,

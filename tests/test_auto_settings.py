@@ -144,9 +144,9 @@ def test_auto_light_resolution_resolves_voxels_slices_and_the_blur():
 
 def test_auto_field_resolution_follows_the_longest_side():
     """The learned field's auto side: half a cell per voxel of the volume's longest side, up to
-    a multiple of 16, within 64–128, whatever the box; an int fixes it; outputs record it."""
+    a multiple of 16, within 32–128, whatever the box; an int fixes it; outputs record it."""
     rng = np.random.default_rng(3)
-    for shape, expected in [((32, 32, 32), 64), ((200, 40, 40), 112), ((130, 256, 9), 128)]:
+    for shape, expected in [((32, 32, 32), 32), ((200, 40, 40), 112), ((130, 256, 9), 128)]:
         values = rng.random(shape).astype(np.float32)
         scene = scenes.load("cloud-procedural").with_(
             {"volume": {"source": values, "extent": [2.0, 1.0, 0.5]}}
@@ -155,8 +155,8 @@ def test_auto_field_resolution_follows_the_longest_side():
         assert _settings(scene, {"field_resolution": 12}).field_resolution == 12
     scene = scenes.load("cloud-procedural").with_({"camera.resolution": [16, 16]})
     image = approx.render(scene, slices=8, indirect_model="learned")
-    assert image.meta["settings"]["field_resolution"] == 64  # 64³ voxels: half is 32, the floor
-    assert image.meta["field"]["resolution"] == 64
+    assert image.meta["settings"]["field_resolution"] == 32  # 64³ voxels: half is 32
+    assert image.meta["field"]["resolution"] == 32
 
 
 def test_a_frames_recorded_settings_reproduce_it_bit_for_bit():
