@@ -15,14 +15,15 @@ moment, seen through the phase's HG of mean cosine ḡ):
 
 ω_o the direction toward the eye, ḡ the phase function's mean cosine (0 with ``phase = false``:
 φ̃/4π), φ̃ = φ/E₀ and Ẽ = E/E₀ (dimensionless). Its first two Legendre terms are the P1
-truncation σs/(4π)·E₀·(φ̃ + 3ḡẼ·ω_o), which the first network was seen through. Kallweit et al. 2017 ("Deep Scattering", ACM TOG 36(6))
-predict radiance from a hierarchical density stencil the same way; here the network runs once
-per grid point (``approx/shaders/field.comp``) instead of once per shading point.
+truncation σs/(4π)·E₀·(φ̃ + 3ḡẼ·ω_o), which the first network was seen through. Kallweit et
+al. 2017 ("Deep Scattering", ACM TOG 36(6)) predict radiance from a hierarchical density
+stencil the same way; here the network runs once per grid point (``approx/shaders/field.comp``)
+instead of once per shading point.
 
 The input (:data:`DESCRIPTOR`, :func:`descriptors`) is ``scenes/stencil.py``'s stencil, then
-the channel's albedo and absorption features, and ḡ. The network (:class:`Network`, saved as ``.npz``) is a residual
-MLP; :func:`forward` is its numpy definition — what training builds inputs and outputs with,
-and the oracle of the GLSL.
+the channel's albedo and absorption features, and ḡ. The network (:class:`Network`, saved as
+``.npz``) is a residual MLP; :func:`forward` is its numpy definition — what training builds
+inputs and outputs with, and the oracle of the GLSL.
 """
 
 from __future__ import annotations
