@@ -140,14 +140,19 @@ class ProbeResult:
         return s / FOUR_PI * (self.phi + 3.0 * g * np.einsum("ncx,nx->nc", self.E, w))
 
 
-def _check_points(points) -> np.ndarray:
-    """The points as a float64 (n, 3) array; SettingsError naming ``points`` otherwise."""
+def _float_array(value, what: str, name: str) -> np.ndarray:
+    """``value`` as a float64 array; SettingsError naming ``name`` where it is not numbers."""
     try:
-        p = np.asarray(points, dtype=np.float64)
+        return np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError):
         raise SettingsError(
-            f"must be an (n, 3) array of world points, got {type(points).__name__}", "points"
+            f"must be an (n, 3) array of {what}, got {type(value).__name__}", name
         ) from None
+
+
+def _check_points(points) -> np.ndarray:
+    """The points as a float64 (n, 3) array; SettingsError naming ``points`` otherwise."""
+    p = _float_array(points, "world points", "points")
     if p.ndim != 2 or p.shape[1] != 3 or p.shape[0] == 0:
         raise SettingsError(
             f"must be an (n, 3) array of world points with n >= 1, got shape {p.shape}", "points"
@@ -162,12 +167,7 @@ def _check_toward(toward, n: int) -> np.ndarray | None:
     ``toward`` otherwise."""
     if toward is None:
         return None
-    try:
-        w = np.asarray(toward, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise SettingsError(
-            f"must be an (n, 3) array of unit directions, got {type(toward).__name__}", "toward"
-        ) from None
+    w = _float_array(toward, "unit directions", "toward")
     if w.shape != (n, 3):
         raise SettingsError(
             f"must be an ({n}, 3) array of unit directions, one per point, got shape {w.shape}",

@@ -92,6 +92,25 @@ def models_table(report: dict) -> list[str]:
     return rows
 
 
+def volumetric_table(report: dict) -> list[str]:
+    """The volumetric check: per scene, each model's relMSE (bias) of its indirect term against
+    the probes' exact in-scattering at the same points, the probes' own P1 closure, and the
+    noise floor (reports/studies/volumetric.py)."""
+    checks = report.get("volumetric") or {}
+    if not checks:
+        return []
+    labels = list(next(iter(checks.values()))["models"])
+    head = "| scene | " + " | ".join(labels) + " | P1 truncation | noise floor |"
+    rows = [head, "|---" * (len(labels) + 3) + "|"]
+    for scene, check in checks.items():
+        cells = [f"{_f(m['relmse'], '.3g')} ({m['bias']:+.2f})" for m in check["models"].values()]
+        p1 = check["probe"].get("p1")
+        cells.append(f"{_f(p1['relmse'], '.3g')} ({p1['bias']:+.2f})" if p1 else "—")
+        floor = max(m["noise_floor"] for m in check["models"].values())
+        rows.append(f"| {scene} | " + " | ".join(cells) + f" | {_f(floor, '.3g')} |")
+    return rows
+
+
 def summary_sentence(report: dict) -> str:
     """The paper's mean relMSE, and the report's own one-sentence result (the front)."""
     from reports.publish.models_page import front_sentence
@@ -127,6 +146,18 @@ def results_page(report: dict, path: Path) -> str:
         *models_table(report),
         "",
     ]
+    volumetric = volumetric_table(report)
+    if volumetric:
+        parts += [
+            "## Volumetric check (each model's indirect term at 3D points against probes)",
+            "",
+            "relMSE (bias) against the probes' exact phase-weighted in-scattering at the same "
+            "points; `P1 truncation` is the probes' own (φ + 3gE·ω_o)/4π against it "
+            '(docs/reports.md, "The volumetric check").',
+            "",
+            *volumetric,
+            "",
+        ]
     return "\n".join(parts)
 
 
