@@ -285,10 +285,16 @@ def compute(res, light, extent, g: float, net, pyr, descriptor: bool = False, ce
         cells = np.arange(resolution**3, dtype=np.uint32)
     cells = np.asarray(cells, dtype=np.uint32)
     grey = grey_cells(pyr).ravel()[cells]
-    zeros = None if len(cells) == resolution**3 else bytes(16 * resolution**3)
+    # The dispatch writes every listed cell; the others must read 0. Textures made for this
+    # size and cell list already hold those zeros (nothing else writes them), so a light
+    # change keeps them instead of uploading R³ zeros again (0.1 s at 128³ on llvmpipe).
+    layout = (resolution, hashlib.sha256(cells.tobytes()).hexdigest())
+    if any(res._stale(name, layout) for name in FIELD_TEXTURES[1:]) or "field_r" not in res._gl:
+        zeros = None if len(cells) == resolution**3 else bytes(16 * resolution**3)
+        for name in FIELD_TEXTURES:
+            res._texture(name, (resolution,) * 3, 4, zeros, dtype="f4", holds=layout)
     for unit, name in enumerate(FIELD_TEXTURES):
-        tex = res._texture(name, (resolution,) * 3, 4, zeros, dtype="f4")
-        tex.bind_to_image(unit, read=False, write=True)
+        res._gl[name].bind_to_image(unit, read=False, write=True)
     weights = res._put("field_weights", res.ctx.buffer(gl_weights(net).tobytes()))
     weights.bind_to_uniform_block(0)
     out = None

@@ -216,6 +216,22 @@ def test_skipped_cells_change_nothing_in_the_image(weights, monkeypatch, extra):
     assert np.array_equal(skipping.pixels, full.pixels)
 
 
+def test_a_light_change_keeps_the_skipped_cells_zero(weights):
+    """A light change on the same renderer reuses the field's textures (same cells, their
+    zeros kept): its image is, bit for bit, the one a fresh renderer draws."""
+    kw = dict(SMALL, field_resolution=12, indirect_model="learned", learned_weights=weights)
+    turned = scenes.load(SPARSE).with_({"light.direction": [-0.3, -1.0, 0.4]})
+    with approx.Renderer(SPARSE) as r:
+        first = r.render(**kw)
+        textures = [r.gl[name] for name in gpu_field.FIELD_TEXTURES]
+        again = r.render(turned, **kw)
+        assert again.meta["field"]["computed"] and first.meta["field"]["cells"] < 12**3
+        assert [r.gl[name] for name in gpu_field.FIELD_TEXTURES] == textures  # kept
+    fresh = approx.render(turned, **kw)
+    assert not np.array_equal(first.pixels, again.pixels)
+    assert np.array_equal(again.pixels, fresh.pixels)
+
+
 def test_grey_field_image_matches_its_oracle(weights):
     """A grey medium's field (one evaluation per cell, one texture read per eye sample:
     FIELD_GREY) gives the numpy oracle's image."""
