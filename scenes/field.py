@@ -112,13 +112,11 @@ def descriptors(
 
 
 def _descriptors(pyr: stencil.Pyramid, g: float, light, points: np.ndarray) -> np.ndarray:
-    achromatic = stencil.stencil_features(pyr, light, points)
+    achromatic, per_channel = stencil.features(pyr, light, points)
     first = DESCRIPTOR.index(stencil.CHANNEL_FEATURES[0])
     out = np.empty((len(points), 3, len(DESCRIPTOR)), dtype=np.float32)
     out[..., : achromatic.shape[1]] = achromatic[:, None, :]
-    out[..., first : first + len(stencil.CHANNEL_FEATURES)] = stencil.channel_features(
-        pyr, light, points
-    )
+    out[..., first : first + len(stencil.CHANNEL_FEATURES)] = per_channel
     out[..., DESCRIPTOR.index("g")] = g
     return out
 

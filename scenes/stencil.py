@@ -229,22 +229,34 @@ def exit_distance(light, points: np.ndarray, l: np.ndarray, extent: np.ndarray) 
     return out
 
 
-def stencil_features(pyr: Pyramid, light, points: np.ndarray) -> np.ndarray:
-    """The achromatic features at world points (n, 3): L·7 stencil samples log1p(σt·s_l), then
-    log1p(τ toward the light). Returns float64 (n, L·7 + 1)."""
+def features(pyr: Pyramid, light, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The descriptor's features at world points (n, 3) but ḡ, with one march toward the light
+    for both optical depths (``field.comp``'s ``stencil_features`` is the same).
+
+    Returns
+    -------
+    achromatic : numpy.ndarray
+        float64 (n, L·7 + 1): the L·7 stencil samples log1p(σt·s_l), then log1p(τ toward the
+        light).
+    per_channel : numpy.ndarray
+        float64 (n, 3 channels, len(:data:`CHANNEL_FEATURES`)): the albedo at x,
+        log1p(σa_l(x)·s_l) per level, log1p(τa toward the light).
+    """
     x = np.asarray(points, dtype=np.float64)
     l = propagation(light, x)
     t1, t2 = light_frame(l)
-    zero = np.zeros_like(x)
-    directions = (zero, l, -l, t1, -t1, t2, -t2)
+    directions = (np.zeros_like(x), l, -l, t1, -t1, t2, -t2)
     columns = []
+    chromatic = [sample_trilinear(pyr.albedo, x / pyr.extent + 0.5)]
     for level in range(LEVELS):
         s = pyr.cell * 2.0**level
         for d in directions:
             columns.append(np.log1p(sample_level(pyr.sigma[level], x + s * d, pyr.extent) * s))
-    tau, _ = _march(pyr, light, x, l)
+        chromatic.append(np.log1p(sample_level(pyr.absorb[level], x, pyr.extent) * s))
+    tau, tau_a = _march(pyr, light, x, l)
     columns.append(np.log1p(tau))
-    return np.stack(columns, -1)
+    chromatic.append(np.log1p(tau_a))
+    return np.stack(columns, -1), np.stack(chromatic, -1)
 
 
 def _march(pyr: Pyramid, light, x: np.ndarray, l: np.ndarray):
@@ -259,20 +271,6 @@ def _march(pyr: Pyramid, light, x: np.ndarray, l: np.ndarray):
         tau_a += sample_level(pyr.absorb[MARCH_LEVEL], q, pyr.extent)
     step = t_exit / MARCH_STEPS
     return tau * step, tau_a * step[:, None]
-
-
-def channel_features(pyr: Pyramid, light, points: np.ndarray) -> np.ndarray:
-    """The per-channel features at world points (n, 3) (:data:`CHANNEL_FEATURES`): the albedo
-    at x, log1p(σa_l(x)·s_l) per level, log1p(τa toward the light). Returns float64
-    (n, 3 channels, len(CHANNEL_FEATURES))."""
-    x = np.asarray(points, dtype=np.float64)
-    columns = [sample_trilinear(pyr.albedo, x / pyr.extent + 0.5)]
-    for level in range(LEVELS):
-        s = pyr.cell * 2.0**level
-        columns.append(np.log1p(sample_level(pyr.absorb[level], x, pyr.extent) * s))
-    _, tau_a = _march(pyr, light, x, propagation(light, x))
-    columns.append(np.log1p(tau_a))
-    return np.stack(columns, -1)
 
 
 def cell_centres(extent, resolution: int) -> np.ndarray:

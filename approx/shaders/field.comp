@@ -99,8 +99,8 @@ float exit_distance(vec3 x, vec3 l) {
     return u_point_light ? min(t, length(x - u_light_position)) : t;
 }
 
-// The achromatic features (scenes/stencil.py:stencil_features) into feature[], and the
-// per-channel ones (stencil.py:channel_features) into chan[]: albedo, absorb0..3, tau_absorb.
+// The achromatic features into feature[] and the per-channel ones into chan[] (scenes/
+// stencil.py:features; main() sets chan[0], the albedo): absorb0..3, tau_absorb.
 void stencil_features(vec3 x, inout float feature[FIELD_FEATURES], out vec3 chan[NC]) {
     vec3 l = light_direction_at(x);
     vec3 t1, t2;
