@@ -137,7 +137,18 @@ class ProbeResult:
         w = np.broadcast_to(np.asarray(omega_o, dtype=float), self.points.shape)
         s = np.asarray(sigma_s, dtype=float)
         s = s[:, None] if s.ndim == 1 else s
-        return s / FOUR_PI * (self.phi + 3.0 * g * np.einsum("ncx,nx->nc", self.E, w))
+        return s * p1_in_scattered(self.phi, self.E, w, g)[0]
+
+
+def p1_in_scattered(phi, E, omega_o, g: float, phi_se=None, E_se=None):
+    """The P1 closure (φ + 3g E·ω_o)/4π (n, 3) of φ (n, 3) and E (n, 3, 3) ``[point, channel,
+    xyz]`` toward unit ω_o (n, 3), g the phase's mean cosine; and its standard error from
+    ``phi_se``, ``E_se`` (taken as independent), or None without them."""
+    value = (phi + 3.0 * g * np.einsum("ncx,nx->nc", E, omega_o)) / FOUR_PI
+    if phi_se is None or E_se is None:
+        return value, None
+    e_se = np.sqrt(np.einsum("ncx,nx->nc", E_se**2, omega_o**2))
+    return value, np.sqrt(phi_se**2 + (3.0 * g * e_se) ** 2) / FOUR_PI
 
 
 def _float_array(value, what: str, name: str) -> np.ndarray:

@@ -45,6 +45,7 @@ import approx
 import reference
 import scenes
 from reference import cache as ref_cache
+from reference.probes import p1_in_scattered
 from reports.studies import models
 from scenes.image import atomic_path
 
@@ -60,7 +61,6 @@ VERSION = "volumetric-probe/2"
 #: Points closer than this (a fraction of the half-extent) to the box's faces are not probed
 #: (probes refuse points on the boundary).
 MARGIN = 1e-4
-FOUR_PI = 4.0 * math.pi
 
 
 @dataclass
@@ -128,11 +128,7 @@ def in_scattered(probed: dict, to_eye: np.ndarray, g: float) -> tuple[np.ndarray
     """The P1 closure of the probe's φ and E, (φ + 3 g E·ω_o)/4π per point and channel (n, 3),
     and its standard error (φ's and E's taken as independent): the check's "P1 truncation"
     line, measured against the exact S."""
-    e_dot = np.einsum("ncx,nx->nc", probed["E"], to_eye)
-    e_se = np.sqrt(np.einsum("ncx,nx->nc", probed["E_se"] ** 2, to_eye**2))
-    p = (probed["phi"] + 3.0 * g * e_dot) / FOUR_PI
-    s = np.sqrt(probed["phi_se"] ** 2 + (3.0 * g * e_se) ** 2) / FOUR_PI
-    return p, s
+    return p1_in_scattered(probed["phi"], probed["E"], to_eye, g, probed["phi_se"], probed["E_se"])
 
 
 def probe_cached(
