@@ -132,6 +132,15 @@ APPROX = {
         "(light) ray travels between slices, d/|cos|; paper: one α = 1 − exp(−σt d)",
         choices=("physical", "paper"),
     ),
+    "slab": Field(
+        "choice",
+        "exact",
+        "the direct light across a slice's own slab: exact = the single scattering of a "
+        "homogeneous slab between two planes, the light attenuated inside it as the eye ray "
+        "crosses it (removes the first-order error in the slice spacing); front = the light "
+        "of the slab's light-side plane for all of it (Kniss et al. 2003)",
+        choices=("exact", "front"),
+    ),
     "precision": Field(
         "choice",
         "f32",

@@ -196,11 +196,33 @@ def bilinear(buffer, uv):
     ) * fy
 
 
+def slab_direct(tau_eye, tau_light, back):
+    """A slab's single scattering over α T_front (``slab = "exact"``): the slab between two
+    planes, light entering at its light-side plane, the eye there too (under) or at the other
+    plane (over, ``back``); s the fraction crossed from the light side,
+    τ_e ∫₀¹ e^{−τ_l s} e^{−τ_e s} ds (under) or τ_e ∫₀¹ e^{−τ_l s} e^{−τ_e (1 − s)} ds (over),
+    over α = 1 − e^{−τ_e} (1 where τ_e = 0)."""
+    tau_eye = np.asarray(tau_eye, dtype=np.float64)
+    tau_light = np.broadcast_to(tau_light, tau_eye.shape).astype(np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        alpha = -np.expm1(-tau_eye)
+        if back:
+            diff = tau_eye - tau_light
+            exact = tau_eye * (np.exp(-tau_light) - np.exp(-tau_eye)) / diff
+            equal = tau_eye * np.exp(-tau_eye)
+            integral = np.where(np.abs(diff) > 1e-9, exact, equal)
+        else:
+            total = tau_eye + tau_light
+            integral = tau_eye * -np.expm1(-total) / total
+        return np.where(tau_eye > 0, integral / alpha, 1.0)
+
+
 def render(
     scene,
     mode="full",
     slices=8,
     opacity="physical",
+    slab="exact",
     light_resolution=16,
     blur_taps=4,
     blur_radius=0.25,
@@ -379,7 +401,10 @@ def render(
                 lb = bilinear(buffer, uv).reshape(H, W, 4)
                 transport = np.zeros((H, W, 3))
                 if mode in ("full", "direct"):
-                    transport += (pv * lb[..., 3])[..., None]
+                    cos_l = np.abs(np.sum(light_dir(p) * h, axis=-1))
+                    dl = d / cos_l if opacity == "physical" else d
+                    weight = slab_direct(sigma_t * ds, sigma_t * dl, back) if slab == "exact" else 1
+                    transport += (pv * lb[..., 3] * weight)[..., None]
                 if mode in ("full", "indirect"):
                     model.world, model.tc, model.to_eye = p, tc, -dirs  # where the sample is
                     transport = transport + oracle.eye(lb[..., :3], albedo, cos_theta, model)

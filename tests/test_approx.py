@@ -304,13 +304,24 @@ def assert_converges(errors, finest=0.01):
     assert errors[-1] <= finest, errors
 
 
+def assert_slab_is_more_accurate(exact, front, within, slices, counts=(32, 64, 128, 256, 512)):
+    # slab = "exact" integrates the light across each slice's own slab: no first-order term
+    # (a homogeneous slab is exact; what is left is the light buffer's and the volume's
+    # interpolation, a floor near 0.2 % that 512 slices reach), at least 3× below the
+    # light-side plane's error at 32–256 slices
+    assert all(e <= f / 3 for e, f in zip(exact[:4], front[:4])), (exact, front)
+    assert exact[counts.index(slices)] <= within, exact
+
+
 def test_direct_mode_converges_to_the_cube_lit_at_90_degrees():
     scene = scenes.load("cube-side-lit").with_({"camera.resolution": [48, 48]})
     y = 1.2 - (np.arange(48) + 0.5) * 2.4 / 48  # pixel-centre heights
     exact = np.repeat(cube_side_lit_point(1.0, 0.8, 1 / (4 * math.pi), 3.0, y)[:, None], 48, 1)
     mask = np.zeros((48, 48), bool)
     mask[6:42, 6:42] = True
-    assert_converges(_errors_over_slices(scene, exact, mask))
+    front = _errors_over_slices(scene, exact, mask, slab="front")
+    assert_converges(front)
+    assert_slab_is_more_accurate(_errors_over_slices(scene, exact, mask), front, 0.01, 128)
 
 
 def test_supersampling_integrates_the_pixel_footprint_like_the_reference():
@@ -361,7 +372,9 @@ def test_direct_mode_converges_for_the_back_lit_sphere():
     scene = _sphere([0, 0, 1])
     tau = _tau_at_pixel_centres(scene)
     exact = 0.9 * hg(0.5, 1.0) * 2.0 * tau * np.exp(-tau)
-    assert_converges(_errors_over_slices(scene, exact, tau > 0.3))
+    front = _errors_over_slices(scene, exact, tau > 0.3, slab="front")
+    assert_converges(front)
+    assert_slab_is_more_accurate(_errors_over_slices(scene, exact, tau > 0.3), front, 0.003, 32)
 
 
 def test_direct_mode_converges_for_the_front_lit_sphere():
@@ -369,13 +382,17 @@ def test_direct_mode_converges_for_the_front_lit_sphere():
     scene = _sphere([0, 0, -1])
     tau = _tau_at_pixel_centres(scene)
     exact = 0.9 * hg(0.5, -1.0) * 2.0 * (1 - np.exp(-2 * tau)) / 2
-    assert_converges(_errors_over_slices(scene, exact, tau > 0.3))
+    front = _errors_over_slices(scene, exact, tau > 0.3, slab="front")
+    assert_converges(front)
+    assert_slab_is_more_accurate(_errors_over_slices(scene, exact, tau > 0.3), front, 0.003, 32)
 
 
 def test_front_and_back_lit_paths_agree_on_a_flip_symmetric_configuration():
     """A thin slab (each eye ray meets one slice), mirror-symmetric in z, light ⊥ view: the
     'under' path (h = v + l) and the 'over' path (h = l − v) sample mirrored points with the
-    same light, so the images agree to float32 rounding."""
+    same light, so the images agree to float32 rounding. With the light-side plane's light
+    (``slab = "front"``): ``exact`` integrates each path's own slab — the eye entering it on
+    the light's side or the other — which differ where the medium does not fill the slab."""
     pattern = np.random.default_rng(5).random((1, 24, 24)).astype(np.float32)
     volume = np.repeat(pattern, 4, axis=0)  # constant along z
     scene = scenes.load(
@@ -392,8 +409,8 @@ def test_front_and_back_lit_paths_agree_on_a_flip_symmetric_configuration():
             },
         }
     )
-    front = approx.render(scene, mode="direct", slices=48, half_angle="front")
-    back = approx.render(scene, mode="direct", slices=48, half_angle="back")
+    front = approx.render(scene, mode="direct", slices=48, half_angle="front", slab="front")
+    back = approx.render(scene, mode="direct", slices=48, half_angle="back", slab="front")
     assert front.meta["compositing"].startswith("under") and back.meta["compositing"].startswith(
         "over"
     )

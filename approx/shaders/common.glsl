@@ -97,6 +97,30 @@ float travelled(vec3 direction) {
                               : u_slice_spacing;
 }
 
+// The slab a slice stands for: between its plane and the next one from the light. Its direct
+// light enters at the light-side plane; the eye enters there too ("under") or at the other
+// plane ("over", u_back_lit). slab_direct(tau_eye, tau_light) is the slab's single scattering
+// relative to alpha * T_front (alpha = 1 - exp(-tau_eye)): with s the fraction of the slab
+// crossed from the light-side plane, tau_eye * integral over s of exp(-tau_light s) times the
+// eye's exp(-tau_eye s) (under) or exp(-tau_eye (1 - s)) (over), over alpha. u_slab_exact
+// false: 1 (the light-side plane's light for the whole slab, Kniss et al. 2003).
+uniform bool u_slab_exact;
+uniform bool u_back_lit;
+
+// (1 - exp(-x)) / x, with its series where float32 rounding would bite
+float one_minus_exp_over(float x) {
+    return x < 1e-3 ? 1.0 - 0.5 * x + x * x / 6.0 : (1.0 - exp(-x)) / x;
+}
+
+float slab_direct(float tau_eye, float tau_light) {
+    if (!u_slab_exact || !(tau_eye > 0.0)) return 1.0;
+    float per_alpha = 1.0 / one_minus_exp_over(tau_eye);           // tau_eye / alpha
+    if (!u_back_lit) return per_alpha * one_minus_exp_over(tau_eye + tau_light);
+    float d = 0.5 * (tau_eye - tau_light);    // exp(-tau_l) - exp(-tau_e) = 2 e^(-mean) sinh(d)
+    float shape = abs(d) < 1e-3 ? 1.0 + d * d / 6.0 : sinh(d) / d;
+    return per_alpha * exp(-0.5 * (tau_eye + tau_light)) * shape;
+}
+
 uniform mat4 u_light_matrix;      // world -> light-buffer clip coordinates
 
 // The orthonormal frame (t1, t2) around the unit vector l, (t1, t2, l) right-handed: Duff et

@@ -72,7 +72,9 @@ void main() {
     float transport = 0.0;
     vec3 indirect = vec3(0.0);
 #if MODE == MODE_FULL || MODE == MODE_DIRECT
-    transport = direct_phase * light.a;
+    float sigma_t = u_density_scale * props.a;
+    transport = direct_phase * light.a
+              * slab_direct(sigma_t * travelled(ray), sigma_t * travelled(-to_light));
 #endif
 #if MODE == MODE_FULL || MODE == MODE_INDIRECT
     observed = Observed(v_world, tc, -ray);
