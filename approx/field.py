@@ -1,9 +1,10 @@
 """The learned multiple-scattering field on the GPU (``indirect_model = "learned"``).
 
 ``field.comp`` evaluates ``scenes/field.py``'s descriptor and network at every cell centre of
-an R³ grid over the box (R = ``field_resolution``) and writes φ̃ and Ẽ (light frame) per channel
-into four RGBA32F 3D textures that the observer pass (``indirect/learned.glsl``) samples
-trilinearly. Two caches keep the work off camera-only frames:
+an R³ grid over the box (R = ``field_resolution``) and writes φ̃ and Ẽ (light frame) per channel,
+as log φ̃ and Ẽ/φ̃ (``scenes.field.stored``), into three RGBA32F 3D textures that the observer
+pass (``indirect/learned.glsl``) samples trilinearly in that form. Two caches keep the work off
+camera-only frames:
 
 - the inputs — the box-filtered σt levels and the albedo grid (``scenes.stencil.pyramid``, on
   the CPU in float64, uploaded as float32) — re-made when the volume, the transfer function,
@@ -34,7 +35,8 @@ from .context import set_uniform as _set
 from .proxy import occupied_blocks
 from .resources import TABLE_SIZE
 
-#: The field's textures, one per channel (r, g, b): (φ̃, Ẽ·l, Ẽ·t₁, Ẽ·t₂); and the units the
+#: The field's textures, one per channel (r, g, b): (log φ̃, (Ẽ·l, Ẽ·t₁, Ẽ·t₂)/φ̃) — the form the
+#: observer pass interpolates (``scenes.field.stored``); and the units the
 #: observer pass reads them on (a grey field: ``u_field_r`` alone, ``FIELD_GREY``).
 FIELD_TEXTURES = ("field_r", "field_g", "field_b")
 FIELD_UNITS = {
@@ -335,15 +337,20 @@ def compute(res, light, extent, g: float, net, pyr, descriptor: bool = False, ce
     return np.frombuffer(out.read(), dtype="f4").reshape(-1, 3, len(learned.DESCRIPTOR))
 
 
-def read_field(res) -> tuple[np.ndarray, np.ndarray]:
+def read_field(res, raw: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """The field's textures read back: φ̃ ``[z, y, x, 3]`` and Ẽ ``[z, y, x, 3 channels, 3]``
-    (light frame), as ``scenes.field.field_grid`` returns them."""
+    (light frame), as ``scenes.field.field_grid`` returns them; with ``raw``, what the textures
+    hold, log φ̃ and Ẽ/φ̃ (``scenes.field.stored``; 0 in the cells not evaluated)."""
     grids = []
     for name in FIELD_TEXTURES:
         tex = res._gl[name]
         grids.append(np.frombuffer(tex.read(), dtype="f4").reshape(*tex.size[::-1], 4))
     channels = np.stack(grids, -2)  # [z, y, x, channel, output]
-    return channels[..., 0].copy(), channels[..., 1:].copy()
+    log_phi, ratio = channels[..., 0].copy(), channels[..., 1:].copy()
+    if raw:
+        return log_phi, ratio
+    phi, e = learned.unstored(log_phi, ratio)
+    return phi.astype(np.float32), e.astype(np.float32)
 
 
 def update_field(res, scene, opts) -> dict:

@@ -59,12 +59,18 @@ __all__ = [
     "field_grid",
     "forward",
     "in_scattered",
+    "sample_field",
+    "stored",
+    "unstored",
     "initial_network",
     "load_network",
     "outputs",
     "raw_outputs",
 ]
 
+#: The smallest φ̃ the field's textures take the logarithm of (:func:`stored`; ``field.comp``
+#: uses the same).
+PHI_FLOOR = 1e-30
 #: The HG-lobe closure's largest mean cosine A = |Ẽ|/φ̃ (:func:`in_scattered`): HG(·; k) peaks
 #: as (1 + k)/(1 − k)², kept finite in float32 (``indirect/learned.glsl`` uses the same).
 LOBE_MAX_A = 0.999
@@ -151,6 +157,35 @@ def field_grid(
         out[start : start + CHUNK] = forward(net, _descriptors(pyr, g, light, chunk))
     grid = out.reshape((resolution,) * 3 + (3, len(OUTPUTS)))
     return np.ascontiguousarray(grid[..., 0]), np.ascontiguousarray(grid[..., 1:])
+
+
+def stored(phi, E) -> tuple[np.ndarray, np.ndarray]:
+    """The field as its textures hold it and the observer pass interpolates it: log φ̃ and
+    Ẽ/φ̃ (φ̃ floored at :data:`PHI_FLOOR`), from φ̃ ``[..., 3]`` and Ẽ ``[..., 3, 3]``.
+
+    Fluence falls exponentially into a thick or absorbing medium, and trilinear interpolation
+    of φ̃ itself lies above such a profile between the cells (by 3–9 % at the surface of the
+    optically thick held-out draw layered-20004, whose learned term was 1.28× the reference's);
+    interpolated as log φ̃ it is exact for an exponential, and the first moment, as the
+    bounded mean direction Ẽ/φ̃ (|Ẽ/φ̃| < 1), is smooth where φ̃ is not."""
+    phi = np.maximum(np.asarray(phi, dtype=np.float64), PHI_FLOOR)
+    return np.log(phi), np.asarray(E, dtype=np.float64) / phi[..., None]
+
+
+def unstored(log_phi, ratio) -> tuple[np.ndarray, np.ndarray]:
+    """φ̃ and Ẽ from :func:`stored`'s (log φ̃, Ẽ/φ̃)."""
+    phi = np.exp(np.asarray(log_phi, dtype=np.float64))
+    return phi, np.asarray(ratio, dtype=np.float64) * phi[..., None]
+
+
+def sample_field(phi_grid, e_grid, tc) -> tuple[np.ndarray, np.ndarray]:
+    """φ̃ and Ẽ at volume coordinates ``tc`` (…, 3) from the grids ``field_grid`` returns, as the
+    observer pass reads them: :func:`stored`'s form sampled trilinearly, then
+    :func:`unstored`."""
+    from .sampling import sample_trilinear
+
+    log_phi, ratio = stored(phi_grid, e_grid)
+    return unstored(sample_trilinear(log_phi, tc), sample_trilinear(ratio, tc))
 
 
 def in_scattered(phi, e_dot, e_len, g: float) -> np.ndarray:

@@ -138,9 +138,8 @@ def _learned_eye(channels, albedo, cos_theta, m):
             net,
             m.field_resolution,
         )
-    phi_grid, e_grid = m.field
-    phi = sample_trilinear(phi_grid, m.tc)
-    e = sample_trilinear(e_grid, m.tc)  # (H, W, channel, light-frame component)
+    # (H, W, channel) and (H, W, channel, light-frame component), interpolated as log φ̃, Ẽ/φ̃
+    phi, e = learned_field.sample_field(*m.field, m.tc)
     l = propagation(m.scene.light, m.world)
     t1, t2 = light_frame(l)
     dots = np.stack([np.sum(d * m.to_eye, -1) for d in (l, t1, t2)], -1)

@@ -180,13 +180,14 @@ def test_field_on_the_needed_cells_matches_numpy(weights):
         gpu_field.upload_inputs(r, pyr)
         gpu_field.compute(r, light, extent, g, net, pyr, cells=cells)
         got_phi, got_e = gpu_field.read_field(r)
+        raw = gpu_field.read_field(r, raw=True)
     kept = np.zeros(R**3, bool)
     kept[cells] = True
     kept = kept.reshape((R,) * 3)
     peak = np.abs(want_phi).max()
     assert np.abs(got_phi - want_phi)[kept].max() <= 1e-4 * peak
     assert np.abs(got_e - want_e)[kept].max() <= 1e-4 * peak
-    assert not got_phi[~kept].any() and not got_e[~kept].any()
+    assert not raw[0][~kept].any() and not raw[1][~kept].any()  # the textures' zeros
     assert np.abs(want_phi[~kept]).min() > 0  # what was skipped is not 0 in numpy's field
 
 
@@ -258,3 +259,24 @@ def test_weights_over_the_uniform_block_are_one_line(tmp_path):
             with pytest.raises(approx.GLUnavailable) as err:
                 r.render(indirect_model="learned", learned_weights=path, **SMALL)
             assert "\n" not in str(err.value) and "learned_weights" in str(err.value)
+
+
+def test_the_field_is_interpolated_as_log_fluence_and_mean_direction():
+    """Between cells the field reads as log φ̃ and Ẽ/φ̃ interpolated (scenes.field.stored): a
+    fluence falling as e^{−κx} — as it does into a thick medium — is read exactly halfway
+    between cells, where interpolating φ̃ itself lies above it by cosh(κΔ/2) − 1; the mean
+    direction Ẽ/φ̃ is interpolated linearly."""
+    R, kappa = 8, 3.0
+    x = (np.arange(R) + 0.5) / R  # cell centres, volume coordinates
+    phi = np.broadcast_to(np.exp(-kappa * x)[None, None, :, None], (R, R, R, 3)).copy()
+    mean_dir = np.broadcast_to((0.2 + 0.5 * x)[None, None, :, None, None], (R, R, R, 3, 3))
+    E = mean_dir * phi[..., None]
+    mid = (np.arange(R - 1) + 1.0) / R  # halfway between centres
+    tc = np.stack([mid, np.full_like(mid, 0.5), np.full_like(mid, 0.5)], -1)
+    got_phi, got_e = field.sample_field(phi, E, tc)
+    exact = np.exp(-kappa * mid)
+    np.testing.assert_allclose(got_phi[:, 0], exact, rtol=1e-12)
+    np.testing.assert_allclose(got_e[:, 0, 0] / got_phi[:, 0], 0.2 + 0.5 * mid, rtol=1e-12)
+    linear = 0.5 * (np.exp(-kappa * (mid - 0.5 / R)) + np.exp(-kappa * (mid + 0.5 / R)))
+    np.testing.assert_allclose(linear / exact, np.cosh(kappa / (2 * R)), rtol=1e-12)
+    assert np.cosh(kappa / (2 * R)) - 1 > 0.017  # what φ̃'s own interpolation would add here

@@ -2,7 +2,8 @@
 // grid over the box, the descriptor (scenes/stencil.py: a light-oriented hierarchical sigma_t
 // stencil, the optical depth toward the light, the channel's albedo, gbar) and the residual MLP
 // (scenes/network.py), per colour channel; written as three RGBA32F images, one per channel
-// (r, g, b): (phi~, E~.l, E~.t1, E~.t2), all over E0 (the unattenuated irradiance). Runs when the light,
+// (r, g, b): (log phi~, (E~.l, E~.t1, E~.t2) / phi~), phi~ and E~ over E0 (the unattenuated
+// irradiance): interpolated so, an exponential fall of phi~ is exact (scenes/field.py:stored). Runs when the light,
 // the transfer function, the medium or the volume changes, never for a camera-only frame.
 // One invocation per cell of a list (approx/field.py:needed_cells: the cells some eye sample
 // with sigma_t > 0 reads; the others stay 0), in two programs: CHANNELS = 1 for cells whose
@@ -262,6 +263,11 @@ void main() {
         }
     }
 #endif
+    // stored as the observer pass interpolates it (scenes/field.py:stored): log phi~, E~ / phi~
+    for (int c = 0; c < 3; ++c) {
+        float phi = max(result[c].x, 1e-30);
+        result[c] = vec4(log(phi), result[c].yzw / phi);
+    }
     imageStore(u_field_r_out, id, result[0]);
     imageStore(u_field_g_out, id, result[1]);
     imageStore(u_field_b_out, id, result[2]);

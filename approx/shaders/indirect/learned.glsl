@@ -16,7 +16,8 @@ vec3 indirect_light_update(vec3 blurred, vec4 current, vec4 props, vec3 tc, floa
 #endif
 
 #ifdef EYE_PASS
-// R^3 cells over the box, one texture per channel: (phi~, E~ . l, E~ . t1, E~ . t2). FIELD_GREY
+// R^3 cells over the box, one texture per channel: (log phi~, (E~ . l, E~ . t1, E~ . t2) / phi~),
+// interpolated trilinearly in that form (scenes/field.py:stored). FIELD_GREY
 // (approx/field.py: every evaluated cell grey) reads u_field_r alone: the three are equal.
 uniform sampler3D u_field_r;
 #ifndef FIELD_GREY
@@ -41,7 +42,10 @@ vec3 indirect_eye(vec4 light, vec3 albedo, float cos_theta) {
     vec4 blue = textureLod(u_field_b, tc, 0.0);
 #endif
     mat4 outputs = transpose(mat4(red, green, blue, vec4(0.0)));   // row k: output k, per channel
-    vec3 phi = outputs[0].xyz;
+    vec3 phi = exp(outputs[0].xyz);   // the textures hold log phi~ and E~ / phi~
+    outputs[1].xyz *= phi;
+    outputs[2].xyz *= phi;
+    outputs[3].xyz *= phi;
     vec3 e_dot = outputs[1].xyz * dot(l, observed.to_eye)
                + outputs[2].xyz * dot(t1, observed.to_eye)
                + outputs[3].xyz * dot(t2, observed.to_eye);
