@@ -43,6 +43,7 @@ import numpy as np
 
 import scenes
 from scenes import SettingsError
+from scenes.stencil import light_frame
 
 from . import variant as variant_mod
 from .passes import Pass
@@ -193,17 +194,6 @@ def _check_toward(toward, n: int) -> np.ndarray | None:
     return w / norm[:, None]
 
 
-def _frame(axis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Two unit vectors completing each row of ``axis`` (m, 3) to an orthonormal basis
-    (Duff et al. 2017, "Building an orthonormal basis, revisited", JCGT 6(1))."""
-    x, y, z = axis.T
-    sign = np.where(z >= 0.0, 1.0, -1.0)
-    a = -1.0 / (sign + z)
-    b = x * y * a
-    t = np.stack([1.0 + sign * x * x * a, sign * b, -sign * x], axis=1)
-    return t, np.stack([b, sign + y * y * a, -y], axis=1)
-
-
 def toward_directions(phase, omega_o, u, sampling: str = "phase"):
     """The directions ω of a ``toward`` probe and their weights: S(x, ω_o) = E[w L(x, ω)].
 
@@ -232,7 +222,7 @@ def toward_directions(phase, omega_o, u, sampling: str = "phase"):
         mu, weight = phase.sample_cosine(u[:, 0])
     sin_theta = np.sqrt(np.maximum(1.0 - mu * mu, 0.0))
     azimuth = 2.0 * math.pi * u[:, 1]
-    t, b = _frame(omega_o)
+    t, b = light_frame(omega_o)  # the orthonormal frame about ω_o (Duff et al. 2017)
     across = np.cos(azimuth)[:, None] * t + np.sin(azimuth)[:, None] * b
     return mu[:, None] * omega_o + sin_theta[:, None] * across, weight
 

@@ -59,13 +59,13 @@ __all__ = [
     "field_grid",
     "forward",
     "in_scattered",
-    "sample_field",
-    "stored",
-    "unstored",
     "initial_network",
     "load_network",
     "outputs",
     "raw_outputs",
+    "sample_field",
+    "stored",
+    "unstored",
 ]
 
 #: The smallest φ̃ the field's textures take the logarithm of (:func:`stored`; ``field.comp``

@@ -161,7 +161,7 @@ def pyramid(sigma_t: np.ndarray, albedo, extent, resolution: int) -> Pyramid:
     """
     sigma = np.asarray(sigma_t, dtype=np.float64)
     albedo = np.asarray(albedo, dtype=np.float64)
-    absorption = sigma[..., None] * (1.0 - (albedo if albedo.ndim == 1 else albedo))
+    absorption = sigma[..., None] * (1.0 - albedo)  # (3,) or [z, y, x, 3] albedo
     levels, absorb = [], []
     pad = ((1, 1),) * 3 + ((0, 0),)
     for level in range(LEVELS):

@@ -1,14 +1,15 @@
 // The learned multiple-scattering field (indirect_model = learned): at cell centres x of an R^3
 // grid over the box, the descriptor (scenes/stencil.py: a light-oriented hierarchical sigma_t
-// stencil, the optical depth toward the light, the channel's albedo, gbar) and the residual MLP
-// (scenes/network.py), per colour channel; written as three RGBA32F images, one per channel
-// (r, g, b): (log phi~, (E~.l, E~.t1, E~.t2) / phi~), phi~ and E~ over E0 (the unattenuated
-// irradiance): interpolated so, an exponential fall of phi~ is exact (scenes/field.py:stored). Runs when the light,
-// the transfer function, the medium or the volume changes, never for a camera-only frame.
+// stencil, the optical depth toward the light, the channel's albedo and absorption, gbar) and
+// the residual MLP (scenes/network.py), per colour channel; written as three RGBA32F images,
+// one per channel (r, g, b): (log phi~, (E~.l, E~.t1, E~.t2) / phi~), phi~ and E~ over E0 (the
+// unattenuated irradiance), the form the observer pass interpolates (an exponential fall of
+// phi~ is then exact: scenes/field.py:stored). Runs when the light, the transfer function, the
+// medium or the volume changes, never for a camera-only frame.
 // One invocation per cell of a list (approx/field.py:needed_cells: the cells some eye sample
 // with sigma_t > 0 reads; the others stay 0), in two programs: CHANNELS = 1 for cells whose
-// albedo is grey (one evaluation gives the three channels exactly), CHANNELS = 3 for the rest
-// (the three channels at once, sharing every weight's load).
+// per-channel features are grey (one evaluation gives the three channels exactly), CHANNELS = 3
+// for the rest (the three channels at once, sharing every weight's load).
 // Defines: FIELD_FEATURES (F), FIELD_WIDTH (H), FIELD_BLOCKS (K), FIELD_LEVELS, FIELD_STENCIL,
 // FIELD_CHANNEL (the first of the FIELD_CHANNEL_COUNT per-channel features: albedo, absorb0..3,
 // tau_absorb) / FIELD_G / FIELD_TAU (feature indices), MARCH_STEPS, MARCH_LEVEL, LOCAL_SIZE,

@@ -168,7 +168,6 @@ def equal_error(scene_name: str, spp_high: int, seeds: int, frames: int) -> dict
     }
 
 
-#: The approximation's fixed defaults before ``slices`` and ``light_resolution`` were "auto".
 def denoised_at_equal_error(scene, high, approx_rmse: float, approx_frame_s: float) -> dict:
     """The path tracer + OIDN peer (:mod:`peers.pathtrace`) beside the approximation: the
     fewest spp of its curve whose RMSE (against ``high``, its noise removed, mean of two

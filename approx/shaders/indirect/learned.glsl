@@ -42,19 +42,16 @@ vec3 indirect_eye(vec4 light, vec3 albedo, float cos_theta) {
     vec4 blue = textureLod(u_field_b, tc, 0.0);
 #endif
     mat4 outputs = transpose(mat4(red, green, blue, vec4(0.0)));   // row k: output k, per channel
-    vec3 phi = exp(outputs[0].xyz);   // the textures hold log phi~ and E~ / phi~
-    outputs[1].xyz *= phi;
-    outputs[2].xyz *= phi;
-    outputs[3].xyz *= phi;
-    vec3 e_dot = outputs[1].xyz * dot(l, observed.to_eye)
+    // the textures hold log phi~ and the mean direction r = E~ / phi~ (|r| < 1: the lobe's A)
+    vec3 phi = exp(outputs[0].xyz);
+    vec3 r_dot = outputs[1].xyz * dot(l, observed.to_eye)
                + outputs[2].xyz * dot(t1, observed.to_eye)
                + outputs[3].xyz * dot(t2, observed.to_eye);
-    vec3 e_len = sqrt(outputs[1].xyz * outputs[1].xyz + outputs[2].xyz * outputs[2].xyz
+    vec3 r_len = sqrt(outputs[1].xyz * outputs[1].xyz + outputs[2].xyz * outputs[2].xyz
                       + outputs[3].xyz * outputs[3].xyz);
     float g = u_use_phase ? u_mean_cosine : 0.0;
-    // |E~| < phi~ (scenes/network.py:outputs); 0 / 0 where phi~ = 0 reads as A = 0
-    vec3 k = g * min(e_len / max(phi, vec3(1e-30)), vec3(LOBE_MAX_A));
-    vec3 cos_e = clamp(e_dot / max(e_len, vec3(1e-30)), -1.0, 1.0);
+    vec3 k = g * min(r_len, vec3(LOBE_MAX_A));
+    vec3 cos_e = clamp(r_dot / max(r_len, vec3(1e-30)), -1.0, 1.0);   // 0 / 0 reads as 0
     vec3 d = 1.0 + k * k - 2.0 * k * cos_e;
     return phi * (1.0 - k * k) / (d * sqrt(d)) * INV_4PI;
 }
