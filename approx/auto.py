@@ -40,13 +40,13 @@ import numpy as np
 #: range the count is kept in. Measured on every library scene against its reference
 #: (docs/results/auto-settings.md, ``tools/auto_settings.py``): at half a slice per voxel layer
 #: relMSE stays within +10 % of its 256-slice value on the scenes whose voxels set the count;
-#: the floor of 96 is set by the scenes they don't — the 8³ cubes and the optically thick smoke
-#: (at 64 slices the back-lit cube's ``recommended`` relMSE rises 13 %, the smoke's 12 %; at 96,
-#: 7 % and 5 %). One library scene still rises more than 10 % (sphere-low-albedo, whose sharp
-#: surface and nearly single-scattered light make the slice rings the largest part of its small
-#: error): the note in docs/results/auto-settings.md.
+#: the floor of 80 is set by the scenes they don't (the 8³ cubes, the spheres, the smoke), with
+#: ``slab = "exact"``: at 80 slices the largest rise is sphere-low-albedo's, +8.4 % (paper), at
+#: 64 it is +11.4 %, at 48 +16 % (its sharp surface and nearly single-scattered light make the
+#: slice rings the largest part of its small error); the cubes rise ≤ 2.7 % at 64 and 80. Before
+#: the exact slab integral the floor had to be 96 (the back-lit cube's ``recommended`` +13 % at 64).
 SLICES_PER_VOXEL = 0.5
-SLICES_AUTO_RANGE = (96, 512)
+SLICES_AUTO_RANGE = (80, 512)
 
 #: light_resolution = "auto": texels per voxel across the light's view of the box, per slice
 #: spacing, per blur radius of one slice, and the range (texels per side, rounded up to 16).
@@ -93,7 +93,7 @@ def slices_for(setting, h, shape_zyx, extent) -> int:
     Examples
     --------
     >>> slices_for("auto", [0.0, 0.0, 1.0], (64, 64, 64), (2.0, 2.0, 2.0))
-    96
+    80
     >>> slices_for("auto", [0.0, 0.0, 1.0], (256, 256, 256), (2.0, 2.0, 2.0))
     128
     >>> slices_for("auto", np.ones(3) / math.sqrt(3), (256, 256, 256), (2.0, 2.0, 2.0))

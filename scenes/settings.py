@@ -119,7 +119,7 @@ APPROX = {
         "int",
         "auto",
         "slices across the box along the slice axis; auto = half a slice per voxel layer the "
-        "slice axis crosses, 96–512 (approx.auto.slices_for; the resolved count is in "
+        "slice axis crosses, 80–512 (approx.auto.slices_for; the resolved count is in "
         'meta["settings"])',
         lo=1,
         hi=16384,
@@ -135,10 +135,11 @@ APPROX = {
     "slab": Field(
         "choice",
         "exact",
-        "the direct light across a slice's own slab: exact = the single scattering of a "
+        "the light across a slice's own slab: exact = the single scattering of a "
         "homogeneous slab between two planes, the light attenuated inside it as the eye ray "
-        "crosses it (removes the first-order error in the slice spacing); front = the light "
-        "of the slab's light-side plane for all of it (Kniss et al. 2003)",
+        "crosses it (removes the first-order error in the slice spacing; the direct light, "
+        "and the paper model's Tᵢ by its own τᵢ); front = the light of the slab's light-side "
+        "plane for all of it (Kniss et al. 2003)",
         choices=("exact", "front"),
     ),
     "precision": Field(

@@ -75,11 +75,22 @@ def _scattered_light(blurred, prev, sigma_t, dl, albedo, tau):
     return _attenuated(blurred, sigma_t, dl, tau) + lost[..., None] * albedo
 
 
+def _paper_eye(channels, albedo, cos_theta, m):
+    """Tᵢ/4π; with ``slab = "exact"`` through the slab's integral per channel, Tᵢ falling as
+    e^{−τᵢσtΔ s} across the slab like the direct light (``indirect/paper.glsl``)."""
+    seen = channels * INV_4PI
+    if m.slab != "exact":
+        return seen
+    tau = m.indirect_scale * m.indirect * m.tau_light[..., None]
+    tau_eye = np.broadcast_to(m.tau_eye[..., None], tau.shape)
+    return seen * slab_direct(tau_eye, tau, m.back)
+
+
 ORACLES["paper"] = Oracle(
     light=lambda blurred, prev, sigma_t, dl, albedo, indirect, m: _attenuated(
         blurred, sigma_t, dl, m.indirect_scale * indirect
     ),
-    eye=lambda channels, albedo, cos_theta, m: channels * INV_4PI,
+    eye=_paper_eye,
 )
 ORACLES["scattered"] = Oracle(
     light=lambda blurred, prev, sigma_t, dl, albedo, indirect, m: _scattered_light(
@@ -382,7 +393,7 @@ def render(
         p = origins + t[..., None] * dirs
         ok = inside(p) & (t > 0)
         tc = volume_coord(p)
-        albedo, ext, _ = properties(tc)
+        albedo, ext, indirect_colour = properties(tc)
         sigma_t = density * ext
         ds = d / np.abs(cos_v) if opacity == "physical" else d
         alpha = 1 - np.exp(-sigma_t * ds)
@@ -399,13 +410,15 @@ def render(
                 uv = (clip[:, :2] / clip[:, 3:4]) * 0.5 + 0.5
                 lb = bilinear(buffer, uv).reshape(H, W, 4)
                 transport = np.zeros((H, W, 3))
+                cos_l = np.abs(np.sum(light_dir(p) * h, axis=-1))
+                dl = d / cos_l if opacity == "physical" else d
                 if mode in ("full", "direct"):
-                    cos_l = np.abs(np.sum(light_dir(p) * h, axis=-1))
-                    dl = d / cos_l if opacity == "physical" else d
                     weight = slab_direct(sigma_t * ds, sigma_t * dl, back) if slab == "exact" else 1
                     transport += (pv * lb[..., 3] * weight)[..., None]
                 if mode in ("full", "indirect"):
                     model.world, model.tc, model.to_eye = p, tc, -dirs  # where the sample is
+                    model.tau_eye, model.tau_light = sigma_t * ds, sigma_t * dl  # its slab's
+                    model.indirect, model.back, model.slab = indirect_colour, back, slab
                     transport = transport + oracle.eye(lb[..., :3], albedo, cos_theta, model)
                 c = alpha[..., None] * albedo * E * transport
             if shaded:

@@ -290,10 +290,12 @@ def test_transmittance_of_a_homogeneous_box_is_beer_lambert():
     assert np.all(image.pixels[:3] == 1.0)
 
 
-def _errors_over_slices(scene, exact, mask, slices=(32, 64, 128, 256, 512), **kw):
+def _errors_over_slices(
+    scene, exact, mask, slices=(32, 64, 128, 256, 512), mode="direct", channel=0, **kw
+):
     errors = []
     for n in slices:
-        img = approx.render(scene, mode="direct", slices=n, **kw).pixels[..., 0]
+        img = approx.render(scene, mode=mode, slices=n, **kw).pixels[..., channel]
         errors.append(float(np.mean(np.abs(img[mask] - exact[mask])) / np.mean(exact[mask])))
     return errors
 
@@ -385,6 +387,26 @@ def test_direct_mode_converges_for_the_front_lit_sphere():
     front = _errors_over_slices(scene, exact, tau > 0.3, slab="front")
     assert_converges(front)
     assert_slab_is_more_accurate(_errors_over_slices(scene, exact, tau > 0.3), front, 0.003, 32)
+
+
+@pytest.mark.parametrize("channel", [0, 2])
+def test_the_papers_unblurred_indirect_term_converges_to_its_closed_form(channel):
+    """Without the blur, the paper's Tᵢ is the transmittance of an extinction cσt (c its
+    indirect colour per channel), seen isotropically: for the back-lit sphere (light along the
+    view axis, toward the eye), L_i = ϖE/(4π) · e^{−τ}(e^{(1−c)τ} − 1)/(1 − c). Like the direct
+    light, ``slab = "exact"`` integrates it across each slice's own slab."""
+    colour = [0.5, 1.0, 2.5]
+    scene = _sphere([0, 0, 1])
+    points = [{**p, "indirect": colour} for p in scene.to_dict()["transfer"]["points"]]
+    scene = scene.with_({"transfer.points": points})
+    tau = _tau_at_pixel_centres(scene)
+    c = colour[channel]
+    exact = 0.9 * INV_4PI * 2.0 * np.exp(-tau) * np.expm1((1 - c) * tau) / (1 - c)
+    kw = {"mode": "indirect", "channel": channel, "blur_radius": 0.0}
+    front = _errors_over_slices(scene, exact, tau > 0.3, slab="front", **kw)
+    assert_converges(front)
+    exact_slab = _errors_over_slices(scene, exact, tau > 0.3, **kw)
+    assert_slab_is_more_accurate(exact_slab, front, 0.003, 32)
 
 
 def test_front_and_back_lit_paths_agree_on_a_flip_symmetric_configuration():

@@ -137,7 +137,8 @@ void light_frame(vec3 l, out vec3 t1, out vec3 t2) {
 #ifdef EYE_PASS
 // The observer pass's current sample, set by eye.frag before it calls indirect_eye (for the
 // models that look something up where the sample is): world position, volume coordinate (as
-// the properties are read, perturbed or not) and the unit direction toward the eye.
-struct Observed { vec3 world; vec3 tc; vec3 to_eye; };
+// the properties are read, perturbed or not), the unit direction toward the eye, and the
+// optical depths of its slab along the eye ray and along the light ray (slab_direct's).
+struct Observed { vec3 world; vec3 tc; vec3 to_eye; float tau_eye; float tau_light; };
 Observed observed;
 #endif

@@ -71,13 +71,13 @@ void main() {
     float direct_phase = u_use_phase ? phase(dot(-to_light, -ray)) : INV_4PI;
     float transport = 0.0;
     vec3 indirect = vec3(0.0);
-#if MODE == MODE_FULL || MODE == MODE_DIRECT
     float sigma_t = u_density_scale * props.a;
-    transport = direct_phase * light.a
-              * slab_direct(sigma_t * travelled(ray), sigma_t * travelled(-to_light));
+    float tau_eye = sigma_t * travelled(ray), tau_light = sigma_t * travelled(-to_light);
+#if MODE == MODE_FULL || MODE == MODE_DIRECT
+    transport = direct_phase * light.a * slab_direct(tau_eye, tau_light);
 #endif
 #if MODE == MODE_FULL || MODE == MODE_INDIRECT
-    observed = Observed(v_world, tc, -ray);
+    observed = Observed(v_world, tc, -ray, tau_eye, tau_light);
     indirect = indirect_eye(light, props.rgb, dot(-to_light, -ray));
 #ifdef CAPTURE
     if (!(props.a > 0.0)) discard;
