@@ -353,6 +353,21 @@ def read_field(res, raw: bool = False) -> tuple[np.ndarray, np.ndarray]:
     return phi.astype(np.float32), e.astype(np.float32)
 
 
+def write_field(res, phi, E, cells) -> None:
+    """Overwrite the field's textures at ``cells`` (flat indices, as :func:`needed_cells`) with
+    φ̃ (n, 3) and Ẽ (n, 3 channels, 3: light frame) in :func:`read_field`'s form — for a field
+    from elsewhere (``tools/oracle_field.py`` puts probes there); the renderer keeps it until the
+    field's key changes (a light, transfer or volume change)."""
+    log_phi, ratio = learned.stored(phi, E)
+    cells = np.asarray(cells)
+    for channel, name in enumerate(FIELD_TEXTURES):
+        tex = res._gl[name]
+        texels = np.frombuffer(tex.read(), dtype="f4").reshape(-1, 4).copy()
+        texels[cells, 0] = log_phi[:, channel]
+        texels[cells, 1:] = ratio[:, channel]
+        tex.write(texels.astype("f4").tobytes())
+
+
 def update_field(res, scene, opts) -> dict:
     """The renderer's hook: the field for this frame, computed only when :func:`field_key`
     changed (on the cells :func:`needed_cells` keeps). Returns ``{"computed": bool, "s":

@@ -46,6 +46,9 @@ OCCUPIED_FRACTION = 0.85
 MARGIN = 1e-3
 #: Bumped when the cached arrays' meaning changes.
 VERSION = "learn-data/1"
+#: The other probe points of a volume whose mean φ̃ normalises a sample's loss
+#: (:func:`neighbour_scale`).
+NEIGHBOURS = 8
 
 
 @dataclass
@@ -60,6 +63,8 @@ class Samples:
         float32 (m, 4): φ̃, Ẽ_l, Ẽ_t1, Ẽ_t2 (dimensionless).
     SE : numpy.ndarray
         float32 (m, 4): their standard errors.
+    scale : numpy.ndarray
+        float32 (m,): the φ̃ that normalises the sample's loss (:func:`neighbour_scale`).
     volume : numpy.ndarray
         int32 (m,): which volume (index into the manifest's list) each sample came from.
     records : list of dict
@@ -69,6 +74,7 @@ class Samples:
     X: np.ndarray
     Y: np.ndarray
     SE: np.ndarray
+    scale: np.ndarray
     volume: np.ndarray
     records: list = field(default_factory=list)
 
@@ -78,7 +84,14 @@ class Samples:
     def subset(self, volumes) -> Samples:
         """The samples of the volumes listed (indices into :attr:`records`)."""
         keep = np.isin(self.volume, np.asarray(list(volumes)))
-        return Samples(self.X[keep], self.Y[keep], self.SE[keep], self.volume[keep], self.records)
+        return Samples(
+            self.X[keep],
+            self.Y[keep],
+            self.SE[keep],
+            self.scale[keep],
+            self.volume[keep],
+            self.records,
+        )
 
 
 def cache_dir() -> Path:
@@ -134,6 +147,43 @@ def targets(light, points, phi, E, phi_se, E_se) -> tuple[np.ndarray, np.ndarray
     return y, se
 
 
+def neighbour_scale(points: np.ndarray, phi: np.ndarray, k: int = NEIGHBOURS) -> np.ndarray:
+    """Per probe point and channel, the mean φ̃ of its ``k`` nearest *other* probe points of
+    the same volume: the scale a sample's loss is relative to (``learn.train.loss_terms``).
+
+    Not the sample's own φ̃: a probe's φ̃ is noisy — heavy-tailed where the scattered light is
+    forward-peaked —, and dividing each sample's squared error by its own value weights the
+    samples that happen low more than those that happen high, which sets the optimum below
+    the mean (the network trained so predicted 0.46× the probes' mean φ̃ at ḡ 0.8–0.95, and
+    sphere-forward-hg's image came out 35 % dark). The neighbours' probes carry the local
+    scale of the field with noise independent of the sample's: a weight that does not
+    correlate with the target's error leaves the least-squares optimum at the mean.
+
+    Parameters
+    ----------
+    points : numpy.ndarray
+        (n, 3) world points of one volume.
+    phi : numpy.ndarray
+        (n, 3) their probes' φ̃ per channel.
+    k : int
+        Neighbours (at most n − 1).
+
+    Returns
+    -------
+    numpy.ndarray
+        (n, 3) float64.
+    """
+    from scipy.spatial import cKDTree
+
+    points = np.asarray(points, dtype=np.float64)
+    k = min(k, len(points) - 1)
+    if k < 1:
+        return np.asarray(phi, dtype=np.float64).copy()
+    _, idx = cKDTree(points).query(points, k + 1)
+    others = np.array([row[row != i][:k] for i, row in enumerate(idx)])
+    return np.asarray(phi, dtype=np.float64)[others].mean(1)
+
+
 def volume_samples(spec: dict, points: int, spp: int, seed: int, cache: Path | None = None):
     """Probe one scene and build its samples.
 
@@ -154,6 +204,8 @@ def volume_samples(spec: dict, points: int, spp: int, seed: int, cache: Path | N
     -------
     X, Y, SE : numpy.ndarray
         (points·3, F), (points·3, 4), (points·3, 4) float32.
+    scale : numpy.ndarray
+        (points·3,) float32: :func:`neighbour_scale`.
     record : dict
         family/seed metadata, the volume hash, the scene hash, sizes, probe time (s).
     """
@@ -183,7 +235,9 @@ def volume_samples(spec: dict, points: int, spp: int, seed: int, cache: Path | N
         "density_scale": float(scene.medium.density_scale),
         "probe_s": round(float(arrays["wall_s"]), 3),
     }
-    return descriptors(scene, arrays["points"]), arrays["Y"], arrays["SE"], record
+    phi = arrays["Y"].reshape(-1, 3, 4)[..., 0]
+    scale = neighbour_scale(arrays["points"], phi).reshape(-1).astype(np.float32)
+    return descriptors(scene, arrays["points"]), arrays["Y"], arrays["SE"], scale, record
 
 
 def descriptors(scene, points: np.ndarray) -> np.ndarray:
@@ -229,21 +283,27 @@ def build(draws, points: int, spp: int, cache: Path | None = None, progress=None
     Each volume's probe seed is its draw seed; its scene is
     ``families.draw(family, seed, resolution)`` with the resolution in the draw (3-tuples
     ``(family, seed, resolution)``) or 32."""
-    Xs, Ys, SEs, vol, records = [], [], [], [], []
+    Xs, Ys, SEs, scales, vol, records = [], [], [], [], [], []
     for i, d in enumerate(draws):
         family, seed = d[0], d[1]
         resolution = d[2] if len(d) > 2 else 32
-        X, Y, SE, rec = volume_samples(
+        X, Y, SE, scale, rec = volume_samples(
             families.draw(family, seed, resolution), points, spp, seed, cache
         )
         rec = {"family": family, "seed": seed, "resolution": resolution, **rec}
         Xs.append(X)
         Ys.append(Y)
         SEs.append(SE)
+        scales.append(scale)
         vol.append(np.full(len(X), i, dtype=np.int32))
         records.append(rec)
         if progress is not None:
             progress(i + 1, len(draws), rec)
     return Samples(
-        np.concatenate(Xs), np.concatenate(Ys), np.concatenate(SEs), np.concatenate(vol), records
+        np.concatenate(Xs),
+        np.concatenate(Ys),
+        np.concatenate(SEs),
+        np.concatenate(scales),
+        np.concatenate(vol),
+        records,
     )

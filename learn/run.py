@@ -11,6 +11,7 @@ scene is among them), the loss curves and the wall times. Both files are written
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import platform
@@ -98,20 +99,35 @@ def collect(
 
 
 def fit(samples, options: train_mod.Options, progress: bool = False):
-    """Split by volume, train; (result, training volume indices, validation indices)."""
+    """Split by volume, train ``options.tries`` networks from seeds ``options.seed`` on, keep
+    the lowest final validation loss; (result, training volume indices, validation indices).
+    With several tries, ``result.curves["tries"]`` lists each seed's final losses."""
     tr, va, tr_idx, va_idx = train_mod.split(samples)
-    bar = _progress_bar(options.steps, "train", progress)
+    results = []
+    for i in range(max(1, options.tries)):
+        seed = options.seed + i
+        bar = _progress_bar(options.steps, f"train (seed {seed})", progress)
 
-    def tick(step, steps, loss):
-        bar.n = step
-        bar.set_postfix(loss=f"{loss:.4f}")
-        bar.refresh()
+        def tick(step, steps, loss, bar=bar):
+            bar.n = step
+            bar.set_postfix(loss=f"{loss:.4f}")
+            bar.refresh()
 
-    try:
-        result = train_mod.train(tr, va, options, None if bar is None else tick)
-    finally:
-        if bar is not None:
-            bar.close()
+        try:
+            run_options = dataclasses.replace(options, seed=seed, tries=1)
+            results.append(train_mod.train(tr, va, run_options, None if bar is None else tick))
+        finally:
+            if bar is not None:
+                bar.close()
+    best = min(range(len(results)), key=lambda i: results[i].curves["val"][-1])
+    result = results[best]
+    if len(results) > 1:
+        tries = [
+            {"seed": options.seed + i, "train": r.curves["train"][-1], "val": r.curves["val"][-1]}
+            for i, r in enumerate(results)
+        ]
+        curves = {**result.curves, "tries": tries, "kept_seed": options.seed + best}
+        result = dataclasses.replace(result, curves=curves, wall_s=sum(r.wall_s for r in results))
     return result, tr_idx, va_idx
 
 
@@ -123,7 +139,7 @@ def manifest(samples, result, options, tr_idx, va_idx, info: dict) -> dict:
         "format": MANIFEST_FORMAT,
         "weights_format": netmod.FORMAT,
         "command": info.get("command", " ".join(sys.argv)),
-        "seed": options.seed,
+        "seed": result.curves.get("kept_seed", options.seed),
         "versions": versions(),
         "network": {
             "width": net.width,
@@ -135,8 +151,10 @@ def manifest(samples, result, options, tr_idx, va_idx, info: dict) -> dict:
             "steps": options.steps,
             "batch": options.batch,
             "lr": options.lr,
-            "loss": "relative squared error of φ̃ + (3ḡ² + 0.1)·that of Ẽ, "
-            f"over φ̃² + se² + {train_mod.EPSILON:g} (learn/train.py)",
+            "loss": "squared error of φ̃ + (3ḡ² + 0.1)·that of Ẽ, over s² + "
+            f"{train_mod.EPSILON:g}, s the mean φ̃ of the {dataset.NEIGHBOURS} nearest other "
+            "probe points (learn/train.py, learn.dataset.neighbour_scale)",
+            "tries": options.tries,
         },
         "data": {
             "volumes": len(records),

@@ -8,12 +8,17 @@ rounding. It starts from ``scenes.network.initial_network(seed, width, blocks)``
 normalisation set to the training inputs' mean and standard deviation.
 
 The loss (:func:`loss_terms`) tracks the image error of the eye term
-σs/(4π)·E₀·max(0, φ̃ + 3ḡ Ẽ·ω_o): per sample, the relative squared error of φ̃ plus, weighted
-by 3ḡ² + :data:`E_FLOOR` (the mean over ω_o of (3ḡ ΔẼ·ω_o)² is 3ḡ²|ΔẼ|²), that of Ẽ, both
-relative to φ̃² + se² + :data:`EPSILON`: a sample whose probe noise is large against its value
-counts less (its squared error is mostly that noise). Adam with a cosine-decayed step, minibatches
-drawn by a seeded generator, one thread and deterministic algorithms: the same data and seed
-give bit-identical weights.
+σs/(4π)·E₀·max(0, φ̃ + 3ḡ Ẽ·ω_o): per sample, the squared error of φ̃ plus, weighted by
+3ḡ² + :data:`E_FLOOR` (the mean over ω_o of (3ḡ ΔẼ·ω_o)² is 3ḡ²|ΔẼ|²), that of Ẽ, both
+relative to s² + :data:`EPSILON`, s the sample's scale (``learn.dataset.neighbour_scale``: the
+mean φ̃ of the nearest other probe points, a weight independent of the sample's own noise, so
+the optimum stays at the probes' mean). Adam with a cosine-decayed step, minibatches drawn by a
+seeded generator, one thread and deterministic algorithms: the same data and seed give
+bit-identical weights.
+
+A network trained from one seed is a draw of its own: the 25 evaluation scenes' mean relMSE
+moved by 0.0067–0.0082 between three seeds of the shipped command (docs/indirect-models.md);
+``Options.tries`` trains several and ``learn.run.fit`` keeps the lowest validation loss.
 
 PyTorch is optional (the ``train`` extra); :func:`require_torch` says so in one line.
 
@@ -81,6 +86,9 @@ class Options:
         Initialisation and minibatch seed.
     drop : tuple of str
         Input features replaced by their training mean (the ablation; empty: none).
+    tries : int
+        Networks trained from seeds ``seed`` … ``seed + tries − 1``; ``learn.run.fit`` keeps
+        the one of lowest validation loss (the manifest lists all).
     """
 
     width: int = 16
@@ -91,6 +99,7 @@ class Options:
     seed: int = 0
     drop: tuple = ()
     evaluate_every: int = 100
+    tries: int = 1
 
 
 @dataclass
@@ -170,36 +179,35 @@ def sample_weights(X: np.ndarray) -> np.ndarray:
     return np.where(X[:, CENTRE_INDEX] > 0, 1.0, EMPTY_WEIGHT).astype(np.float32)
 
 
-def loss_terms(torch, pred, Y, SE, g, w):
-    """Per-sample loss (m,): w·(rel. sq. error of φ̃ + (3ḡ² + E_FLOOR)·that of Ẽ) (module
-    docstring); inputs torch tensors (m, 4), (m, 4), (m, 4), (m,), (m,)."""
-    denom = Y[:, 0] ** 2 + SE[:, 0] ** 2 + EPSILON
+def loss_terms(torch, pred, Y, scale, g, w):
+    """Per-sample loss (m,): w·(sq. error of φ̃ + (3ḡ² + E_FLOOR)·that of Ẽ) over
+    scale² + EPSILON (module docstring); inputs torch tensors (m, 4), (m, 4), (m,), (m,), (m,)."""
+    denom = scale**2 + EPSILON
     err_phi = (pred[:, 0] - Y[:, 0]) ** 2 / denom
-    denom_e = denom + (SE[:, 1:] ** 2).mean(1)
-    err_e = ((pred[:, 1:] - Y[:, 1:]) ** 2).sum(1) / denom_e
+    err_e = ((pred[:, 1:] - Y[:, 1:]) ** 2).sum(1) / denom
     return w * (err_phi + (3.0 * g**2 + E_FLOOR) * err_e)
 
 
-def _tensors(torch, X, Y, SE, mean, drop):
+def _tensors(torch, X, Y, scale, mean, drop):
     X = np.array(X, dtype=np.float32)
     for name in drop:
         X[:, DESCRIPTOR.index(name)] = mean[DESCRIPTOR.index(name)]
     return (
         torch.tensor(X),
         torch.tensor(np.asarray(Y, dtype=np.float32)),
-        torch.tensor(np.asarray(SE, dtype=np.float32)),
+        torch.tensor(np.asarray(scale, dtype=np.float32)),
         torch.tensor(X[:, G_INDEX]),
         torch.tensor(sample_weights(np.asarray(X))),
     )
 
 
 def _mean_loss(torch, model, data, chunk: int = 1 << 16) -> float:
-    X, Y, SE, g, w = data
+    X, Y, scale, g, w = data
     total = 0.0
     with torch.no_grad():
         for s in range(0, len(X), chunk):
             sl = slice(s, s + chunk)
-            total += float(loss_terms(torch, model(X[sl]), Y[sl], SE[sl], g[sl], w[sl]).sum())
+            total += float(loss_terms(torch, model(X[sl]), Y[sl], scale[sl], g[sl], w[sl]).sum())
     return total / max(float(w.sum()), 1e-12)
 
 
@@ -233,8 +241,8 @@ def train(train_set, val_set, options: Options, progress=None) -> Result:
     try:
         net = start_network(train_set.X, train_set.Y, options)
         model = _module(torch)(net)
-        tr = _tensors(torch, train_set.X, train_set.Y, train_set.SE, net.mean, options.drop)
-        va = _tensors(torch, val_set.X, val_set.Y, val_set.SE, net.mean, options.drop)
+        tr = _tensors(torch, train_set.X, train_set.Y, train_set.scale, net.mean, options.drop)
+        va = _tensors(torch, val_set.X, val_set.Y, val_set.scale, net.mean, options.drop)
         curves = _loop(torch, model, tr, va, options, progress)
     finally:
         torch.set_num_threads(threads)
@@ -247,7 +255,7 @@ def _loop(torch, model, tr, va, options: Options, progress) -> dict:
     sched = torch.optim.lr_scheduler.LambdaLR(
         opt, lambda s: 0.01 + 0.99 * 0.5 * (1 + math.cos(math.pi * min(s / options.steps, 1)))
     )
-    X, Y, SE, g, w = tr
+    X, Y, scale, g, w = tr
     curves = {
         "step": [],
         "train": [],
@@ -258,7 +266,7 @@ def _loop(torch, model, tr, va, options: Options, progress) -> dict:
     running, count = 0.0, 0
     for step in range(1, options.steps + 1):
         idx = torch.randint(0, len(X), (min(options.batch, len(X)),), generator=gen)
-        terms = loss_terms(torch, model(X[idx]), Y[idx], SE[idx], g[idx], w[idx])
+        terms = loss_terms(torch, model(X[idx]), Y[idx], scale[idx], g[idx], w[idx])
         loss = terms.sum() / w[idx].sum()
         opt.zero_grad()
         loss.backward()

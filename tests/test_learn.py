@@ -87,7 +87,7 @@ def test_cached_volumes_keep_points_and_targets_not_descriptors(tmp_path):
 def test_tiny_training_lowers_its_loss(samples):
     assert len(samples) == len(DRAWS) * TINY["points"] * 3
     assert np.isfinite(samples.Y).all() and (samples.Y[:, 0] >= 0).all()
-    options = train_mod.Options(width=8, blocks=1, steps=60, batch=256, lr=1e-2, evaluate_every=20)
+    options = train_mod.Options(width=8, blocks=1, steps=200, batch=256, lr=3e-2, evaluate_every=50)
     tr, va, _, _ = train_mod.split(samples)
     result = train_mod.train(tr, va, options)
     curves = result.curves
@@ -96,6 +96,36 @@ def test_tiny_training_lowers_its_loss(samples):
     assert np.array_equal(result.network.packed(), again.network.packed())  # deterministic
     other = train_mod.train(tr, va, train_mod.Options(**{**options.__dict__, "seed": 1}))
     assert not np.array_equal(result.network.packed(), other.network.packed())
+
+
+def test_the_loss_scale_is_the_neighbours_mean_and_ignores_the_sample_itself():
+    """learn.dataset.neighbour_scale against brute force; a sample's own φ̃ (its noise) does
+    not move its own scale — so the loss's weight cannot correlate with the target's error."""
+    rng = np.random.default_rng(2)
+    points, phi = rng.random((50, 3)), rng.random((50, 3))
+    got = dataset.neighbour_scale(points, phi, k=4)
+    d = np.linalg.norm(points[:, None] - points[None], axis=-1)
+    np.fill_diagonal(d, np.inf)
+    nearest = np.argsort(d, axis=1)[:, :4]
+    assert np.allclose(got, phi[nearest].mean(1))
+    bumped = phi.copy()
+    bumped[7] *= 100.0
+    again = dataset.neighbour_scale(points, bumped, k=4)
+    assert np.allclose(again[7], got[7])
+    assert not np.allclose(again, got)  # but its neighbours' scales move
+
+
+def test_fit_keeps_the_try_of_lowest_validation_loss(samples):
+    options = train_mod.Options(width=4, blocks=1, steps=20, batch=128, lr=3e-2, evaluate_every=10)
+    result, _, _ = learn_run.fit(samples, train_mod.Options(**{**options.__dict__, "tries": 3}))
+    tries = result.curves["tries"]
+    assert [t["seed"] for t in tries] == [0, 1, 2]
+    best = min(tries, key=lambda t: t["val"])
+    assert result.curves["kept_seed"] == best["seed"] and result.curves["val"][-1] == best["val"]
+    alone, _, _ = learn_run.fit(
+        samples, train_mod.Options(**{**options.__dict__, "seed": best["seed"]})
+    )
+    assert np.array_equal(alone.network.packed(), result.network.packed())
 
 
 def test_torch_forward_matches_numpy(samples, tmp_path):

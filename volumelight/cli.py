@@ -303,6 +303,13 @@ def _add_train(sub):
     p.add_argument("--lr", type=float, default=3e-3, help="initial Adam step size")
     p.add_argument("--seed", type=int, default=0, help="initialisation and minibatch seed")
     p.add_argument(
+        "--tries",
+        type=int,
+        default=1,
+        help="networks trained from seeds --seed, --seed + 1, …; the lowest validation loss "
+        "is kept (the manifest lists all)",
+    )
+    p.add_argument(
         "--resolution",
         type=int,
         nargs="+",

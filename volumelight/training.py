@@ -47,6 +47,7 @@ def _train_options(args):
         ("--blocks", args.blocks, 0, 8),
         ("--batch", args.batch, 1, 1 << 22),
         ("--seed", args.seed, 0, 2**31 - 1),
+        ("--tries", args.tries, 1, 100),
     )
     for flag, value, lo, hi in checks:
         if not lo <= value <= hi:
@@ -66,12 +67,13 @@ def _train_options(args):
         batch=args.batch,
         lr=args.lr,
         seed=args.seed,
+        tries=args.tries,
     )
 
 
 def _train_command(args, output) -> str:
     """The run's options as one canonical command line (the manifest records it)."""
-    flags = ("points", "spp", "steps", "width", "blocks", "batch", "lr", "seed")
+    flags = ("points", "spp", "steps", "width", "blocks", "batch", "lr", "seed", "tries")
     parts = ["--volumes " + " ".join(map(str, args.volumes))]
     parts += [f"--{name} {getattr(args, name)}" for name in flags]
     parts += ["--resolution " + " ".join(map(str, args.resolution))]
