@@ -38,14 +38,14 @@ import numpy as np
 
 #: slices = "auto": slices per voxel layer crossed along the slice axis (Nyquist = 1), and the
 #: range the count is kept in. Measured on every library scene against its reference
-#: (docs/results/auto-settings.md, ``tools/auto_settings.py``): at half a slice per voxel layer
-#: relMSE stays within +10 % of its 256-slice value on the scenes whose voxels set the count;
-#: the floor of 80 is set by the scenes they don't (the 8³ cubes, the spheres, the smoke), with
-#: ``slab = "exact"``: at 80 slices the largest rise is sphere-low-albedo's, +8.4 % (paper), at
-#: 64 it is +11.4 %, at 48 +16 % (its sharp surface and nearly single-scattered light make the
-#: slice rings the largest part of its small error); the cubes rise ≤ 2.7 % at 64 and 80. Before
-#: the exact slab integral the floor had to be 96 (the back-lit cube's ``recommended`` +13 % at 64).
-SLICES_PER_VOXEL = 0.5
+#: (docs/results/auto-settings.md, ``tools/auto_settings.py``), with ``slab = "exact"``: at
+#: 0.35 slices per voxel layer relMSE stays within +2 % of its 256-slice value on the scenes
+#: whose voxels set the count (the datasets: 0.5 gave −1.5…+1.4 %, 0.25 up to +7.2 % on the
+#: bonsai's ``recommended``); the floor of 80 is set by the scenes they don't (the 8³ cubes,
+#: the spheres, the smoke): at 80 slices the largest rise is sphere-low-albedo's ``recommended``,
+#: +4.8 %, at 64 its paper model's +11.4 %. Before the exact slab integral these had to be 0.5
+#: and 96 (the back-lit cube's ``recommended`` +13 % at 64 slices).
+SLICES_PER_VOXEL = 0.35
 SLICES_AUTO_RANGE = (80, 512)
 
 #: light_resolution = "auto": texels per voxel across the light's view of the box, per slice
@@ -95,9 +95,9 @@ def slices_for(setting, h, shape_zyx, extent) -> int:
     >>> slices_for("auto", [0.0, 0.0, 1.0], (64, 64, 64), (2.0, 2.0, 2.0))
     80
     >>> slices_for("auto", [0.0, 0.0, 1.0], (256, 256, 256), (2.0, 2.0, 2.0))
-    128
+    90
     >>> slices_for("auto", np.ones(3) / math.sqrt(3), (256, 256, 256), (2.0, 2.0, 2.0))
-    384
+    269
     >>> slices_for(100, [0.0, 0.0, 1.0], (64, 64, 64), (2.0, 2.0, 2.0))
     100
     """

@@ -134,7 +134,6 @@ def common_uniforms(plan: geo.FramePlan, scene, opts, table_size: int) -> dict:
         "u_slice_axis": tuple(map(float, plan.slicing.h)),
         "u_slice_spacing": float(plan.slicing.spacing),
         "u_physical_opacity": opts.opacity == "physical",
-        "u_slab_exact": opts.slab == "exact",
         "u_back_lit": bool(plan.slicing.back_lit),
         "u_light_matrix": plan.light.matrix if plan.light is not None else np.eye(4),
         "u_light_buffer": 0,

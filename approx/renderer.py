@@ -258,6 +258,8 @@ class Renderer(Resources):
             defines["OCCUPANCY_SCALED"] = 1  # a side not a multiple of the brick
         if opts.perturb > 0:
             defines["PERTURB"] = 1
+        if opts.slab == "exact":
+            defines["SLAB_EXACT"] = 1  # compiled in only where used: front pays nothing
         phase = scene.medium.phase
         model = (indirect_glsl(opts.indirect_model),) if opts.mode in INDIRECT_MODES else ()
         eye_defines = dict(defines, EYE_PASS=1, **({"SURFACE": 1} if state["surface"] else {}))

@@ -118,7 +118,7 @@ APPROX = {
     "slices": Field(
         "int",
         "auto",
-        "slices across the box along the slice axis; auto = half a slice per voxel layer the "
+        "slices across the box along the slice axis; auto = 0.35 slices per voxel layer the "
         "slice axis crosses, 80–512 (approx.auto.slices_for; the resolved count is in "
         'meta["settings"])',
         lo=1,

@@ -54,8 +54,14 @@ vec4 table_row(float v, float row) {
 
 #ifdef CLASSIFY_POST
 uniform sampler3D u_scalar;
+float eye_value;                  // the scalar eye_properties read last (indirect_colour's)
 // (albedo.rgb, extinction) at volume coordinate tc
-vec4 eye_properties(vec3 tc) { return table_row(textureLod(u_scalar, tc, 0.0).r, 0.25); }
+vec4 eye_properties(vec3 tc) {
+    eye_value = textureLod(u_scalar, tc, 0.0).r;
+    return table_row(eye_value, 0.25);
+}
+// indirect.rgb where eye_properties(tc) was read last (no second 3D fetch)
+vec3 indirect_colour(vec3 tc) { return table_row(eye_value, 0.75).rgb; }
 // (indirect.rgb, extinction)
 vec4 light_properties(vec3 tc) {
     float v = textureLod(u_scalar, tc, 0.0).r;
@@ -67,6 +73,7 @@ uniform sampler3D u_eye_properties;    // classified voxels: (albedo.rgb, extinc
 uniform sampler3D u_light_properties;  // classified voxels: (indirect.rgb, extinction)
 vec4 eye_properties(vec3 tc) { return textureLod(u_eye_properties, tc, 0.0); }
 vec4 light_properties(vec3 tc) { return textureLod(u_light_properties, tc, 0.0); }
+vec3 indirect_colour(vec3 tc) { return light_properties(tc).rgb; }
 #endif
 
 // The light: directional (direction of propagation, irradiance) or point (position, intensity).
@@ -102,9 +109,9 @@ float travelled(vec3 direction) {
 // plane ("over", u_back_lit). slab_direct(tau_eye, tau_light) is the slab's single scattering
 // relative to alpha * T_front (alpha = 1 - exp(-tau_eye)): with s the fraction of the slab
 // crossed from the light-side plane, tau_eye * integral over s of exp(-tau_light s) times the
-// eye's exp(-tau_eye s) (under) or exp(-tau_eye (1 - s)) (over), over alpha. u_slab_exact
-// false: 1 (the light-side plane's light for the whole slab, Kniss et al. 2003).
-uniform bool u_slab_exact;
+// eye's exp(-tau_eye s) (under) or exp(-tau_eye (1 - s)) (over), over alpha. Without
+// SLAB_EXACT (slab = front): 1, the light-side plane's light for the whole slab (Kniss et al.
+// 2003).
 uniform bool u_back_lit;
 
 // (1 - exp(-x)) / x, with its series where float32 rounding would bite
@@ -113,11 +120,29 @@ float one_minus_exp_over(float x) {
 }
 
 float slab_direct(float tau_eye, float tau_light) {
-    if (!u_slab_exact || !(tau_eye > 0.0)) return 1.0;
+#ifndef SLAB_EXACT
+    return 1.0;
+#endif
+    if (!(tau_eye > 0.0)) return 1.0;
     float per_alpha = 1.0 / one_minus_exp_over(tau_eye);           // tau_eye / alpha
     if (!u_back_lit) return per_alpha * one_minus_exp_over(tau_eye + tau_light);
     float d = 0.5 * (tau_eye - tau_light);    // exp(-tau_l) - exp(-tau_e) = 2 e^(-mean) sinh(d)
     float shape = abs(d) < 1e-3 ? 1.0 + d * d / 6.0 : sinh(d) / d;
+    return per_alpha * exp(-0.5 * (tau_eye + tau_light)) * shape;
+}
+
+// slab_direct per channel, for light attenuated by an optical depth per channel (the paper
+// model's T_i): the factor over alpha shared, no branch per channel.
+vec3 slab_light(float tau_eye, vec3 tau_light) {
+    if (!(tau_eye > 0.0)) return vec3(1.0);
+    float per_alpha = 1.0 / one_minus_exp_over(tau_eye);
+    if (!u_back_lit) {
+        vec3 total = tau_eye + tau_light;
+        return per_alpha * mix((1.0 - exp(-total)) / max(total, 1e-30), 1.0 - 0.5 * total,
+                               lessThan(total, vec3(1e-3)));
+    }
+    vec3 d = 0.5 * (tau_eye - tau_light);
+    vec3 shape = mix(sinh(d) / d, 1.0 + d * d / 6.0, lessThan(abs(d), vec3(1e-3)));
     return per_alpha * exp(-0.5 * (tau_eye + tau_light)) * shape;
 }
 

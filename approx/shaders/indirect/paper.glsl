@@ -17,12 +17,9 @@ vec3 indirect_light_update(vec3 blurred, vec4 current, vec4 props, vec3 tc, floa
 #ifdef EYE_PASS
 vec3 indirect_eye(vec4 light, vec3 albedo, float cos_theta) {
     vec3 seen = light.rgb * INV_4PI;
-#ifndef CAPTURE
-    if (u_slab_exact) {
-        vec3 tau = u_indirect_scale * light_properties(observed.tc).rgb * observed.tau_light;
-        seen *= vec3(slab_direct(observed.tau_eye, tau.r), slab_direct(observed.tau_eye, tau.g),
-                     slab_direct(observed.tau_eye, tau.b));
-    }
+#if defined(SLAB_EXACT) && !defined(CAPTURE)
+    vec3 tau = u_indirect_scale * indirect_colour(observed.tc) * observed.tau_light;
+    seen *= slab_light(observed.tau_eye, tau);
 #endif
     return seen;
 }
