@@ -189,15 +189,19 @@ def loss_terms(torch, pred, Y, scale, g, w):
 
 
 def _tensors(torch, X, Y, scale, mean, drop):
-    X = np.array(X, dtype=np.float32)
+    """Training tensors; the inputs in ``drop`` replaced by their mean — in the network's
+    inputs only: the loss's ḡ and sample weights are the sample's own, so that an ablation
+    changes what the network sees, not what it is scored on."""
+    own = np.asarray(X, dtype=np.float32)
+    X = own.copy()
     for name in drop:
         X[:, DESCRIPTOR.index(name)] = mean[DESCRIPTOR.index(name)]
     return (
         torch.tensor(X),
         torch.tensor(np.asarray(Y, dtype=np.float32)),
         torch.tensor(np.asarray(scale, dtype=np.float32)),
-        torch.tensor(X[:, G_INDEX]),
-        torch.tensor(sample_weights(np.asarray(X))),
+        torch.tensor(own[:, G_INDEX]),
+        torch.tensor(sample_weights(own)),
     )
 
 

@@ -128,6 +128,18 @@ def test_fit_keeps_the_try_of_lowest_validation_loss(samples):
     assert np.array_equal(alone.network.packed(), result.network.packed())
 
 
+def test_an_ablation_changes_the_inputs_not_the_loss(samples):
+    """Dropping ḡ (or any input) replaces it in what the network sees; the loss still weighs
+    each sample by its own ḡ and σt (a dropped ḡ once re-weighted the loss of the ablation)."""
+    mean, _ = train_mod.normalisation(samples.X)
+    full = train_mod._tensors(torch, samples.X, samples.Y, samples.scale, mean, ())
+    dropped = train_mod._tensors(torch, samples.X, samples.Y, samples.scale, mean, ("g",))
+    g = field.DESCRIPTOR.index("g")
+    assert not torch.equal(full[0][:, g], dropped[0][:, g])
+    for a, b in zip(full[1:], dropped[1:], strict=True):
+        assert torch.equal(a, b)
+
+
 def test_torch_forward_matches_numpy(samples, tmp_path):
     rng = np.random.default_rng(3)
     net = netmod.initial_network(seed=4, width=16, blocks=2)
