@@ -46,13 +46,19 @@ def composite_under(layers, alphas):
 
 def test_the_capture_composited_is_the_indirect_image():
     # Every slice captured: α_k ϖ (E L_indirect)_k composited front to back must be the
-    # indirect-mode image the renderer draws (float32 GPU sums against float64: 1e-4).
+    # indirect-mode image the renderer draws (float32 GPU sums against float64: 1e-4) — with
+    # the light-side plane's value for each slab (slab = front): the capture records the
+    # model's radiance at the sample, which slab = exact then integrates across the slab.
     scene, slices = cube(), 24
     grids = classify_values(scene.values, scene.transfer, scene.medium.density_scale)
     sigma_t, albedo = float(grids.sigma_t.max()), grids.albedo.reshape(-1, 3)[0]
     with approx.Renderer(scene) as r:
-        frame = r.frame(scene, mode="indirect", slices=slices)
-        cap = r.capture(scene, mode="indirect", slices=slices, indices=range(slices))
+        frame = r.frame(scene, mode="indirect", slices=slices, slab="front")
+        cap = r.capture(scene, mode="indirect", slices=slices, indices=range(slices), slab="front")
+        exact = r.frame(scene, mode="indirect", slices=slices)
+        same = r.capture(scene, mode="indirect", slices=slices, indices=range(slices))
+    assert np.array_equal(same.values, cap.values)  # the capture is the point value either way
+    assert np.abs(exact["pixels"] - frame["pixels"]).max() > 1e-3 * frame["pixels"].max()
     assert frame["compositing"] == "under (front to back)"
     assert cap.slices == tuple(range(slices)) and cap.mask.any(axis=(1, 2)).sum() > slices // 2
     h, ray = np.asarray(frame["slice_axis"]), np.asarray(scene.camera.forward)
