@@ -180,7 +180,9 @@ def neighbour_scale(points: np.ndarray, phi: np.ndarray, k: int = NEIGHBOURS) ->
     if k < 1:
         return np.asarray(phi, dtype=np.float64).copy()
     _, idx = cKDTree(points).query(points, k + 1)
-    others = np.array([row[row != i][:k] for i, row in enumerate(idx)])
+    # each row's k first indices other than its own (a stable sort puts the point itself last)
+    own = idx == np.arange(len(points))[:, None]
+    others = np.take_along_axis(idx, np.argsort(own, axis=1, kind="stable")[:, :k], axis=1)
     return np.asarray(phi, dtype=np.float64)[others].mean(1)
 
 

@@ -132,18 +132,10 @@ float slab_direct(float tau_eye, float tau_light) {
 }
 
 // slab_direct per channel, for light attenuated by an optical depth per channel (the paper
-// model's T_i): the factor over alpha shared, no branch per channel.
+// model's T_i).
 vec3 slab_light(float tau_eye, vec3 tau_light) {
-    if (!(tau_eye > 0.0)) return vec3(1.0);
-    float per_alpha = 1.0 / one_minus_exp_over(tau_eye);
-    if (!u_back_lit) {
-        vec3 total = tau_eye + tau_light;
-        return per_alpha * mix((1.0 - exp(-total)) / max(total, 1e-30), 1.0 - 0.5 * total,
-                               lessThan(total, vec3(1e-3)));
-    }
-    vec3 d = 0.5 * (tau_eye - tau_light);
-    vec3 shape = mix(sinh(d) / d, 1.0 + d * d / 6.0, lessThan(abs(d), vec3(1e-3)));
-    return per_alpha * exp(-0.5 * (tau_eye + tau_light)) * shape;
+    return vec3(slab_direct(tau_eye, tau_light.r), slab_direct(tau_eye, tau_light.g),
+                slab_direct(tau_eye, tau_light.b));
 }
 
 uniform mat4 u_light_matrix;      // world -> light-buffer clip coordinates
