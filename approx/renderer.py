@@ -36,7 +36,7 @@ from .context import set_uniform as _set
 from .field import FIELD_UNITS, update_field
 from .proxy import brick_ranges as brick_ranges  # re-exported: tests import it from here
 from .resources import TABLE_SIZE, Resources
-from .support import check, check_peak_f16, settings_for
+from .support import blur_radius, check, check_peak_f16, settings_for
 
 #: The modes whose passes include the indirect model's GLSL (the others never call it).
 INDIRECT_MODES = ("full", "indirect")
@@ -228,7 +228,7 @@ class Renderer(Resources):
             slices=opts.slices,
             lit=state["lit"],
             half_angle=opts.half_angle,
-            blur_radius=opts.blur_radius,
+            blur_radius=blur_radius(opts),
             blur_taps=opts.blur_taps,
             light_resolution=opts.light_resolution,
             ring=state["ring"],
@@ -272,7 +272,10 @@ class Renderer(Resources):
             )
         }
         if state["lit"]:
-            progs["light"] = self._program("light", dict(defines, LIGHT_PASS=1), model)
+            light_defines = dict(defines, LIGHT_PASS=1)
+            if INDIRECT_MODELS[opts.indirect_model].light_blur:
+                light_defines["LIGHT_BLUR"] = 1  # the taps, only where the buffer carries a blur
+            progs["light"] = self._program("light", light_defines, model)
         self._bind_textures(progs.values(), state["classification"])
         uniforms = {
             **common_uniforms(plan, scene, opts, TABLE_SIZE),

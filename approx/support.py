@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 import scenes
+from scenes.indirect import INDIRECT_MODELS
 from scenes.settings import APPROX, UNLIT_MODES, validate
 from scenes.sources import available_memory
 
@@ -33,6 +34,15 @@ F16_DEPTH_FLOOR = 1e-3
 #: The modes whose light buffer carries the blurred indirect term (the blur term of the light
 #: buffer's auto size).
 BLURRED_MODES = ("full", "indirect")
+
+
+def blur_radius(opts) -> float:
+    """The blur radius over the box's depth (world units) that a frame's light buffer is
+    margined for (``approx.geometry.light_projection``) and, in :data:`BLURRED_MODES`, sized
+    for (``approx.auto.light_resolution_for``): ``opts.blur_radius`` for a model whose buffer
+    carries the blurred term (``light_blur``, ``scenes/indirect.py``), else 0."""
+    return float(opts.blur_radius) if INDIRECT_MODELS[opts.indirect_model].light_blur else 0.0
+
 
 ENVIRONMENT = "the Kniss model has no environment lighting; use a directional or point light"
 
@@ -72,7 +82,7 @@ def settings_for(scene: scenes.Scene, *tables: dict) -> Any:
     shape = scene.values.shape
     slices = auto.slices_for(opts.slices, h, shape, extent)
     voxel = float(min(np.asarray(extent, dtype=np.float64) / np.asarray(shape[:3][::-1])))
-    blur = opts.blur_radius / math.sqrt(slices) if opts.mode in BLURRED_MODES else 0.0
+    blur = blur_radius(opts) / math.sqrt(slices) if opts.mode in BLURRED_MODES else 0.0
     spacing = float(np.ptp(geo.box_corners(extent) @ h)) / slices
     light = (
         auto.light_resolution_for(
@@ -147,7 +157,7 @@ def check(scene: Any, settings: Any = None) -> None:
             slices=opts.slices,
             lit=opts.mode not in UNLIT_MODES,
             half_angle=opts.half_angle,
-            blur_radius=opts.blur_radius,
+            blur_radius=blur_radius(opts),
             light_resolution=opts.light_resolution,
         )
     except geo.UnsupportedGeometry as refusal:  # name the scene's file beside the key

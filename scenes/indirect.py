@@ -60,6 +60,12 @@ class IndirectModel:
         The observer pass reads the learned field (``approx/field.py``): the renderer computes
         it (from the settings ``field_resolution`` and ``learned_weights``) and binds its
         textures.
+    light_blur : bool
+        The light buffer's channels carry a blurred term (the paper's §5 chromatic blur): the
+        light pass samples the blur taps (``light.frag``, ``LIGHT_BLUR``), and the buffer is sized
+        (``approx.auto.light_resolution_for``) and margined (``approx.geometry.light_projection``)
+        for the blur's reach (:func:`approx.support.blur_radius`). False: the buffer carries the
+        direct light alone, and the blur settings change nothing.
     """
 
     name: ClassVar[str]
@@ -69,6 +75,7 @@ class IndirectModel:
     budget: ClassVar[tuple[str, ...]] = ("reconstruction", "slicing", "diffusion", "total")
     glsl: ClassVar[Path | None] = None
     needs_field: ClassVar[bool] = False
+    light_blur: ClassVar[bool] = True
 
     @classmethod
     def gl_uniforms(cls, settings: Any, phase: Any) -> dict[str, Any]:
@@ -306,6 +313,7 @@ class Learned(IndirectModel):
     params = {"field_resolution": FIELD_RESOLUTION, "learned_weights": LEARNED_WEIGHTS}
     fit = ()
     needs_field = True
+    light_blur = False
 
     @classmethod
     def gl_uniforms(cls, settings, phase):

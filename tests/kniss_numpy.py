@@ -54,11 +54,13 @@ class Oracle:
     (n, n, 4; alpha = T_d), σt (n, n), Δ (n, n), the sample's albedo and τᵢ colour (n, n, 3).
     ``eye(channels, albedo, cos_theta, m)``: the indirect transport (H, W, 3) the observer adds
     to p(θ)T_d. ``m``: the settings (``m.indirect_scale``, …), ``m.phase_fn`` and
-    ``m.scaled_phase(cos_theta, c)`` (the phase with its mean cosine scaled by c)."""
+    ``m.scaled_phase(cos_theta, c)`` (the phase with its mean cosine scaled by c). ``blurs``:
+    False where the buffer carries no blurred term (no taps, and no margin for their reach)."""
 
     light: Callable
     eye: Callable
     start: float = 1.0
+    blurs: bool = True
 
 
 #: indirect model name → its :class:`Oracle` (one per entry of scenes.indirect.INDIRECT_MODELS).
@@ -159,9 +161,12 @@ def _learned_eye(channels, albedo, cos_theta, m):
     return learned_field.in_scattered(phi, e_dot, np.linalg.norm(e, axis=-1), g)
 
 
-#: learned: the light buffer carries the direct light only; the field does the rest.
+#: learned: the light buffer carries the direct light only (no blur: its channels stay as they
+#: start); the field does the rest.
 ORACLES["learned"] = Oracle(
-    light=lambda blurred, prev, sigma_t, dl, albedo, indirect, m: prev[..., :3], eye=_learned_eye
+    light=lambda blurred, prev, sigma_t, dl, albedo, indirect, m: prev[..., :3],
+    eye=_learned_eye,
+    blurs=False,
 )
 
 
@@ -357,7 +362,11 @@ def render(
     n = light_resolution
     if lit:
         proj = light_projection(
-            light, extent, Slicing(h, back, s_min, d, slices), blur_radius / math.sqrt(slices), n
+            light,
+            extent,
+            Slicing(h, back, s_min, d, slices),
+            (blur_radius if oracle.blurs else 0.0) / math.sqrt(slices),
+            n,
         )
         m = proj.matrix
         # (indirect channels, T_d), row = texel y. paper: T_i.rgb; scattered: S.rgb;
@@ -448,7 +457,7 @@ def render(
         dl = d / np.sum(light_dir(q) * h, axis=-1) if opacity == "physical" else d
         new = buffer.copy()
         new[..., 3] = buffer[..., 3] * np.exp(-sigma_t * dl)
-        if mode in ("full", "indirect"):
+        if mode in ("full", "indirect") and oracle.blurs:
             w = (np.c_[q.reshape(-1, 3), np.ones(n * n)] @ m[3]).reshape(n, n)
             i = np.arange(blur_taps)
             r = blur_radius / math.sqrt(slices) * np.sqrt((i + 0.5) / blur_taps)

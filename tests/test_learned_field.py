@@ -71,6 +71,24 @@ def test_learned_image_matches_its_oracle(weights, variant, mode):
     assert np.abs(glsl - oracle).max() <= 2e-5 * np.abs(oracle).max()
 
 
+def test_the_learned_light_buffer_carries_no_blur(weights):
+    """light_blur = False: the light pass samples no taps and the buffer needs no margin or
+    texels for their reach, so the blur settings change nothing in a learned frame — neither
+    its pixels nor its auto light buffer — while they change the paper model's."""
+    scene = scenes.load(TINY)
+    blurs = (dict(blur_radius=0.3, blur_taps=5), dict(blur_radius=0.01, blur_taps=16))
+    frames = {}
+    for model, extra in (("learned", {"learned_weights": weights}), ("paper", {})):
+        kw = dict(SMALL, indirect_model=model, light_resolution="auto", **extra)
+        frames[model] = [approx.render(scene, **{**kw, **blur}) for blur in blurs]
+    sides = {m: [f.meta["settings"]["light_resolution"] for f in fs] for m, fs in frames.items()}
+    assert sides["learned"][0] == sides["learned"][1] < sides["paper"][1]
+    assert np.array_equal(frames["learned"][0].pixels, frames["learned"][1].pixels)
+    assert frames["learned"][0].pixels.max() > 0.01
+    paper = [f.pixels for f in frames["paper"]]
+    assert np.abs(paper[0] - paper[1]).max() > 1e-3 * paper[0].max()
+
+
 def test_eye_term_of_a_constant_field_is_closed_form(tmp_path):
     """φ̃ = 1, Ẽ = 0.2 t₂ everywhere on a homogeneous box (light along −y, so t₂ = +z, the
     direction toward the orthographic eye): the HG-lobe closure with A = 0.2 seen along its

@@ -6,7 +6,9 @@
 //                              float dl)
 // (blurred: the mean of the perturbed taps of the current buffer's rgb; current: this texel of
 // the current buffer; props: (indirect.rgb, extinction); dl: the light ray's path between
-// slices); scenes/indirect.py registers the models (the README, "Indirect models").
+// slices); scenes/indirect.py registers the models (the README, "Indirect models"). A model
+// whose buffer carries no blurred term (light_blur = False: learned) is compiled without
+// LIGHT_BLUR: no taps, and its channels are carried forward as they are.
 // Texels whose light ray meets this slice outside the box carry the current value forward.
 in vec3 v_world;
 out vec4 f_light;                  // (indirect channels, T_direct)
@@ -27,7 +29,7 @@ void main() {
     float sigma_t = u_density_scale * props.a;
     float dl = travelled(light_direction_at(v_world));
     float direct = current.a * exp(-sigma_t * dl);
-#if MODE == MODE_FULL || MODE == MODE_INDIRECT
+#if (MODE == MODE_FULL || MODE == MODE_INDIRECT) && defined(LIGHT_BLUR)
     vec2 uv = (vec2(texel) + 0.5) / vec2(textureSize(u_light_buffer, 0));
     float w = (u_light_matrix * vec4(v_world, 1.0)).w;
     vec3 blurred = vec3(0.0);
