@@ -43,7 +43,7 @@ FIELD_UNITS = {
     f"u_{name}": (name, unit) for name, unit in zip(FIELD_TEXTURES, range(8, 11), strict=True)
 }
 #: The compute pass's inputs, uniform → texture (units 8…): the padded σt levels, the padded
-#: absorption levels (RGB), the albedo.
+#: absorption levels (RGB, with σt in alpha), the albedo.
 INPUT_TEXTURES = {
     **{f"u_mip{level}": f"field_mip{level}" for level in range(stencil.LEVELS)},
     **{f"u_absorb{level}": f"field_absorb{level}" for level in range(stencil.LEVELS)},
@@ -148,12 +148,13 @@ def _rgba(grid: np.ndarray) -> np.ndarray:
 
 
 def upload_inputs(res, pyr: stencil.Pyramid, holds=None) -> None:
-    """The padded σt and absorption levels and the albedo grid as float32 3D textures (linear,
+    """The padded σt levels, the padded absorption levels with σt in alpha (where ``field.comp``
+    reads both at one point, one fetch) and the albedo grid as float32 3D textures (linear,
     clamp)."""
     for level, grid in enumerate(pyr.sigma):
         res._texture(f"field_mip{level}", grid.shape[::-1], 1, grid.tobytes(), "f4", holds=holds)
-    for level, grid in enumerate(pyr.absorb):
-        rgba = _rgba(grid)
+    for level, (absorb, sigma) in enumerate(zip(pyr.absorb, pyr.sigma, strict=True)):
+        rgba = np.ascontiguousarray(np.concatenate([absorb, sigma[..., None]], -1))
         res._texture(f"field_absorb{level}", rgba.shape[2::-1], 4, rgba.tobytes(), holds=holds)
     albedo = _rgba(pyr.albedo)
     res._texture("field_albedo", albedo.shape[2::-1], 4, albedo.tobytes(), "f4", holds=holds)
@@ -252,7 +253,9 @@ def grey_cells(pyr: stencil.Pyramid) -> np.ndarray:
     return grey
 
 
-def compute(res, light, extent, g: float, net, pyr, descriptor: bool = False, cells=None):
+def compute(
+    res, light, extent, g: float, net, pyr, descriptor: bool = False, cells=None, grey=None
+):
     """Run ``field.comp`` into the field's textures (made here, R = the albedo grid's side).
 
     Parameters
@@ -275,6 +278,9 @@ def compute(res, light, extent, g: float, net, pyr, descriptor: bool = False, ce
     cells : numpy.ndarray, optional
         The flat indices ((z·R + y)·R + x) of the cells to evaluate (:func:`needed_cells`); the
         others hold 0. All of them by default.
+    grey : numpy.ndarray, optional
+        Per listed cell, bool: :func:`grey_cells` there (made here if not given; a light change
+        reuses the inputs', so that it costs no CPU pass over the grid).
 
     Raises
     ------
@@ -286,7 +292,8 @@ def compute(res, light, extent, g: float, net, pyr, descriptor: bool = False, ce
     if cells is None:
         cells = np.arange(resolution**3, dtype=np.uint32)
     cells = np.asarray(cells, dtype=np.uint32)
-    grey = grey_cells(pyr).ravel()[cells]
+    if grey is None:
+        grey = grey_cells(pyr).ravel()[cells]
     # The dispatch writes every listed cell; the others must read 0. Textures made for this
     # size and cell list already hold those zeros (nothing else writes them), so a light
     # change keeps them instead of uploading R³ zeros again (0.1 s at 128³ on llvmpipe).
@@ -387,7 +394,7 @@ def update_field(res, scene, opts) -> dict:
     key = field_key(scene, resolution, net)
     ikey = inputs_key(scene, resolution)
     if not res._stale("field_r", key):
-        grey = res._field_inputs[ikey][2]
+        grey = bool(res._field_inputs[ikey][2].all())
         return {"computed": False, "s": 0.0, "resolution": resolution, "grey": grey}
     start = time.perf_counter()
     check_weights(net, res.ctx.info)
@@ -397,17 +404,16 @@ def update_field(res, scene, opts) -> dict:
         pyr = stencil.pyramid(grids.sigma_t, grids.albedo, scene.volume.extent, resolution)
         upload_inputs(res, pyr, holds=ikey)
         cells = needed_cells(scene.values, scene.table(TABLE_SIZE), resolution)
-        grey = bool(grey_cells(pyr).ravel()[cells].all())
-        inputs = (pyr, cells, grey)
+        inputs = (pyr, cells, grey_cells(pyr).ravel()[cells])
         res._field_inputs = {ikey: inputs}  # one entry: the inputs' textures hold only these
     pyr, cells, grey = inputs
     g = float(scene.medium.phase.mean_cosine())
-    compute(res, scene.light, scene.volume.extent, g, net, pyr, cells=cells)
+    compute(res, scene.light, scene.volume.extent, g, net, pyr, cells=cells, grey=grey)
     res._holds["field_r"] = key
     return {
         "computed": True,
         "s": time.perf_counter() - start,
         "resolution": resolution,
-        "grey": grey,
+        "grey": bool(grey.all()),
         "cells": len(cells),
     }

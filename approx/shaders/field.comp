@@ -26,7 +26,9 @@ uniform sampler3D u_mip0;
 uniform sampler3D u_mip1;
 uniform sampler3D u_mip2;
 uniform sampler3D u_mip3;
-// Level l of the absorption sigma_a = sigma_t (1 - albedo) per channel (rgb), padded the same way.
+// Level l of the absorption sigma_a = sigma_t (1 - albedo) per channel (rgb) with level l's
+// sigma_t in alpha, padded the same way: one fetch where both are read at one point (the
+// stencil's centre, the march toward the light).
 uniform sampler3D u_absorb0;
 uniform sampler3D u_absorb1;
 uniform sampler3D u_absorb2;
@@ -75,19 +77,16 @@ vec3 padded(vec3 world, ivec3 size) {       // volume coordinate in a padded lev
     return ((world / u_extent + 0.5) * n + 1.0) / (n + 2.0);
 }
 
-vec3 absorb_at(int level, vec3 world) {
-    if (level == 0) return textureLod(u_absorb0, padded(world, textureSize(u_absorb0, 0)), 0.0).rgb;
-    if (level == 1) return textureLod(u_absorb1, padded(world, textureSize(u_absorb1, 0)), 0.0).rgb;
-    if (level == 2) return textureLod(u_absorb2, padded(world, textureSize(u_absorb2, 0)), 0.0).rgb;
-    return textureLod(u_absorb3, padded(world, textureSize(u_absorb3, 0)), 0.0).rgb;
-}
-
-float sigma_at(int level, vec3 world) {
-    if (level == 0) return textureLod(u_mip0, padded(world, textureSize(u_mip0, 0)), 0.0).r;
-    if (level == 1) return textureLod(u_mip1, padded(world, textureSize(u_mip1, 0)), 0.0).r;
-    if (level == 2) return textureLod(u_mip2, padded(world, textureSize(u_mip2, 0)), 0.0).r;
-    return textureLod(u_mip3, padded(world, textureSize(u_mip3, 0)), 0.0).r;
-}
+// The march toward the light reads level MARCH_LEVEL's (sigma_a.rgb, sigma_t).
+#if MARCH_LEVEL == 0
+#define MARCH_TEXTURE u_absorb0
+#elif MARCH_LEVEL == 1
+#define MARCH_TEXTURE u_absorb1
+#elif MARCH_LEVEL == 2
+#define MARCH_TEXTURE u_absorb2
+#else
+#define MARCH_TEXTURE u_absorb3
+#endif
 
 // World distance from x toward the light (along -l) to the box, or to a point light if nearer.
 float exit_distance(vec3 x, vec3 l) {
@@ -108,24 +107,36 @@ void stencil_features(vec3 x, inout float feature[FIELD_FEATURES], out vec3 chan
     vec3 t1, t2;
     light_frame(l, t1, t2);
     vec3 directions[7] = vec3[7](vec3(0.0), l, -l, t1, -t1, t2, -t2);
-    for (int level = 0; level < FIELD_LEVELS; ++level) {
-        float s = u_cell * exp2(float(level));
-        for (int d = 0; d < 7; ++d) {
-            feature[level * 7 + d] = log(1.0 + sigma_at(level, x + s * directions[d]) * s);
-        }
-        chan[1 + level] = log(1.0 + absorb_at(level, x) * s);
+    // Level by level, each with its own samplers named at compile time (and the march's
+    // MARCH_TEXTURE): a loop over the levels choosing its sampler by an if-chain at run time
+    // made the whole pass ~1.3x slower on llvmpipe (64^3 cells: 0.29 s against 0.22 s).
+#define STENCIL_LEVEL(level, mip, absorb)                                                       \
+    {                                                                                          \
+        float s = u_cell * float(1 << level);                                                  \
+        vec4 centre = textureLod(absorb, padded(x, textureSize(absorb, 0)), 0.0);              \
+        feature[level * 7] = log(1.0 + centre.a * s);                                          \
+        ivec3 size = textureSize(mip, 0);                                                      \
+        for (int d = 1; d < 7; ++d) {                                                          \
+            float sigma = textureLod(mip, padded(x + s * directions[d], size), 0.0).r;         \
+            feature[level * 7 + d] = log(1.0 + sigma * s);                                     \
+        }                                                                                      \
+        chan[1 + level] = log(1.0 + centre.rgb * s);                                           \
     }
+    STENCIL_LEVEL(0, u_mip0, u_absorb0)
+    STENCIL_LEVEL(1, u_mip1, u_absorb1)
+    STENCIL_LEVEL(2, u_mip2, u_absorb2)
+    STENCIL_LEVEL(3, u_mip3, u_absorb3)
+#undef STENCIL_LEVEL
     float t_exit = exit_distance(x, l);
-    float tau = 0.0;
-    vec3 tau_a = vec3(0.0);
+    vec4 tau = vec4(0.0);    // (tau_a.rgb, tau) / step
+    ivec3 size = textureSize(MARCH_TEXTURE, 0);
     for (int k = 0; k < MARCH_STEPS; ++k) {
         vec3 q = x - ((float(k) + 0.5) / float(MARCH_STEPS) * t_exit) * l;
-        tau += sigma_at(MARCH_LEVEL, q);
-        tau_a += absorb_at(MARCH_LEVEL, q);
+        tau += textureLod(MARCH_TEXTURE, padded(q, size), 0.0);
     }
     float step = t_exit / float(MARCH_STEPS);
-    feature[FIELD_TAU] = log(1.0 + tau * step);
-    chan[NC - 1] = log(1.0 + tau_a * step);
+    feature[FIELD_TAU] = log(1.0 + tau.a * step);
+    chan[NC - 1] = log(1.0 + tau.rgb * step);
 }
 
 // The output layer's activations o -> (phi~, E~_l, E~_t1, E~_t2) (scenes/network.py:outputs).
