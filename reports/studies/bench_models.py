@@ -67,23 +67,30 @@ def _turned(scene, part: str, degrees: float):
 def learned_cost(scene, frames: int, field_resolution=64) -> dict:
     """What ``indirect_model = "learned"`` costs against the paper's frame at the same
     settings, in one renderer: the medians of ``frames`` frames (upload and field pass
-    included, after a warm-up) of the paper's model and of the learned one while the camera
-    turns 2° a frame (camera-only: the field is reused), and of the learned one while the
-    light turns 2° a frame (every frame recomputes the field; ``field_s`` its share)."""
+    included, after a warm-up) of the learned model while the camera turns 2° a frame
+    (camera-only: the field is reused) and while the light turns 2° a frame (every frame
+    recomputes the field; ``field_s`` its share), each frame right after the paper's frame of
+    the same view, whose median over both series is ``paper_s``: interleaved, the machine's
+    drift falls on both sides of each ratio."""
     learned = {"indirect_model": "learned", "field_resolution": field_resolution}
+    paper: list[float] = []
 
-    def median(model, part):
+    def median(part):
         times, fields = [], []
         for k in range(frames + 1):
-            f = renderer.frame(_turned(scene, part, 2.0 * k), **model)
-            times.append(f["upload_s"] + f["frame_s"])
-            fields.append(f.get("field", {}).get("s", 0.0))
-        return statistics.median(times[1:]), statistics.median(fields[1:]), f
+            turned = _turned(scene, part, 2.0 * k)
+            p = renderer.frame(turned)
+            f = renderer.frame(turned, **learned)
+            if k > 0:  # the first pair warms up
+                paper.append(p["upload_s"] + p["frame_s"])
+                times.append(f["upload_s"] + f["frame_s"])
+                fields.append(f["field"]["s"])
+        return statistics.median(times), statistics.median(fields), f
 
     with approx.Renderer(scene) as renderer:
-        paper_s = median({}, "camera")[0]
-        camera_s, camera_field_s, last = median(learned, "camera")
-        light_s, field_s, _ = median(learned, "light")
+        camera_s, camera_field_s, last = median("camera")
+        light_s, field_s, _ = median("light")
+    paper_s = statistics.median(paper)
     return {
         "scene": scene.name,
         "image": list(scene.camera.resolution),
