@@ -13,7 +13,8 @@ that no evaluated scene's hash is among them.
 
 Families (:data:`FAMILIES`): ``cloud`` (fBm + Worley), ``plume`` (rising smoke), ``shell``
 (hollow spheres), ``blob`` (spheres, Gaussians, steps: homogeneous pieces with hard or soft
-edges) and ``layered`` (CT-like nested shells or slabs, ``procedural:layered``).
+edges), ``layered`` (CT-like nested shells or slabs, ``procedural:layered``) and ``casting``
+(CT-like thin-walled hollow parts with dense inserts and bores, ``procedural:casting``).
 
 References
 ----------
@@ -110,8 +111,26 @@ def _layered(rng) -> dict:
     }
 
 
-#: family → its draw of the procedural source's options.
-SOURCES = {"cloud": _cloud, "plume": _plume, "shell": _shell, "blob": _blob, "layered": _layered}
+def _casting(rng) -> dict:
+    return {
+        "source": "procedural:casting",
+        "parts": int(rng.integers(1, 5)),
+        "wall": float(rng.uniform(0.03, 0.15)),
+        "inserts": int(rng.integers(0, 6)),
+        "bores": int(rng.integers(0, 4)),
+    }
+
+
+#: family → its draw of the procedural source's options; a new family goes last (each draw's
+#: generator is seeded with its family's index here).
+SOURCES = {
+    "cloud": _cloud,
+    "plume": _plume,
+    "shell": _shell,
+    "blob": _blob,
+    "layered": _layered,
+    "casting": _casting,
+}
 #: The families, in the order a run cycles through them (each draw's generator is seeded with
 #: its family's index here: the order is part of every recorded draw).
 FAMILIES = tuple(SOURCES)

@@ -56,16 +56,20 @@ def _progress_bar(total: int, desc: str, enabled: bool):
 
 
 def plan_draws(
-    volumes, family_names=families.FAMILIES, resolution=32, start=families.TRAIN_SEEDS[0]
+    volumes, family_names=families.FAMILIES, resolution=32, start=families.TRAIN_SEEDS[0], extra=()
 ):
     """The training draws ``(family, seed, resolution)``: ``sum(volumes)`` draws cycling
     through the families with seeds from ``start`` (:func:`learn.families.seeds`), in blocks,
     one per resolution (``resolution`` an int or a sequence; ``volumes`` an int — the same
     count for each — or one count per resolution). A block keeps its volumes when another is
-    added after it.
+    added after it. ``extra``: more blocks ``(families, count, resolution)`` after those, each
+    cycling through its own families with the seeds that follow — so that a family can be
+    added without redrawing (and reprobing) the volumes before it.
 
     >>> plan_draws((2, 1), ("cloud", "plume"), (32, 64))
     [('cloud', 10000, 32), ('plume', 10001, 32), ('cloud', 10002, 64)]
+    >>> plan_draws(1, ("cloud",), 32, extra=[(("casting", "blob"), 3, 64)])[1:]
+    [('casting', 10001, 64), ('blob', 10002, 64), ('casting', 10003, 64)]
     """
     resolutions = (resolution,) if isinstance(resolution, int) else tuple(resolution)
     counts = (volumes,) * len(resolutions) if isinstance(volumes, int) else tuple(volumes)
@@ -73,7 +77,11 @@ def plan_draws(
         counts *= len(resolutions)
     per_draw = [r for count, r in zip(counts, resolutions, strict=True) for _ in range(count)]
     pairs = families.seeds(len(per_draw), start, tuple(family_names))
-    return [(f, s, r) for (f, s), r in zip(pairs, per_draw, strict=True)]
+    draws = [(f, s, r) for (f, s), r in zip(pairs, per_draw, strict=True)]
+    for names, count, r in extra:
+        block = families.seeds(count, start + len(draws), tuple(names))
+        draws += [(f, s, r) for f, s in block]
+    return draws
 
 
 def collect(
@@ -85,9 +93,10 @@ def collect(
     start: int = families.TRAIN_SEEDS[0],
     cache: Path | None = None,
     progress: bool = False,
+    extra=(),
 ):
     """The samples of the training draws (:func:`plan_draws`), probed or cached."""
-    draws = plan_draws(volumes, family_names, resolution, start)
+    draws = plan_draws(volumes, family_names, resolution, start, extra)
     bar = _progress_bar(len(draws), "probe", progress)
     try:
         return dataset.build(
@@ -207,13 +216,15 @@ def run(
     cache: Path | None = None,
     progress: bool = False,
     command: str | None = None,
+    extra=(),
 ) -> dict:
-    """Draw, probe, train and write ``output`` (+ its manifest); returns the manifest."""
+    """Draw, probe, train and write ``output`` (+ its manifest); returns the manifest.
+    ``extra``: more blocks of draws (:func:`plan_draws`)."""
     options = options or train_mod.Options()
     train_mod.require_torch()
     start = time.perf_counter()
     samples = collect(
-        volumes, points, spp, family_names, resolution, cache=cache, progress=progress
+        volumes, points, spp, family_names, resolution, cache=cache, progress=progress, extra=extra
     )
     data_s = time.perf_counter() - start
     result, tr_idx, va_idx = fit(samples, options, progress)

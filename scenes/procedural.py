@@ -139,6 +139,48 @@ def _layered(res, opt, rng):
     return out.astype(np.float32)
 
 
+def _rotation(rng) -> np.ndarray:
+    """A uniformly random rotation (3 × 3), from the QR of a Gaussian matrix."""
+    q, r = np.linalg.qr(rng.normal(size=(3, 3)))
+    return q * np.sign(np.diag(r))
+
+
+def _casting(res, opt, rng):
+    """CT-like cast part: hollow, thin-walled solids with dense inserts, cut by bores.
+
+    ``parts`` boxes (centres in [−0.35, 0.35]³, half-sizes in [0.2, 0.65], randomly rotated)
+    are united; the union's wall — the solid within ``wall`` half-extents of its surface
+    (the boxes' signed distance) — holds the casting's value, drawn in [0.4, 0.75], and the
+    inside a filling in [0.05, 0.3] or, half the time, nothing; ``inserts`` spheres of radius
+    in [0.04, 0.12] centred in the solid hold 1 (the dense inserts of a machined part), and
+    ``bores`` cylinders of radius in [0.04, 0.15] along the axes clear everything they cross.
+    A piecewise-constant grid of thin walls and small dense pieces with empty space around:
+    what the engine and bonsai CT scans look like after classification, and what the other
+    families lack.
+    """
+    x, y, z = _coords(res)
+    p = np.stack([x, y, z], -1)
+    sd = np.full(x.shape, np.inf)
+    for _ in range(opt["parts"]):
+        centre, half = rng.uniform(-0.35, 0.35, 3), rng.uniform(0.2, 0.65, 3)
+        q = np.abs((p - centre) @ _rotation(rng)) - half
+        box = np.linalg.norm(np.maximum(q, 0.0), axis=-1) + np.minimum(q.max(-1), 0.0)
+        sd = np.minimum(sd, box)
+    filling = 0.0 if rng.random() < 0.5 else rng.uniform(0.05, 0.3)
+    out = np.where(sd <= -opt["wall"], filling, np.where(sd <= 0.0, rng.uniform(0.4, 0.75), 0.0))
+    inside = np.argwhere(sd <= 0.0)
+    for _ in range(opt["inserts"] if len(inside) else 0):
+        at = p[tuple(inside[rng.integers(len(inside))])]
+        out[np.linalg.norm(p - at, axis=-1) <= rng.uniform(0.04, 0.12)] = 1.0
+    for _ in range(opt["bores"]):
+        axis = int(rng.integers(3))
+        across = [a for a in range(3) if a != axis]
+        offset = rng.uniform(-0.5, 0.5, 2)
+        r = np.linalg.norm(p[..., across] - offset, axis=-1)
+        out[r <= rng.uniform(0.04, 0.15)] = 0.0
+    return out.astype(np.float32)
+
+
 def _res(default=64):
     return {
         "resolution": Field("resolution", default, "voxels: an integer or [x, y, z]"),
@@ -199,6 +241,16 @@ PROCEDURAL = {
             "radius": _num(0.3, 1e-3, 1e3, "column width at the top, half-extents"),
             "drift": _num(0.25, 0.0, 1.0, "meander of the column's axis"),
             "coverage": _num(0.02, -1.0, 1.0, "density cut below which air is clear"),
+        },
+    ),
+    "casting": Loader(
+        _casting,
+        {
+            **_res(),
+            "parts": Field("int", 3, "boxes united into the part", lo=1, hi=8),
+            "wall": _num(0.08, 1e-3, 1.0, "wall thickness, half-extents"),
+            "inserts": Field("int", 3, "dense spheres inside the solid", lo=0, hi=16),
+            "bores": Field("int", 2, "cylinders cut along the axes", lo=0, hi=8),
         },
     ),
     "layered": Loader(

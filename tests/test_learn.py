@@ -39,6 +39,26 @@ def test_layered_source_shape_determinism_and_bands():
     assert scene.values.shape == (64, 64, 64)
 
 
+def test_casting_source_has_thin_walls_dense_inserts_and_bores():
+    from scipy.ndimage import distance_transform_edt
+
+    opts = {"resolution": 48, "seed": 3, "parts": 2, "wall": 0.1, "inserts": 0, "bores": 0}
+    a = read("procedural:casting", opts)
+    assert a.shape == (48, 48, 48) and a.dtype == np.float32
+    assert np.array_equal(a, read("procedural:casting", opts))
+    assert not np.array_equal(a, read("procedural:casting", {**opts, "seed": 4}))
+    walls = (a >= 0.4) & (a <= 0.75)
+    assert walls.any() and a[0, 0, 0] == 0.0 and np.unique(a).size <= 3  # air, wall, filling
+    # thin: no wall voxel is farther than the wall's thickness (0.1 half-extents = 2.4
+    # voxels) from a voxel that is not wall
+    assert distance_transform_edt(walls).max() <= 0.1 * 48 / 2 + 1.0
+    inserted = read("procedural:casting", {**opts, "inserts": 3})
+    assert (inserted == 1.0).sum() > 0 and np.array_equal(inserted != 1.0, a == inserted)
+    bored = read("procedural:casting", {**opts, "bores": 2})
+    cleared = bored != a
+    assert cleared.any() and np.all(bored[cleared] == 0.0)
+
+
 def test_draws_are_valid_scenes_in_range():
     for family in families.FAMILIES:
         spec = families.draw(family, 10_000 + families.FAMILIES.index(family), 12)
@@ -160,18 +180,24 @@ def test_cli_trains_writes_weights_and_manifest(capsys, tmp_path):
     out = tmp_path / "net.npz"
     code, stdout, err = run(
         capsys, "train", "--volumes", 1, 1, "--points", 100, "--spp", 8, "--steps", 20,
-        "--width", 4, "--resolution", 12, 8, "--families", "blob", "shell", "--no-cache",
-        "--quiet", "-o", out,
+        "--width", 4, "--resolution", 12, 8, "--families", "blob", "shell", "--extra",
+        "casting:1:8", "--no-cache", "--quiet", "-o", out,
     )  # fmt: skip
     assert code == 0, err
     net = field.load_network(out)
     assert (net.width, net.blocks) == (4, 1)
     doc = json.loads(out.with_suffix(".json").read_text())
-    assert doc["data"]["volumes"] == 2 and doc["data"]["spp"] == 8
-    assert [v["resolution"] for v in doc["volumes"]] == [12, 8]
+    assert doc["data"]["volumes"] == 3 and doc["data"]["spp"] == 8
+    assert [v["resolution"] for v in doc["volumes"]] == [12, 8, 8]
     assert doc["data"]["resolutions"] == [8, 12]
     assert "--volumes 1 1 " in doc["command"] and "--resolution 12 8 " in doc["command"]
-    assert {v["family"] for v in doc["volumes"]} == {"blob", "shell"}
+    assert "--extra casting:1:8 " in doc["command"]
+    # the extra block after the others, with the seed that follows theirs
+    assert [(v["family"], v["seed"]) for v in doc["volumes"]] == [
+        ("blob", 10_000),
+        ("shell", 10_001),
+        ("casting", 10_002),
+    ]
     assert all(len(v["volume_hash"]) == 64 for v in doc["volumes"])
     assert doc["versions"]["torch"] == torch.__version__
     assert sorted(p.name for p in tmp_path.iterdir()) == ["net.json", "net.npz"]
@@ -185,6 +211,9 @@ def test_cli_trains_writes_weights_and_manifest(capsys, tmp_path):
         (["--volumes", "2", "2", "2", "--resolution", "16", "32"], "--volumes"),
         (["--spp", "1"], "--spp"),
         (["--families", "teapot"], "--families"),
+        (["--extra", "casting:3"], "--extra"),
+        (["--extra", "teapot:3:32"], "--extra"),
+        (["--extra", "casting:0:32"], "--extra"),
         (["--lr", "-1"], "--lr"),
         (["-o", "weights.txt"], ".npz"),
         (["-o", str(netmod.WEIGHTS)], "--force"),
@@ -227,7 +256,7 @@ def test_no_evaluated_volume_is_in_the_shipped_training_manifest():
     assert all(lo <= v["seed"] < hi for v in doc["volumes"])
     held_out = {
         f"{f}-{s}": families.volume_hash(families.draw(f, s))
-        for f, s in families.seeds(10, families.HELD_OUT_SEEDS[0])
+        for f, s in families.seeds(2 * len(families.FAMILIES), families.HELD_OUT_SEEDS[0])
     }
     evaluated = {**_library_hashes(), **held_out}
     assert len(evaluated) >= 18

@@ -280,8 +280,6 @@ def _add_data(sub):
 
 
 def _add_train(sub):
-    from learn.families import FAMILIES
-
     p = sub.add_parser(
         "train",
         help="train the learned field's network on probed procedural volumes "
@@ -309,6 +307,22 @@ def _add_train(sub):
         help="networks trained from seeds --seed, --seed + 1, …; the lowest validation loss "
         "is kept (the manifest lists all)",
     )
+    _add_train_volumes(p)
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.add_argument("--force", action="store_true", help="allow -o to name the shipped weights file")
+    p.add_argument(
+        "-o",
+        "--output",
+        help="weights .npz (its manifest goes beside it as .json; default "
+        "~/.config/volumelight/learned_field.npz)",
+    )
+    p.set_defaults(func=cmd_train)
+
+
+def _add_train_volumes(p):
+    """``volumelight train``'s options for which volumes are drawn."""
+    from learn.families import FAMILIES
+
     p.add_argument(
         "--resolution",
         type=int,
@@ -325,20 +339,20 @@ def _add_train(sub):
         help=f"volume families ({', '.join(FAMILIES)})",
     )
     p.add_argument(
+        "--extra",
+        action="append",
+        default=[],
+        metavar="FAMILIES:COUNT:RES",
+        help="one more block of COUNT volumes at RES voxels, cycling through FAMILIES "
+        "(comma-separated), with the seeds after the others' (repeatable; adds a family "
+        "without redrawing the volumes before it)",
+    )
+    p.add_argument(
         "--no-cache",
         action="store_true",
         help="probe again (default: reuse probed volumes "
         "under $VOLUMELIGHT_LEARN_CACHE, else $VOLUMELIGHT_CACHE/learn)",
     )
-    p.add_argument("--quiet", action="store_true", help="no progress bars")
-    p.add_argument("--force", action="store_true", help="allow -o to name the shipped weights file")
-    p.add_argument(
-        "-o",
-        "--output",
-        help="weights .npz (its manifest goes beside it as .json; default "
-        "~/.config/volumelight/learned_field.npz)",
-    )
-    p.set_defaults(func=cmd_train)
 
 
 OUTPUT_HELP = "output folder: new, empty, or a previous volumelight output (it is replaced whole)"

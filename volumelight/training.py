@@ -28,7 +28,6 @@ def train_output(text, force: bool) -> Path:
 
 
 def _train_options(args):
-    from learn import families
     from learn.train import Options
 
     if len(args.volumes) not in (1, len(args.resolution)):
@@ -54,12 +53,8 @@ def _train_options(args):
             raise CLIError(f"{flag}: must be an integer in {lo}..{hi}, got {value}")
     if not (args.lr > 0 and args.lr < 1):
         raise CLIError(f"--lr: must be in (0, 1), got {args.lr}")
-    unknown = [f for f in args.families if f not in families.FAMILIES]
-    if unknown or not args.families:
-        raise CLIError(
-            f"--families: unknown {', '.join(unknown) or '(none given)'} "
-            f"(known: {', '.join(families.FAMILIES)})"
-        )
+    _check_families("--families", args.families)
+    extra_blocks(args.extra)
     return Options(
         width=args.width,
         blocks=args.blocks,
@@ -71,6 +66,36 @@ def _train_options(args):
     )
 
 
+def _check_families(flag: str, names) -> None:
+    from learn import families
+
+    unknown = [f for f in names if f not in families.FAMILIES]
+    if unknown or not names:
+        raise CLIError(
+            f"{flag}: unknown {', '.join(unknown) or '(none given)'} "
+            f"(known: {', '.join(families.FAMILIES)})"
+        )
+
+
+def extra_blocks(specs) -> list[tuple[tuple[str, ...], int, int]]:
+    """``--extra FAMILIES:COUNT:RES`` values as ``learn.run.plan_draws``'s ``extra`` blocks;
+    a malformed one is a :class:`CLIError` naming it."""
+    blocks = []
+    for spec in specs:
+        parts = spec.split(":")
+        try:
+            names, count, resolution = parts[0].split(","), int(parts[1]), int(parts[2])
+            if len(parts) != 3:
+                raise ValueError
+        except (IndexError, ValueError):
+            raise CLIError(f"--extra: {spec}: expected FAMILIES:COUNT:RES") from None
+        _check_families("--extra", [n for n in names if n])
+        if not 1 <= count <= 100_000 or not 4 <= resolution <= 256:
+            raise CLIError(f"--extra: {spec}: COUNT in 1..100000, RES in 4..256")
+        blocks.append((tuple(dict.fromkeys(names)), count, resolution))
+    return blocks
+
+
 def _train_command(args, output) -> str:
     """The run's options as one canonical command line (the manifest records it)."""
     flags = ("points", "spp", "steps", "width", "blocks", "batch", "lr", "seed", "tries")
@@ -78,6 +103,7 @@ def _train_command(args, output) -> str:
     parts += [f"--{name} {getattr(args, name)}" for name in flags]
     parts += ["--resolution " + " ".join(map(str, args.resolution))]
     parts += ["--families " + " ".join(args.families)]
+    parts += [f"--extra {spec}" for spec in args.extra]
     return "volumelight train " + " ".join(parts) + f" -o {output}"
 
 
@@ -104,6 +130,7 @@ def cmd_train(args):
             cache=None if args.no_cache else dataset.cache_dir(),
             progress=not args.quiet,
             command=_train_command(args, output),
+            extra=extra_blocks(args.extra),
         )
     curves = doc["curves"]
     print(
