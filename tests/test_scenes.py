@@ -254,6 +254,20 @@ def test_axes_option_maps_data_axes_to_world_axes():
     assert g[3, 2, 1] == 1.0  # world z = flipped y=0 → 3
 
 
+def test_the_cloud_in_voxel_chunks_is_the_cloud(monkeypatch):
+    """procedural:cloud's Worley distances are taken a chunk of voxels at a time (at 256³ one
+    chunk of all of them needed 24 GiB): chunks of 1000 voxels give the same grid, bit for
+    bit, and the chunk is smaller than the 20³ grid, so the loop runs."""
+    from scenes import procedural
+    from scenes.sources import read
+
+    opts = {"resolution": 20, "seed": 3, "frequency": 4.0}
+    whole = read("procedural:cloud", opts)
+    monkeypatch.setattr(procedural, "VOXEL_CHUNK", 1000)
+    assert np.array_equal(read("procedural:cloud", opts), whole)
+    assert whole.max() > 0
+
+
 def test_procedural_volumes_are_deterministic_per_seed():
     a = scenes.load(
         with_change("volume", {"source": "procedural:cloud", "resolution": 16, "seed": 3})
