@@ -54,13 +54,13 @@ class Oracle:
     (n, n, 4; alpha = T_d), σt (n, n), Δ (n, n), the sample's albedo and τᵢ colour (n, n, 3).
     ``eye(channels, albedo, cos_theta, m)``: the indirect transport (H, W, 3) the observer adds
     to p(θ)T_d. ``m``: the settings (``m.indirect_scale``, …), ``m.phase_fn`` and
-    ``m.scaled_phase(cos_theta, c)`` (the phase with its mean cosine scaled by c). ``blurs``:
-    False where the buffer carries no blurred term (no taps, and no margin for their reach)."""
+    ``m.scaled_phase(cos_theta, c)`` (the phase with its mean cosine scaled by c). ``light``
+    None: the buffer carries no blurred term (no taps, no margin for their reach, the channels
+    left as they start)."""
 
-    light: Callable
+    light: Callable | None
     eye: Callable
     start: float = 1.0
-    blurs: bool = True
 
 
 #: indirect model name → its :class:`Oracle` (one per entry of scenes.indirect.INDIRECT_MODELS).
@@ -163,11 +163,7 @@ def _learned_eye(channels, albedo, cos_theta, m):
 
 #: learned: the light buffer carries the direct light only (no blur: its channels stay as they
 #: start); the field does the rest.
-ORACLES["learned"] = Oracle(
-    light=lambda blurred, prev, sigma_t, dl, albedo, indirect, m: prev[..., :3],
-    eye=_learned_eye,
-    blurs=False,
-)
+ORACLES["learned"] = Oracle(light=None, eye=_learned_eye)
 
 
 def _unit(v):
@@ -365,7 +361,7 @@ def render(
             light,
             extent,
             Slicing(h, back, s_min, d, slices),
-            (blur_radius if oracle.blurs else 0.0) / math.sqrt(slices),
+            (blur_radius if oracle.light is not None else 0.0) / math.sqrt(slices),
             n,
         )
         m = proj.matrix
@@ -457,7 +453,7 @@ def render(
         dl = d / np.sum(light_dir(q) * h, axis=-1) if opacity == "physical" else d
         new = buffer.copy()
         new[..., 3] = buffer[..., 3] * np.exp(-sigma_t * dl)
-        if mode in ("full", "indirect") and oracle.blurs:
+        if mode in ("full", "indirect") and oracle.light is not None:
             w = (np.c_[q.reshape(-1, 3), np.ones(n * n)] @ m[3]).reshape(n, n)
             i = np.arange(blur_taps)
             r = blur_radius / math.sqrt(slices) * np.sqrt((i + 0.5) / blur_taps)

@@ -1,14 +1,14 @@
 // Light update (Kniss et al. 2003, pass 2): the slice seen from the light, written into the
 // next light buffer (ping-pong). Direct light is attenuated by sigma_t along the light ray;
 // what the buffer's rgb channels carry is the indirect model's: indirect/<model>.glsl, included
-// before this file, defines
+// before this file, defines (where the model's light_blur is set: LIGHT_BLUR)
 //   vec3 indirect_light_update(vec3 blurred, vec4 current, vec4 props, vec3 tc, float sigma_t,
 //                              float dl)
 // (blurred: the mean of the perturbed taps of the current buffer's rgb; current: this texel of
 // the current buffer; props: (indirect.rgb, extinction); dl: the light ray's path between
 // slices); scenes/indirect.py registers the models (the README, "Indirect models"). A model
 // whose buffer carries no blurred term (light_blur = False: learned) is compiled without
-// LIGHT_BLUR: no taps, and its channels are carried forward as they are.
+// LIGHT_BLUR and defines no update: no taps, and its channels are carried forward as they are.
 // Texels whose light ray meets this slice outside the box carry the current value forward.
 in vec3 v_world;
 out vec4 f_light;                  // (indirect channels, T_direct)

@@ -7,13 +7,8 @@
 // (the arriving light taken as an HG lobe of mean cosine A about e, which has the predicted
 // fluence and first moment; convolved with the phase's HG of gbar it is HG of gbar A:
 // Funk-Hecke, both being Legendre series with coefficients A^l and gbar^l), w_o toward the
-// eye; eye.frag multiplies what indirect_eye returns by alpha * albedo * E0.
-#ifdef LIGHT_PASS
-vec3 indirect_light_update(vec3 blurred, vec4 current, vec4 props, vec3 tc, float sigma_t,
-                           float dl) {
-    return current.rgb;
-}
-#endif
+// eye; eye.frag multiplies what indirect_eye returns by alpha * albedo * E0. No light update:
+// the model's light_blur is False, so light.frag carries the buffer's rgb forward untouched.
 
 #ifdef EYE_PASS
 // R^3 cells over the box, one texture per channel: (log phi~, (E~ . l, E~ . t1, E~ . t2) / phi~),
