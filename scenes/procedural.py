@@ -71,14 +71,15 @@ def _worley(res, cells, rng):
     g = np.stack(np.meshgrid(*(np.arange(cells),) * 3, indexing="ij"), -1).reshape(-1, 3)
     pts = (g + rng.random(g.shape)) / cells
     p = voxel_centres(res).reshape(-1, 3)
-    best = np.full(len(p), np.inf)
+    chunks = np.array_split(pts, max(1, len(pts) // 64))
     # voxels and feature points both in chunks: (voxels × points × 3) float64 stays ≤ ~100 MB
     # at any resolution (one chunk of every voxel took 24 GiB at 256³)
-    for start in range(0, len(p), VOXEL_CHUNK):
-        part = p[start : start + VOXEL_CHUNK]
-        for chunk in np.array_split(pts, max(1, len(pts) // 64)):
-            d = np.linalg.norm(part[:, None, :] - chunk[None, :, :], axis=-1).min(axis=1)
-            best[start : start + VOXEL_CHUNK] = np.minimum(best[start : start + VOXEL_CHUNK], d)
+    best = np.concatenate(
+        [
+            np.min([np.linalg.norm(part[:, None] - c[None], axis=-1).min(1) for c in chunks], 0)
+            for part in np.array_split(p, max(1, -(-len(p) // VOXEL_CHUNK)))
+        ]
+    )
     w = 1.0 - np.clip(best * cells, 0.0, 1.0)
     return w.reshape(res[::-1])
 

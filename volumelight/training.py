@@ -84,10 +84,10 @@ def extra_blocks(specs) -> list[tuple[tuple[str, ...], int, int]]:
     for spec in specs:
         parts = spec.split(":")
         try:
-            names, count, resolution = parts[0].split(","), int(parts[1]), int(parts[2])
             if len(parts) != 3:
                 raise ValueError
-        except (IndexError, ValueError):
+            names, count, resolution = parts[0].split(","), int(parts[1]), int(parts[2])
+        except ValueError:
             raise CLIError(f"--extra: {spec}: expected FAMILIES:COUNT:RES") from None
         _check_families("--extra", [n for n in names if n])
         if not 1 <= count <= 100_000 or not 4 <= resolution <= 256:
