@@ -220,9 +220,14 @@ def needed_cells(values: np.ndarray, table: np.ndarray, resolution: int) -> np.n
         first, last = _support(values.shape[axis], resolution)
         lo = _windows(lo, axis, first, last, np.min)
         hi = _windows(hi, axis, first, last, np.max)
-    # a thousandth of a table entry more on each side: the GPU forms v·(N − 1) in float32
+    # a thousandth of a table entry more on each side: the GPU forms v·(N − 1) in float32;
+    # not past an exact 0, which it forms exactly (every mix of voxels ≥ 0, or of voxels ≤ 0,
+    # keeps its sign, and 0·(N − 1) is 0): a window of zeros, the empty space around a solid
+    # whose table is 0 at 0, stays skipped
     margin = 1e-3 / (len(table) - 1)
-    return np.flatnonzero(occupied_blocks(lo - margin, hi + margin, table)).astype(np.uint32)
+    lo = np.where(lo == 0, lo, lo - margin)
+    hi = np.where(hi == 0, hi, hi + margin)
+    return np.flatnonzero(occupied_blocks(lo, hi, table)).astype(np.uint32)
 
 
 def _windows(grid: np.ndarray, axis: int, first, last, reduce) -> np.ndarray:

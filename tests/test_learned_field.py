@@ -180,6 +180,27 @@ COLOURED = dict(
     },
 )
 
+_AXIS = np.linspace(-1.0, 1.0, 12)
+#: A solid ball, exact zeros around it, and a table 0 only at 0 (the library's spheres): the
+#: empty space is a window of zeros, which needed_cells skips with no margin.
+BALL = dict(
+    TINY,
+    name="ball",
+    volume={
+        "source": (np.add.outer(np.add.outer(_AXIS**2, _AXIS**2), _AXIS**2) < 0.4).astype(
+            np.float32
+        ),
+        "extent": [1.2, 1.2, 1.2],
+        "normalize": "none",
+    },
+    transfer={
+        "points": [
+            {"value": 0.0, "extinction": 0.0, "albedo": [0.9, 0.9, 0.9]},
+            {"value": 1.0, "extinction": 3.0, "albedo": [0.9, 0.9, 0.9]},
+        ]
+    },
+)
+
 
 def test_field_on_the_needed_cells_matches_numpy(weights):
     """The field on the cells needed_cells keeps — grey ones by the one-channel program, the
@@ -218,17 +239,19 @@ def test_field_on_the_needed_cells_matches_numpy(weights):
     ],
     ids=["full", "indirect-post", "perturbed"],
 )
-def test_skipped_cells_change_nothing_in_the_image(weights, monkeypatch, extra):
+@pytest.mark.parametrize("scene", [SPARSE, BALL], ids=["ramp", "ball"])
+def test_skipped_cells_change_nothing_in_the_image(weights, monkeypatch, extra, scene):
     """The cells needed_cells skips contribute nothing: the image is the same, exactly, as with
-    every cell evaluated (pre- and post-classified, perturbed lookups)."""
+    every cell evaluated (pre- and post-classified, perturbed lookups), where the table is 0
+    over a range of values (ramp) and where the empty space is exact zeros (ball)."""
     kw = dict(
         SMALL, field_resolution=12, indirect_model="learned", learned_weights=weights, **extra
     )
-    with approx.Renderer(SPARSE) as r:
+    with approx.Renderer(scene) as r:
         skipping = r.render(**kw)
     every = lambda values, table, R: np.arange(R**3, dtype=np.uint32)  # noqa: E731
     monkeypatch.setattr(gpu_field, "needed_cells", every)
-    with approx.Renderer(SPARSE) as r:
+    with approx.Renderer(scene) as r:
         full = r.render(**kw)
     assert skipping.meta["field"]["cells"] < 0.8 * full.meta["field"]["cells"] == 0.8 * 12**3
     assert skipping.pixels.max() > 0.01
