@@ -65,13 +65,15 @@ def info() -> dict:
     }
 
 
-def shader_source(name: str, defines: dict | None = None, includes: tuple = ()) -> str:
+def shader_source(
+    name: str, defines: dict | None = None, includes: tuple = (), generated: str = ""
+) -> str:
     """``#version``, the ``#define``s, ``common.glsl``, the ``includes`` (e.g. ``phase/hg.glsl``),
-    then ``shaders/<name>``."""
+    the ``generated`` GLSL (e.g. ``approx.mlp.network_glsl``), then ``shaders/<name>``."""
     header = ["#version 430 core"]
     for key, value in (defines or {}).items():
         header.append(f"#define {key} {value}")
-    parts = [(SHADER_DIR / f).read_text() for f in ("common.glsl", *includes)]
+    parts = [(SHADER_DIR / f).read_text() for f in ("common.glsl", *includes)] + [generated]
     body = (SHADER_DIR / name).read_text()
     return "\n".join(header) + "\n" + "\n".join(parts) + "\n#line 1\n" + body
 

@@ -30,8 +30,8 @@ from scenes import stencil
 from scenes.transfer import classify_values
 
 from . import geometry as geo
-from .context import GLUnavailable
 from .context import set_uniform as _set
+from .mlp import network_glsl
 from .proxy import occupied_blocks
 from .resources import TABLE_SIZE
 
@@ -54,13 +54,12 @@ LOCAL_SIZE = 64
 
 
 def defines(net: learned.Network, descriptor: bool = False, channels: int = 3) -> dict:
-    """``field.comp``'s ``#define``s for ``net`` (its shape is compiled in) and ``channels``
-    (1: the program for grey cells, 3: the others)."""
+    """``field.comp``'s ``#define``s for ``net`` (its width; the weights themselves are compiled
+    in as ``approx.mlp.network_glsl``) and ``channels`` (1: the program for grey cells, 3: the
+    others)."""
     out = {
-        "FIELD_VEC4S": len(gl_weights(net)),
         "FIELD_FEATURES": len(learned.DESCRIPTOR),
         "FIELD_WIDTH": net.width,
-        "FIELD_BLOCKS": net.blocks,
         "FIELD_LEVELS": stencil.LEVELS,
         "FIELD_STENCIL": len(stencil.STENCIL),
         "FIELD_TAU": learned.DESCRIPTOR.index("tau_light"),
@@ -75,43 +74,6 @@ def defines(net: learned.Network, descriptor: bool = False, channels: int = 3) -
     if descriptor:
         out["WRITE_DESCRIPTOR"] = 1
     return out
-
-
-def _blocks(w: np.ndarray, rows: int, cols: int) -> np.ndarray:
-    """``w`` zero-padded to (4·rows, 4·cols), as rows × cols GLSL mat4s (columns first), row-major
-    over the blocks: (rows·cols·4, 4)."""
-    padded = np.zeros((4 * rows, 4 * cols))
-    padded[: w.shape[0], : w.shape[1]] = w
-    return np.concatenate(
-        [padded[4 * q : 4 * q + 4, 4 * p : 4 * p + 4].T for q in range(rows) for p in range(cols)]
-    )
-
-
-def _quads(v: np.ndarray, count: int) -> np.ndarray:
-    out = np.zeros(4 * count)
-    out[: len(v)] = v
-    return out.reshape(count, 4)
-
-
-def gl_weights(net: learned.Network) -> np.ndarray:
-    """The network as ``field.comp`` reads it: float32 vec4s (n, 4) — the input layer with the
-    normalisation folded in (W/std, b − W·mean/std) and its per-channel columns
-    (``scenes.stencil.CHANNEL_FEATURES``) apart, then per block W1, b1, W2, b2, then the output
-    layer; matrices as 4×4 blocks (:func:`_blocks`), the hidden width zero-padded to a multiple
-    of 4 (padded units stay 0: exact)."""
-    features, hidden = len(learned.DESCRIPTOR), net.width
-    Q, P = -(-hidden // 4), -(-features // 4)
-    per_channel = [learned.DESCRIPTOR.index(name) for name in stencil.CHANNEL_FEATURES]
-    w_in = net.w_in.astype(np.float64) / net.std
-    b_in = net.b_in - w_in @ net.mean.astype(np.float64)
-    columns = [_quads(w_in[:, j].copy(), Q) for j in per_channel]
-    w_in[:, per_channel] = 0.0
-    parts = [_blocks(w_in, Q, P), _quads(b_in, Q), *columns]
-    for k in range(net.blocks):
-        parts += [_blocks(net.w1[k], Q, Q), _quads(net.b1[k], Q)]
-        parts += [_blocks(net.w2[k], Q, Q), _quads(net.b2[k], Q)]
-    parts += [_blocks(net.w_out, 1, Q), net.b_out.reshape(1, 4)]
-    return np.concatenate(parts).astype(np.float32)
 
 
 def _digest(*parts) -> str:
@@ -158,19 +120,6 @@ def upload_inputs(res, pyr: stencil.Pyramid, holds=None) -> None:
         res._texture(f"field_absorb{level}", rgba.shape[2::-1], 4, rgba.tobytes(), holds=holds)
     albedo = _rgba(pyr.albedo)
     res._texture("field_albedo", albedo.shape[2::-1], 4, albedo.tobytes(), "f4", holds=holds)
-
-
-def check_weights(net: learned.Network, limits) -> None:
-    """Raise :class:`~approx.context.GLUnavailable` (one line naming ``learned_weights``) where
-    the network's weights (:func:`gl_weights`) exceed ``limits["GL_MAX_UNIFORM_BLOCK_SIZE"]``
-    (``ctx.info``): the uniform block ``field.comp`` reads them from."""
-    size, limit = gl_weights(net).nbytes, int(limits["GL_MAX_UNIFORM_BLOCK_SIZE"])
-    if size > limit:
-        raise GLUnavailable(
-            f"{net.source}: learned_weights: the network's weights (H = {net.width}, "
-            f"K = {net.blocks}) take {size} bytes, over this GL's GL_MAX_UNIFORM_BLOCK_SIZE = "
-            f"{limit}: a narrower or shallower network fits"
-        )
 
 
 def _support(n: int, resolution: int) -> tuple[np.ndarray, np.ndarray]:
@@ -286,13 +235,8 @@ def compute(
     grey : numpy.ndarray, optional
         Per listed cell, bool: :func:`grey_cells` there (made here if not given; a light change
         reuses the inputs', so that it costs no CPU pass over the grid).
-
-    Raises
-    ------
-    GLUnavailable
-        The weights exceed the GL's uniform block (:func:`check_weights`).
     """
-    check_weights(net, res.ctx.info)
+    network = network_glsl(net)
     resolution = pyr.albedo.shape[0]
     if cells is None:
         cells = np.arange(resolution**3, dtype=np.uint32)
@@ -309,8 +253,6 @@ def compute(
             res._texture(name, (resolution,) * 3, 4, zeros, dtype="f4", holds=layout)
     for unit, name in enumerate(FIELD_TEXTURES):
         res._gl[name].bind_to_image(unit, read=False, write=True)
-    weights = res._put("field_weights", res.ctx.buffer(gl_weights(net).tobytes()))
-    weights.bind_to_uniform_block(0)
     out = None
     if descriptor:
         size = resolution**3 * 3 * len(learned.DESCRIPTOR) * 4
@@ -322,9 +264,6 @@ def compute(
         "u_resolution": resolution,
         "u_cell": float(pyr.cell),
         "u_g": float(g),
-        "u_blocks": net.blocks,
-        "u_quads": -(-net.width // 4),
-        "u_in_quads": -(-len(learned.DESCRIPTOR) // 4),
         "u_point_light": light.type == "point",
         "u_light_direction": tuple(map(float, direction)),
         "u_light_position": tuple(map(float, light.position or (0.0, 0.0, 0.0))),
@@ -332,13 +271,12 @@ def compute(
     for channels, part in ((1, cells[grey]), (3, cells[~grey])):
         if len(part) == 0:
             continue  # a program only for the cells that need it: one compile for grey media
-        cs = res._program("field", defines(net, descriptor, channels))
+        cs = res._program("field", defines(net, descriptor, channels), generated=network)
         for unit, (uniform, name) in enumerate(INPUT_TEXTURES.items(), start=8):
             res._gl[name].use(unit)
             _set(cs, uniform, unit)
         for name, value in {**uniforms, "u_count": len(part)}.items():
             _set(cs, name, value)
-        cs["Weights"].binding = 0
         index = res._put(f"field_cells{channels}", res.ctx.buffer(part.tobytes()))
         index.bind_to_storage_buffer(2)
         cs.run(-(-len(part) // LOCAL_SIZE))
@@ -391,8 +329,6 @@ def update_field(res, scene, opts) -> dict:
     ------
     scenes.SettingsError
         The weights file (``learned_weights``) is missing or bad (one line naming it).
-    GLUnavailable
-        Its weights exceed the GL's uniform block (:func:`check_weights`).
     """
     net = learned.load_network(opts.learned_weights)
     resolution = int(opts.field_resolution)
@@ -402,7 +338,6 @@ def update_field(res, scene, opts) -> dict:
         grey = bool(res._field_inputs[ikey][2].all())
         return {"computed": False, "s": 0.0, "resolution": resolution, "grey": grey}
     start = time.perf_counter()
-    check_weights(net, res.ctx.info)
     inputs = res._field_inputs.get(ikey)
     if inputs is None:
         grids = classify_values(scene.values, scene.transfer, scene.medium.density_scale)

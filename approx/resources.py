@@ -101,11 +101,12 @@ class Resources:
             tex.repeat_z = repeat
         return self._put(name, tex, holds)
 
-    def _program(self, kind: str, defines: dict, includes: tuple = ()):
-        name = ("program", kind, tuple(sorted(defines.items())), includes)
+    def _program(self, kind: str, defines: dict, includes: tuple = (), generated: str = ""):
+        name = ("program", kind, tuple(sorted(defines.items())), includes, generated)
         if name not in self._gl:
             if kind in COMPUTE:
-                prog = self.ctx.compute_shader(shader_source(f"{kind}.comp", defines))
+                source = shader_source(f"{kind}.comp", defines, generated=generated)
+                prog = self.ctx.compute_shader(source)
             else:
                 prog = self.ctx.program(
                     vertex_shader=shader_source("slice.vert", defines),

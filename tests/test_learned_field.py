@@ -2,6 +2,7 @@
 definitions (scenes/field.py), the image against the slicing oracle, the P1 eye term against a
 closed form, the field's reuse across camera-only frames, and a bad weights file's one line."""
 
+import dataclasses
 import math
 
 import kniss_numpy
@@ -14,6 +15,7 @@ from test_approx import LEARNED_TEST, TINY, VARIANTS
 import approx
 import scenes
 from approx import field as gpu_field
+from approx import mlp
 from approx.resources import TABLE_SIZE
 from scenes import SettingsError, field, stencil
 from scenes.transfer import classify_values
@@ -286,20 +288,35 @@ def test_grey_field_image_matches_its_oracle(weights):
     assert np.abs(image.pixels - oracle).max() <= 2e-5 * np.abs(oracle).max()
 
 
-def test_weights_over_the_uniform_block_are_one_line(tmp_path):
-    """Weights larger than GL_MAX_UNIFORM_BLOCK_SIZE: GLUnavailable, one line naming the file
-    and learned_weights (checked before any compile)."""
-    net = field.initial_network(width=64, blocks=2)
-    path = str(net.save(tmp_path / "wide.npz"))
-    limits = {"GL_MAX_UNIFORM_BLOCK_SIZE": gpu_field.gl_weights(net).nbytes - 16}
-    with pytest.raises(approx.GLUnavailable, match=r"wide\.npz: learned_weights: .*UNIFORM_BLOCK"):
-        gpu_field.check_weights(field.load_network(path), limits)
-    gpu_field.check_weights(net, {"GL_MAX_UNIFORM_BLOCK_SIZE": gpu_field.gl_weights(net).nbytes})
-    with approx.Renderer(TINY) as r:
-        if gpu_field.gl_weights(net).nbytes > r.ctx.info["GL_MAX_UNIFORM_BLOCK_SIZE"]:
-            with pytest.raises(approx.GLUnavailable) as err:
-                r.render(indirect_model="learned", learned_weights=path, **SMALL)
-            assert "\n" not in str(err.value) and "learned_weights" in str(err.value)
+@pytest.mark.parametrize("shape", [(6, 2), (12, 0)], ids=["padded-2-blocks", "no-block"])
+def test_any_network_shape_is_compiled_in(shape):
+    """approx/mlp.py writes the network out with its weights as constants: a width that is no
+    multiple of 4 (zero-padded), two residual blocks or none, and a real input normalisation
+    (folded into the first layer) give numpy's field, on a coloured medium (the three-channel
+    program) to 1e-4 of the peak; the literals parse back to the same float32s."""
+    width, blocks = shape
+    rng = np.random.default_rng(3)
+    net = dataclasses.replace(
+        field.initial_network(seed=11, width=width, blocks=blocks),
+        mean=rng.normal(0.0, 0.5, len(field.DESCRIPTOR)).astype(np.float32),
+        std=rng.uniform(0.5, 2.0, len(field.DESCRIPTOR)).astype(np.float32),
+    )
+    values = np.concatenate([net.w_in.ravel(), net.b_out, net.mean]).astype(np.float32)
+    assert all(np.float32(mlp._float(v)) == v for v in values)
+    scene = scenes.load(COLOURED)
+    R = 6
+    grids, g, pyr = _inputs(scene, R)
+    extent, light = scene.volume.extent, scene.light
+    assert not gpu_field.grey_cells(pyr).any()
+    want_phi, want_e = field.field_grid(grids.sigma_t, grids.albedo, g, extent, light, net, R)
+    with approx.Renderer(scene) as r:
+        gpu_field.upload_inputs(r, pyr)
+        gpu_field.compute(r, light, extent, g, net, pyr)
+        got_phi, got_e = gpu_field.read_field(r)
+    peak = np.abs(want_phi).max()
+    assert peak > 0.1 and np.abs(np.diff(want_phi, axis=-1)).max() > 0.01 * peak  # coloured
+    assert np.abs(got_phi - want_phi).max() <= 1e-4 * peak
+    assert np.abs(got_e - want_e).max() <= 1e-4 * peak
 
 
 def test_the_field_is_interpolated_as_log_fluence_and_mean_direction():

@@ -9,7 +9,7 @@
 // One invocation per cell of a list (approx/field.py:needed_cells: the cells some eye sample
 // with sigma_t > 0 reads; the others stay 0), in two programs: CHANNELS = 1 for cells whose
 // per-channel features are grey (one evaluation gives the three channels exactly), CHANNELS = 3
-// for the rest (the three channels at once, sharing every weight's load).
+// for the rest (the three channels one after another).
 // Defines: FIELD_FEATURES (F), FIELD_WIDTH (H), FIELD_BLOCKS (K), FIELD_LEVELS, FIELD_STENCIL,
 // FIELD_CHANNEL (the first of the FIELD_CHANNEL_COUNT per-channel features: albedo, absorb0..3,
 // tau_absorb) / FIELD_G / FIELD_TAU (feature indices), MARCH_STEPS, MARCH_LEVEL, LOCAL_SIZE,
@@ -38,12 +38,8 @@ uniform int u_resolution;           // R
 uniform float u_cell;               // c = max(extent) / R, world units
 uniform float u_g;                  // the phase's mean cosine (an input feature)
 
-// The network as 4x4 blocks (approx/field.py:gl_weights), Q = ceil(H/4) hidden quads and
-// P = ceil(F/4) input quads, in a uniform block (uniform loads: an SSBO is ~7x slower on
-// llvmpipe; its size is checked against GL_MAX_UNIFORM_BLOCK_SIZE before this compiles). The
-// MLP's loops run to uniforms (u_blocks, u_quads, u_in_quads), so the compiler keeps them rolled:
-// unrolled, H = 24, K = 2 took ~20 s to compile and ran ~4x slower (register spills).
-layout(std140) uniform Weights { vec4 wv[FIELD_VEC4S]; };
+// The network: network_input and network_channel, generated with its weights as constants
+// (approx/mlp.py) and compiled in before this file.
 layout(rgba32f, binding = 0) writeonly uniform image3D u_field_r_out;
 layout(rgba32f, binding = 1) writeonly uniform image3D u_field_g_out;
 layout(rgba32f, binding = 2) writeonly uniform image3D u_field_b_out;
@@ -53,24 +49,10 @@ layout(std430, binding = 1) writeonly buffer Descriptor { float descriptor[]; };
 // The cells to evaluate (approx/field.py:needed_cells), (z * R + y) * R + x; the others stay 0.
 layout(std430, binding = 2) readonly buffer Cells { uint cells[]; };
 uniform int u_count;                // how many
-uniform int u_blocks;               // K  } the MLP's loop bounds: uniforms, so that the
-uniform int u_quads;                // Q  } compiler keeps the loops rolled (the values are
-uniform int u_in_quads;             // P  } the constants FIELD_BLOCKS, Q and P)
 
 const int F = FIELD_FEATURES;
 const int Q = (FIELD_WIDTH + 3) / 4;
-const int P = (FIELD_FEATURES + 3) / 4;
 const int NC = FIELD_CHANNEL_COUNT;
-const int OFF_IN = 0;                        // Q x P blocks: the input layer, per-channel
-                                             // columns 0
-const int OFF_B_IN = OFF_IN + 4 * Q * P;     // Q: its bias (the normalisation folded in)
-const int OFF_CHANNEL = OFF_B_IN + Q;        // NC x Q: its per-channel columns
-const int OFF_BLOCKS = OFF_CHANNEL + NC * Q; // per block: W1 (Q x Q), b1 (Q), W2, b2
-const int BLOCK = 8 * Q * Q + 2 * Q;
-const int OFF_OUT = OFF_BLOCKS + FIELD_BLOCKS * BLOCK;   // Q blocks (4 outputs x 4 hidden)
-const int OFF_B_OUT = OFF_OUT + 4 * Q;
-
-mat4 block_at(int i) { return mat4(wv[i], wv[i + 1], wv[i + 2], wv[i + 3]); }
 
 vec3 padded(vec3 world, ivec3 size) {       // volume coordinate in a padded level
     vec3 n = vec3(size) - 2.0;
@@ -145,76 +127,6 @@ vec4 outputs(vec4 o) {
     return vec4(phi, phi * o.yzw / (1.0 + length(o.yzw)));
 }
 
-#if CHANNELS == 1
-// The MLP for one channel from its input layer's output h (scenes/network.py:forward):
-// (phi~, E~_l, E~_t1, E~_t2).
-vec4 network(vec4 h[Q]) {
-    for (int k = 0; k < u_blocks; ++k) {
-        int base = OFF_BLOCKS + k * BLOCK;
-        int base2 = base + 4 * Q * Q + Q;
-        vec4 a[Q];
-        for (int q = 0; q < u_quads; ++q) {
-            vec4 s = wv[base + 4 * Q * Q + q];
-            for (int p = 0; p < u_quads; ++p) s += block_at(base + 4 * (q * Q + p)) * h[p];
-            a[q] = max(s, 0.0);
-        }
-        for (int q = 0; q < u_quads; ++q) {
-            vec4 s = wv[base2 + 4 * Q * Q + q];
-            for (int p = 0; p < u_quads; ++p) s += block_at(base2 + 4 * (q * Q + p)) * a[p];
-            h[q] += s;
-        }
-    }
-    vec4 o = wv[OFF_B_OUT];
-    for (int p = 0; p < u_quads; ++p) o += block_at(OFF_OUT + 4 * p) * max(h[p], 0.0);
-    return outputs(o);
-}
-
-#else
-// The same for the three channels at once (h0, h1, h2: r, g, b), sharing every weight's load:
-// the columns of the result.
-mat4 network3(vec4 h0[Q], vec4 h1[Q], vec4 h2[Q]) {
-    for (int k = 0; k < u_blocks; ++k) {
-        int base = OFF_BLOCKS + k * BLOCK;
-        int base2 = base + 4 * Q * Q + Q;
-        vec4 a0[Q], a1[Q], a2[Q];
-        for (int q = 0; q < u_quads; ++q) {
-            vec4 b = wv[base + 4 * Q * Q + q];
-            vec4 s0 = b, s1 = b, s2 = b;
-            for (int p = 0; p < u_quads; ++p) {
-                mat4 w = block_at(base + 4 * (q * Q + p));
-                s0 += w * h0[p];
-                s1 += w * h1[p];
-                s2 += w * h2[p];
-            }
-            a0[q] = max(s0, 0.0);
-            a1[q] = max(s1, 0.0);
-            a2[q] = max(s2, 0.0);
-        }
-        for (int q = 0; q < u_quads; ++q) {
-            vec4 b = wv[base2 + 4 * Q * Q + q];
-            vec4 s0 = b, s1 = b, s2 = b;
-            for (int p = 0; p < u_quads; ++p) {
-                mat4 w = block_at(base2 + 4 * (q * Q + p));
-                s0 += w * a0[p];
-                s1 += w * a1[p];
-                s2 += w * a2[p];
-            }
-            h0[q] += s0;
-            h1[q] += s1;
-            h2[q] += s2;
-        }
-    }
-    vec4 o0 = wv[OFF_B_OUT], o1 = o0, o2 = o0;
-    for (int p = 0; p < u_quads; ++p) {
-        mat4 w = block_at(OFF_OUT + 4 * p);
-        o0 += w * max(h0[p], 0.0);
-        o1 += w * max(h1[p], 0.0);
-        o2 += w * max(h2[p], 0.0);
-    }
-    return mat4(outputs(o0), outputs(o1), outputs(o2), vec4(0.0));
-}
-#endif
-
 void main() {
     if (int(gl_GlobalInvocationID.x) >= u_count) return;
     int index = int(cells[gl_GlobalInvocationID.x]);
@@ -227,43 +139,23 @@ void main() {
     chan[0] = textureLod(u_field_albedo, x / u_extent + 0.5, 0.0).rgb;
     feature[FIELD_G] = u_g;
     for (int j = 0; j < NC; ++j) feature[FIELD_CHANNEL + j] = 0.0;
-    // the input layer without the per-channel features, shared by the three channels
-    vec4 x4[P];
-    for (int p = 0; p < P; ++p) {
-        for (int i = 0; i < 4; ++i) x4[p][i] = 4 * p + i < F ? feature[min(4 * p + i, F - 1)] : 0.0;
-    }
-    vec4 common_part[Q];
-    for (int q = 0; q < u_quads; ++q) {
-        vec4 s = wv[OFF_B_IN + q];
-        for (int p = 0; p < u_in_quads; ++p) s += block_at(OFF_IN + 4 * (q * P + p)) * x4[p];
-        common_part[q] = s;
-    }
-    mat4 result;   // column c: channel c's (phi, E_l, E_t1, E_t2)
+    vec4 common_part[Q];   // the input layer without the per-channel features: shared
+    network_input(feature, common_part);
+    mat4 result;           // column c: channel c's (phi, E_l, E_t1, E_t2)
+    float channel[NC];
     // Only the per-channel features differ between channels: CHANNELS = 1 runs on cells where
     // they read grey (approx/field.py:grey_cells), where one evaluation is the three channels'
     // exactly.
 #if CHANNELS == 1
-    vec4 h[Q];
-    for (int q = 0; q < Q; ++q) {
-        h[q] = common_part[q];
-        for (int j = 0; j < NC; ++j) h[q] += wv[OFF_CHANNEL + j * Q + q] * chan[j].r;
-    }
-    vec4 o = network(h);
+    for (int j = 0; j < NC; ++j) channel[j] = chan[j].r;
+    vec4 o = outputs(network_channel(common_part, channel));
     result = mat4(o, o, o, vec4(0.0));
 #else
-    vec4 h0[Q], h1[Q], h2[Q];
-    for (int q = 0; q < Q; ++q) {
-        h0[q] = common_part[q];
-        h1[q] = common_part[q];
-        h2[q] = common_part[q];
-        for (int j = 0; j < NC; ++j) {
-            vec4 w = wv[OFF_CHANNEL + j * Q + q];
-            h0[q] += w * chan[j].r;
-            h1[q] += w * chan[j].g;
-            h2[q] += w * chan[j].b;
-        }
+    for (int c = 0; c < 3; ++c) {
+        for (int j = 0; j < NC; ++j) channel[j] = chan[j][c];
+        result[c] = outputs(network_channel(common_part, channel));
     }
-    result = network3(h0, h1, h2);
+    result[3] = vec4(0.0);
 #endif
 #ifdef WRITE_DESCRIPTOR
     for (int c = 0; c < 3; ++c) {
