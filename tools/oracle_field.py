@@ -1,7 +1,7 @@
 """The learned term with a perfect network: its field replaced by probes at the grid's cells.
 
     VOLUMELIGHT_CACHE=... python tools/oracle_field.py [-o build/oracle-field] \\
-        [--scenes NAME ...] [--spp 256] [--max-cells 40000]
+        [--scenes NAME ...] [--spp 256] [--max-cells 40000] [--field-resolution auto]
 
 For each evaluation scene (``learn.evaluate.evaluation_scenes``: the held-out draws and the
 library's scenes), ``indirect_model = "learned"`` renders the ``full`` image as the report
@@ -30,11 +30,16 @@ from learn import dataset, evaluate
 from scenes import stencil
 
 
-def measure(scene, spp: int, max_cells: int, supersample: int = 4) -> dict:
+def measure(scene, spp: int, max_cells: int, supersample: int = 4, resolution="auto") -> dict:
     """``{"network": score, "oracle": score, "cells", "resolution", "probe_s"}``, or
-    ``{"skipped": reason}``."""
+    ``{"skipped": reason}``; ``resolution`` the field's (``field_resolution``)."""
     ref = reference.render(scene, "multiple", spp=256, seeds=4)
-    settings = {"mode": "full", "supersample": supersample, "indirect_model": "learned"}
+    settings = {
+        "mode": "full",
+        "supersample": supersample,
+        "indirect_model": "learned",
+        "field_resolution": resolution,
+    }
     with approx.Renderer(scene) as r:
         network = r.render(scene, **settings)
         resolution = int(network.meta["settings"]["field_resolution"])
@@ -92,12 +97,20 @@ def main(argv=None) -> int:
     parser.add_argument("--scenes", nargs="*", default=None)
     parser.add_argument("--spp", type=int, default=256)
     parser.add_argument("--max-cells", type=int, default=40_000)
+    parser.add_argument(
+        "--field-resolution",
+        type=lambda v: v if v == "auto" else int(v),
+        default="auto",
+        help="the field's cells per side (default: the renderer's auto)",
+    )
     args = parser.parse_args(argv)
     scene_map = evaluate.evaluation_scenes(2)
     names = args.scenes or list(scene_map)
     results = {}
     for name in names:
-        results[name] = measure(scene_map[name], args.spp, args.max_cells)
+        results[name] = measure(
+            scene_map[name], args.spp, args.max_cells, resolution=args.field_resolution
+        )
         print(name, json.dumps(results[name]), flush=True)
     args.output.mkdir(parents=True, exist_ok=True)
     (args.output / "oracle-field.json").write_text(json.dumps(results, indent=1))
