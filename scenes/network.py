@@ -91,8 +91,8 @@ class Network:
 
     def packed(self) -> np.ndarray:
         """Every weight as one float32 vector: :data:`ARRAYS` in order, each row-major, except
-        the blocks, interleaved per block (w1[k], b1[k], w2[k], b2[k]). (``field.comp`` reads
-        its own blocked layout: ``approx/field.py:gl_weights``.)"""
+        the blocks, interleaved per block (w1[k], b1[k], w2[k], b2[k]). (``field.comp`` compiles
+        them in as constants: ``approx/mlp.py``.)"""
         a = self.arrays()
         parts = [a["mean"], a["std"], a["w_in"], a["b_in"]]
         for k in range(self.blocks):
