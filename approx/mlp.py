@@ -27,12 +27,12 @@ import numpy as np
 from scenes import field as learned
 from scenes import stencil
 
-__all__ = ["network_glsl", "folded_input"]
+__all__ = ["network_glsl"]
 
 _SOURCES: dict[bytes, str] = {}  # network_glsl's, by the weights' bytes
 
 
-def folded_input(net: learned.Network) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _folded_input(net: learned.Network) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The input layer with the normalisation folded in: ``(w, b, columns)``, float64 — ``w``
     (H, F) with the per-channel features' columns (``scenes.stencil.CHANNEL_FEATURES``) zeroed,
     ``b`` (H,), and those columns apart, (NC, H)."""
@@ -89,7 +89,7 @@ def network_glsl(net: learned.Network) -> str:
 def _source(net: learned.Network) -> str:
     F, H, NC = len(learned.DESCRIPTOR), net.width, len(stencil.CHANNEL_FEATURES)
     Q, P = -(-H // 4), -(-F // 4)
-    w, b, columns = folded_input(net)
+    w, b, columns = _folded_input(net)
     lines = [
         f"// The network of {net.source} (H = {H}, K = {net.blocks}), by approx/mlp.py.",
         f"void network_input(float feature[{F}], out vec4 h[{Q}]) {{",

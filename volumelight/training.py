@@ -54,7 +54,6 @@ def _train_options(args):
     if not (args.lr > 0 and args.lr < 1):
         raise CLIError(f"--lr: must be in (0, 1), got {args.lr}")
     _check_families("--families", args.families)
-    extra_blocks(args.extra)
     return Options(
         width=args.width,
         blocks=args.blocks,
@@ -86,10 +85,11 @@ def extra_blocks(specs) -> list[tuple[tuple[str, ...], int, int]]:
         try:
             if len(parts) != 3:
                 raise ValueError
-            names, count, resolution = parts[0].split(","), int(parts[1]), int(parts[2])
+            names = [n for n in parts[0].split(",") if n]
+            count, resolution = int(parts[1]), int(parts[2])
         except ValueError:
             raise CLIError(f"--extra: {spec}: expected FAMILIES:COUNT:RES") from None
-        _check_families("--extra", [n for n in names if n])
+        _check_families("--extra", names)
         if not 1 <= count <= 100_000 or not 4 <= resolution <= 256:
             raise CLIError(f"--extra: {spec}: COUNT in 1..100000, RES in 4..256")
         blocks.append((tuple(dict.fromkeys(names)), count, resolution))
@@ -113,6 +113,7 @@ def cmd_train(args):
     from learn.train import TorchMissing, require_torch
 
     options = _train_options(args)
+    extra = extra_blocks(args.extra)
     output = train_output(args.output, args.force)
     try:
         require_torch()
@@ -130,7 +131,7 @@ def cmd_train(args):
             cache=None if args.no_cache else dataset.cache_dir(),
             progress=not args.quiet,
             command=_train_command(args, output),
-            extra=extra_blocks(args.extra),
+            extra=extra,
         )
     curves = doc["curves"]
     print(

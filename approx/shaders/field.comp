@@ -10,7 +10,7 @@
 // with sigma_t > 0 reads; the others stay 0), in two programs: CHANNELS = 1 for cells whose
 // per-channel features are grey (one evaluation gives the three channels exactly), CHANNELS = 3
 // for the rest (the three channels one after another).
-// Defines: FIELD_FEATURES (F), FIELD_WIDTH (H), FIELD_BLOCKS (K), FIELD_LEVELS, FIELD_STENCIL,
+// Defines: FIELD_FEATURES (F), FIELD_WIDTH (H), FIELD_LEVELS, FIELD_STENCIL,
 // FIELD_CHANNEL (the first of the FIELD_CHANNEL_COUNT per-channel features: albedo, absorb0..3,
 // tau_absorb) / FIELD_G / FIELD_TAU (feature indices), MARCH_STEPS, MARCH_LEVEL, LOCAL_SIZE,
 // CHANNELS; WRITE_DESCRIPTOR also stores every descriptor (the tests compare it with numpy's).
