@@ -11,6 +11,9 @@ and an ablation of its input groups.
   image, rendered ``supersample``×``supersample`` (the comparisons' 4 by default), against
   ``reference.render(scene, "multiple", spp, seeds)`` (cached), with the reference's own
   relMSE noise floor mean(se²/(r² + ε)).
+- :func:`view_scenes`: the real datasets from :data:`VIEWS` cameras each, the library's
+  orbited about its up axis in equal steps — one view decides a scene's row in :func:`measure`,
+  and the models' errors do not follow the view alike (docs/indirect-models.md).
 - :func:`ablation`: the same training run with input groups (:data:`GROUPS`) replaced by their
   training mean; the validation loss of each.
 
@@ -55,6 +58,11 @@ LIBRARY = (
     "cumulus",
 )
 
+#: The library's real datasets (:func:`view_scenes`).
+DATASETS = ("bonsai", "chest-ct", "engine", "cumulus", "smoke-backlit")
+#: Views of each dataset in :func:`view_scenes`: 360°/VIEWS apart.
+VIEWS = 3
+
 
 def models(weights=None) -> dict:
     """label → approx settings: ``paper`` (defaults), ``recommended``, ``learned``."""
@@ -93,6 +101,33 @@ def evaluation_scenes(per_family: int = 2, library=LIBRARY) -> dict:
             continue
         out[name] = scene
     return out
+
+
+def view_scenes(names=DATASETS, views: int = VIEWS) -> dict:
+    """label → scene: each library scene of ``names`` whose data loads, seen from ``views``
+    cameras — its own orbited by 360°·k/views about the axis through its target along its up
+    vector (``scenes.Camera.turned``; k = 0 is the library's view) — labelled ``NAME@DEGREES``.
+    The angles are fixed in advance, the same for every model."""
+    out = {}
+    for name, scene in evaluation_scenes(0, tuple(names)).items():
+        for k in range(views):
+            degrees = round(360.0 * k / views)
+            out[f"{name}@{degrees}"] = scene.turned(degrees) if degrees else scene
+    return out
+
+
+def views_table(results: dict) -> str:
+    """Markdown: :func:`table` of :func:`view_scenes`' rows, then each scene's mean relMSE over
+    its views per model."""
+    labels = list(next(iter(results.values())))
+    names = dict.fromkeys(label.split("@")[0] for label in results)
+    lines = [table(results), "", "| scene, mean over its views | " + " | ".join(labels) + " |"]
+    lines.append("|---" * (len(labels) + 1) + "|")
+    for name in names:
+        rows = [row for label, row in results.items() if label.split("@")[0] == name]
+        means = [np.mean([row[m]["relmse"] for row in rows]) for m in labels]
+        lines.append(f"| {name} ({len(rows)}) | " + " | ".join(f"{v:.4f}" for v in means) + " |")
+    return "\n".join(lines)
 
 
 def _bright(scene):
@@ -165,8 +200,8 @@ def table(results: dict) -> str:
         "all": list(results),
     }
     for title, names in groups.items():
-        if not names:
-            continue
+        if not names or (title != "all" and len(names) == len(results)):
+            continue  # an empty group, or one that is all of them (its row is "all")
         means = [np.mean([results[n][m]["relmse"] for n in names]) for m in labels]
         wins = sum(min(labels, key=lambda m: results[n][m]["relmse"]) == "learned" for n in names)
         cells = " | ".join(f"**{v:.4f}**" for v in means)

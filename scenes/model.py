@@ -13,8 +13,9 @@ from __future__ import annotations
 import copy
 import hashlib
 import json
+import math
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -49,6 +50,20 @@ MAX_OPTICAL_DEPTH = 1e4
 
 # --------------------------------------------------------------------------------------------
 # Parts of a scene (the volume and the transfer function parse in their own modules)
+
+
+def rotate(v, axis, degrees: float) -> np.ndarray:
+    """``v`` (3,) turned by ``degrees`` about ``axis`` (through the origin, right-handed:
+    counter-clockwise seen from the axis's tip), by Rodrigues' formula.
+
+    >>> rotate([1.0, 0.0, 0.0], [0.0, 1.0, 0.0], 90.0).round(12).tolist()
+    [0.0, 0.0, -1.0]
+    """
+    v = np.asarray(v, dtype=np.float64)
+    k = np.asarray(axis, dtype=np.float64)
+    k = k / np.linalg.norm(k)
+    a = math.radians(degrees)
+    return v * math.cos(a) + np.cross(k, v) * math.sin(a) + k * (k @ v) * (1.0 - math.cos(a))
 
 
 @dataclass(frozen=True)
@@ -91,6 +106,13 @@ class Camera:
         r = np.cross(f, self.up)
         r /= np.linalg.norm(r)
         return r, np.cross(r, f), f
+
+    def turned(self, degrees: float) -> Camera:
+        """This camera orbited by ``degrees`` about the axis through its target along its up
+        vector (:func:`rotate`): the same target, distance and up, the origin moved."""
+        offset = np.subtract(self.origin, self.target)
+        x, y, z = np.asarray(self.target, dtype=np.float64) + rotate(offset, self.up, degrees)
+        return replace(self, origin=(float(x), float(y), float(z)))
 
     def starts_inside(self, extent) -> bool | None:
         """Where the camera's rays start against the box of size ``extent`` centred at the
@@ -201,6 +223,10 @@ class Scene:
                     raise SceneError("cannot override inside a non-table", dotted, self.source)
             node[parts[-1]] = copy.deepcopy(value)
         return Scene.from_dict(spec, self.source, self.base)
+
+    def turned(self, degrees: float) -> Scene:
+        """The scene seen from its camera orbited by ``degrees`` (:meth:`Camera.turned`)."""
+        return self.with_({"camera.origin": list(self.camera.turned(degrees).origin)})
 
     # -- derived data -----------------------------------------------------------------------
     @property

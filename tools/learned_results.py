@@ -1,15 +1,17 @@
 """Evaluate the shipped learned field and ablate its inputs; write docs/results/learned.md.
 
     VOLUMELIGHT_CACHE=... VOLUMELIGHT_DATA=... python tools/learned_results.py \\
-        [--part eval|ablation|page|all] [--supersample 4] [--per-family 2] [--steps 1500]
+        [--part eval|ablation|views|page|all] [--supersample 4] [--per-family 2] [--steps 1500]
 
 ``eval``: ``learn.evaluate`` on held-out procedural draws (seeds 20 000…) and the library's
 scenes: relMSE / relative bias of the ``full`` image of ``paper`` (defaults), the
 ``recommended`` preset and ``learned`` against the all-orders reference (256 spp over 4
 seeds, from the cache; rendered where missing), after refusing any scene whose volume hash is
 in the shipped manifest. ``ablation``: short retrainings on the shipped network's cached data
-with input groups replaced by their mean. Each part's numbers go to
-``build/learned/{eval,ablation}.json``; ``page`` writes the Markdown from them. ``all`` runs
+with input groups replaced by their mean. ``views``: the real datasets from
+``learn.evaluate.VIEWS`` cameras each (``learn.evaluate.view_scenes``: the library's view
+orbited about its up axis in equal steps), the same three models. Each part's numbers go to
+``build/learned/{eval,ablation,views}.json``; ``page`` writes the Markdown from them. ``all`` runs
 the ablation first (training is much slower in a process that has loaded Mitsuba and GL).
 """
 
@@ -31,27 +33,38 @@ BUILD = ROOT / "build" / "learned"
 PAGE = ROOT / "docs" / "results" / "learned.md"
 
 
+def _said(label: str, row: dict, seconds: float) -> None:
+    print(
+        f"{label:24s} "
+        + " ".join(f"{m} {r['relmse']:.4f}/{r['bias']:+.2f}" for m, r in row.items())
+        + f"  ({seconds:.0f} s)",
+        flush=True,
+    )
+
+
 def part_eval(args) -> dict:
     scene_map = evaluate.evaluation_scenes(args.per_family)
     bad = evaluate.leaks(scene_map)
     if bad:
         sys.exit(f"learned_results: training volumes evaluated: {', '.join(bad)}")
     start = time.perf_counter()
-    results = evaluate.measure(
-        scene_map,
-        evaluate.models(),
-        args.supersample,
-        progress=lambda label, row, s: print(
-            f"{label:24s} "
-            + " ".join(f"{m} {r['relmse']:.4f}/{r['bias']:+.2f}" for m, r in row.items())
-            + f"  ({s:.0f} s)",
-            flush=True,
-        ),
-    )
+    results = evaluate.measure(scene_map, evaluate.models(), args.supersample, progress=_said)
     return {
         "supersample": args.supersample,
         "scenes": list(scene_map),
         "leaks": bad,
+        "results": results,
+        "wall_s": time.perf_counter() - start,
+    }
+
+
+def part_views(args) -> dict:
+    scene_map = evaluate.view_scenes()
+    start = time.perf_counter()
+    results = evaluate.measure(scene_map, evaluate.models(), args.supersample, progress=_said)
+    return {
+        "supersample": args.supersample,
+        "views": evaluate.VIEWS,
         "results": results,
         "wall_s": time.perf_counter() - start,
     }
@@ -107,6 +120,8 @@ def part_page(args) -> None:
     ev = json.loads((BUILD / "eval.json").read_text()) if (BUILD / "eval.json").exists() else None
     abl = BUILD / "ablation.json"
     ab = json.loads(abl.read_text()) if abl.exists() else None
+    vw = BUILD / "views.json"
+    views = json.loads(vw.read_text()) if vw.exists() else None
     lines = [
         '# The learned field (`indirect_model = "learned"`): shipped weights, measured',
         "",
@@ -131,6 +146,18 @@ def part_page(args) -> None:
             evaluate.table(ev["results"]),
             "",
         ]
+    if views is not None:
+        lines += [
+            f"## The real datasets from {views['views']} views",
+            "",
+            "Each dataset's library camera orbited about its up axis by 0°, "
+            f"{360 // views['views']}°, … (`learn.evaluate.view_scenes`; label "
+            "`NAME@DEGREES`): a scene's row above is one of these. Cells as above; "
+            f"{views['wall_s']:.0f} s.",
+            "",
+            evaluate.views_table(views["results"]),
+            "",
+        ]
     if ab is not None:
         lines += [
             f"## Ablation ({ab['steps']} steps each, the shipped data and shape)",
@@ -144,7 +171,7 @@ def part_page(args) -> None:
 
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--part", choices=("eval", "ablation", "page", "all"), default="all")
+    ap.add_argument("--part", choices=("eval", "ablation", "views", "page", "all"), default="all")
     ap.add_argument("--supersample", type=int, default=4)
     ap.add_argument("--per-family", type=int, default=2)
     ap.add_argument("--steps", type=int, default=1500)
@@ -154,7 +181,7 @@ def main(argv=None) -> None:
     BUILD.mkdir(parents=True, exist_ok=True)
     # the ablation first: torch trains several times slower once Mitsuba and llvmpipe are
     # loaded in the process (measured: minutes instead of seconds per 1500 steps)
-    for name, fn in (("ablation", part_ablation), ("eval", part_eval)):
+    for name, fn in (("ablation", part_ablation), ("eval", part_eval), ("views", part_views)):
         if args.part in (name, "all"):
             (BUILD / f"{name}.json").write_text(json.dumps(fn(args), indent=1))
     if args.part in ("page", "all"):

@@ -12,8 +12,6 @@ The orbit is drawn at :data:`RESOLUTION` against references of :data:`SPP` sampl
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 import approx
@@ -21,17 +19,12 @@ from peers import pathtrace
 from peers import vtk as vtk_peer
 from reports.measures import temporal
 from reports.studies.requests import Request
+from scenes.model import rotate
 
 FRAMES = 6
 STEP = 6.0  # degrees of camera azimuth per frame
 RESOLUTION = (64, 64)
 SPP, SEEDS = 256, 8
-
-
-def _rotate(v: np.ndarray, axis: np.ndarray, degrees: float) -> np.ndarray:
-    a = math.radians(degrees)
-    k = axis / np.linalg.norm(axis)
-    return v * math.cos(a) + np.cross(k, v) * math.sin(a) + k * (k @ v) * (1 - math.cos(a))
 
 
 def _light_direction(scene) -> np.ndarray:
@@ -51,7 +44,7 @@ def switch_azimuth(scene) -> float | None:
     offset, light = np.asarray(cam.origin, float) - target, _light_direction(scene)
 
     def cosine(phi):
-        view = -_rotate(offset, up, phi)
+        view = -rotate(offset, up, phi)
         return float(view @ light) / float(np.linalg.norm(view))
 
     grid = np.arange(-180.0, 180.5, 1.0)
@@ -77,7 +70,7 @@ def frames(scene, count: int | None = None, step: float | None = None) -> tuple[
     start = (centre or 0.0) - step * (count - 1) / 2
     out = []
     for t in range(count):
-        origin = target + _rotate(offset, up, start + t * step)
+        origin = target + rotate(offset, up, start + t * step)
         out.append(
             scene.with_(
                 {"camera.origin": [float(x) for x in origin], "camera.resolution": list(RESOLUTION)}
