@@ -60,6 +60,9 @@ def part_eval(args) -> dict:
 
 def part_views(args) -> dict:
     scene_map = evaluate.view_scenes()
+    bad = evaluate.leaks(scene_map)
+    if bad:
+        sys.exit(f"learned_results: training volumes evaluated: {', '.join(bad)}")
     start = time.perf_counter()
     results = evaluate.measure(scene_map, evaluate.models(), args.supersample, progress=_said)
     return {
