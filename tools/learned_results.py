@@ -42,8 +42,9 @@ def _said(label: str, row: dict, seconds: float) -> None:
     )
 
 
-def part_eval(args) -> dict:
-    scene_map = evaluate.evaluation_scenes(args.per_family)
+def _measured(scene_map: dict, args) -> dict:
+    """``learn.evaluate.measure`` of the three models on ``scene_map`` after refusing any scene
+    whose volume is in the shipped manifest; with the scenes, the settings and the wall time."""
     bad = evaluate.leaks(scene_map)
     if bad:
         sys.exit(f"learned_results: training volumes evaluated: {', '.join(bad)}")
@@ -58,19 +59,12 @@ def part_eval(args) -> dict:
     }
 
 
+def part_eval(args) -> dict:
+    return _measured(evaluate.evaluation_scenes(args.per_family), args)
+
+
 def part_views(args) -> dict:
-    scene_map = evaluate.view_scenes()
-    bad = evaluate.leaks(scene_map)
-    if bad:
-        sys.exit(f"learned_results: training volumes evaluated: {', '.join(bad)}")
-    start = time.perf_counter()
-    results = evaluate.measure(scene_map, evaluate.models(), args.supersample, progress=_said)
-    return {
-        "supersample": args.supersample,
-        "views": evaluate.VIEWS,
-        "results": results,
-        "wall_s": time.perf_counter() - start,
-    }
+    return {**_measured(evaluate.view_scenes(), args), "views": evaluate.VIEWS}
 
 
 def part_ablation(args) -> dict:
