@@ -120,11 +120,12 @@ def views_table(results: dict) -> str:
     """Markdown: :func:`table` of :func:`view_scenes`' rows, then each scene's mean relMSE over
     its views per model."""
     labels = list(next(iter(results.values())))
-    names = dict.fromkeys(label.split("@")[0] for label in results)
+    by_scene: dict[str, list] = {}
+    for label, row in results.items():
+        by_scene.setdefault(label.split("@")[0], []).append(row)
     lines = [table(results), "", "| scene, mean over its views | " + " | ".join(labels) + " |"]
     lines.append("|---" * (len(labels) + 1) + "|")
-    for name in names:
-        rows = [row for label, row in results.items() if label.split("@")[0] == name]
+    for name, rows in by_scene.items():
         means = [np.mean([row[m]["relmse"] for row in rows]) for m in labels]
         lines.append(f"| {name} ({len(rows)}) | " + " | ".join(f"{v:.4f}" for v in means) + " |")
     return "\n".join(lines)

@@ -112,13 +112,15 @@ def _manifest_text(doc: dict) -> str:
     )
 
 
+def _part_json(name: str) -> dict | None:
+    """A part's numbers (``build/learned/NAME.json``), or None if that part has not run."""
+    path = BUILD / f"{name}.json"
+    return json.loads(path.read_text()) if path.exists() else None
+
+
 def part_page(args) -> None:
     doc = learn_run.load_manifest()
-    ev = json.loads((BUILD / "eval.json").read_text()) if (BUILD / "eval.json").exists() else None
-    abl = BUILD / "ablation.json"
-    ab = json.loads(abl.read_text()) if abl.exists() else None
-    vw = BUILD / "views.json"
-    views = json.loads(vw.read_text()) if vw.exists() else None
+    ev, ab, views = (_part_json(name) for name in ("eval", "ablation", "views"))
     lines = [
         '# The learned field (`indirect_model = "learned"`): shipped weights, measured',
         "",

@@ -63,18 +63,13 @@ def switch_azimuth(scene) -> float | None:
 def frames(scene, count: int | None = None, step: float | None = None) -> tuple[list, float | None]:
     """The orbit's scenes at :data:`RESOLUTION` and the switch azimuth they straddle."""
     count, step = count or FRAMES, step or STEP
-    cam = scene.camera
-    target, up = np.asarray(cam.target, float), np.asarray(cam.up, float)
-    offset = np.asarray(cam.origin, float) - target
     centre = switch_azimuth(scene)
     start = (centre or 0.0) - step * (count - 1) / 2
     out = []
     for t in range(count):
-        origin = target + rotate(offset, up, start + t * step)
+        origin = scene.camera.turned(start + t * step).origin
         out.append(
-            scene.with_(
-                {"camera.origin": [float(x) for x in origin], "camera.resolution": list(RESOLUTION)}
-            )
+            scene.with_({"camera.origin": list(origin), "camera.resolution": list(RESOLUTION)})
         )
     return out, centre
 
